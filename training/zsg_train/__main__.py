@@ -1,0 +1,137 @@
+"""`python -m zsg_train {train,eval,finetune,export,parity}`: the training side's command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from . import checkpoint
+from .data import GroundingData, Preprocess
+from .evaluate import evaluate, markdown
+from .export import onnx_parity, write_bundle
+from .train import TrainConfig, new_model, train
+from .words import WordVectors, glove_subset
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def synth_vocabulary() -> list[str]:
+    import subprocess
+
+    zsg = os.environ.get("ZSG_BIN", str(ROOT / "target" / "release" / "zsg"))
+    return subprocess.run([zsg, "synth", "--print-vocab"], check=True, capture_output=True, text=True).stdout.split()
+
+
+def word_vectors(args: argparse.Namespace) -> WordVectors:
+    """From a bundle when fine-tuning/evaluating one, else a fresh GloVe subset."""
+    if getattr(args, "bundle", None):
+        m = json.loads((Path(args.bundle) / "manifest.json").read_text())
+        return WordVectors.load(Path(args.bundle), m["words"]["dim"])
+    return glove_subset(args.vocab_size, synth_vocabulary())
+
+
+def device() -> str:
+    return "cuda" if torch.cuda.is_available() else "cpu"
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="python -m zsg_train", description=__doc__)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--threads", type=int, default=int(os.environ.get("ZSG_TRAIN_THREADS", "2")))
+        p.add_argument("--vocab-size", type=int, default=20000, help="most frequent GloVe words kept (the synth vocabulary is always kept)")
+
+    t = sub.add_parser("train", help="train from scratch (resumes from RUN/checkpoint.pt)")
+    t.add_argument("--data", type=Path, required=True)
+    t.add_argument("--val", type=Path)
+    t.add_argument("--run", type=Path, required=True)
+    t.add_argument("--config", choices=["lite", "paper"], default="lite")
+    t.add_argument("--language", choices=["lstm", "transformer"], default="lstm")
+    t.add_argument("--steps", type=int, default=20000)
+    t.add_argument("--images-per-batch", type=int, default=8)
+    t.add_argument("--lr", type=float, default=1e-3)
+    t.add_argument("--eval-every", type=int, default=0)
+    common(t)
+
+    f = sub.add_parser("finetune", help="few-shot fine-tuning of a bundle on a small dataset (paper: batch 32)")
+    f.add_argument("--bundle", type=Path, required=True)
+    f.add_argument("--data", type=Path, required=True)
+    f.add_argument("--run", type=Path, required=True)
+    f.add_argument("--steps", type=int, default=60)
+    f.add_argument("--batch", type=int, default=32, help="queries per step")
+    f.add_argument("--lr", type=float, default=2e-4)
+    f.add_argument("--out", type=Path, help="write the fine-tuned bundle here")
+    common(f)
+
+    e = sub.add_parser("eval", help="accuracy@0.5 breakdown of a bundle or checkpoint on a dataset")
+    e.add_argument("--bundle", type=Path)
+    e.add_argument("--checkpoint", type=Path)
+    e.add_argument("--data", type=Path, required=True)
+    e.add_argument("--out", type=Path, help="write OUT.json and OUT.md")
+    common(e)
+
+    x = sub.add_parser("export", help="write a model bundle from a checkpoint")
+    x.add_argument("--checkpoint", type=Path, required=True)
+    x.add_argument("--out", type=Path, required=True)
+    x.add_argument("--name", required=True)
+    x.add_argument("--provenance", type=Path, help="JSON file merged into the manifest's provenance")
+    common(x)
+
+    a = ap.parse_args(argv)
+    torch.set_num_threads(a.threads)
+    pre = Preprocess()
+    if a.cmd == "train":
+        words = word_vectors(a)
+        data = GroundingData(a.data, pre, words)
+        val = GroundingData(a.val, pre, words) if a.val else None
+        model = new_model(a.config, a.language)
+        a.run.mkdir(parents=True, exist_ok=True)
+        words.save(a.run / "words")
+        cfg = TrainConfig(steps=a.steps, images_per_batch=a.images_per_batch, lr=a.lr, backbone_lr=a.lr / 10, eval_every=a.eval_every)
+        start = time.time()
+        train(model, data, a.run, cfg, val, device())
+        print(f"trained in {time.time() - start:.0f} s")
+    elif a.cmd == "finetune":
+        words = word_vectors(a)
+        model, _ = checkpoint.load_model(a.bundle / "weights.pt")
+        data = GroundingData(a.data, pre, words)
+        per_image = max(1, round(len(data.samples) / max(1, len(data.images))))
+        cfg = TrainConfig(steps=a.steps, images_per_batch=max(1, a.batch // per_image), queries_per_image=per_image, lr=a.lr, backbone_lr=a.lr / 10, warmup=10, checkpoint_every=max(10, a.steps // 4))
+        train(model, data, a.run, cfg, None, device())
+        if a.out:
+            m = json.loads((a.bundle / "manifest.json").read_text())
+            prov = dict(m.get("provenance", {}), finetuned_on=str(a.data), finetune_steps=a.steps, finetune_samples=len(data.samples))
+            write_bundle(model.cpu(), a.out, m["name"] + "-ft", pre, words, m["words"]["max_query_len"], prov)
+    elif a.cmd == "eval":
+        if a.bundle:
+            model, _ = checkpoint.load_model(a.bundle / "weights.pt")
+        elif a.checkpoint:
+            model, _ = checkpoint.load_model(a.checkpoint)
+            a.bundle = None
+            words_dir = a.checkpoint.parent / "words"
+            if words_dir.exists():
+                a.bundle = None
+        else:
+            sys.exit("eval needs --bundle or --checkpoint")
+        words = WordVectors.load(a.checkpoint.parent / "words", 50) if a.checkpoint and (a.checkpoint.parent / "words").exists() else word_vectors(a)
+        report = evaluate(model, GroundingData(a.data, pre, words), a.out)
+        print(markdown(report))
+    elif a.cmd == "export":
+        model, ck = checkpoint.load_model(a.checkpoint)
+        words = WordVectors.load(a.checkpoint.parent / "words", model.cfg.word_dim)
+        prov = {"steps": ck.get("step")}
+        if a.provenance:
+            prov.update(json.loads(a.provenance.read_text()))
+        write_bundle(model, a.out, a.name, pre, words, 50, prov)
+        print(f"bundle written to {a.out}; ONNX vs PyTorch max |diff| on scores: {onnx_parity(model, a.out):.2e}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,75 @@
+"""Anchors and box coding in the upstream ZSGNet convention.
+
+Boxes are (y1, x1, y2, x2) normalised to [-1, 1]. Each feature-map cell holds 9 anchors from
+ratios {1/2, 1, 2} x scales {1, 2^(1/3), 2^(2/3)} (ratio outer, scale inner); an anchor of
+scale s and ratio r has (height, width) = anchor_scale * (s*sqrt(r), s/sqrt(r)) * (2/h, 2/w).
+Order: level by level, then row, column, anchor. Regression: centre += size * t_c,
+size = anchor_size * exp(t_s), (y, x) order.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+RATIOS = (0.5, 1.0, 2.0)
+SCALES = (1.0, 2 ** (1 / 3), 2 ** (2 / 3))
+
+
+def grid_centres(h: int, w: int) -> torch.Tensor:
+    """Cell centres (y, x) in [-1, 1], row-major, [h*w, 2]."""
+    ys = torch.linspace(-1 + 1 / h, 1 - 1 / h, h) if h > 1 else torch.zeros(1)
+    xs = torch.linspace(-1 + 1 / w, 1 - 1 / w, w) if w > 1 else torch.zeros(1)
+    gy, gx = torch.meshgrid(ys, xs, indexing="ij")
+    return torch.stack([gy.reshape(-1), gx.reshape(-1)], 1)
+
+
+def create_anchors(sizes: list[tuple[int, int]], anchor_scale: float = 1.0) -> torch.Tensor:
+    """All anchors as (y1, x1, y2, x2), [A, 4]."""
+    aspects = torch.tensor([[s * math.sqrt(r), s / math.sqrt(r)] for r in RATIOS for s in SCALES])
+    out = []
+    for h, w in sizes:
+        hw = anchor_scale * aspects * torch.tensor([2 / h, 2 / w])
+        c = grid_centres(h, w)
+        n, a = c.shape[0], hw.shape[0]
+        cthw = torch.cat([c[:, None, :].expand(n, a, 2), hw[None].expand(n, a, 2)], 2).reshape(-1, 4)
+        out.append(cthw2tlbr(cthw))
+    return torch.cat(out, 0)
+
+
+def cthw2tlbr(b: torch.Tensor) -> torch.Tensor:
+    return torch.cat([b[..., :2] - b[..., 2:] / 2, b[..., :2] + b[..., 2:] / 2], -1)
+
+
+def tlbr2cthw(b: torch.Tensor) -> torch.Tensor:
+    return torch.cat([(b[..., :2] + b[..., 2:]) / 2, b[..., 2:] - b[..., :2]], -1)
+
+
+def encode(anchors: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
+    """Regression targets of `boxes` relative to `anchors` (both tlbr, broadcastable)."""
+    a, b = tlbr2cthw(anchors), tlbr2cthw(boxes)
+    return torch.cat([(b[..., :2] - a[..., :2]) / a[..., 2:], torch.log(b[..., 2:] / a[..., 2:])], -1)
+
+
+def decode(anchors: torch.Tensor, reg: torch.Tensor) -> torch.Tensor:
+    """Boxes (tlbr) from anchors and regression values."""
+    a = tlbr2cthw(anchors)
+    return cthw2tlbr(torch.cat([a[..., :2] + a[..., 2:] * reg[..., :2], a[..., 2:] * torch.exp(reg[..., 2:])], -1))
+
+
+def iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Pairwise IoU of tlbr boxes [N, 4] x [M, 4] -> [N, M]."""
+    tl = torch.maximum(a[:, None, :2], b[None, :, :2])
+    br = torch.minimum(a[:, None, 2:], b[None, :, 2:])
+    inter = (br - tl).clamp(min=0).prod(-1)
+    area = lambda x: (x[:, 2:] - x[:, :2]).clamp(min=0).prod(-1)
+    return inter / (area(a)[:, None] + area(b)[None, :] - inter + 1e-9)
+
+
+def match(anchors: torch.Tensor, gt: torch.Tensor, threshold: float = 0.5) -> torch.Tensor:
+    """Positive-anchor mask [B, A] for one gt box per sample [B, 4]: IoU >= threshold, plus the best."""
+    ious = iou(gt, anchors)  # [B, A]
+    pos = ious >= threshold
+    pos[torch.arange(gt.shape[0]), ious.argmax(1)] = True
+    return pos

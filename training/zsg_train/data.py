@@ -1,0 +1,195 @@
+"""Datasets in the zsg format (docs/dataset.md): preprocessing exactly as the server does it
+(CLAHE on Y in YUV, resize to the model's input), a preprocessed-image cache, augmentation that
+keeps the phrase true, and batches grouped by image so the backbone runs once per image."""
+
+from __future__ import annotations
+
+import json
+import random
+from dataclasses import dataclass
+from multiprocessing import Pool
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from .words import WordVectors, tokenize
+
+MEAN = (0.485, 0.456, 0.406)
+STD = (0.229, 0.224, 0.225)
+
+# Words a horizontal flip must swap to keep a phrase true.
+_FLIP = {"left": "right", "right": "left", "leftmost": "rightmost", "rightmost": "leftmost"}
+
+
+@dataclass(frozen=True)
+class Preprocess:
+    """The server-side preprocessing, as recorded in the bundle manifest."""
+
+    size: int = 300
+    clahe: bool = True
+    clip_limit: float = 2.0
+    tile_grid: int = 8
+
+    def key(self) -> str:
+        return f"{self.size}_{int(self.clahe)}_{self.clip_limit}_{self.tile_grid}"
+
+    def __call__(self, rgb: np.ndarray) -> np.ndarray:
+        """uint8 RGB [H, W, 3] -> uint8 RGB [size, size, 3]."""
+        if self.clahe:
+            yuv = cv2.cvtColor(rgb, cv2.COLOR_RGB2YUV)
+            c = cv2.createCLAHE(clipLimit=self.clip_limit, tileGridSize=(self.tile_grid, self.tile_grid))
+            yuv[..., 0] = c.apply(np.ascontiguousarray(yuv[..., 0]))
+            rgb = cv2.cvtColor(yuv, cv2.COLOR_YUV2RGB)
+        return cv2.resize(rgb, (self.size, self.size), interpolation=cv2.INTER_LINEAR)
+
+
+def read_samples(directory: Path) -> list[dict]:
+    lines = (directory / "samples.jsonl").read_text(encoding="utf-8").splitlines()
+    out = []
+    for n, line in enumerate(lines, 1):
+        if line.strip():
+            s = json.loads(line)
+            if s.get("version", 1) > 1:
+                raise ValueError(f"{directory}/samples.jsonl:{n}: format version {s['version']} is newer than 1")
+            out.append(s)
+    return out
+
+
+def norm_box(box: list[float], w: int, h: int) -> list[float]:
+    """Pixel [x1, y1, x2, y2] -> (y1, x1, y2, x2) in [-1, 1]."""
+    x1, y1, x2, y2 = box
+    return [y1 / h * 2 - 1, x1 / w * 2 - 1, y2 / h * 2 - 1, x2 / w * 2 - 1]
+
+
+def union(boxes: list[list[float]]) -> list[float]:
+    return [min(b[0] for b in boxes), min(b[1] for b in boxes), max(b[2] for b in boxes), max(b[3] for b in boxes)]
+
+
+def _load(args: tuple[str, Preprocess]) -> np.ndarray:
+    path, pre = args
+    bgr = cv2.imread(path, cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ValueError(f"cannot read image {path}")
+    return pre(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+
+
+class GroundingData:
+    """All samples of a dataset directory with their images preprocessed once into a cache."""
+
+    def __init__(self, directory: Path, pre: Preprocess, words: WordVectors, max_len: int = 50, workers: int = 2):
+        self.dir, self.pre, self.words, self.max_len = directory, pre, words, max_len
+        self.samples = read_samples(directory)
+        self.images = sorted({s["image"] for s in self.samples})
+        self.image_index = {p: i for i, p in enumerate(self.images)}
+        cache = directory / f".cache_{pre.key()}.npy"
+        if cache.exists() and np.load(cache, mmap_mode="r").shape[0] == len(self.images):
+            self.pixels = np.load(cache, mmap_mode="r")
+        else:
+            jobs = [(str(directory / p), pre) for p in self.images]
+            with Pool(workers) as pool:
+                arr = np.stack(pool.map(_load, jobs, chunksize=16))
+            np.save(cache, arr)
+            self.pixels = np.load(cache, mmap_mode="r")
+        self.by_image: dict[int, list[int]] = {}
+        for i, s in enumerate(self.samples):
+            self.by_image.setdefault(self.image_index[s["image"]], []).append(i)
+        self._vocab = words.index()
+
+    def encode_query(self, text: str, flip: bool = False) -> tuple[np.ndarray, int]:
+        toks = tokenize(text)[: self.max_len]
+        if flip:
+            toks = [_FLIP.get(t, t) for t in toks]
+        vec = np.zeros((max(len(toks), 1), self.words.dim), np.float32)
+        for t, tok in enumerate(toks):
+            i = self._vocab.get(tok)
+            if i is not None:
+                vec[t] = self.words.vectors[i]
+        return vec, max(len(toks), 1)
+
+    def target(self, s: dict) -> list[float]:
+        return norm_box(union(s["boxes"]), s["width"], s["height"])
+
+
+def to_tensor(images: np.ndarray) -> torch.Tensor:
+    """uint8 [B, H, W, 3] -> normalised float [B, 3, H, W]."""
+    x = torch.from_numpy(np.ascontiguousarray(images)).permute(0, 3, 1, 2).float().div_(255)
+    mean = torch.tensor(MEAN).view(1, 3, 1, 1)
+    std = torch.tensor(STD).view(1, 3, 1, 1)
+    return (x - mean) / std
+
+
+def pad_queries(vecs: list[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
+    t = max(v.shape[0] for v in vecs)
+    out = np.zeros((len(vecs), t, vecs[0].shape[1]), np.float32)
+    for i, v in enumerate(vecs):
+        out[i, : v.shape[0]] = v
+    return torch.from_numpy(out), torch.tensor([v.shape[0] for v in vecs], dtype=torch.long)
+
+
+@dataclass
+class Batch:
+    """Images once, queries many: `owner[k]` is the image index of query k."""
+
+    images: torch.Tensor
+    qvec: torch.Tensor
+    qlens: torch.Tensor
+    owner: torch.Tensor
+    targets: torch.Tensor
+    sample_ids: list[int]
+
+
+def _augment(img: np.ndarray, boxes: list[list[float]], rng: random.Random) -> tuple[np.ndarray, list[list[float]], bool]:
+    """Photometric jitter without hue change, a crop that keeps every target whole, and a flip.
+    Boxes are (y1, x1, y2, x2) in [-1, 1]."""
+    size = img.shape[0]
+    out = img.astype(np.float32)
+    out = (out - 128) * rng.uniform(0.75, 1.3) + 128 + rng.uniform(-25, 25)
+    if rng.random() < 0.4:
+        u = union(boxes)
+        lo_y, lo_x, hi_y, hi_x = (np.array(u) + 1) / 2 * size
+        scale = rng.uniform(0.6, 1.0)
+        ch = cw = int(size * scale)
+        if hi_y - lo_y < ch and hi_x - lo_x < cw:
+            y0 = rng.uniform(max(0, hi_y - ch), min(lo_y, size - ch))
+            x0 = rng.uniform(max(0, hi_x - cw), min(lo_x, size - cw))
+            y0, x0 = int(y0), int(x0)
+            out = cv2.resize(out[y0 : y0 + ch, x0 : x0 + cw], (size, size), interpolation=cv2.INTER_LINEAR)
+            f = lambda v, o: ((v + 1) / 2 * size - o) / ch * 2 - 1
+            boxes = [[f(b[0], y0), f(b[1], x0), f(b[2], y0), f(b[3], x0)] for b in boxes]
+    flip = rng.random() < 0.5
+    if flip:
+        out = out[:, ::-1]
+        boxes = [[b[0], -b[3], b[2], -b[1]] for b in boxes]
+    return np.clip(out, 0, 255).astype(np.uint8), boxes, flip
+
+
+def batches(data: GroundingData, images_per_batch: int, rng: random.Random, augment: bool, queries_per_image: int = 3):
+    """Endless (if augment) or one-pass batches of images with up to `queries_per_image` queries each."""
+    order = list(data.by_image)
+    while True:
+        if augment:
+            rng.shuffle(order)
+        for start in range(0, len(order), images_per_batch):
+            imgs, vecs, owner, targets, ids = [], [], [], [], []
+            for img_idx in order[start : start + images_per_batch]:
+                sids = data.by_image[img_idx]
+                if augment:
+                    sids = rng.sample(sids, min(len(sids), queries_per_image))
+                boxes = [data.target(data.samples[s]) for s in sids]
+                img = np.asarray(data.pixels[img_idx])
+                flip = False
+                if augment:
+                    img, boxes, flip = _augment(img, boxes, rng)
+                for s, b in zip(sids, boxes):
+                    v, _ = data.encode_query(data.samples[s]["query"], flip)
+                    vecs.append(v)
+                    owner.append(len(imgs))
+                    targets.append(b)
+                    ids.append(s)
+                imgs.append(img)
+            qvec, qlens = pad_queries(vecs)
+            yield Batch(to_tensor(np.stack(imgs)), qvec, qlens, torch.tensor(owner), torch.tensor(targets, dtype=torch.float32), ids)
+        if not augment:
+            return

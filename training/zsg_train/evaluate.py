@@ -1,0 +1,70 @@
+"""Accuracy at IoU >= 0.5 (as the paper reports it), broken down by query kind, by what a query
+needs (category / colour / position), single- vs multi-instance, scene style and held-out words."""
+
+from __future__ import annotations
+
+import json
+import random
+from collections import defaultdict
+from pathlib import Path
+
+import torch
+
+from .anchors import create_anchors, decode, iou
+from .data import GroundingData, batches
+from .model import ZSGNet
+
+
+@torch.no_grad()
+def predict(model: ZSGNet, data: GroundingData, images_per_batch: int = 8) -> dict[int, bool]:
+    """Sample index -> whether the top box hits the target (IoU >= 0.5 with the union box)."""
+    model.eval()
+    anchors = create_anchors(model.cfg.feature_sizes(), model.cfg.anchor_scale)
+    hits = {}
+    for b in batches(data, images_per_batch, random.Random(0), augment=False):
+        feats = [f[b.owner] for f in model.visual(b.images)]
+        att, reg = model.fuse_and_score(feats, b.qvec, b.qlens)
+        best = att[..., 0].argmax(1)
+        boxes = decode(anchors[best], reg[torch.arange(len(best)), best])
+        for k, sid in enumerate(b.sample_ids):
+            hits[sid] = bool(iou(boxes[k : k + 1], b.targets[k : k + 1])[0, 0] >= 0.5)
+    return hits
+
+
+def breakdown(samples: list[dict], hits: dict[int, bool]) -> dict:
+    groups: dict[str, list[bool]] = defaultdict(list)
+    for i, s in enumerate(samples):
+        if i not in hits:
+            continue
+        h = hits[i]
+        if s.get("heldout_words"):
+            groups["heldout_synonyms"].append(h)
+            continue
+        groups["overall"].append(h)
+        groups[f"kind/{s.get('target_kind', 'category')}"].append(h)
+        groups[f"style/{s.get('style', 'unknown')}"].append(h)
+        multi = s.get("disambiguation", False) or s.get("target_kind") == "plural"
+        groups["instances/multi" if multi else "instances/single"].append(h)
+        if s.get("disambiguation"):
+            groups["disambiguation"].append(h)
+            groups[f"disambiguation/needs_{s.get('needs', 'category')}"].append(h)
+    # The trained-word twins of the held-out-synonym queries, for a like-for-like comparison.
+    twins = {s["twin_of"] for s in samples if s.get("heldout_words") and s.get("twin_of")}
+    ids = {s["id"]: i for i, s in enumerate(samples)}
+    groups["heldout_synonyms/trained_word_twins"] = [hits[ids[t]] for t in twins if t in ids and ids[t] in hits]
+    return {k: {"accuracy": sum(v) / len(v), "n": len(v)} for k, v in sorted(groups.items()) if v}
+
+
+def markdown(report: dict) -> str:
+    rows = ["| subset | accuracy@0.5 | n |", "|---|---|---|"]
+    rows += [f"| {k} | {v['accuracy'] * 100:.1f}% | {v['n']} |" for k, v in report.items()]
+    return "\n".join(rows) + "\n"
+
+
+def evaluate(model: ZSGNet, data: GroundingData, out: Path | None = None) -> dict:
+    report = breakdown(data.samples, predict(model, data))
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.with_suffix(".json").write_text(json.dumps(report, indent=2) + "\n")
+        out.with_suffix(".md").write_text(markdown(report))
+    return report

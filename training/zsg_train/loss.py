@@ -1,0 +1,27 @@
+"""ZSGNet loss: sigmoid focal loss (alpha 0.25, gamma 2) over all anchors, normalised by the
+number of positives, plus smooth-L1 on the regression of positive anchors."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from .anchors import encode, match
+
+
+def focal_loss(logits: torch.Tensor, targets: torch.Tensor, alpha: float = 0.25, gamma: float = 2.0) -> torch.Tensor:
+    p = torch.sigmoid(logits)
+    ce = F.binary_cross_entropy_with_logits(logits, targets, reduction="none")
+    p_t = p * targets + (1 - p) * (1 - targets)
+    a_t = alpha * targets + (1 - alpha) * (1 - targets)
+    return (a_t * (1 - p_t) ** gamma * ce).sum()
+
+
+def zsg_loss(att: torch.Tensor, reg: torch.Tensor, anchors: torch.Tensor, gt: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
+    """att [B, A, 1], reg [B, A, 4], anchors [A, 4], gt [B, 4] (tlbr in [-1, 1])."""
+    pos = match(anchors, gt)
+    n_pos = pos.sum().clamp(min=1).float()
+    cls = focal_loss(att[..., 0], pos.float()) / n_pos
+    tgt = encode(anchors[None].expand(gt.shape[0], -1, -1), gt[:, None, :].expand(-1, anchors.shape[0], -1))
+    box = F.smooth_l1_loss(reg[pos], tgt[pos], reduction="sum") / n_pos
+    return cls + box, {"cls": float(cls), "box": float(box)}

@@ -1,0 +1,106 @@
+"""Training and few-shot fine-tuning: resumable, with a progress bar showing loss and rate.
+
+Adam with linear warm-up; the backbone learns at a tenth of the rate of the rest and keeps its
+BatchNorm frozen. The backbone runs once per image, the head once per query on it."""
+
+from __future__ import annotations
+
+import math
+import random
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from . import checkpoint
+from .anchors import create_anchors
+from .data import GroundingData, batches
+from .evaluate import evaluate
+from .loss import zsg_loss
+from .model import ModelConfig, ZSGNet, freeze_backbone_bn
+
+
+@dataclass
+class TrainConfig:
+    steps: int = 20000
+    images_per_batch: int = 8
+    queries_per_image: int = 3
+    lr: float = 1e-3
+    backbone_lr: float = 1e-4
+    weight_decay: float = 1e-4
+    warmup: int = 300
+    decay_from: float = 0.75  # cosine decay to 10% over the last quarter
+    checkpoint_every: int = 250
+    eval_every: int = 0
+    seed: int = 0
+
+
+def lr_factor(step: int, cfg: TrainConfig) -> float:
+    if step < cfg.warmup:
+        return (step + 1) / cfg.warmup
+    start = int(cfg.steps * cfg.decay_from)
+    if step < start:
+        return 1.0
+    p = (step - start) / max(1, cfg.steps - start)
+    return 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * p))
+
+
+def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: GroundingData | None = None, device: str = "cpu") -> ZSGNet:
+    run.mkdir(parents=True, exist_ok=True)
+    ck_path = run / "checkpoint.pt"
+    torch.manual_seed(cfg.seed)
+    freeze_backbone_bn(model)
+    model.to(device)
+    opt = torch.optim.Adam(model.trainable_groups(cfg.lr, cfg.backbone_lr), weight_decay=cfg.weight_decay)
+    base_lrs = [g["lr"] for g in opt.param_groups]
+    step = 0
+    if ck_path.exists():
+        model_ck, ck = checkpoint.load_model(ck_path)
+        model.load_state_dict(model_ck.state_dict())
+        opt.load_state_dict(ck["optimizer"])
+        step = ck["step"]
+        print(f"resumed {ck_path} at step {step}")
+    anchors = create_anchors(model.cfg.feature_sizes(), model.cfg.anchor_scale).to(device)
+    rng = random.Random(cfg.seed * 1_000_003 + step)
+    stream = batches(data, cfg.images_per_batch, rng, augment=True, queries_per_image=cfg.queries_per_image)
+    model.train()
+    freeze_backbone_bn(model)
+    bar = tqdm(total=cfg.steps, initial=step, dynamic_ncols=True, mininterval=5)
+    seen, t0, ema = 0, time.time(), None
+    with open(run / "log.tsv", "a") as log:
+        while step < cfg.steps:
+            b = next(stream)
+            for g, base in zip(opt.param_groups, base_lrs):
+                g["lr"] = base * lr_factor(step, cfg)
+            feats = [f[b.owner.to(device)] for f in model.visual(b.images.to(device))]
+            att, reg = model.fuse_and_score(feats, b.qvec.to(device), b.qlens.to(device))
+            loss, parts = zsg_loss(att, reg, anchors, b.targets.to(device))
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
+            opt.step()
+            step += 1
+            seen += b.images.shape[0]
+            ema = float(loss) if ema is None else 0.98 * ema + 0.02 * float(loss)
+            rate = seen / (time.time() - t0)
+            bar.set_postfix(loss=f"{ema:.3f}", cls=f"{parts['cls']:.3f}", box=f"{parts['box']:.3f}", img_s=f"{rate:.1f}")
+            bar.update(1)
+            log.write(f"{step}\t{float(loss):.4f}\t{parts['cls']:.4f}\t{parts['box']:.4f}\t{rate:.2f}\n")
+            if step % cfg.checkpoint_every == 0 or step == cfg.steps:
+                checkpoint.save(ck_path, model, optimizer=opt.state_dict(), step=step)
+                log.flush()
+            if val is not None and cfg.eval_every and step % cfg.eval_every == 0:
+                r = evaluate(model, val, run / f"eval_step{step}")
+                print(f"\nstep {step}: " + ", ".join(f"{k} {v['accuracy']:.3f}" for k, v in r.items() if k in ("overall", "disambiguation", "disambiguation/needs_colour", "disambiguation/needs_position")))
+                model.train()
+                freeze_backbone_bn(model)
+    bar.close()
+    return model.eval()
+
+
+def new_model(config: str, language: str = "lstm") -> ZSGNet:
+    cfg = ModelConfig() if config == "lite" else ModelConfig.paper()
+    cfg.language = language
+    return ZSGNet(cfg, pretrained=True)
