@@ -1,5 +1,16 @@
 //! zsg-serve: point at an object with words. A ZSGNet visual-grounding model behind a
 //! real-time server, plus the synthetic RGB-D data it is trained and tested on.
+//!
+//! Data flows one way: `api` → `input` → `preprocess` → `batcher` → `model` (→ `geometry`).
 
+pub mod api;
+pub mod batcher;
+pub mod config;
 pub mod dataset;
+pub mod input;
+pub mod metrics;
+pub mod model;
+pub mod preprocess;
+pub mod server;
+pub mod shutdown;
 pub mod synth;

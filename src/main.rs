@@ -1,8 +1,15 @@
-//! The `zsg` command line: `synth` (generate datasets).
+//! The `zsg` command line: `serve` (the HTTP server), `ground` (one image, one phrase, no
+//! server), `synth` (generate datasets), `openapi` (print the API spec).
 
 use std::path::PathBuf;
+use std::time::Instant;
 
 use clap::{Parser, Subcommand};
+use zsg_serve::api::ground::{box_out, round};
+use zsg_serve::api::schema::{GroundResponse, ImageSize, Timing};
+use zsg_serve::config::{ModelArgs, ServeArgs};
+use zsg_serve::input::{self, Limits};
+use zsg_serve::model::{self, session::BatchInputs, Bundle};
 use zsg_serve::synth::{self, scene::Style, SynthConfig};
 
 /// Point at an object with words.
@@ -15,8 +22,45 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Serve the HTTP API (POST /ground, /docs, /metrics, ...).
+    Serve(ServeArgs),
+    /// Ground one phrase in one image file and print the same JSON as POST /ground.
+    Ground(GroundArgs),
     /// Render a synthetic RGB-D tabletop dataset with referring expressions.
     Synth(SynthArgs),
+    /// Print the OpenAPI document.
+    Openapi,
+    /// Print how a bundle tokenises and looks up phrases (JSON lines), for parity checks.
+    #[command(hide = true)]
+    Tokenize {
+        /// Bundle directory.
+        #[arg(long, env = "ZSG_MODEL", default_value = zsg_serve::config::DEFAULT_MODEL)]
+        model: PathBuf,
+        /// Phrases.
+        texts: Vec<String>,
+    },
+}
+
+#[derive(clap::Args)]
+struct GroundArgs {
+    /// PNG or JPEG image.
+    #[arg(long)]
+    image: PathBuf,
+    /// The phrase.
+    #[arg(long)]
+    query: String,
+    /// Number of distinct boxes.
+    #[arg(long, default_value = "1")]
+    top_k: String,
+    /// Minimum score.
+    #[arg(long, default_value = "0")]
+    min_score: String,
+    /// Force CLAHE on or off (default: the model's setting).
+    #[arg(long)]
+    clahe: Option<String>,
+    /// Model and runtime.
+    #[command(flatten)]
+    model: ModelArgs,
 }
 
 #[derive(clap::Args)]
@@ -101,8 +145,54 @@ fn synth_cmd(a: SynthArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
+    let start = Instant::now();
+    let limits = Limits::default();
+    let mut bundle = Bundle::load(&a.model.model, &a.model.ort_lib, a.model.threads()).map_err(|e| anyhow::anyhow!(zsg_serve::server::missing_model_help(&e, &a.model.model)))?;
+    let bytes = std::fs::read(&a.image).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", a.image.display()))?;
+    input::form::validate_query(&a.query, &limits)?;
+    let (top_k, min_score, clahe) = input::form::options(Some(&a.top_k), Some(&a.min_score), a.clahe.as_deref(), &limits)?;
+    let frame = input::image::decode_rgb(&bytes, limits.image_pixels)?;
+    let prepared = bundle.preprocessor.prepare(&frame.pixels, frame.width as usize, frame.height as usize, &a.query, clahe)?;
+    let t = Instant::now();
+    let out = bundle.model.run(&BatchInputs { images: vec![&prepared.image], queries: vec![&prepared.query.vectors] })?;
+    let inference = t.elapsed().as_secs_f64() * 1e3;
+    let boxes = bundle.decoder.boxes(&out[0], top_k, min_score, frame.width, frame.height);
+    let resp = GroundResponse {
+        query: a.query,
+        tokens: prepared.query.tokens,
+        unknown_words: prepared.query.unknown,
+        image: ImageSize { width: frame.width, height: frame.height },
+        boxes: boxes.iter().map(box_out).collect(),
+        model: bundle.manifest.name.clone(),
+        batch_size: 1,
+        timing_ms: Timing { preprocess: round(prepared.millis), queue: 0.0, inference: round(inference), total: round(start.elapsed().as_secs_f64() * 1e3) },
+    };
+    println!("{}", serde_json::to_string_pretty(&resp)?);
+    Ok(())
+}
+
+fn tokenize_cmd(dir: PathBuf, texts: Vec<String>) -> anyhow::Result<()> {
+    let manifest = model::read_manifest(&dir)?;
+    let pre = model::preprocessor(&dir, &manifest)?;
+    for text in texts {
+        let tokens = zsg_serve::preprocess::words::tokenize(&text);
+        let indices: Vec<Option<usize>> = tokens.iter().map(|t| pre.words.lookup(t)).collect();
+        println!("{}", serde_json::json!({ "text": text, "tokens": tokens, "indices": indices }));
+    }
+    Ok(())
+}
+
 fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt().with_env_filter(tracing_subscriber::EnvFilter::try_from_env("ZSG_LOG").unwrap_or_else(|_| "warn".into())).with_writer(std::io::stderr).init();
     match Cli::parse().command {
+        Command::Serve(a) => tokio::runtime::Runtime::new()?.block_on(zsg_serve::server::run(a)),
+        Command::Ground(a) => ground_cmd(a),
         Command::Synth(a) => synth_cmd(a),
+        Command::Openapi => {
+            print!("{}", zsg_serve::api::openapi::json());
+            Ok(())
+        }
+        Command::Tokenize { model, texts } => tokenize_cmd(model, texts),
     }
 }

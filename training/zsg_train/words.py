@@ -36,7 +36,10 @@ class WordVectors:
         return int(self.vectors.shape[1])
 
     def index(self) -> dict[str, int]:
-        return {w: i for i, w in enumerate(self.words)}
+        idx: dict[str, int] = {}
+        for i, w in enumerate(self.words):
+            idx.setdefault(w, i)  # first occurrence wins, as in the server
+        return idx
 
     def embed(self, tokens: list[str], max_len: int) -> tuple[np.ndarray, list[str]]:
         """Vectors [max_len, D] zero-padded, and the unknown words."""

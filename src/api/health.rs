@@ -1,0 +1,112 @@
+//! Liveness, readiness, the `/info` echo of model and limits, and Prometheus `/metrics`.
+
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+
+use axum::extract::State;
+use axum::http::{header, StatusCode};
+use axum::response::IntoResponse;
+use axum::Json;
+use serde::Serialize;
+use utoipa::ToSchema;
+
+use super::error::ErrorBody;
+use super::schema::Status;
+use super::AppState;
+use crate::batcher::BatchConfig;
+use crate::input::Limits;
+
+/// The process is alive.
+#[utoipa::path(get, path = "/healthz", tag = "operations", responses((status = 200, body = Status)))]
+pub async fn healthz() -> Json<Status> {
+    Json(Status { status: "ok".into() })
+}
+
+/// The model is loaded and warmed, and the server is not shutting down.
+#[utoipa::path(get, path = "/readyz", tag = "operations", responses((status = 200, body = Status), (status = 503, body = ErrorBody)))]
+pub async fn readyz(State(app): State<Arc<AppState>>) -> impl IntoResponse {
+    if app.ready.load(Ordering::Acquire) {
+        (StatusCode::OK, Json(Status { status: "ready".into() })).into_response()
+    } else {
+        super::error::ApiError::NotReady.into_response()
+    }
+}
+
+/// What `/info` reports.
+#[derive(Serialize, ToSchema)]
+pub struct Info {
+    /// Server version.
+    pub version: String,
+    /// Model name.
+    pub model: String,
+    /// Bundle directory.
+    pub model_dir: String,
+    /// Model input size [width, height].
+    pub input_size: [usize; 2],
+    /// Whether CLAHE is applied by default.
+    pub clahe: bool,
+    /// Word vectors in the bundle.
+    pub vocabulary: usize,
+    /// Maximum query length in tokens.
+    pub max_query_tokens: usize,
+    /// Anchors per image.
+    pub anchors: usize,
+    /// Training provenance from the manifest.
+    #[schema(value_type = Object)]
+    pub provenance: serde_json::Value,
+    /// Upload limits.
+    pub limits: Limits,
+    /// Batching knobs.
+    pub batching: BatchConfig,
+    /// Request deadline in milliseconds.
+    pub request_timeout_ms: u64,
+}
+
+/// Model and limits in force.
+#[utoipa::path(get, path = "/info", tag = "operations", responses((status = 200, body = Info)))]
+pub async fn info(State(app): State<Arc<AppState>>) -> Json<Info> {
+    Json(app.info.clone_info(&app))
+}
+
+/// Prometheus metrics.
+#[utoipa::path(get, path = "/metrics", tag = "operations", responses((status = 200, description = "Prometheus text format", content_type = "text/plain")))]
+pub async fn metrics(State(app): State<Arc<AppState>>) -> impl IntoResponse {
+    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], app.metrics.render())
+}
+
+/// The static part of `/info`, computed once at start.
+pub struct InfoStatic {
+    /// Model directory.
+    pub model_dir: String,
+    /// Input size.
+    pub input_size: [usize; 2],
+    /// CLAHE default.
+    pub clahe: bool,
+    /// Vocabulary size.
+    pub vocabulary: usize,
+    /// Max tokens.
+    pub max_query_tokens: usize,
+    /// Anchor count.
+    pub anchors: usize,
+    /// Provenance.
+    pub provenance: serde_json::Value,
+}
+
+impl InfoStatic {
+    fn clone_info(&self, app: &AppState) -> Info {
+        Info {
+            version: env!("CARGO_PKG_VERSION").into(),
+            model: app.model_name.clone(),
+            model_dir: self.model_dir.clone(),
+            input_size: self.input_size,
+            clahe: self.clahe,
+            vocabulary: self.vocabulary,
+            max_query_tokens: self.max_query_tokens,
+            anchors: self.anchors,
+            provenance: self.provenance.clone(),
+            limits: app.limits,
+            batching: app.batcher.config(),
+            request_timeout_ms: app.request_timeout_ms,
+        }
+    }
+}

@@ -1,0 +1,105 @@
+//! The HTTP API: routes, shared state, authentication, CORS, and the docs.
+
+pub mod error;
+pub mod ground;
+pub mod health;
+pub mod openapi;
+pub mod schema;
+
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+use axum::extract::{DefaultBodyLimit, Request, State};
+use axum::http::{header, HeaderValue, Method};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::Router;
+use tower_http::cors::{AllowOrigin, CorsLayer};
+use utoipa::OpenApi;
+use utoipa_swagger_ui::SwaggerUi;
+
+use crate::batcher::Batcher;
+use crate::input::Limits;
+use crate::metrics::Metrics;
+use crate::model::Decoder;
+use crate::preprocess::Preprocessor;
+use error::ApiError;
+
+/// Everything a request handler may use.
+pub struct AppState {
+    /// False until warm-up has run a real inference, and again from shutdown on.
+    pub ready: Arc<AtomicBool>,
+    /// Image and query preprocessing.
+    pub preprocessor: Preprocessor,
+    /// Output decoding.
+    pub decoder: Decoder,
+    /// The inference queue.
+    pub batcher: Batcher,
+    /// Metrics sink.
+    pub metrics: Arc<Metrics>,
+    /// Upload limits.
+    pub limits: Limits,
+    /// Per-request deadline.
+    pub request_timeout_ms: u64,
+    /// Model name reported in responses.
+    pub model_name: String,
+    /// The static part of `/info`.
+    pub info: health::InfoStatic,
+    /// Bearer token required on inference routes, if set.
+    pub api_key: Option<String>,
+}
+
+async fn require_key(State(app): State<Arc<AppState>>, req: Request, next: Next) -> Response {
+    if let Some(key) = &app.api_key {
+        let ok = req.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer ")).is_some_and(|t| constant_time_eq(t.as_bytes(), key.as_bytes()));
+        if !ok {
+            app.metrics.requests.with_label_values(&["ground", "unauthorized"]).inc();
+            return ApiError::Unauthorized.into_response();
+        }
+    }
+    next.run(req).await
+}
+
+fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+/// CORS from `ZSG_CORS_ORIGINS`: empty = closed (no CORS headers), `*` = any origin.
+fn cors(origins: &[String]) -> Option<CorsLayer> {
+    if origins.is_empty() {
+        return None;
+    }
+    let allow = if origins.iter().any(|o| o == "*") {
+        AllowOrigin::any()
+    } else {
+        AllowOrigin::list(origins.iter().filter_map(|o| HeaderValue::from_str(o).ok()))
+    };
+    Some(CorsLayer::new().allow_origin(allow).allow_methods([Method::GET, Method::POST]).allow_headers([header::AUTHORIZATION, header::CONTENT_TYPE]))
+}
+
+async fn not_found() -> ApiError {
+    ApiError::NotFound
+}
+
+/// The whole router.
+pub fn router(state: Arc<AppState>, cors_origins: &[String]) -> Router {
+    let inference = Router::new()
+        .route("/ground", post(ground::ground))
+        .route_layer(middleware::from_fn_with_state(state.clone(), require_key))
+        .layer(DefaultBodyLimit::max(state.limits.body_bytes));
+    let mut app = Router::new()
+        .merge(inference)
+        .route("/healthz", get(health::healthz))
+        .route("/readyz", get(health::readyz))
+        .route("/info", get(health::info))
+        .route("/metrics", get(health::metrics))
+        .route("/openapi.json", get(|| async { ([(header::CONTENT_TYPE, "application/json")], openapi::json()) }))
+        .merge(SwaggerUi::new("/docs").url("/docs/openapi.json", openapi::ApiDoc::openapi()))
+        .fallback(not_found)
+        .with_state(state);
+    if let Some(c) = cors(cors_origins) {
+        app = app.layer(c);
+    }
+    app.layer(tower_http::trace::TraceLayer::new_for_http())
+}

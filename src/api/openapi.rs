@@ -1,0 +1,70 @@
+//! The OpenAPI 3.1 document, generated from the handlers and wire types with utoipa. Error
+//! examples are filled in from real serialisation of [`ApiError`], so they cannot drift.
+
+use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+use utoipa::openapi::{OpenApi as Doc, RefOr};
+use utoipa::{Modify, OpenApi};
+
+use super::error::ApiError;
+
+/// The API description.
+#[derive(OpenApi)]
+#[openapi(
+    info(title = "zsg-serve", description = "Point at an object with words: an RGB frame and a phrase in, the referred object's box out (ZSGNet, CPU real-time)."),
+    paths(super::ground::ground, super::health::healthz, super::health::readyz, super::health::info, super::health::metrics),
+    modifiers(&ErrorExamples, &Bearer),
+    tags((name = "grounding", description = "Grounding phrases in images"), (name = "operations", description = "Health, readiness, info and metrics"))
+)]
+pub struct ApiDoc;
+
+struct Bearer;
+
+impl Modify for Bearer {
+    fn modify(&self, doc: &mut Doc) {
+        let comps = doc.components.get_or_insert_with(Default::default);
+        comps.add_security_scheme("bearer", SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).description(Some("Required on inference routes when the server runs with ZSG_API_KEY")).build()));
+    }
+}
+
+struct ErrorExamples;
+
+impl Modify for ErrorExamples {
+    fn modify(&self, doc: &mut Doc) {
+        let examples = ApiError::examples();
+        for item in doc.paths.paths.values_mut() {
+            for op in [&mut item.get, &mut item.post].into_iter().flatten() {
+                for (status, resp) in op.responses.responses.iter_mut() {
+                    let (RefOr::T(resp), Ok(code)) = (resp, status.parse::<u16>()) else { continue };
+                    let Some(example) = examples.iter().find(|e| e.status().as_u16() == code) else { continue };
+                    if let Some(content) = resp.content.get_mut("application/json") {
+                        content.example = Some(serde_json::to_value(example.body()).expect("error bodies serialise"));
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The spec as pretty JSON with a trailing newline (the form committed in `openapi/openapi.json`).
+pub fn json() -> String {
+    ApiDoc::openapi().to_pretty_json().expect("the OpenAPI document serialises") + "\n"
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn committed_spec_matches_the_code() {
+        let committed = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/openapi/openapi.json")).unwrap_or_default();
+        assert!(committed == super::json(), "openapi/openapi.json is stale: run `make openapi` (zsg openapi > openapi/openapi.json)");
+    }
+
+    #[test]
+    fn every_error_response_has_a_real_example() {
+        let doc: serde_json::Value = serde_json::from_str(&super::json()).unwrap();
+        let ground = &doc["paths"]["/ground"]["post"]["responses"];
+        for code in ["400", "401", "413", "422", "429", "503", "504"] {
+            let ex = &ground[code]["content"]["application/json"]["example"];
+            assert!(ex["error_type"].is_string() && ex["error"].is_string(), "no example for {code}: {ex}");
+        }
+    }
+}

@@ -1,0 +1,196 @@
+//! The queue and the one inference worker. [`Batcher`] is a cheap handle; the state lives in a
+//! single task fed over a bounded channel. The worker takes the first waiting job, gathers more
+//! until `max_batch` or `max_wait`, drops jobs whose client has gone or whose deadline passed,
+//! runs the backend once for the batch off the runtime, and answers each job on its oneshot.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use tokio::sync::{mpsc, oneshot};
+
+use crate::metrics::Metrics;
+use crate::model::session::{BatchInputs, OrtModel, RawOutput};
+use crate::model::ModelError;
+
+/// What the worker runs batches on: the ONNX model, or a stand-in in tests.
+pub trait Backend: Send + 'static {
+    /// Runs one batch; one output per input, in order.
+    fn run(&mut self, batch: &BatchInputs) -> Result<Vec<RawOutput>, ModelError>;
+}
+
+impl Backend for OrtModel {
+    fn run(&mut self, batch: &BatchInputs) -> Result<Vec<RawOutput>, ModelError> {
+        OrtModel::run(self, batch)
+    }
+}
+
+/// Model inputs of one request.
+pub struct ModelInput {
+    /// Normalised image.
+    pub image: Vec<f32>,
+    /// Word vectors.
+    pub qvec: Vec<f32>,
+}
+
+/// A finished inference.
+#[derive(Debug)]
+pub struct Done {
+    /// Raw model output for this request.
+    pub output: RawOutput,
+    /// Milliseconds between submit and the batch starting.
+    pub queue_ms: f64,
+    /// Milliseconds the batch's inference took.
+    pub inference_ms: f64,
+    /// How many requests shared the batch.
+    pub batch_size: usize,
+}
+
+/// Why a job produced no result.
+#[derive(Debug, thiserror::Error)]
+pub enum BatchError {
+    /// The queue is full.
+    #[error("the server is at capacity ({capacity} requests queued); retry after {retry_after_s} s")]
+    QueueFull { capacity: usize, retry_after_s: u64 },
+    /// The deadline passed.
+    #[error("no result within {timeout_ms} ms (ZSG_REQUEST_TIMEOUT_MS)")]
+    Timeout { timeout_ms: u64 },
+    /// The worker is gone (shutting down).
+    #[error("the inference worker has stopped")]
+    Closed,
+    /// The backend failed.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+}
+
+struct Job {
+    input: ModelInput,
+    enqueued: Instant,
+    deadline: Instant,
+    reply: oneshot::Sender<Result<Done, BatchError>>,
+}
+
+/// Batching knobs.
+#[derive(Clone, Copy, Debug, serde::Serialize, utoipa::ToSchema)]
+pub struct BatchConfig {
+    /// Most requests per inference call.
+    pub max_batch: usize,
+    /// Longest a batch waits to fill, in microseconds.
+    pub max_wait_us: u64,
+    /// Most requests waiting; beyond it requests get 429.
+    pub max_queue: usize,
+}
+
+/// Handle to the queue; clone freely.
+#[derive(Clone)]
+pub struct Batcher {
+    /// Submission side of the bounded queue.
+    tx: mpsc::Sender<Job>,
+    /// Knobs, for Retry-After and messages.
+    config: BatchConfig,
+    /// Where queue and batch metrics go.
+    metrics: Arc<Metrics>,
+}
+
+impl Batcher {
+    /// Starts the worker task on the current runtime.
+    pub fn spawn<B: Backend>(backend: B, config: BatchConfig, metrics: Arc<Metrics>) -> Self {
+        let (tx, rx) = mpsc::channel(config.max_queue.max(1));
+        tokio::spawn(worker(backend, rx, config, metrics.clone()));
+        Self { tx, config, metrics }
+    }
+
+    /// Queues one request and waits for its result until `deadline`.
+    pub async fn infer(&self, input: ModelInput, deadline: Instant, timeout_ms: u64) -> Result<Done, BatchError> {
+        let (reply, rx) = oneshot::channel();
+        let job = Job { input, enqueued: Instant::now(), deadline, reply };
+        match self.tx.try_send(job) {
+            Ok(()) => self.metrics.queue_depth.inc(),
+            Err(mpsc::error::TrySendError::Full(_)) => {
+                // A full queue drains in about (queue / batch) inference calls: a second is ample.
+                return Err(BatchError::QueueFull { capacity: self.config.max_queue, retry_after_s: 1 });
+            }
+            Err(mpsc::error::TrySendError::Closed(_)) => return Err(BatchError::Closed),
+        }
+        match tokio::time::timeout_at(deadline.into(), rx).await {
+            Ok(Ok(result)) => result,
+            Ok(Err(_)) => Err(BatchError::Closed),
+            Err(_) => Err(BatchError::Timeout { timeout_ms }),
+        }
+    }
+
+    /// The knobs in force.
+    pub fn config(&self) -> BatchConfig {
+        self.config
+    }
+}
+
+async fn worker<B: Backend>(mut backend: B, mut rx: mpsc::Receiver<Job>, config: BatchConfig, metrics: Arc<Metrics>) {
+    let max_wait = Duration::from_micros(config.max_wait_us);
+    while let Some(first) = rx.recv().await {
+        let mut jobs = vec![first];
+        let until = tokio::time::Instant::now() + max_wait;
+        while jobs.len() < config.max_batch {
+            match rx.try_recv() {
+                Ok(j) => jobs.push(j),
+                Err(_) if max_wait.is_zero() => break,
+                Err(_) => match tokio::time::timeout_at(until, rx.recv()).await {
+                    Ok(Some(j)) => jobs.push(j),
+                    _ => break,
+                },
+            }
+        }
+        metrics.queue_depth.sub(jobs.len() as i64);
+        let now = Instant::now();
+        jobs.retain_mut(|j| {
+            if j.reply.is_closed() {
+                metrics.skipped.with_label_values(&["client_gone"]).inc();
+                return false;
+            }
+            if j.deadline <= now {
+                metrics.skipped.with_label_values(&["deadline"]).inc();
+                // The waiting side has timed out already; nothing to send.
+                return false;
+            }
+            true
+        });
+        if jobs.is_empty() {
+            continue;
+        }
+        let started = Instant::now();
+        let (back, result, jobs) = tokio::task::spawn_blocking(move || {
+            let batch = BatchInputs { images: jobs.iter().map(|j| j.input.image.as_slice()).collect(), queries: jobs.iter().map(|j| j.input.qvec.as_slice()).collect() };
+            let result = backend.run(&batch);
+            (backend, result, jobs)
+        })
+        .await
+        .expect("inference task panicked");
+        backend = back;
+        let inference_ms = started.elapsed().as_secs_f64() * 1e3;
+        metrics.batch_size.observe(jobs.len() as f64);
+        metrics.inference_seconds.observe(inference_ms / 1e3);
+        let n = jobs.len();
+        match result {
+            Ok(outputs) if outputs.len() == n => {
+                for (j, output) in jobs.into_iter().zip(outputs) {
+                    let queue_ms = (started - j.enqueued).as_secs_f64() * 1e3;
+                    metrics.queue_seconds.observe(queue_ms / 1e3);
+                    let _ = j.reply.send(Ok(Done { output, queue_ms, inference_ms, batch_size: n }));
+                }
+            }
+            Ok(outputs) => {
+                for j in jobs {
+                    let _ = j.reply.send(Err(BatchError::Model(ModelError::Inference(format!("backend returned {} outputs for {n} inputs", outputs.len())))));
+                }
+            }
+            Err(e) => {
+                let msg = e.to_string();
+                for j in jobs {
+                    let _ = j.reply.send(Err(BatchError::Model(ModelError::Inference(msg.clone()))));
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

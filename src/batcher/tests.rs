@@ -1,0 +1,127 @@
+//! Batcher behaviour with a stand-in backend that records what it was asked to run.
+
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use super::*;
+
+/// Records the first image value of every item of every batch; sleeps `delay` per batch.
+#[derive(Clone)]
+struct Recorder {
+    batches: Arc<Mutex<Vec<Vec<f32>>>>,
+    delay: Duration,
+}
+
+impl Backend for Recorder {
+    fn run(&mut self, batch: &BatchInputs) -> Result<Vec<RawOutput>, ModelError> {
+        std::thread::sleep(self.delay);
+        self.batches.lock().unwrap().push(batch.images.iter().map(|i| i[0]).collect());
+        // Echo the tag so each caller can check it got its own answer.
+        Ok(batch.images.iter().map(|i| RawOutput { logits: vec![i[0]], regression: vec![0.0; 4] }).collect())
+    }
+}
+
+fn setup(delay_ms: u64, cfg: BatchConfig) -> (Batcher, Arc<Mutex<Vec<Vec<f32>>>>) {
+    let batches = Arc::new(Mutex::new(Vec::new()));
+    let b = Batcher::spawn(Recorder { batches: batches.clone(), delay: Duration::from_millis(delay_ms) }, cfg, Arc::new(Metrics::new()));
+    (b, batches)
+}
+
+fn input(tag: f32) -> ModelInput {
+    ModelInput { image: vec![tag; 4], qvec: vec![0.0; 2] }
+}
+
+fn later(ms: u64) -> Instant {
+    Instant::now() + Duration::from_millis(ms)
+}
+
+#[tokio::test]
+async fn concurrent_requests_share_a_batch_and_get_their_own_answers() {
+    let (b, batches) = setup(5, BatchConfig { max_batch: 8, max_wait_us: 50_000, max_queue: 64 });
+    let futs: Vec<_> = (0..6).map(|k| {
+        let b = b.clone();
+        tokio::spawn(async move { (k, b.infer(input(k as f32), later(5000), 5000).await.unwrap()) })
+    }).collect();
+    for f in futs {
+        let (k, done) = f.await.unwrap();
+        assert_eq!(done.output.logits, vec![k as f32], "request {k} got someone else's answer");
+        assert_eq!(done.batch_size, 6);
+    }
+    assert_eq!(batches.lock().unwrap().len(), 1, "six concurrent requests should form one batch");
+}
+
+#[tokio::test]
+async fn max_batch_caps_the_batch() {
+    let (b, batches) = setup(5, BatchConfig { max_batch: 2, max_wait_us: 50_000, max_queue: 64 });
+    let futs: Vec<_> = (0..5).map(|k| { let b = b.clone(); tokio::spawn(async move { b.infer(input(k as f32), later(5000), 5000).await.unwrap() }) }).collect();
+    for f in futs {
+        assert!(f.await.unwrap().batch_size <= 2);
+    }
+    assert!(batches.lock().unwrap().iter().all(|b| b.len() <= 2));
+}
+
+#[tokio::test]
+async fn a_lone_request_waits_at_most_max_wait() {
+    let (b, _) = setup(0, BatchConfig { max_batch: 8, max_wait_us: 30_000, max_queue: 64 });
+    let t = Instant::now();
+    let done = b.infer(input(1.0), later(5000), 5000).await.unwrap();
+    let waited = t.elapsed();
+    assert_eq!(done.batch_size, 1);
+    assert!(waited >= Duration::from_millis(29), "returned after {waited:?}, before max_wait");
+    assert!(waited < Duration::from_millis(500), "waited {waited:?}, far beyond max_wait");
+    // With max_wait 0 nothing waits for company.
+    let (b, _) = setup(0, BatchConfig { max_batch: 8, max_wait_us: 0, max_queue: 64 });
+    let t = Instant::now();
+    b.infer(input(1.0), later(5000), 5000).await.unwrap();
+    assert!(t.elapsed() < Duration::from_millis(25));
+}
+
+#[tokio::test]
+async fn a_full_queue_refuses_at_once() {
+    let (b, _) = setup(300, BatchConfig { max_batch: 1, max_wait_us: 0, max_queue: 2 });
+    // One job running, two waiting: the queue is full.
+    let mut held = Vec::new();
+    for k in 0..3 {
+        let b = b.clone();
+        held.push(tokio::spawn(async move { b.infer(input(k as f32), later(5000), 5000).await }));
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let t = Instant::now();
+    let err = b.infer(input(9.0), later(5000), 5000).await.unwrap_err();
+    assert!(matches!(err, BatchError::QueueFull { capacity: 2, retry_after_s: 1 }), "{err:?}");
+    assert!(t.elapsed() < Duration::from_millis(20), "refusal took {:?}", t.elapsed());
+    for h in held {
+        h.await.unwrap().unwrap();
+    }
+}
+
+#[tokio::test]
+async fn a_dropped_client_never_reaches_the_model() {
+    let (b, batches) = setup(200, BatchConfig { max_batch: 1, max_wait_us: 0, max_queue: 8 });
+    let busy = { let b = b.clone(); tokio::spawn(async move { b.infer(input(1.0), later(5000), 5000).await }) };
+    tokio::time::sleep(Duration::from_millis(30)).await;
+    // Queued behind the busy batch, then abandoned by its client.
+    let gone = { let b = b.clone(); tokio::spawn(async move { b.infer(input(666.0), later(5000), 5000).await }) };
+    tokio::time::sleep(Duration::from_millis(30)).await;
+    gone.abort();
+    let _ = gone.await;
+    busy.await.unwrap().unwrap();
+    b.infer(input(2.0), later(5000), 5000).await.unwrap();
+    let seen: Vec<f32> = batches.lock().unwrap().iter().flatten().copied().collect();
+    assert_eq!(seen, vec![1.0, 2.0], "the abandoned request reached the model");
+}
+
+#[tokio::test]
+async fn a_deadline_gives_timeout_and_the_expired_job_is_skipped() {
+    let (b, batches) = setup(200, BatchConfig { max_batch: 1, max_wait_us: 0, max_queue: 8 });
+    let busy = { let b = b.clone(); tokio::spawn(async move { b.infer(input(1.0), later(5000), 5000).await }) };
+    tokio::time::sleep(Duration::from_millis(20)).await;
+    let t = Instant::now();
+    let err = b.infer(input(7.0), later(50), 50).await.unwrap_err();
+    assert!(matches!(err, BatchError::Timeout { timeout_ms: 50 }), "{err:?}");
+    assert!(t.elapsed() < Duration::from_millis(150));
+    busy.await.unwrap().unwrap();
+    b.infer(input(2.0), later(5000), 5000).await.unwrap();
+    let seen: Vec<f32> = batches.lock().unwrap().iter().flatten().copied().collect();
+    assert!(!seen.contains(&7.0), "an expired job was run: {seen:?}");
+}

@@ -1,0 +1,79 @@
+//! Server configuration: every flag is also a `ZSG_` environment variable, and the defaults
+//! work from the repository root after `make run`'s install step.
+
+use std::path::PathBuf;
+
+/// Where `make ort` puts the ONNX Runtime library from the pinned wheel.
+pub fn default_ort_library() -> PathBuf {
+    let home = std::env::var_os("HOME").map(PathBuf::from).unwrap_or_else(|| PathBuf::from("."));
+    home.join(".cache/zsg-serve/onnxruntime-1.32.0/libonnxruntime.so.1.32.0")
+}
+
+/// The bundled default model.
+pub const DEFAULT_MODEL: &str = "models/zsg-lite-synth";
+
+/// Model and runtime options shared by `serve` and `ground`.
+#[derive(clap::Args, Clone, Debug)]
+pub struct ModelArgs {
+    /// Model bundle directory (manifest.json, model.onnx, word vectors).
+    #[arg(long, env = "ZSG_MODEL", default_value = DEFAULT_MODEL)]
+    pub model: PathBuf,
+    /// ONNX Runtime shared library (from the pinned onnxruntime wheel; `make ort` installs it).
+    #[arg(long, env = "ZSG_ORT_LIB", default_value_os_t = default_ort_library())]
+    pub ort_lib: PathBuf,
+    /// ONNX Runtime intra-op threads (default: all cores).
+    #[arg(long, env = "ZSG_THREADS")]
+    pub threads: Option<usize>,
+}
+
+impl ModelArgs {
+    /// Threads to give ONNX Runtime.
+    pub fn threads(&self) -> usize {
+        self.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()))
+    }
+}
+
+/// `zsg serve` options.
+#[derive(clap::Args, Clone, Debug)]
+pub struct ServeArgs {
+    /// Address to bind.
+    #[arg(long, env = "ZSG_HOST", default_value = "127.0.0.1")]
+    pub host: String,
+    /// Port to bind (0 picks a free one; the chosen address is printed).
+    #[arg(long, env = "ZSG_PORT", default_value_t = 8080)]
+    pub port: u16,
+    /// Model and runtime.
+    #[command(flatten)]
+    pub model: ModelArgs,
+    /// Most requests per inference batch.
+    #[arg(long, env = "ZSG_MAX_BATCH", default_value_t = 4)]
+    pub max_batch: usize,
+    /// Longest a batch waits to fill, in microseconds.
+    #[arg(long, env = "ZSG_MAX_WAIT_US", default_value_t = 2000)]
+    pub max_wait_us: u64,
+    /// Most requests waiting for inference; more get 429 with Retry-After.
+    #[arg(long, env = "ZSG_MAX_QUEUE", default_value_t = 64)]
+    pub max_queue: usize,
+    /// Deadline per request in milliseconds (504 when exceeded).
+    #[arg(long, env = "ZSG_REQUEST_TIMEOUT_MS", default_value_t = 10_000)]
+    pub request_timeout_ms: u64,
+    /// Largest request body in bytes (413 beyond).
+    #[arg(long, env = "ZSG_BODY_LIMIT", default_value_t = 32 * 1024 * 1024)]
+    pub body_limit: usize,
+    /// Largest decoded image in pixels (413 beyond).
+    #[arg(long, env = "ZSG_MAX_PIXELS", default_value_t = 40_000_000)]
+    pub max_pixels: u64,
+    /// Origins allowed by CORS, comma-separated (`*` for any); empty keeps CORS closed.
+    #[arg(long, env = "ZSG_CORS_ORIGINS", value_delimiter = ',', default_value = "")]
+    pub cors_origins: Vec<String>,
+    /// Bearer token required on inference routes (unset: open).
+    #[arg(long, env = "ZSG_API_KEY", hide_env_values = true)]
+    pub api_key: Option<String>,
+    /// Seconds in-flight requests get to finish after SIGTERM/SIGINT.
+    #[arg(long, env = "ZSG_SHUTDOWN_TIMEOUT_S", default_value_t = 10)]
+    pub shutdown_timeout_s: u64,
+    /// Testing aid: sleep this long in every inference call, to exercise backpressure,
+    /// deadlines, readiness and draining against a fast fixture model.
+    #[arg(long, env = "ZSG_TEST_INFERENCE_DELAY_MS", hide = true, default_value_t = 0)]
+    pub test_inference_delay_ms: u64,
+}

@@ -1,0 +1,71 @@
+//! Image decoding with limits: the format is sniffed from the bytes (PNG or JPEG), and the
+//! header's dimensions are checked against the pixel limit before any pixel is decoded, so a
+//! decompression bomb is refused without allocating it.
+
+use std::io::Cursor;
+
+use image::{ImageFormat, ImageReader};
+
+use super::InputError;
+
+/// A decoded RGB8 image.
+pub struct RgbFrame {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Interleaved RGB bytes.
+    pub pixels: Vec<u8>,
+}
+
+/// Decodes PNG or JPEG bytes into RGB8, refusing anything over `max_pixels`.
+pub fn decode_rgb(bytes: &[u8], max_pixels: u64) -> Result<RgbFrame, InputError> {
+    if bytes.is_empty() {
+        return Err(InputError::EmptyImage);
+    }
+    let reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| InputError::InvalidImage(e.to_string()))?;
+    match reader.format() {
+        Some(ImageFormat::Png | ImageFormat::Jpeg) => {}
+        Some(other) => return Err(InputError::InvalidImage(format!("{other:?} images are not supported; send PNG or JPEG"))),
+        None => return Err(InputError::InvalidImage("unrecognised format; send PNG or JPEG".into())),
+    }
+    let (width, height) = reader.into_dimensions().map_err(|e| InputError::InvalidImage(e.to_string()))?;
+    let pixels = width as u64 * height as u64;
+    if pixels > max_pixels {
+        return Err(InputError::ImageTooLarge { width, height, pixels, limit: max_pixels });
+    }
+    let mut reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| InputError::InvalidImage(e.to_string()))?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(width);
+    limits.max_image_height = Some(height);
+    limits.max_alloc = Some(pixels * 16 + (64 << 20));
+    reader.limits(limits);
+    let img = reader.decode().map_err(|e| InputError::InvalidImage(e.to_string()))?;
+    if img.width() == 0 || img.height() == 0 {
+        return Err(InputError::InvalidImage("the image has no pixels".into()));
+    }
+    let rgb = img.into_rgb8();
+    Ok(RgbFrame { width: rgb.width(), height: rgb.height(), pixels: rgb.into_raw() })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn png(w: u32, h: u32) -> Vec<u8> {
+        let mut out = Vec::new();
+        image::RgbImage::from_pixel(w, h, image::Rgb([10, 20, 30])).write_to(&mut Cursor::new(&mut out), ImageFormat::Png).unwrap();
+        out
+    }
+
+    #[test]
+    fn decodes_png_and_refuses_bad_input_by_kind() {
+        let ok = decode_rgb(&png(4, 3), 100).unwrap();
+        assert_eq!((ok.width, ok.height, &ok.pixels[..3]), (4, 3, &[10u8, 20, 30][..]));
+        assert!(matches!(decode_rgb(&[], 100), Err(InputError::EmptyImage)));
+        assert!(matches!(decode_rgb(b"hello, I am text", 100), Err(InputError::InvalidImage(_))));
+        let full = png(64, 64);
+        assert!(matches!(decode_rgb(&full[..full.len() / 2], 1 << 20), Err(InputError::InvalidImage(_))));
+        assert!(matches!(decode_rgb(&png(20, 20), 100), Err(InputError::ImageTooLarge { pixels: 400, .. })));
+    }
+}

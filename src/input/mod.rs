@@ -1,0 +1,62 @@
+//! Decoding and validating uploads. Every limit on what a client may send lives here, and
+//! every way an upload can be wrong is an [`InputError`] that names the problem.
+
+pub mod form;
+pub mod image;
+
+/// What is wrong with an upload.
+#[derive(Debug, thiserror::Error)]
+pub enum InputError {
+    /// Not a multipart/form-data body, or a malformed one.
+    #[error("the body is not valid multipart/form-data: {0}. Send fields with curl -F, e.g. -F image=@frame.png -F query=\"the red mug\"")]
+    InvalidMultipart(String),
+    /// The body exceeds the configured limit.
+    #[error("the request body is larger than the limit of {limit} bytes (ZSG_BODY_LIMIT)")]
+    PayloadTooLarge { limit: usize },
+    /// A required field is absent.
+    #[error("the `{0}` field is missing")]
+    MissingField(&'static str),
+    /// A field that this endpoint does not know.
+    #[error("unknown field `{field}`; accepted fields are: {accepted}")]
+    UnknownField { field: String, accepted: &'static str },
+    /// A text field that is not UTF-8.
+    #[error("the `{0}` field is not valid UTF-8 text")]
+    NotUtf8(&'static str),
+    /// A field with a value of the wrong type or out of range.
+    #[error("invalid `{field}`: {problem}")]
+    InvalidField { field: &'static str, problem: String },
+    /// The image part is empty.
+    #[error("the `image` field is empty (0 bytes)")]
+    EmptyImage,
+    /// The image is not a decodable PNG or JPEG.
+    #[error("the `image` field is not a readable PNG or JPEG image: {0}")]
+    InvalidImage(String),
+    /// The image has more pixels than allowed.
+    #[error("the image is {width}×{height} = {pixels} pixels; the limit is {limit} pixels (ZSG_MAX_PIXELS)")]
+    ImageTooLarge { width: u32, height: u32, pixels: u64, limit: u64 },
+    /// Empty or whitespace-only query.
+    #[error("the `query` field is empty; say which object, e.g. \"the red mug\"")]
+    EmptyQuery,
+    /// Query text longer than allowed.
+    #[error("the query is {bytes} bytes; the limit is {limit} bytes")]
+    QueryTooLong { bytes: usize, limit: usize },
+}
+
+/// Limits applied to every upload.
+#[derive(Clone, Copy, Debug, serde::Serialize, utoipa::ToSchema)]
+pub struct Limits {
+    /// Maximum request body in bytes.
+    pub body_bytes: usize,
+    /// Maximum decoded image size in pixels.
+    pub image_pixels: u64,
+    /// Maximum query length in bytes.
+    pub query_bytes: usize,
+    /// Maximum `top_k`.
+    pub top_k: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self { body_bytes: 32 * 1024 * 1024, image_pixels: 40_000_000, query_bytes: 1000, top_k: 100 }
+    }
+}

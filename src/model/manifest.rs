@@ -1,0 +1,192 @@
+//! `manifest.json`: the contract between `training/` and the server — how to feed the graph
+//! and decode its outputs. A manifest the server cannot honour is refused at start-up with a
+//! message naming the field.
+
+use serde::{Deserialize, Serialize};
+
+/// The bundle format this server reads.
+pub const BUNDLE_FORMAT_VERSION: u32 = 1;
+
+/// Graph input names.
+#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct InputNames {
+    /// f32 [B,3,H,W].
+    pub image: String,
+    /// f32 [B,T,D].
+    pub qvec: String,
+    /// i64 [B].
+    pub qlens: String,
+}
+
+/// Graph output names.
+#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct OutputNames {
+    /// f32 [B,A,1] anchor logits.
+    pub scores: String,
+    /// f32 [B,A,4] regression.
+    pub regression: String,
+}
+
+/// How images are fed.
+#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ImageSpec {
+    /// Input width.
+    pub width: usize,
+    /// Input height.
+    pub height: usize,
+    /// Only "rgb".
+    pub channel_order: String,
+    /// Divisor from 0..255.
+    pub scale: f32,
+    /// Per-channel mean after scaling.
+    pub mean: [f32; 3],
+    /// Per-channel std after scaling.
+    pub std: [f32; 3],
+    /// Only "bilinear".
+    pub resize: String,
+}
+
+/// CLAHE before inference.
+#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ClaheSpec {
+    /// Whether the model was trained on CLAHE-enhanced images.
+    pub enabled: bool,
+    /// OpenCV clipLimit.
+    pub clip_limit: f32,
+    /// OpenCV tileGridSize [x, y].
+    pub tile_grid: [usize; 2],
+    /// Only "yuv" (CLAHE on the Y channel).
+    pub colour_space: String,
+}
+
+/// Word vectors and query limits.
+#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct WordsSpec {
+    /// Word list file, one word per line.
+    pub vocab: String,
+    /// Vector file.
+    pub vectors: String,
+    /// Only "f16" (little-endian).
+    pub dtype: String,
+    /// Vector dimension.
+    pub dim: usize,
+    /// Number of words.
+    pub count: usize,
+    /// Maximum query length in tokens.
+    pub max_query_len: usize,
+    /// Only "lowercase_alnum_runs".
+    pub tokenizer: String,
+    /// Where the vectors come from.
+    #[serde(default)]
+    pub source: String,
+}
+
+/// Anchor layout, in the graph's output order.
+#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct AnchorSpec {
+    /// Height/width ratios.
+    pub ratios: Vec<f32>,
+    /// Scales.
+    pub scales: Vec<f32>,
+    /// Multiplier on anchor sizes (1 = upstream ZSGNet).
+    #[serde(default = "one")]
+    pub anchor_scale: f32,
+    /// Feature-map sizes [h, w] in output order.
+    pub feature_maps: Vec<[usize; 2]>,
+    /// Anchors per cell (= ratios × scales).
+    pub per_cell: usize,
+}
+
+fn one() -> f32 {
+    1.0
+}
+
+/// Box conventions.
+#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct BoxSpec {
+    /// Only "yxyx_minus1_1".
+    pub convention: String,
+    /// Only "zsgnet_cthw_exp".
+    pub regression: String,
+}
+
+/// The whole manifest.
+#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Manifest {
+    /// Always "zsg-bundle".
+    pub format: String,
+    /// Bundle format version.
+    pub format_version: u32,
+    /// Model name reported to clients.
+    pub name: String,
+    /// ONNX file.
+    pub model: String,
+    /// Input names.
+    pub inputs: InputNames,
+    /// Output names.
+    pub outputs: OutputNames,
+    /// Image feeding.
+    pub image: ImageSpec,
+    /// CLAHE.
+    pub clahe: ClaheSpec,
+    /// Words.
+    pub words: WordsSpec,
+    /// Anchors.
+    pub anchors: AnchorSpec,
+    /// Boxes.
+    pub boxes: BoxSpec,
+    /// Training data, steps, measured accuracy: free-form.
+    #[serde(default)]
+    pub provenance: serde_json::Value,
+}
+
+/// A manifest the server cannot honour.
+#[derive(Debug, thiserror::Error)]
+#[error("manifest field `{field}`: {problem}")]
+pub struct ManifestError {
+    /// Dotted field path.
+    pub field: &'static str,
+    /// What is wrong and what is supported.
+    pub problem: String,
+}
+
+fn check(ok: bool, field: &'static str, problem: impl FnOnce() -> String) -> Result<(), ManifestError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(ManifestError { field, problem: problem() })
+    }
+}
+
+impl Manifest {
+    /// Checks everything the server relies on.
+    pub fn validate(&self) -> Result<(), ManifestError> {
+        check(self.format == "zsg-bundle", "format", || format!("is {:?}; expected \"zsg-bundle\"", self.format))?;
+        check(self.format_version == BUNDLE_FORMAT_VERSION, "format_version", || format!("is {}; this server reads version {BUNDLE_FORMAT_VERSION}", self.format_version))?;
+        let im = &self.image;
+        check(im.width >= 16 && im.height >= 16 && im.width <= 4096 && im.height <= 4096, "image.width/height", || format!("{}×{} is outside 16..=4096", im.width, im.height))?;
+        check(im.channel_order == "rgb", "image.channel_order", || format!("{:?} is not supported; only \"rgb\"", im.channel_order))?;
+        check(im.resize == "bilinear", "image.resize", || format!("{:?} is not supported; only \"bilinear\"", im.resize))?;
+        check(im.scale > 0.0 && im.std.iter().all(|s| *s > 0.0), "image.scale/std", || "must be positive".into())?;
+        let c = &self.clahe;
+        check(c.colour_space == "yuv", "clahe.colour_space", || format!("{:?} is not supported; only \"yuv\"", c.colour_space))?;
+        check(c.clip_limit >= 0.0 && c.tile_grid.iter().all(|t| (1..=64).contains(t)), "clahe", || "clip_limit must be ≥ 0 and tile_grid within 1..=64".into())?;
+        let w = &self.words;
+        check(w.dtype == "f16", "words.dtype", || format!("{:?} is not supported; only \"f16\"", w.dtype))?;
+        check(w.tokenizer == "lowercase_alnum_runs", "words.tokenizer", || format!("{:?} is not supported; only \"lowercase_alnum_runs\"", w.tokenizer))?;
+        check(w.dim > 0 && w.max_query_len > 0, "words.dim/max_query_len", || "must be positive".into())?;
+        let a = &self.anchors;
+        check(!a.ratios.is_empty() && !a.scales.is_empty() && a.ratios.iter().chain(&a.scales).all(|v| *v > 0.0), "anchors.ratios/scales", || "must be non-empty and positive".into())?;
+        check(a.per_cell == a.ratios.len() * a.scales.len(), "anchors.per_cell", || format!("is {} but ratios × scales = {}", a.per_cell, a.ratios.len() * a.scales.len()))?;
+        check(!a.feature_maps.is_empty() && a.feature_maps.iter().all(|[h, w]| *h > 0 && *w > 0), "anchors.feature_maps", || "must be a non-empty list of positive [h, w]".into())?;
+        check(a.anchor_scale > 0.0, "anchors.anchor_scale", || "must be positive".into())?;
+        check(self.boxes.convention == "yxyx_minus1_1", "boxes.convention", || format!("{:?} is not supported; only \"yxyx_minus1_1\" (upstream ZSGNet)", self.boxes.convention))?;
+        check(self.boxes.regression == "zsgnet_cthw_exp", "boxes.regression", || format!("{:?} is not supported; only \"zsgnet_cthw_exp\"", self.boxes.regression))?;
+        Ok(())
+    }
+
+    /// Total anchors the graph must output.
+    pub fn anchor_count(&self) -> usize {
+        self.anchors.feature_maps.iter().map(|[h, w]| h * w).sum::<usize>() * self.anchors.per_cell
+    }
+}

@@ -1,0 +1,151 @@
+//! The ONNX Runtime session: loads the graph through `ort` (ONNX Runtime as a shared library
+//! from the pinned `onnxruntime` wheel), checks its inputs and outputs against the manifest, and
+//! runs batches.
+
+use std::path::Path;
+use std::sync::OnceLock;
+
+use ort::environment::Environment;
+use ort::session::Session;
+use ort::value::{Tensor, ValueType};
+
+use super::manifest::Manifest;
+use super::ModelError;
+
+static ENVIRONMENT: OnceLock<Environment> = OnceLock::new();
+
+/// Loads the ONNX Runtime library once per process.
+pub fn environment(library: &Path) -> Result<&'static Environment, ModelError> {
+    if let Some(env) = ENVIRONMENT.get() {
+        return Ok(env);
+    }
+    if !library.exists() {
+        return Err(ModelError::OrtLibrary { path: library.display().to_string(), problem: "no such file".into() });
+    }
+    let builder = ort::init_from(library).map_err(|e| ModelError::OrtLibrary { path: library.display().to_string(), problem: e.to_string() })?;
+    let env = builder.with_name("zsg").build().map_err(|e| ModelError::OrtLibrary { path: library.display().to_string(), problem: e.to_string() })?;
+    Ok(ENVIRONMENT.get_or_init(|| env))
+}
+
+/// One batch of model inputs, already laid out as the graph wants them.
+pub struct BatchInputs<'a> {
+    /// Normalised images, one 3×H×W slice per item.
+    pub images: Vec<&'a [f32]>,
+    /// Word vectors per item, tokens×dim.
+    pub queries: Vec<&'a [f32]>,
+}
+
+/// Raw outputs for one item.
+#[derive(Clone, Debug)]
+pub struct RawOutput {
+    /// Anchor logits, one per anchor.
+    pub logits: Vec<f32>,
+    /// Regression, 4 per anchor.
+    pub regression: Vec<f32>,
+}
+
+/// A loaded graph.
+pub struct OrtModel {
+    /// The ONNX Runtime session (needs `&mut` to run).
+    session: Session,
+    /// Names, sizes and counts from the manifest.
+    manifest: Manifest,
+}
+
+fn describe(t: &ValueType) -> String {
+    format!("{t}")
+}
+
+impl OrtModel {
+    /// Loads `model.onnx` and checks it against the manifest.
+    pub fn load(env: &Environment, path: &Path, manifest: &Manifest, threads: usize) -> Result<Self, ModelError> {
+        let ort_err = |e: ort::Error| ModelError::Onnx { path: path.display().to_string(), problem: e.to_string() };
+        let session = Session::builder(env)
+            .map_err(ort_err)?
+            .with_intra_threads(threads.max(1))
+            .map_err(|e| ort_err(e.into()))?
+            // Idle spinning burns a core between requests for a latency gain we measured as negligible.
+            .with_intra_op_spinning(false)
+            .map_err(|e| ort_err(e.into()))?
+            .with_inter_op_spinning(false)
+            .map_err(|e| ort_err(e.into()))?
+            .commit_from_file(path)
+            .map_err(ort_err)?;
+        let model = Self { session, manifest: manifest.clone() };
+        model.check_signature()?;
+        Ok(model)
+    }
+
+    fn check_signature(&self) -> Result<(), ModelError> {
+        let m = &self.manifest;
+        let mismatch = |what: String| ModelError::Signature(what);
+        let find_in = |name: &str| self.session.inputs().iter().find(|o| o.name() == name).map(|o| o.dtype().clone());
+        let find_out = |name: &str| self.session.outputs().iter().find(|o| o.name() == name).map(|o| o.dtype().clone());
+        let want = [
+            (m.inputs.image.as_str(), "f32", vec![-1, 3, m.image.height as i64, m.image.width as i64], true),
+            (m.inputs.qvec.as_str(), "f32", vec![-1, -1, m.words.dim as i64], true),
+            (m.inputs.qlens.as_str(), "i64", vec![-1], true),
+            (m.outputs.scores.as_str(), "f32", vec![-1, m.anchor_count() as i64, 1], false),
+            (m.outputs.regression.as_str(), "f32", vec![-1, m.anchor_count() as i64, 4], false),
+        ];
+        for (name, ty, dims, is_input) in want {
+            let kind = if is_input { "input" } else { "output" };
+            let t = if is_input { find_in(name) } else { find_out(name) };
+            let names: Vec<&str> = if is_input { self.session.inputs().iter().map(|o| o.name()).collect() } else { self.session.outputs().iter().map(|o| o.name()).collect() };
+            let Some(t) = t else { return Err(mismatch(format!("the manifest names {kind} `{name}` but the graph's {kind}s are {names:?}"))) };
+            let (elem, shape) = match &t {
+                ValueType::Tensor { ty, shape, .. } => (format!("{ty:?}"), shape.to_vec()),
+                other => return Err(mismatch(format!("{kind} `{name}` is {}, not a tensor", describe(other)))),
+            };
+            let elem_ok = match ty {
+                "f32" => elem == "Float32",
+                _ => elem == "Int64",
+            };
+            if !elem_ok {
+                return Err(mismatch(format!("{kind} `{name}` has element type {elem}; expected {ty}")));
+            }
+            if shape.len() != dims.len() {
+                return Err(mismatch(format!("{kind} `{name}` has rank {} (shape {shape:?}); expected shape {dims:?}", shape.len())));
+            }
+            for (k, (got, want)) in shape.iter().zip(&dims).enumerate() {
+                // -1 on either side means dynamic; only fixed sizes on both sides must agree.
+                if *got >= 0 && *want >= 0 && got != want {
+                    return Err(mismatch(format!("{kind} `{name}` has size {got} on axis {k} (shape {shape:?}); the manifest implies {want}")));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Runs one batch; queries are zero-padded to the longest.
+    pub fn run(&mut self, batch: &BatchInputs) -> Result<Vec<RawOutput>, ModelError> {
+        let m = &self.manifest;
+        let b = batch.images.len();
+        let (h, w, d) = (m.image.height, m.image.width, m.words.dim);
+        let t = batch.queries.iter().map(|q| q.len() / d).max().unwrap_or(1).max(1);
+        let mut image = Vec::with_capacity(b * 3 * h * w);
+        for im in &batch.images {
+            image.extend_from_slice(im);
+        }
+        let mut qvec = vec![0f32; b * t * d];
+        let mut qlens = Vec::with_capacity(b);
+        for (i, q) in batch.queries.iter().enumerate() {
+            qvec[i * t * d..][..q.len()].copy_from_slice(q);
+            qlens.push((q.len() / d).max(1) as i64);
+        }
+        let run_err = |e: ort::Error| ModelError::Inference(e.to_string());
+        let inputs = ort::inputs![
+            m.inputs.image.as_str() => Tensor::from_array((vec![b as i64, 3, h as i64, w as i64], image)).map_err(run_err)?,
+            m.inputs.qvec.as_str() => Tensor::from_array((vec![b as i64, t as i64, d as i64], qvec)).map_err(run_err)?,
+            m.inputs.qlens.as_str() => Tensor::from_array((vec![b as i64], qlens)).map_err(run_err)?,
+        ];
+        let (scores_name, reg_name, anchors) = (m.outputs.scores.clone(), m.outputs.regression.clone(), m.anchor_count());
+        let outputs = self.session.run(inputs).map_err(run_err)?;
+        let (s_shape, scores) = outputs[scores_name.as_str()].try_extract_tensor::<f32>().map_err(run_err)?;
+        let (r_shape, reg) = outputs[reg_name.as_str()].try_extract_tensor::<f32>().map_err(run_err)?;
+        if s_shape.to_vec() != vec![b as i64, anchors as i64, 1] || r_shape.to_vec() != vec![b as i64, anchors as i64, 4] {
+            return Err(ModelError::Signature(format!("outputs have shapes {s_shape:?} and {r_shape:?}; the manifest implies [{b}, {anchors}, 1] and [{b}, {anchors}, 4]")));
+        }
+        Ok((0..b).map(|i| RawOutput { logits: scores[i * anchors..][..anchors].to_vec(), regression: reg[i * anchors * 4..][..anchors * 4].to_vec() }).collect())
+    }
+}

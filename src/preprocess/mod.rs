@@ -1,0 +1,105 @@
+//! Preprocessing, as the paper's action server does it: CLAHE on the Y channel in YUV, resize
+//! to the model's input size, normalisation; and the query: tokens → word vectors.
+//! Pure CPU work, run off the async runtime by the caller.
+
+pub mod clahe;
+pub mod colour;
+pub mod resize;
+pub mod words;
+
+use std::time::Instant;
+
+pub use clahe::ClaheParams;
+use resize::Normalise;
+use words::WordVectors;
+
+/// Why a request could not be preprocessed.
+#[derive(Debug, thiserror::Error)]
+pub enum PreprocessError {
+    /// More tokens than the model's maximum query length.
+    #[error("the query has {tokens} words; this model reads at most {max}. Shorten the phrase")]
+    QueryTooLong { tokens: usize, max: usize },
+    /// Nothing left after tokenising.
+    #[error("the query has no words (only punctuation or whitespace)")]
+    NoWords,
+}
+
+/// Everything needed to turn an image and a phrase into model inputs.
+pub struct Preprocessor {
+    /// Model input width.
+    pub width: usize,
+    /// Model input height.
+    pub height: usize,
+    /// Normalisation after resize.
+    pub normalise: Normalise,
+    /// CLAHE default from the manifest (None = off).
+    pub clahe: Option<ClaheParams>,
+    /// Word vectors.
+    pub words: WordVectors,
+    /// Maximum number of tokens.
+    pub max_query_len: usize,
+}
+
+/// A tokenised, embedded query.
+#[derive(Clone, Debug)]
+pub struct PreparedQuery {
+    /// Tokens as the model reads them.
+    pub tokens: Vec<String>,
+    /// Tokens without a word vector.
+    pub unknown: Vec<String>,
+    /// Word vectors, tokens × dim.
+    pub vectors: Vec<f32>,
+}
+
+/// Model-ready inputs for one request.
+#[derive(Clone, Debug)]
+pub struct Prepared {
+    /// Normalised image, 3×height×width.
+    pub image: Vec<f32>,
+    /// The query.
+    pub query: PreparedQuery,
+    /// Milliseconds spent preprocessing.
+    pub millis: f64,
+}
+
+impl Preprocessor {
+    /// Tokenises and embeds a query, enforcing the maximum length.
+    pub fn query(&self, text: &str) -> Result<PreparedQuery, PreprocessError> {
+        let tokens = words::tokenize(text);
+        if tokens.is_empty() {
+            return Err(PreprocessError::NoWords);
+        }
+        if tokens.len() > self.max_query_len {
+            return Err(PreprocessError::QueryTooLong { tokens: tokens.len(), max: self.max_query_len });
+        }
+        let (vectors, unknown) = self.words.embed(&tokens);
+        Ok(PreparedQuery { tokens, unknown, vectors })
+    }
+
+    /// CLAHE (if enabled) then resize and normalise an RGB8 image.
+    pub fn image(&self, rgb: &[u8], width: usize, height: usize, clahe: Option<ClaheParams>) -> Vec<f32> {
+        match clahe {
+            Some(p) => {
+                let (mut y, u, v) = colour::rgb_to_yuv(rgb);
+                clahe::apply(&mut y, width, height, p);
+                let mut out = vec![0u8; rgb.len()];
+                colour::yuv_to_rgb(&y, &u, &v, &mut out);
+                resize::resize_normalise(&out, width, height, self.width, self.height, self.normalise)
+            }
+            None => resize::resize_normalise(rgb, width, height, self.width, self.height, self.normalise),
+        }
+    }
+
+    /// Both halves for one request; `clahe_on` overrides the manifest's default.
+    pub fn prepare(&self, rgb: &[u8], width: usize, height: usize, text: &str, clahe_on: Option<bool>) -> Result<Prepared, PreprocessError> {
+        let start = Instant::now();
+        let query = self.query(text)?;
+        let clahe = match clahe_on {
+            Some(false) => None,
+            Some(true) => Some(self.clahe.unwrap_or(ClaheParams { clip_limit: 2.0, tiles_x: 8, tiles_y: 8 })),
+            None => self.clahe,
+        };
+        let image = self.image(rgb, width, height, clahe);
+        Ok(Prepared { image, query, millis: start.elapsed().as_secs_f64() * 1e3 })
+    }
+}

@@ -1,0 +1,118 @@
+//! `zsg serve`: loads the bundle, starts the batcher, warms the model with one real inference,
+//! then serves until a termination signal, after which readiness turns off and in-flight
+//! requests get `ZSG_SHUTDOWN_TIMEOUT_S` to finish.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+
+use crate::api::{self, health::InfoStatic, AppState};
+use crate::batcher::{Backend, BatchConfig, Batcher, ModelInput};
+use crate::config::ServeArgs;
+use crate::input::Limits;
+use crate::metrics::Metrics;
+use crate::model::session::{BatchInputs, OrtModel, RawOutput};
+use crate::model::{Bundle, ModelError};
+
+/// A backend that sleeps before each batch (ZSG_TEST_INFERENCE_DELAY_MS).
+struct Delayed(OrtModel, Duration);
+
+impl Backend for Delayed {
+    fn run(&mut self, batch: &BatchInputs) -> Result<Vec<RawOutput>, ModelError> {
+        std::thread::sleep(self.1);
+        Backend::run(&mut self.0, batch)
+    }
+}
+
+/// Explains how to get a model when the bundle is missing.
+pub fn missing_model_help(err: &ModelError, dir: &std::path::Path) -> String {
+    match err {
+        ModelError::Missing { .. } => format!(
+            "{err}\n\nThe default bundle lives in the repository at {default}; run zsg from the repository root, \
+             pass --model DIR (or ZSG_MODEL), or train and export one (see training/README.md). \
+             For a small test bundle: make fixture (writes target/fixture-bundle).",
+            default = crate::config::DEFAULT_MODEL
+        ),
+        _ => format!("cannot load the model bundle {}: {err}", dir.display()),
+    }
+}
+
+/// Runs the server to completion.
+pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
+    let dir = args.model.model.clone();
+    let threads = args.model.threads();
+    let (lib, d) = (args.model.ort_lib.clone(), dir.clone());
+    let bundle = tokio::task::spawn_blocking(move || Bundle::load(&d, &lib, threads)).await?.map_err(|e| anyhow::anyhow!(missing_model_help(&e, &dir)))?;
+    let Bundle { manifest, preprocessor, decoder, model, dir: model_dir } = bundle;
+    let metrics = Arc::new(Metrics::new());
+    let batching = BatchConfig { max_batch: args.max_batch.max(1), max_wait_us: args.max_wait_us, max_queue: args.max_queue.max(1) };
+    let batcher = match args.test_inference_delay_ms {
+        0 => Batcher::spawn(model, batching, metrics.clone()),
+        ms => Batcher::spawn(Delayed(model, Duration::from_millis(ms)), batching, metrics.clone()),
+    };
+    let ready = Arc::new(AtomicBool::new(false));
+    let state = Arc::new(AppState {
+        ready: ready.clone(),
+        info: InfoStatic {
+            model_dir: model_dir.display().to_string(),
+            input_size: [manifest.image.width, manifest.image.height],
+            clahe: manifest.clahe.enabled,
+            vocabulary: preprocessor.words.len(),
+            max_query_tokens: manifest.words.max_query_len,
+            anchors: manifest.anchor_count(),
+            provenance: manifest.provenance.clone(),
+        },
+        preprocessor,
+        decoder,
+        batcher: batcher.clone(),
+        metrics,
+        limits: Limits { body_bytes: args.body_limit, image_pixels: args.max_pixels, ..Limits::default() },
+        request_timeout_ms: args.request_timeout_ms,
+        model_name: manifest.name.clone(),
+        api_key: args.api_key.clone().filter(|k| !k.is_empty()),
+    });
+    let listener = tokio::net::TcpListener::bind((args.host.as_str(), args.port)).await.with_context(|| format!("cannot bind {}:{}", args.host, args.port))?;
+    let addr = listener.local_addr()?;
+    println!("zsg serving {} on http://{addr} (docs at http://{addr}/docs)", manifest.name);
+
+    // Warm-up: one real inference through the batcher before reporting ready.
+    let warm = state.clone();
+    tokio::spawn(async move {
+        let p = &warm.preprocessor;
+        let image = vec![0f32; 3 * p.width * p.height];
+        let qvec = vec![0f32; p.words.dim];
+        let started = Instant::now();
+        match warm.batcher.infer(ModelInput { image, qvec }, started + Duration::from_secs(120), 120_000).await {
+            Ok(_) => {
+                warm.ready.store(true, Ordering::Release);
+                tracing::info!(ms = started.elapsed().as_millis() as u64, "model warmed up; ready");
+                println!("ready");
+            }
+            Err(e) => tracing::error!(error = %e, "warm-up inference failed; staying not ready"),
+        }
+    });
+
+    let app = api::router(state, &args.cors_origins);
+    let signalled = Arc::new(tokio::sync::Notify::new());
+    let (flag, note) = (ready.clone(), signalled.clone());
+    let serve = axum::serve(listener, app).with_graceful_shutdown(async move {
+        crate::shutdown::signal().await;
+        flag.store(false, Ordering::Release);
+        println!("shutting down: readiness off, draining in-flight requests");
+        note.notify_one();
+    });
+    let serve = std::future::IntoFuture::into_future(serve);
+    tokio::pin!(serve);
+    tokio::select! {
+        r = &mut serve => r?,
+        _ = signalled.notified() => {
+            match tokio::time::timeout(Duration::from_secs(args.shutdown_timeout_s), &mut serve).await {
+                Ok(r) => r?,
+                Err(_) => eprintln!("in-flight requests did not finish within {} s; exiting", args.shutdown_timeout_s),
+            }
+        }
+    }
+    Ok(())
+}
