@@ -1,15 +1,27 @@
-# zsg-serve: `make run` serves the bundled default model; `make test` runs every test.
-# Heavy Python environments live outside the clone, keyed by their lock file's hash, so every
-# fresh clone reuses them.
+# zsg-serve
+#   make run    build the release binary, install ONNX Runtime, serve the bundled default model
+#               on 127.0.0.1:8080 (honours ZSG_PORT, ZSG_HOST and every other ZSG_ variable)
+#   make test   every test: Rust unit + integration, Python (server side and training side)
+# Python environments live outside the clone, keyed by their lock file's hash, so fresh clones
+# reuse them: ~/.cache/zsg-serve/venv-test-<hash> (small) and venv-train-<hash> (PyTorch, ~5 GB).
 
 SHELL := /bin/bash
 CACHE ?= $(HOME)/.cache/zsg-serve
 PYTHON ?= python3
 TEST_LOCK := tools/requirements-test.txt
+TRAIN_LOCK := training/requirements.txt
 TEST_VENV := $(CACHE)/venv-test-$(shell sha256sum $(TEST_LOCK) | cut -c1-16)
+TRAIN_VENV := $(CACHE)/venv-train-$(shell sha256sum $(TRAIN_LOCK) | cut -c1-16)
+ORT_VERSION := 1.32.0
+ORT_LIB := $(CACHE)/onnxruntime-$(ORT_VERSION)/libonnxruntime.so.$(ORT_VERSION)
 BIN := target/release/zsg
+FIXTURE := target/fixture-bundle
+export ZSG_ORT_LIB ?= $(ORT_LIB)
 
-.PHONY: run test build venv-test bench
+.PHONY: run test build ort fixture openapi bench venv-test venv-train test-rust test-python test-training
+
+run: build ort
+	$(BIN) serve
 
 build:
 	cargo build --release --locked
@@ -20,11 +32,34 @@ $(TEST_VENV)/.ok: $(TEST_LOCK)
 	$(TEST_VENV)/bin/pip install --quiet --disable-pip-version-check -r $(TEST_LOCK)
 	touch $@
 
-venv-test: $(TEST_VENV)/.ok
+$(TRAIN_VENV)/.ok: $(TRAIN_LOCK)
+	@mkdir -p $(CACHE)
+	$(PYTHON) -m venv $(TRAIN_VENV)
+	$(TRAIN_VENV)/bin/pip install --quiet --disable-pip-version-check -r $(TRAIN_LOCK)
+	touch $@
 
-test: build venv-test
+venv-test: $(TEST_VENV)/.ok
+venv-train: $(TRAIN_VENV)/.ok
+
+# ONNX Runtime's shared library, from the pinned onnxruntime wheel (no download at run time).
+$(ORT_LIB): $(TEST_VENV)/.ok
+	@mkdir -p $(dir $@)
+	cp "$$($(TEST_VENV)/bin/python -c 'import onnxruntime, pathlib; print(pathlib.Path(onnxruntime.__file__).parent / "capi" / "libonnxruntime.so.$(ORT_VERSION)")')" $@
+
+ort: $(ORT_LIB)
+
+$(FIXTURE)/manifest.json: tools/make_fixture_bundle.py training/zsg_train/words.py $(TEST_VENV)/.ok
+	$(TEST_VENV)/bin/python tools/make_fixture_bundle.py $(FIXTURE)
+
+fixture: $(FIXTURE)/manifest.json
+
+openapi: build
+	$(BIN) openapi > openapi/openapi.json
+
+test: build ort fixture venv-train
 	cargo test --release --locked
 	$(TEST_VENV)/bin/python -m pytest -q tests/python
+	cd training && $(TRAIN_VENV)/bin/python -m pytest -q tests
 
-bench: build
+bench: build ort fixture
 	cargo bench --locked

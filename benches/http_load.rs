@@ -1,0 +1,121 @@
+//! Load generator for `POST /ground`, plus raw ONNX Runtime throughput of the same bundle, in one
+//! run so serving overhead reads as a ratio. Starts its own `zsg serve` (release build) on
+//! loopback for each max-batch setting, drives concurrency 1, 4 and 16 for a bounded time, and
+//! prints requests/s and p50/p99 latency.
+//!
+//! `cargo bench --bench http_load` (env: ZSG_BENCH_BUNDLE, ZSG_BENCH_SECONDS, ZSG_BENCH_BATCHES).
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use zsg_serve::model::session::BatchInputs;
+use zsg_serve::model::Bundle;
+use zsg_serve::synth::{generate_scene, png_rgb, SynthConfig};
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    sorted[((sorted.len() as f64 - 1.0) * p).round() as usize]
+}
+
+fn raw_ort(bundle: &std::path::Path, ort: &std::path::Path, secs: f64, batch: usize) -> (f64, f64) {
+    let mut b = Bundle::load(bundle, ort, std::thread::available_parallelism().map_or(2, |n| n.get())).expect("bundle loads");
+    let p = &b.preprocessor;
+    let image = vec![0.1f32; 3 * p.width * p.height];
+    let q = p.query("the red coffee mug").unwrap().vectors;
+    let inputs = BatchInputs { images: vec![&image; batch], queries: vec![&q; batch] };
+    b.model.run(&inputs).unwrap();
+    let (start, mut lat) = (Instant::now(), Vec::new());
+    while start.elapsed().as_secs_f64() < secs {
+        let t = Instant::now();
+        b.model.run(&inputs).unwrap();
+        lat.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    lat.sort_by(f64::total_cmp);
+    ((lat.len() * batch) as f64 / start.elapsed().as_secs_f64(), percentile(&lat, 0.5))
+}
+
+struct Run {
+    rps: f64,
+    p50: f64,
+    p99: f64,
+    errors: usize,
+    mean_batch: f64,
+}
+
+async fn load(url: String, png: Vec<u8>, concurrency: usize, secs: f64) -> Run {
+    let client = reqwest::Client::builder().pool_max_idle_per_host(64).build().unwrap();
+    let until = Instant::now() + Duration::from_secs_f64(secs);
+    let start = Instant::now();
+    let tasks: Vec<_> = (0..concurrency)
+        .map(|_| {
+            let (client, url, png) = (client.clone(), url.clone(), png.clone());
+            tokio::spawn(async move {
+                let (mut lat, mut errors, mut batches) = (Vec::new(), 0usize, Vec::new());
+                while Instant::now() < until {
+                    let form = reqwest::multipart::Form::new().part("image", reqwest::multipart::Part::bytes(png.clone()).file_name("f.png")).text("query", "the red coffee mug");
+                    let t = Instant::now();
+                    match client.post(&url).multipart(form).send().await {
+                        Ok(r) if r.status().is_success() => {
+                            let v: serde_json::Value = r.json().await.unwrap();
+                            lat.push(t.elapsed().as_secs_f64() * 1e3);
+                            batches.push(v["batch_size"].as_f64().unwrap_or(1.0));
+                        }
+                        _ => errors += 1,
+                    }
+                }
+                (lat, errors, batches)
+            })
+        })
+        .collect();
+    let (mut lat, mut errors, mut batches) = (Vec::new(), 0, Vec::new());
+    for t in tasks {
+        let (l, e, b) = t.await.unwrap();
+        lat.extend(l);
+        errors += e;
+        batches.extend(b);
+    }
+    let elapsed = start.elapsed().as_secs_f64();
+    lat.sort_by(f64::total_cmp);
+    Run { rps: lat.len() as f64 / elapsed, p50: percentile(&lat, 0.5), p99: percentile(&lat, 0.99), errors, mean_batch: batches.iter().sum::<f64>() / batches.len().max(1) as f64 }
+}
+
+fn main() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let bundle = std::env::var("ZSG_BENCH_BUNDLE").map(std::path::PathBuf::from).unwrap_or_else(|_| root.join(zsg_serve::config::DEFAULT_MODEL));
+    let ort = std::env::var("ZSG_ORT_LIB").map(std::path::PathBuf::from).unwrap_or_else(|_| zsg_serve::config::default_ort_library());
+    let secs: f64 = std::env::var("ZSG_BENCH_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(8.0);
+    let batches: Vec<usize> = std::env::var("ZSG_BENCH_BATCHES").unwrap_or_else(|_| "1,4".into()).split(',').filter_map(|s| s.parse().ok()).collect();
+    let bin = root.join("target/release/zsg");
+    assert!(bin.exists(), "build the release binary first (cargo build --release)");
+    println!("bundle {} · {} s per point · {} cores", bundle.display(), secs, std::thread::available_parallelism().map_or(0, |n| n.get()));
+    let (ort1, ort1_p50) = raw_ort(&bundle, &ort, secs, 1);
+    let (ort4, _) = raw_ort(&bundle, &ort, secs, 4);
+    println!("raw ONNX Runtime: batch 1 {ort1:.1} images/s (p50 {ort1_p50:.1} ms); batch 4 {ort4:.1} images/s");
+    let scene = generate_scene(&SynthConfig::default(), 1);
+    let png = png_rgb(&scene.rgb, 640, 480);
+    println!("\n| max batch | concurrency | requests/s | p50 ms | p99 ms | mean batch | errors | vs raw ORT b1 |\n|---|---|---|---|---|---|---|---|");
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    for &mb in &batches {
+        let mut child = Command::new(&bin)
+            .args(["serve", "--port", "0", "--max-batch", &mb.to_string(), "--max-queue", "256", "--model"])
+            .arg(&bundle)
+            .env("ZSG_ORT_LIB", &ort)
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+        let first = lines.next().unwrap().unwrap();
+        let addr = first.split("http://").nth(1).unwrap().split_whitespace().next().unwrap().to_string();
+        while lines.next().unwrap().unwrap() != "ready" {}
+        let url = format!("http://{addr}/ground");
+        for c in [1usize, 4, 16] {
+            let r = rt.block_on(load(url.clone(), png.clone(), c, secs));
+            println!("| {mb} | {c} | {:.1} | {:.1} | {:.1} | {:.2} | {} | {:.2} |", r.rps, r.p50, r.p99, r.mean_batch, r.errors, r.rps / ort1);
+        }
+        let _ = child.kill();
+        let _ = child.wait();
+    }
+}

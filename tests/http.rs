@@ -1,0 +1,233 @@
+//! HTTP integration tests: the real `zsg serve` binary, real ONNX Runtime, the fixture bundle.
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use common::{form, jpeg_with_square, png_header_claiming, png_with_square, Server};
+use reqwest::multipart::{Form, Part};
+use serde_json::Value;
+
+fn client() -> reqwest::Client {
+    reqwest::Client::builder().timeout(Duration::from_secs(30)).build().unwrap()
+}
+
+async fn post(s: &Server, f: Form) -> (u16, Value, reqwest::header::HeaderMap) {
+    let r = client().post(s.url("/ground")).multipart(f).send().await.unwrap();
+    let status = r.status().as_u16();
+    let headers = r.headers().clone();
+    let body: Value = r.json().await.unwrap_or(Value::Null);
+    (status, body, headers)
+}
+
+fn square() -> Vec<u8> {
+    // Exactly the fixture's grid cell (column 2, row 2) of a 4×4 grid over 640×480.
+    png_with_square(640, 480, 320, 240, 480, 360)
+}
+
+fn assert_box(b: &Value, want: [f64; 4]) {
+    let got = [b["x1"].as_f64().unwrap(), b["y1"].as_f64().unwrap(), b["x2"].as_f64().unwrap(), b["y2"].as_f64().unwrap()];
+    assert!(got.iter().zip(want).all(|(g, w)| (g - w).abs() < 0.5), "box {got:?}, expected {want:?}");
+}
+
+#[tokio::test]
+async fn grounding_returns_the_documented_json_with_boxes_in_image_pixels() {
+    let s = Server::start(&[]);
+    // The fixture picks the anchor scale from the word count: 1 word → scale 1, 3 words → 2^(2/3).
+    let (st, body, _) = post(&s, form(square(), "mug")).await;
+    assert_eq!(st, 200, "{body}");
+    for key in ["query", "tokens", "unknown_words", "image", "boxes", "model", "timing_ms"] {
+        assert!(body.get(key).is_some(), "missing {key} in {body}");
+    }
+    assert_eq!(body["image"], serde_json::json!({"width": 640, "height": 480}));
+    assert_eq!(body["model"], "zsg-fixture");
+    assert_box(&body["boxes"][0], [320.0, 240.0, 480.0, 360.0]);
+    let score = body["boxes"][0]["score"].as_f64().unwrap();
+    assert!(score > 0.99 && score <= 1.0);
+    for k in ["preprocess", "queue", "inference", "total"] {
+        assert!(body["timing_ms"][k].as_f64().unwrap() >= 0.0);
+    }
+    let s3 = 2f64.powf(2.0 / 3.0);
+    let (_, body, _) = post(&s, form(jpeg_with_square(640, 480, 320, 240, 480, 360), "the red mug")).await;
+    assert_box(&body["boxes"][0], [400.0 - 80.0 * s3, 300.0 - 60.0 * s3, 400.0 + 80.0 * s3, 300.0 + 60.0 * s3]);
+    assert_eq!(body["tokens"], serde_json::json!(["the", "red", "mug"]));
+    // Unknown words are listed back; top_k returns distinct boxes best first; min_score filters.
+    let f = form(square(), "mug zqxjkw").text("top_k", "3");
+    let (_, body, _) = post(&s, f).await;
+    assert_eq!(body["unknown_words"], serde_json::json!(["zqxjkw"]));
+    let boxes = body["boxes"].as_array().unwrap();
+    assert_eq!(boxes.len(), 3);
+    assert!(boxes.windows(2).all(|w| w[0]["score"].as_f64() >= w[1]["score"].as_f64()));
+    let (_, body, _) = post(&s, form(square(), "mug").text("top_k", "5").text("min_score", "0.9")).await;
+    assert!(body["boxes"].as_array().unwrap().iter().all(|b| b["score"].as_f64().unwrap() >= 0.9));
+    // Moving the square moves the box: cell (column 0, row 1).
+    let (_, body, _) = post(&s, form(png_with_square(640, 480, 0, 120, 160, 240), "mug").text("clahe", "false")).await;
+    assert_box(&body["boxes"][0], [0.0, 120.0, 160.0, 240.0]);
+}
+
+#[tokio::test]
+async fn every_bad_input_gets_its_status_and_error_type() {
+    let s = Server::start(&["--body-limit", "300000"]);
+    let bytes = |b: Vec<u8>| Part::bytes(b).file_name("x.png");
+    let full = square();
+    let cases: Vec<(&str, Form, u16, &str)> = vec![
+        ("missing image", Form::new().text("query", "mug"), 400, "missing_field"),
+        ("missing query", Form::new().part("image", bytes(full.clone())), 400, "missing_field"),
+        ("non-UTF-8 query", Form::new().part("image", bytes(full.clone())).part("query", Part::bytes(vec![0x66, 0xff, 0xfe])), 400, "invalid_utf8"),
+        ("unknown field", form(full.clone(), "mug").text("qurey", "x"), 422, "unknown_field"),
+        ("zero-byte image", form(vec![], "mug"), 422, "empty_image"),
+        ("text as image", form(b"this is not an image".to_vec(), "mug"), 422, "invalid_image"),
+        ("truncated PNG", form(full[..full.len() / 3].to_vec(), "mug"), 422, "invalid_image"),
+        ("decompression bomb", form(png_header_claiming(20000, 20000), "mug"), 413, "image_too_large"),
+        ("body over the limit", form(vec![7u8; 400_000], "mug"), 413, "payload_too_large"),
+        ("empty query", form(full.clone(), "   "), 422, "empty_query"),
+        ("punctuation query", form(full.clone(), "?!"), 422, "empty_query"),
+        ("10 kB query", form(full.clone(), &"mug ".repeat(2500)), 422, "query_too_long"),
+        ("51 words", form(full.clone(), &"mug ".repeat(51)), 422, "query_too_long"),
+        ("top_k not a number", form(full.clone(), "mug").text("top_k", "abc"), 422, "invalid_field"),
+        ("min_score out of range", form(full.clone(), "mug").text("min_score", "2"), 422, "invalid_field"),
+        ("clahe not a boolean", form(full.clone(), "mug").text("clahe", "sometimes"), 422, "invalid_field"),
+    ];
+    for (what, f, status, kind) in cases {
+        let (st, body, _) = post(&s, f).await;
+        assert_eq!((st, body["error_type"].as_str()), (status, Some(kind)), "{what}: {body}");
+        assert!(body["error"].as_str().is_some_and(|e| e.len() > 10), "{what}: no readable message");
+    }
+    let r = client().post(s.url("/ground")).header("content-type", "application/json").body("{\"query\":\"mug\"}").send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 400);
+    assert_eq!(r.json::<Value>().await.unwrap()["error_type"], "invalid_multipart");
+    let r = client().get(s.url("/nope")).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 404);
+    assert_eq!(r.json::<Value>().await.unwrap()["error_type"], "not_found");
+}
+
+#[tokio::test]
+async fn two_hundred_malformed_requests_then_a_good_one_is_still_answered() {
+    let s = Server::start(&["--body-limit", "1000000"]);
+    let full = square();
+    let c = client();
+    let mut statuses = std::collections::BTreeMap::new();
+    for i in 0..200usize {
+        let f = match i % 8 {
+            0 => form(full[..(i * 37) % full.len()].to_vec(), "mug"),
+            1 => form(vec![], "mug"),
+            2 => form(format!("not an image {i}").into_bytes(), "mug"),
+            3 => form(png_header_claiming(20000 + i as u32, 20000), "mug"),
+            4 => form(full.clone(), &"x".repeat(10_000)),
+            5 => Form::new().part("image", Part::bytes(full.clone())).part("query", Part::bytes(vec![0xc3, 0x28, i as u8 | 0x80])),
+            6 => Form::new().text("query", "mug"),
+            _ => Form::new().part("image", Part::bytes(full.clone())),
+        };
+        let r = c.post(s.url("/ground")).multipart(f).send().await.unwrap();
+        let st = r.status().as_u16();
+        let body: Value = r.json().await.expect("error bodies are JSON");
+        assert!((400..500).contains(&st), "request {i}: status {st} {body}");
+        assert!(body["error_type"].is_string(), "request {i}: {body}");
+        *statuses.entry(st).or_insert(0) += 1;
+    }
+    assert!(statuses.len() >= 3, "{statuses:?}");
+    let (st, body, _) = post(&s, form(full, "mug")).await;
+    assert_eq!(st, 200);
+    assert_box(&body["boxes"][0], [320.0, 240.0, 480.0, 360.0]);
+}
+
+#[tokio::test]
+async fn bearer_token_guards_inference_routes_only() {
+    let s = Server::start(&["--api-key", "s3cret"]);
+    let (st, body, _) = post(&s, form(square(), "mug")).await;
+    assert_eq!((st, body["error_type"].as_str()), (401, Some("unauthorized")));
+    let r = client().post(s.url("/ground")).bearer_auth("wrong").multipart(form(square(), "mug")).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 401);
+    let r = client().post(s.url("/ground")).bearer_auth("s3cret").multipart(form(square(), "mug")).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    assert_eq!(client().get(s.url("/healthz")).send().await.unwrap().status().as_u16(), 200);
+}
+
+#[tokio::test]
+async fn a_full_queue_answers_429_with_retry_after_and_batches_form_under_load() {
+    let s = Server::start(&["--max-queue", "1", "--max-batch", "1", "--test-inference-delay-ms", "300"]);
+    let futs: Vec<_> = (0..8).map(|_| { let url = s.url("/ground"); tokio::spawn(async move { let r = client().post(url).multipart(form(square(), "mug")).send().await.unwrap(); (r.status().as_u16(), r.headers().get("retry-after").cloned()) }) }).collect();
+    let mut got = Vec::new();
+    for f in futs {
+        got.push(f.await.unwrap());
+    }
+    assert!(got.iter().any(|(s, _)| *s == 200), "{got:?}");
+    assert!(got.iter().any(|(s, h)| *s == 429 && h.as_ref().is_some_and(|v| v == "1")), "{got:?}");
+    drop(s);
+    let s = Server::start(&["--max-batch", "8", "--max-wait-us", "50000"]);
+    let futs: Vec<_> = (0..8).map(|_| { let url = s.url("/ground"); tokio::spawn(async move { client().post(url).multipart(form(square(), "mug")).send().await.unwrap().json::<Value>().await.unwrap() }) }).collect();
+    let mut biggest = 0;
+    for f in futs {
+        biggest = biggest.max(f.await.unwrap()["batch_size"].as_u64().unwrap());
+    }
+    assert!(biggest > 1, "eight concurrent requests never shared a batch");
+    let metrics = client().get(s.url("/metrics")).send().await.unwrap().text().await.unwrap();
+    assert!(metrics.contains("zsg_requests_total{outcome=\"ok\",route=\"ground\"} 8"), "{metrics}");
+    assert!(metrics.contains("zsg_batch_size_bucket") && metrics.contains("zsg_queue_depth"));
+}
+
+#[tokio::test]
+async fn not_ready_is_503_and_deadlines_are_504() {
+    let s = Server::start_with(&["--test-inference-delay-ms", "3000"], false);
+    let (st, body, _) = post(&s, form(square(), "mug")).await;
+    assert_eq!((st, body["error_type"].as_str()), (503, Some("not_ready")), "{body}");
+    assert_eq!(client().get(s.url("/readyz")).send().await.unwrap().status().as_u16(), 503);
+    assert_eq!(client().get(s.url("/healthz")).send().await.unwrap().status().as_u16(), 200);
+    drop(s);
+    let s = Server::start(&["--test-inference-delay-ms", "400", "--request-timeout-ms", "150"]);
+    let (st, body, _) = post(&s, form(square(), "mug")).await;
+    assert_eq!((st, body["error_type"].as_str()), (504, Some("timeout")), "{body}");
+}
+
+#[tokio::test]
+async fn sigterm_turns_readiness_off_and_drains_in_flight_requests() {
+    let s = Server::start(&["--test-inference-delay-ms", "800", "--max-wait-us", "0"]);
+    let url = s.url("/ground");
+    let inflight = tokio::spawn(async move { client().post(url).multipart(form(square(), "mug")).send().await.map(|r| r.status().as_u16()) });
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let pid = s.child.id().to_string();
+    assert!(std::process::Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
+    let t = Instant::now();
+    assert_eq!(inflight.await.unwrap().unwrap(), 200, "the in-flight request was cut off");
+    let mut s = s;
+    let status = loop {
+        if let Some(st) = s.child.try_wait().unwrap() {
+            break st;
+        }
+        assert!(t.elapsed() < Duration::from_secs(10), "server did not exit after draining");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    assert!(status.success(), "exit status {status}");
+    let said: Vec<String> = s.lines.try_iter().collect();
+    assert!(said.iter().any(|l| l.contains("readiness off")), "{said:?}");
+}
+
+#[tokio::test]
+async fn cors_is_closed_by_default_and_opens_for_listed_origins() {
+    let s = Server::start(&[]);
+    let r = client().get(s.url("/healthz")).header("origin", "http://example.test").send().await.unwrap();
+    assert!(r.headers().get("access-control-allow-origin").is_none());
+    drop(s);
+    let s = Server::start(&["--cors-origins", "http://example.test"]);
+    let r = client().get(s.url("/healthz")).header("origin", "http://example.test").send().await.unwrap();
+    assert_eq!(r.headers().get("access-control-allow-origin").unwrap(), "http://example.test");
+    let r = client().get(s.url("/healthz")).header("origin", "http://evil.test").send().await.unwrap();
+    assert!(r.headers().get("access-control-allow-origin").is_none());
+}
+
+#[tokio::test]
+async fn served_openapi_equals_the_committed_file_and_docs_and_info_are_up() {
+    let s = Server::start(&[]);
+    let served = client().get(s.url("/openapi.json")).send().await.unwrap().text().await.unwrap();
+    let committed = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/openapi/openapi.json")).unwrap();
+    assert!(served == committed, "served spec differs from openapi/openapi.json: run `make openapi`");
+    let doc: Value = serde_json::from_str(&served).unwrap();
+    assert!(doc["openapi"].as_str().unwrap().starts_with("3.1"));
+    let docs = client().get(s.url("/docs/")).send().await.unwrap();
+    assert_eq!(docs.status().as_u16(), 200);
+    assert!(docs.text().await.unwrap().contains("swagger"));
+    let info: Value = client().get(s.url("/info")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(info["model"], "zsg-fixture");
+    assert_eq!(info["anchors"], 144);
+    assert_eq!(info["limits"]["body_bytes"], 32 * 1024 * 1024);
+}

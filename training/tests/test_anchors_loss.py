@@ -1,0 +1,66 @@
+"""Anchors, matching and loss, against hand-computed values (the same cases as the Rust tests)."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from zsg_train.anchors import create_anchors, decode, encode, iou, match
+from zsg_train.loss import focal_loss, zsg_loss
+
+
+def test_anchors_by_hand_on_a_2x2_map() -> None:
+    a = create_anchors([(2, 2), (1, 1)])
+    assert a.shape == (45, 4)
+    h, w = math.sqrt(0.5), 1 / math.sqrt(0.5)
+    assert torch.allclose(a[0], torch.tensor([-0.5 - h / 2, -0.5 - w / 2, -0.5 + h / 2, -0.5 + w / 2]))
+    assert torch.allclose(a[3], torch.tensor([-1.0, -1.0, 0.0, 0.0]))
+    assert torch.allclose(a[12], torch.tensor([-1.0, 0.0, 0.0, 1.0]))
+    assert torch.allclose(a[39], torch.tensor([-1.0, -1.0, 1.0, 1.0]))
+    assert torch.allclose(create_anchors([(2, 2)], anchor_scale=2.0)[3], torch.tensor([-1.5, -1.5, 0.5, 0.5]))
+
+
+def test_encode_decode_round_trip_and_by_hand() -> None:
+    anc = torch.tensor([[-1.0, -1.0, 0.0, 0.0]])
+    d = decode(anc, torch.tensor([[0.5, 0.5, math.log(2), 0.0]]))
+    assert torch.allclose(d, torch.tensor([[-1.0, -0.5, 1.0, 0.5]]))
+    boxes = torch.tensor([[-0.3, -0.2, 0.4, 0.1]])
+    assert torch.allclose(decode(anc, encode(anc, boxes)), boxes, atol=1e-6)
+
+
+def test_matching_takes_iou_half_and_always_the_best_anchor() -> None:
+    anchors = torch.tensor([[0.0, 0.0, 1.0, 1.0], [0.0, 0.5, 1.0, 1.5], [0.5, 0.5, 0.9, 0.9]])
+    assert abs(float(iou(anchors[:1], anchors[1:2])[0, 0]) - 1 / 3) < 1e-6
+    pos = match(anchors, torch.tensor([[0.0, 0.05, 1.0, 1.05]]))
+    assert pos.tolist() == [[True, False, False]]
+    # A tiny box overlaps nothing at 0.5, yet its best anchor is positive.
+    pos = match(anchors, torch.tensor([[0.55, 0.55, 0.85, 0.85]]))
+    assert pos.tolist() == [[False, False, True]]
+
+
+def test_focal_loss_is_small_when_right_and_large_when_wrong() -> None:
+    t = torch.tensor([1.0, 0.0, 0.0])
+    right = focal_loss(torch.tensor([6.0, -6.0, -6.0]), t)
+    wrong = focal_loss(torch.tensor([-6.0, 6.0, 6.0]), t)
+    assert right < 0.01 < wrong
+    # Focal weighting: an easy negative counts far less than with plain cross-entropy.
+    easy = focal_loss(torch.tensor([-3.0]), torch.tensor([0.0]))
+    ce = torch.nn.functional.binary_cross_entropy_with_logits(torch.tensor([-3.0]), torch.tensor([0.0]))
+    assert easy < 0.01 * ce
+
+
+def test_zsg_loss_decreases_under_gradient_steps() -> None:
+    anchors = create_anchors([(4, 4)])
+    gt = torch.tensor([[-0.5, -0.5, 0.1, 0.2]])
+    att = torch.zeros(1, anchors.shape[0], 1, requires_grad=True)
+    reg = torch.zeros(1, anchors.shape[0], 4, requires_grad=True)
+    opt = torch.optim.SGD([att, reg], lr=0.5)
+    first = None
+    for _ in range(30):
+        loss, _ = zsg_loss(att, reg, anchors, gt)
+        first = first if first is not None else float(loss)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert float(loss) < 0.5 * first

@@ -1,0 +1,64 @@
+"""End to end on a tiny generated set: ~20 training steps, export, ONNX parity, the server's
+tokenizer on the exported bundle, evaluation report, and a short fine-tune."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import numpy as np
+
+from conftest import ZSG
+from zsg_train import checkpoint
+from zsg_train.data import GroundingData, Preprocess
+from zsg_train.evaluate import evaluate
+from zsg_train.export import onnx_parity, write_bundle
+from zsg_train.train import TrainConfig, new_model, train
+
+
+def test_train_export_parity_eval(tiny_data, words, tmp_path) -> None:
+    pre = Preprocess()
+    data = GroundingData(tiny_data, pre, words, workers=1)
+    model = new_model("lite")
+    run = tmp_path / "run"
+    train(model, data, run, TrainConfig(steps=20, images_per_batch=4, warmup=5, checkpoint_every=10))
+    log = [l.split("\t") for l in (run / "log.tsv").read_text().splitlines()]
+    assert len(log) == 20 and all(np.isfinite(float(r[1])) for r in log)
+    # Resuming at the end is a no-op that keeps the step.
+    resumed, ck = checkpoint.load_model(run / "checkpoint.pt")
+    assert ck["step"] == 20
+    bundle = tmp_path / "bundle"
+    write_bundle(resumed, bundle, "smoke", pre, words, 50, {"steps": 20})
+    assert onnx_parity(resumed, bundle, batch=3, words=5) <= 1e-4
+    m = json.loads((bundle / "manifest.json").read_text())
+    assert m["anchors"]["feature_maps"] == [[38, 38], [19, 19], [10, 10]] and m["words"]["count"] == len(words.words)
+    # The server reads the bundle's words exactly as Python does.
+    out = subprocess.run([str(ZSG), "tokenize", "--model", str(bundle), "grab the red coffee mug"], check=True, capture_output=True, text=True).stdout
+    idx = words.index()
+    assert json.loads(out)["indices"] == [idx[w] for w in ["grab", "the", "red", "coffee", "mug"]]
+    report = evaluate(resumed, data, tmp_path / "eval")
+    assert report["overall"]["n"] == len(data.samples)
+    assert "kind/category" in report and (tmp_path / "eval.md").read_text().startswith("| subset")
+
+
+def test_finetune_cli_writes_a_loadable_bundle(tiny_data, words, tmp_path) -> None:
+    pre = Preprocess()
+    model = new_model("lite")
+    base = tmp_path / "base"
+    write_bundle(model, base, "base", pre, words, 50, {})
+    out = tmp_path / "ft"
+    import sys
+
+    subprocess.run([sys.executable, "-m", "zsg_train", "finetune", "--bundle", str(base), "--data", str(tiny_data), "--run", str(tmp_path / "ftrun"), "--steps", "3", "--batch", "8", "--out", str(out)], check=True, capture_output=True, cwd=ZSG.parents[2] / "training")
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["name"] == "base-ft" and m["provenance"]["finetune_steps"] == 3
+    tuned, _ = checkpoint.load_model(out / "weights.pt")
+    before = dict(model.state_dict())
+    changed = [k for k, v in tuned.state_dict().items() if v.is_floating_point() and not torch_close(v, before[k])]
+    assert changed, "fine-tuning changed no weight"
+
+
+def torch_close(a, b) -> bool:
+    import torch
+
+    return bool(torch.allclose(a.float(), b.float(), atol=1e-3))
