@@ -101,5 +101,6 @@ pub fn router(state: Arc<AppState>, cors_origins: &[String]) -> Router {
     if let Some(c) = cors(cors_origins) {
         app = app.layer(c);
     }
-    app.layer(tower_http::trace::TraceLayer::new_for_http())
+    // Failures are logged where they are mapped (api::error); the trace layer only records spans.
+    app.layer(tower_http::trace::TraceLayer::new_for_http().on_failure(()))
 }
