@@ -7,6 +7,7 @@ pub mod api;
 pub mod batcher;
 pub mod config;
 pub mod dataset;
+pub mod geometry;
 pub mod input;
 pub mod metrics;
 pub mod model;

@@ -58,6 +58,18 @@ struct GroundArgs {
     /// Force CLAHE on or off (default: the model's setting).
     #[arg(long)]
     clahe: Option<String>,
+    /// Registered depth: 16-bit PNG (millimetres) or 32-bit float TIFF (metres).
+    #[arg(long)]
+    depth: Option<PathBuf>,
+    /// Depth units per metre (default 1000 for PNG, 1 for TIFF).
+    #[arg(long)]
+    depth_scale: Option<String>,
+    /// Depth-frame intrinsics as fx,fy,cx,cy (default: 570.3 scaled from 640×480).
+    #[arg(long, value_delimiter = ',', num_args = 4)]
+    intrinsics: Option<Vec<String>>,
+    /// Write the best box's point cloud here as binary PLY (needs --depth).
+    #[arg(long)]
+    ply: Option<PathBuf>,
     /// Model and runtime.
     #[command(flatten)]
     model: ModelArgs,
@@ -153,17 +165,36 @@ fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
     input::form::validate_query(&a.query, &limits)?;
     let (top_k, min_score, clahe) = input::form::options(Some(&a.top_k), Some(&a.min_score), a.clahe.as_deref(), &limits)?;
     let frame = input::image::decode_rgb(&bytes, limits.image_pixels)?;
+    let k = a.intrinsics.as_ref().map(|v| [Some(v[0].as_str()), Some(v[1].as_str()), Some(v[2].as_str()), Some(v[3].as_str())]).unwrap_or([None; 4]);
+    let (depth_scale, given) = input::form::depth_options(a.depth.is_some(), a.depth_scale.as_deref(), k, None)?;
+    anyhow::ensure!(a.ply.is_none() || a.depth.is_some(), "--ply needs --depth");
+    let depth = match &a.depth {
+        Some(p) => {
+            let d = input::depth::decode(&std::fs::read(p).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", p.display()))?, depth_scale, limits.image_pixels)?;
+            let k = input::depth::resolve(&d, frame.width, frame.height, given)?;
+            Some((d, k))
+        }
+        None => None,
+    };
     let prepared = bundle.preprocessor.prepare(&frame.pixels, frame.width as usize, frame.height as usize, &a.query, clahe)?;
     let t = Instant::now();
     let out = bundle.model.run(&BatchInputs { images: vec![&prepared.image], queries: vec![&prepared.query.vectors] })?;
     let inference = t.elapsed().as_secs_f64() * 1e3;
     let boxes = bundle.decoder.boxes(&out[0], top_k, min_score, frame.width, frame.height);
+    let clouds = depth.map(|(d, k)| zsg_serve::geometry::clouds(&d, &k, &frame.pixels, frame.width, frame.height, boxes.iter().map(|b| b.xyxy)));
+    if let Some(path) = &a.ply {
+        match clouds.as_ref().and_then(|c| c.first()) {
+            Some(Ok(cloud)) => std::fs::write(path, zsg_serve::geometry::ply::write(cloud, zsg_serve::geometry::ply::PlyFormat::Binary))?,
+            Some(Err(why)) => anyhow::bail!("no point cloud for the best box: {why}"),
+            None => anyhow::bail!("no box found, so no point cloud"),
+        }
+    }
     let resp = GroundResponse {
         query: a.query,
         tokens: prepared.query.tokens,
         unknown_words: prepared.query.unknown,
         image: ImageSize { width: frame.width, height: frame.height },
-        boxes: boxes.iter().map(box_out).collect(),
+        boxes: boxes.iter().enumerate().map(|(i, b)| box_out(b, clouds.as_ref().map(|c| &c[i]))).collect(),
         model: bundle.manifest.name.clone(),
         batch_size: 1,
         timing_ms: Timing { preprocess: round(prepared.millis), queue: 0.0, inference: round(inference), total: round(start.elapsed().as_secs_f64() * 1e3) },

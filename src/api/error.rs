@@ -31,6 +31,9 @@ pub enum ApiError {
     /// Queue full, timeout, or inference failure.
     #[error(transparent)]
     Batch(#[from] BatchError),
+    /// A PLY was asked for but the chosen box has no points.
+    #[error("no point cloud for box {0}")]
+    NoCloud(String),
     /// Missing or wrong bearer token.
     #[error("missing or wrong API key: send the header `Authorization: Bearer <key>` (the server's ZSG_API_KEY)")]
     Unauthorized,
@@ -52,7 +55,7 @@ impl ApiError {
         match self {
             ApiError::Input(I::InvalidMultipart(_) | I::MissingField(_) | I::NotUtf8(_)) => StatusCode::BAD_REQUEST,
             ApiError::Input(I::PayloadTooLarge { .. } | I::ImageTooLarge { .. }) => StatusCode::PAYLOAD_TOO_LARGE,
-            ApiError::Input(_) | ApiError::Preprocess(_) => StatusCode::UNPROCESSABLE_ENTITY,
+            ApiError::Input(_) | ApiError::Preprocess(_) | ApiError::NoCloud(_) => StatusCode::UNPROCESSABLE_ENTITY,
             ApiError::Batch(BatchError::QueueFull { .. }) => StatusCode::TOO_MANY_REQUESTS,
             ApiError::Batch(BatchError::Timeout { .. }) => StatusCode::GATEWAY_TIMEOUT,
             ApiError::Batch(BatchError::Closed) | ApiError::NotReady => StatusCode::SERVICE_UNAVAILABLE,
@@ -78,7 +81,11 @@ impl ApiError {
                 I::ImageTooLarge { .. } => "image_too_large",
                 I::EmptyQuery => "empty_query",
                 I::QueryTooLong { .. } => "query_too_long",
+                I::InvalidDepth(_) => "invalid_depth",
+                I::DepthSize { .. } => "depth_size_mismatch",
+                I::NeedsDepth(_) => "needs_depth",
             },
+            ApiError::NoCloud(_) => "no_cloud",
             ApiError::Preprocess(PreprocessError::QueryTooLong { .. }) => "query_too_long",
             ApiError::Preprocess(PreprocessError::NoWords) => "empty_query",
             ApiError::Batch(BatchError::QueueFull { .. }) => "queue_full",

@@ -1,18 +1,22 @@
-//! `POST /ground`: multipart in, boxes out. The handler only orchestrates — input → preprocess
-//! (off the runtime) → batcher → decode — each stage owning its job.
+//! `POST /ground`: multipart in, boxes (and with depth, point clouds) out. The handler only
+//! orchestrates — input → preprocess (off the runtime) → batcher → decode → geometry — each
+//! stage owning its job.
 
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use axum::extract::multipart::{Multipart, MultipartRejection};
-use axum::extract::State;
+use axum::extract::{Query, State};
+use axum::http::{header, HeaderMap};
+use axum::response::{IntoResponse, Response};
 use axum::Json;
 
 use super::error::{ApiError, ErrorBody};
-use super::schema::{BoxOut, GroundResponse, ImageSize, Timing};
+use super::schema::{BoxOut, CloudOut, GroundParams, GroundResponse, ImageSize, Timing};
 use super::AppState;
 use crate::batcher::ModelInput;
+use crate::geometry::{self, ply::PlyFormat, Cloud, NoCloud};
 use crate::input::{self, InputError};
 use crate::model::ScoredBox;
 
@@ -21,58 +25,106 @@ use crate::model::ScoredBox;
     post,
     path = "/ground",
     tag = "grounding",
+    params(GroundParams),
     request_body(content = super::schema::GroundForm, content_type = "multipart/form-data",
-        description = "An RGB frame (PNG or JPEG) and a phrase. Example: `curl -F image=@frame.png -F query=\"the red mug\" localhost:8080/ground`"),
+        description = "An RGB frame (PNG or JPEG), a phrase, and optionally its registered depth frame. Example: `curl -F image=@frame.png -F query=\"the red mug\" localhost:8080/ground`; with `?format=ply` and a depth field the answer is the best box's point cloud as PLY."),
     responses(
-        (status = 200, description = "Boxes of the referred object(s), best first", body = GroundResponse),
+        (status = 200, description = "Boxes of the referred object(s), best first; or, with format=ply, a PLY point cloud (application/x-ply)", body = GroundResponse),
         (status = 400, description = "Malformed request: not multipart, missing field, non-UTF-8 text", body = ErrorBody),
         (status = 401, description = "Missing or wrong bearer token (when ZSG_API_KEY is set)", body = ErrorBody),
         (status = 413, description = "Body over ZSG_BODY_LIMIT or image over ZSG_MAX_PIXELS", body = ErrorBody),
-        (status = 422, description = "Invalid input: not an image, empty or too long query, bad option", body = ErrorBody),
+        (status = 422, description = "Invalid input: not an image, bad depth, empty or too long query, bad option; or no cloud for a PLY", body = ErrorBody),
         (status = 429, description = "Queue full; see the Retry-After header", body = ErrorBody),
         (status = 503, description = "Model not ready (starting or shutting down)", body = ErrorBody),
         (status = 504, description = "No result within ZSG_REQUEST_TIMEOUT_MS", body = ErrorBody),
     ),
     security((), ("bearer" = []))
 )]
-pub async fn ground(State(app): State<Arc<AppState>>, multipart: Result<Multipart, MultipartRejection>) -> Result<Json<GroundResponse>, ApiError> {
+pub async fn ground(State(app): State<Arc<AppState>>, Query(params): Query<GroundParams>, headers: HeaderMap, multipart: Result<Multipart, MultipartRejection>) -> Response {
     let start = Instant::now();
-    let result = run(&app, multipart, start).await;
+    let result = run(&app, params, &headers, multipart, start).await;
     app.metrics.requests.with_label_values(&["ground", result.as_ref().map_or_else(|e| e.error_type(), |_| "ok")]).inc();
     app.metrics.total_seconds.observe(start.elapsed().as_secs_f64());
-    result.map(Json)
+    match result {
+        Ok(Reply::Json(r)) => Json(r).into_response(),
+        Ok(Reply::Ply(bytes, points)) => ([(header::CONTENT_TYPE, "application/x-ply".to_string()), (header::CONTENT_DISPOSITION, "attachment; filename=\"cloud.ply\"".to_string()), (header::HeaderName::from_static("x-zsg-points"), points.to_string())], bytes).into_response(),
+        Err(e) => e.into_response(),
+    }
 }
 
-async fn run(app: &Arc<AppState>, multipart: Result<Multipart, MultipartRejection>, start: Instant) -> Result<GroundResponse, ApiError> {
+enum Reply {
+    Json(GroundResponse),
+    Ply(Vec<u8>, usize),
+}
+
+/// The output format from `?format=` or the Accept header.
+fn wanted(params: &GroundParams, headers: &HeaderMap) -> Result<Option<PlyFormat>, InputError> {
+    match params.format.as_deref() {
+        Some("json") => Ok(None),
+        Some("ply") => Ok(Some(PlyFormat::Binary)),
+        Some("ply_ascii") => Ok(Some(PlyFormat::Ascii)),
+        Some(other) => Err(InputError::InvalidField { field: "format", problem: format!("{other:?} is not one of json, ply, ply_ascii") }),
+        None => Ok(headers.get(header::ACCEPT).and_then(|v| v.to_str().ok()).is_some_and(|a| a.contains("application/x-ply")).then_some(PlyFormat::Binary)),
+    }
+}
+
+async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, multipart: Result<Multipart, MultipartRejection>, start: Instant) -> Result<Reply, ApiError> {
     if !app.ready.load(Ordering::Acquire) {
         return Err(ApiError::NotReady);
     }
     let deadline = start + Duration::from_millis(app.request_timeout_ms);
+    let ply = wanted(&params, headers)?;
     let mp = multipart.map_err(|e| InputError::InvalidMultipart(e.body_text()))?;
     let form = input::form::read(mp, &app.limits).await?;
+    if ply.is_some() && form.depth.is_none() {
+        return Err(InputError::NeedsDepth("format=ply").into());
+    }
     let limits = app.limits;
     let pre = app.clone();
-    let (image, query, form) = tokio::task::spawn_blocking(move || {
+    let (frame, depth, prepared, form) = tokio::task::spawn_blocking(move || {
         let frame = input::image::decode_rgb(&form.image, limits.image_pixels)?;
+        let depth = match &form.depth {
+            Some(bytes) => {
+                let d = input::depth::decode(bytes, form.depth_scale, limits.image_pixels)?;
+                let k = input::depth::resolve(&d, frame.width, frame.height, form.intrinsics)?;
+                Some((d, k))
+            }
+            None => None,
+        };
         let prepared = pre.preprocessor.prepare(&frame.pixels, frame.width as usize, frame.height as usize, &form.query, form.clahe)?;
-        Ok::<_, ApiError>((ImageSize { width: frame.width, height: frame.height }, prepared, form))
+        Ok::<_, ApiError>((frame, depth, prepared, form))
     })
     .await
     .map_err(|e| ApiError::Internal(e.to_string()))??;
-    app.metrics.preprocess_seconds.observe(query.millis / 1e3);
-    let preprocess_ms = query.millis;
-    let done = app.batcher.infer(ModelInput { image: query.image, qvec: query.query.vectors }, deadline, app.request_timeout_ms).await?;
-    let boxes = app.decoder.boxes(&done.output, form.top_k, form.min_score, image.width, image.height);
-    Ok(GroundResponse {
+    app.metrics.preprocess_seconds.observe(prepared.millis / 1e3);
+    let preprocess_ms = prepared.millis;
+    let done = app.batcher.infer(ModelInput { image: prepared.image, qvec: prepared.query.vectors }, deadline, app.request_timeout_ms).await?;
+    let boxes = app.decoder.boxes(&done.output, form.top_k, form.min_score, frame.width, frame.height);
+    let (clouds, frame, boxes) = match depth {
+        Some((d, k)) => tokio::task::spawn_blocking(move || {
+            let clouds = geometry::clouds(&d, &k, &frame.pixels, frame.width, frame.height, boxes.iter().map(|b| b.xyxy));
+            (Some(clouds), frame, boxes)
+        })
+        .await
+        .map_err(|e| ApiError::Internal(e.to_string()))?,
+        None => (None, frame, boxes),
+    };
+    if let Some(format) = ply {
+        let i = params.box_index.unwrap_or(0);
+        let cloud = clouds.as_ref().and_then(|c| c.get(i)).ok_or_else(|| ApiError::NoCloud(format!("{i}: only {} boxes were found", boxes.len())))?;
+        let cloud = cloud.as_ref().map_err(|why| ApiError::NoCloud(format!("{i}: {why}")))?;
+        return Ok(Reply::Ply(geometry::ply::write(cloud, format), cloud.points.len()));
+    }
+    Ok(Reply::Json(GroundResponse {
         query: form.query,
-        tokens: query.query.tokens,
-        unknown_words: query.query.unknown,
-        image,
-        boxes: boxes.iter().map(box_out).collect(),
+        tokens: prepared.query.tokens,
+        unknown_words: prepared.query.unknown,
+        image: ImageSize { width: frame.width, height: frame.height },
+        boxes: boxes.iter().enumerate().map(|(i, b)| box_out(b, clouds.as_ref().map(|c| &c[i]))).collect(),
         model: app.model_name.clone(),
         batch_size: done.batch_size,
         timing_ms: Timing { preprocess: round(preprocess_ms), queue: round(done.queue_ms), inference: round(done.inference_ms), total: round(start.elapsed().as_secs_f64() * 1e3) },
-    })
+    }))
 }
 
 /// Rounds milliseconds to microseconds for readable JSON.
@@ -80,7 +132,15 @@ pub fn round(ms: f64) -> f64 {
     (ms * 1000.0).round() / 1000.0
 }
 
-/// Wire form of a scored box.
-pub fn box_out(b: &ScoredBox) -> BoxOut {
-    BoxOut { x1: b.xyxy[0], y1: b.xyxy[1], x2: b.xyxy[2], y2: b.xyxy[3], score: b.score }
+/// Wire form of a scored box and, when depth was sent, its cloud.
+pub fn box_out(b: &ScoredBox, cloud: Option<&Result<Cloud, NoCloud>>) -> BoxOut {
+    let (cloud, cloud_error) = match cloud {
+        None => (None, None),
+        Some(Err(why)) => (None, Some(why.to_string())),
+        Some(Ok(c)) => {
+            let (centroid, min, max) = geometry::summary(c);
+            (Some(CloudOut { points: c.points.len(), centroid, min, max }), None)
+        }
+    };
+    BoxOut { x1: b.xyxy[0], y1: b.xyxy[1], x2: b.xyxy[2], y2: b.xyxy[3], score: b.score, cloud, cloud_error }
 }

@@ -16,6 +16,25 @@ pub struct BoxOut {
     pub y2: f32,
     /// Confidence in [0, 1].
     pub score: f32,
+    /// The object's 3-D points inside this box (when depth was sent and some survived segmentation).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cloud: Option<CloudOut>,
+    /// Why this box has no cloud although depth was sent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cloud_error: Option<String>,
+}
+
+/// Summary of a box's point cloud, metres in the camera optical frame (+x right, +y down, +z forward).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct CloudOut {
+    /// Number of points (the PLY holds exactly these).
+    pub points: usize,
+    /// Mean point.
+    pub centroid: [f32; 3],
+    /// Component-wise minimum.
+    pub min: [f32; 3],
+    /// Component-wise maximum.
+    pub max: [f32; 3],
 }
 
 /// Size of the uploaded image.
@@ -76,6 +95,32 @@ pub struct GroundForm {
     pub min_score: Option<f32>,
     /// Apply CLAHE before inference; default: the model's setting.
     pub clahe: Option<bool>,
+    /// Registered depth: 16-bit PNG (millimetres unless depth_scale says otherwise; 0 = invalid) or 32-bit float TIFF (metres; non-finite = invalid).
+    #[schema(value_type = Option<String>, format = Binary)]
+    pub depth: Option<Vec<u8>>,
+    /// Depth units per metre (default 1000 for PNG, 1 for TIFF; e.g. 5000 for some sensors).
+    pub depth_scale: Option<f32>,
+    /// Focal length x of the depth frame (give fx, fy, cx, cy together). Default: 570.3 scaled from 640×480.
+    pub fx: Option<f32>,
+    /// Focal length y.
+    pub fy: Option<f32>,
+    /// Principal point x.
+    pub cx: Option<f32>,
+    /// Principal point y.
+    pub cy: Option<f32>,
+    /// ROS CameraInfo as JSON with `K` (or `k`), row-major 3×3; instead of fx, fy, cx, cy.
+    pub camera_info: Option<String>,
+}
+
+/// Query parameters of `POST /ground`.
+#[derive(Clone, Debug, Default, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct GroundParams {
+    /// `json` (default), `ply` (binary little-endian point cloud of one box) or `ply_ascii`. `Accept: application/x-ply` also selects binary PLY.
+    pub format: Option<String>,
+    /// Which box's cloud the PLY holds, 0 = best (default).
+    #[serde(rename = "box")]
+    pub box_index: Option<usize>,
 }
 
 /// Liveness/readiness answer.

@@ -4,7 +4,8 @@
 use axum::body::Bytes;
 use axum::extract::multipart::{Multipart, MultipartError};
 
-use super::{InputError, Limits};
+use super::{depth, InputError, Limits};
+use crate::dataset::Intrinsics;
 
 /// The fields of a grounding request, validated.
 #[derive(Debug)]
@@ -19,9 +20,15 @@ pub struct GroundForm {
     pub min_score: f32,
     /// CLAHE override (None: the model's default).
     pub clahe: Option<bool>,
+    /// Registered depth image bytes, if sent.
+    pub depth: Option<Bytes>,
+    /// Depth units per metre (None: the format's default).
+    pub depth_scale: Option<f32>,
+    /// Intrinsics of the depth frame, if given.
+    pub intrinsics: Option<Intrinsics>,
 }
 
-const ACCEPTED: &str = "image, query, top_k, min_score, clahe";
+const ACCEPTED: &str = "image, query, top_k, min_score, clahe, depth, depth_scale, fx, fy, cx, cy, camera_info";
 
 fn multipart_error(e: MultipartError, limits: &Limits) -> InputError {
     if e.status() == axum::http::StatusCode::PAYLOAD_TOO_LARGE {
@@ -75,9 +82,43 @@ pub fn options(top_k: Option<&str>, min_score: Option<&str>, clahe: Option<&str>
     Ok((top_k, min_score, clahe))
 }
 
+fn number(field: &'static str, s: &str) -> Result<f32, InputError> {
+    s.trim().parse::<f32>().ok().filter(|v| v.is_finite()).ok_or_else(|| InputError::InvalidField { field, problem: format!("{s:?} is not a finite number") })
+}
+
+/// Depth options: scale and intrinsics (all four of fx, fy, cx, cy, or camera_info).
+pub fn depth_options(has_depth: bool, scale: Option<&str>, fxyz: [Option<&str>; 4], camera_info: Option<&str>) -> Result<(Option<f32>, Option<Intrinsics>), InputError> {
+    let scale = scale.map(|s| number("depth_scale", s)).transpose()?;
+    if scale.is_some_and(|v| v <= 0.0) {
+        return Err(InputError::InvalidField { field: "depth_scale", problem: "must be positive (units per metre, e.g. 1000 for millimetres)".into() });
+    }
+    let names = ["fx", "fy", "cx", "cy"];
+    let given: Vec<&str> = names.iter().zip(&fxyz).filter(|(_, v)| v.is_some()).map(|(n, _)| *n).collect();
+    let mut k = match given.len() {
+        0 => None,
+        4 => {
+            let v: Vec<f32> = names.iter().zip(&fxyz).map(|(n, s)| number(n, s.unwrap_or_default())).collect::<Result<_, _>>()?;
+            Some(depth::check(Intrinsics { fx: v[0], fy: v[1], cx: v[2], cy: v[3] }, "fx")?)
+        }
+        _ => return Err(InputError::InvalidField { field: "fx", problem: format!("give all of fx, fy, cx, cy (got only {})", given.join(", ")) }),
+    };
+    if let Some(ci) = camera_info {
+        if k.is_some() {
+            return Err(InputError::InvalidField { field: "camera_info", problem: "give either camera_info or fx, fy, cx, cy, not both".into() });
+        }
+        k = Some(depth::from_camera_info(ci)?);
+    }
+    if !has_depth && (scale.is_some() || k.is_some()) {
+        return Err(InputError::NeedsDepth("depth_scale and intrinsics"));
+    }
+    Ok((scale, k))
+}
+
 /// Reads the whole form.
 pub async fn read(mut mp: Multipart, limits: &Limits) -> Result<GroundForm, InputError> {
     let (mut image, mut query, mut top_k, mut min_score, mut clahe) = (None, None, None, None, None);
+    let (mut depth, mut depth_scale, mut camera_info) = (None, None, None);
+    let mut fxyz: [Option<String>; 4] = Default::default();
     while let Some(field) = mp.next_field().await.map_err(|e| multipart_error(e, limits))? {
         let name = field.name().unwrap_or_default().to_string();
         let bytes = field.bytes().await.map_err(|e| multipart_error(e, limits))?;
@@ -87,6 +128,13 @@ pub async fn read(mut mp: Multipart, limits: &Limits) -> Result<GroundForm, Inpu
             "top_k" => top_k = Some(text("top_k", bytes)?),
             "min_score" => min_score = Some(text("min_score", bytes)?),
             "clahe" => clahe = Some(text("clahe", bytes)?),
+            "depth" => depth = Some(bytes),
+            "depth_scale" => depth_scale = Some(text("depth_scale", bytes)?),
+            "fx" => fxyz[0] = Some(text("fx", bytes)?),
+            "fy" => fxyz[1] = Some(text("fy", bytes)?),
+            "cx" => fxyz[2] = Some(text("cx", bytes)?),
+            "cy" => fxyz[3] = Some(text("cy", bytes)?),
+            "camera_info" => camera_info = Some(text("camera_info", bytes)?),
             _ => return Err(InputError::UnknownField { field: name, accepted: ACCEPTED }),
         }
     }
@@ -94,7 +142,8 @@ pub async fn read(mut mp: Multipart, limits: &Limits) -> Result<GroundForm, Inpu
     let query = query.ok_or(InputError::MissingField("query"))?;
     validate_query(&query, limits)?;
     let (top_k, min_score, clahe) = options(top_k.as_deref(), min_score.as_deref(), clahe.as_deref(), limits)?;
-    Ok(GroundForm { image, query, top_k, min_score, clahe })
+    let (depth_scale, intrinsics) = depth_options(depth.is_some(), depth_scale.as_deref(), fxyz.each_ref().map(|v| v.as_deref()), camera_info.as_deref())?;
+    Ok(GroundForm { image, query, top_k, min_score, clahe, depth, depth_scale, intrinsics })
 }
 
 #[cfg(test)]
@@ -110,6 +159,11 @@ mod tests {
             assert!(matches!(options(k, s, c, &l), Err(InputError::InvalidField { .. })));
         }
         assert!(matches!(validate_query("   ", &l), Err(InputError::EmptyQuery)));
+        let (scale, k) = depth_options(true, Some("5000"), [Some("500"), Some("501"), Some("320"), Some("240")], None).unwrap();
+        assert_eq!((scale, k.map(|k| k.fy)), (Some(5000.0), Some(501.0)));
+        assert!(matches!(depth_options(true, None, [Some("500"), None, None, None], None), Err(InputError::InvalidField { field: "fx", .. })));
+        assert!(matches!(depth_options(false, Some("1000"), [None; 4], None), Err(InputError::NeedsDepth(_))));
+        assert!(matches!(depth_options(true, Some("-1"), [None; 4], None), Err(InputError::InvalidField { field: "depth_scale", .. })));
         assert!(matches!(validate_query(&"a".repeat(1001), &l), Err(InputError::QueryTooLong { bytes: 1001, .. })));
     }
 }

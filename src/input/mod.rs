@@ -1,6 +1,7 @@
 //! Decoding and validating uploads. Every limit on what a client may send lives here, and
 //! every way an upload can be wrong is an [`InputError`] that names the problem.
 
+pub mod depth;
 pub mod form;
 pub mod image;
 
@@ -37,6 +38,15 @@ pub enum InputError {
     /// Empty or whitespace-only query.
     #[error("the `query` field is empty; say which object, e.g. \"the red mug\"")]
     EmptyQuery,
+    /// The depth part is unusable.
+    #[error("invalid `depth`: {0}")]
+    InvalidDepth(String),
+    /// Depth and RGB differ in size and no intrinsics say how to read the depth frame.
+    #[error("the depth frame is {}×{} but the image is {}×{}; send registered frames of one size, or give fx, fy, cx, cy (or camera_info) for the depth frame", depth.0, depth.1, image.0, image.1)]
+    DepthSize { depth: (u32, u32), image: (u32, u32) },
+    /// A depth-only option without depth.
+    #[error("{0} needs a `depth` field")]
+    NeedsDepth(&'static str),
     /// Query text longer than allowed.
     #[error("the query is {bytes} bytes; the limit is {limit} bytes")]
     QueryTooLong { bytes: usize, limit: usize },

@@ -143,7 +143,10 @@ pub fn build(cat: &'static Category, colour: Colour, x: f32, y: f32, yaw: f32, r
         "bowl" => {
             let r = j(rng, 0.065, 0.09);
             let h = r * j(rng, 0.55, 0.7);
-            part(Shape::Bowl, at(0.0, 0.0, h), Vec3::new(r, r, h), rot, glossy, mat(colour.rgb * 0.8, 0.3));
+            // A foot ring lifts the shell: a real bowl's inside bottom sits above the table.
+            let foot = 0.012;
+            part(Shape::Bowl, at(0.0, 0.0, h + foot), Vec3::new(r, r, h), rot, glossy, mat(colour.rgb * 0.8, 0.3));
+            part(Shape::Cylinder, at(0.0, 0.0, foot / 2.0), Vec3::new(r * 0.45, r * 0.45, foot / 2.0), rot, glossy, glossy);
         }
         "cap" => {
             let r = j(rng, 0.08, 0.095);

@@ -1,0 +1,181 @@
+//! Geometry: the object's 3-D points from the registered depth frame. Inside a predicted box,
+//! back-project valid depth with the intrinsics, remove the supporting plane (RANSAC on a ring
+//! of pixels around the box, which is mostly table), and keep the connected depth cluster at the
+//! box's centre, rejecting background behind and clutter beside it. Clouds are written as PLY.
+
+pub mod ply;
+pub mod plane;
+
+use crate::dataset::Intrinsics;
+use plane::Plane;
+
+/// A depth frame in metres; NaN marks invalid pixels.
+pub struct DepthFrame {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Row-major depth in metres (camera z), NaN = invalid.
+    pub metres: Vec<f32>,
+}
+
+/// The object's points in the camera optical frame (metres) with their colours.
+#[derive(Clone, Debug, Default)]
+pub struct Cloud {
+    /// x, y, z per point.
+    pub points: Vec<[f32; 3]>,
+    /// RGB per point.
+    pub colours: Vec<[u8; 3]>,
+    /// Depth-frame pixel index of each point.
+    pub pixels: Vec<u32>,
+}
+
+/// Why a box yielded no points.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum NoCloud {
+    /// Every depth pixel in the box is invalid.
+    #[error("no valid depth inside the box")]
+    NoValidDepth,
+    /// Everything valid lies on or behind the supporting plane.
+    #[error("only the supporting surface is visible inside the box")]
+    OnlySupport,
+}
+
+/// Axial noise of a Kinect-class sensor at depth z (metres), for distance-aware thresholds.
+fn sigma(z: f32) -> f32 {
+    0.0012 + 0.0019 * (z - 0.4).powi(2)
+}
+
+/// Back-projects pixel (u, v) at depth z.
+pub fn backproject(k: &Intrinsics, u: f32, v: f32, z: f32) -> [f32; 3] {
+    [(u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy, z]
+}
+
+/// Extracts the object's cloud inside `bbox` (x1, y1, x2, y2 in RGB pixels). `k` are the depth
+/// frame's intrinsics; `rgb` (row-major RGB8, `rgb_w`×`rgb_h`) supplies colours.
+pub fn extract(depth: &DepthFrame, k: &Intrinsics, rgb: &[u8], rgb_w: u32, rgb_h: u32, bbox: [f32; 4]) -> Result<Cloud, NoCloud> {
+    let (dw, dh) = (depth.width as usize, depth.height as usize);
+    let (sx, sy) = (dw as f32 / rgb_w as f32, dh as f32 / rgb_h as f32);
+    let clampx = |v: f32| (v.max(0.0) as usize).min(dw);
+    let clampy = |v: f32| (v.max(0.0) as usize).min(dh);
+    let (x0, y0, x1, y1) = (clampx((bbox[0] * sx).floor()), clampy((bbox[1] * sy).floor()), clampx((bbox[2] * sx).ceil()), clampy((bbox[3] * sy).ceil()));
+    if x1 <= x0 || y1 <= y0 {
+        return Err(NoCloud::NoValidDepth);
+    }
+    let z_at = |u: usize, v: usize| {
+        let z = depth.metres[v * dw + u];
+        (z.is_finite() && z > 0.0).then_some(z)
+    };
+    // Support plane from a ring around the box.
+    let (bw, bh) = (x1 - x0, y1 - y0);
+    let (mx, my) = ((bw * 15 / 100).max(6), (bh * 15 / 100).max(6));
+    let (rx0, ry0, rx1, ry1) = (x0.saturating_sub(mx), y0.saturating_sub(my), (x1 + mx).min(dw), (y1 + my).min(dh));
+    let mut ring = Vec::new();
+    for v in (ry0..ry1).step_by(2) {
+        for u in (rx0..rx1).step_by(2) {
+            let inside = u >= x0 && u < x1 && v >= y0 && v < y1;
+            if !inside {
+                if let Some(z) = z_at(u, v) {
+                    ring.push(backproject(k, u as f32, v as f32, z));
+                }
+            }
+        }
+    }
+    let support = plane::ransac(&ring, 0.008, 80, 0x5eed).filter(|(_, inliers)| *inliers * 10 >= ring.len() * 3).map(|(p, _)| plane::refine(&ring, p, 0.008).facing_origin());
+    // Points above the plane, in a grid so clusters can be grown.
+    let mut kept = vec![f32::NAN; bw * bh];
+    let mut any_valid = false;
+    for v in y0..y1 {
+        for u in x0..x1 {
+            let Some(z) = z_at(u, v) else { continue };
+            any_valid = true;
+            let p = backproject(k, u as f32, v as f32, z);
+            let above = support.as_ref().map_or(true, |pl: &Plane| pl.distance(p) > (2.5 * sigma(z)).max(0.004));
+            if above {
+                kept[(v - y0) * bw + (u - x0)] = z;
+            }
+        }
+    }
+    if !any_valid {
+        return Err(NoCloud::NoValidDepth);
+    }
+    let component = central_cluster(&kept, bw, bh).ok_or(NoCloud::OnlySupport)?;
+    let mut cloud = Cloud::default();
+    for i in component {
+        let (u, v) = (x0 + i % bw, y0 + i / bw);
+        let z = kept[i];
+        cloud.points.push(backproject(k, u as f32, v as f32, z));
+        let (ru, rv) = (((u as f32 + 0.5) / sx) as usize, ((v as f32 + 0.5) / sy) as usize);
+        let o = (rv.min(rgb_h as usize - 1) * rgb_w as usize + ru.min(rgb_w as usize - 1)) * 3;
+        cloud.colours.push([rgb[o], rgb[o + 1], rgb[o + 2]]);
+        cloud.pixels.push((v * dw + u) as u32);
+    }
+    Ok(cloud)
+}
+
+/// The connected cluster (4-neighbours, depth jump below 2 cm + 2 % of z) that covers most of the
+/// box's central region; ties go to the larger cluster.
+fn central_cluster(z: &[f32], w: usize, h: usize) -> Option<Vec<usize>> {
+    let mut label = vec![u32::MAX; z.len()];
+    let (cx0, cx1, cy0, cy1) = (w / 4, w - w / 4, h / 4, h - h / 4);
+    let mut best: Option<(usize, usize, Vec<usize>)> = None;
+    let mut stack = Vec::new();
+    let mut next = 0u32;
+    for start in 0..z.len() {
+        if z[start].is_nan() || label[start] != u32::MAX {
+            continue;
+        }
+        let mut members = Vec::new();
+        label[start] = next;
+        stack.push(start);
+        while let Some(i) = stack.pop() {
+            members.push(i);
+            let (x, y) = (i % w, i / w);
+            let zi = z[i];
+            let mut visit = |j: usize| {
+                if label[j] == u32::MAX && !z[j].is_nan() && (z[j] - zi).abs() < 0.02 + 0.02 * zi {
+                    label[j] = next;
+                    stack.push(j);
+                }
+            };
+            if x > 0 {
+                visit(i - 1);
+            }
+            if x + 1 < w {
+                visit(i + 1);
+            }
+            if y > 0 {
+                visit(i - w);
+            }
+            if y + 1 < h {
+                visit(i + w);
+            }
+        }
+        next += 1;
+        let central = members.iter().filter(|&&i| (cx0..cx1.max(cx0 + 1)).contains(&(i % w)) && (cy0..cy1.max(cy0 + 1)).contains(&(i / w))).count();
+        if best.as_ref().map_or(true, |(c, n, _)| (central, members.len()) > (*c, *n)) {
+            best = Some((central, members.len(), members));
+        }
+    }
+    best.map(|(_, _, m)| m)
+}
+
+/// Clouds for several boxes of one frame.
+pub fn clouds(depth: &DepthFrame, k: &Intrinsics, rgb: &[u8], rgb_w: u32, rgb_h: u32, boxes: impl Iterator<Item = [f32; 4]>) -> Vec<Result<Cloud, NoCloud>> {
+    boxes.map(|b| extract(depth, k, rgb, rgb_w, rgb_h, b)).collect()
+}
+
+/// Centroid, minimum and maximum of a cloud.
+pub fn summary(c: &Cloud) -> ([f32; 3], [f32; 3], [f32; 3]) {
+    let n = c.points.len().max(1) as f32;
+    let mut sum = [0f32; 3];
+    let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
+    for p in &c.points {
+        for k in 0..3 {
+            sum[k] += p[k];
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    ([sum[0] / n, sum[1] / n, sum[2] / n], lo, hi)
+}

@@ -1,0 +1,44 @@
+//! Point-cloud extraction on rendered scenes with ground-truth masks, using the ground-truth box:
+//! precision and recall of the object's visible points and the centroid error, over 200 scenes.
+
+use zsg_serve::geometry::{extract, DepthFrame};
+use zsg_serve::synth::{generate_scene, SynthConfig};
+
+#[test]
+fn ground_truth_boxes_give_precise_complete_clouds() {
+    let cfg = SynthConfig { scenes: 200, seed: 4242, ..SynthConfig::default() };
+    let (mut precision, mut recall, mut centroid_err) = (Vec::new(), Vec::new(), Vec::new());
+    let mut empty = 0;
+    let mut by_cat = std::collections::BTreeMap::new();
+    for i in 0..cfg.scenes {
+        let s = generate_scene(&cfg, i);
+        let (w, h) = (s.record.width, s.record.height);
+        let depth = DepthFrame { width: w, height: h, metres: s.depth.iter().map(|&mm| if mm == 0 { f32::NAN } else { mm as f32 / 1000.0 }).collect() };
+        let mut targets: Vec<u16> = s.samples.iter().flat_map(|q| q.target_ids.clone()).collect();
+        targets.sort_unstable();
+        targets.dedup();
+        for id in targets {
+            let obj = &s.record.objects[id as usize - 1];
+            let Ok(cloud) = extract(&depth, &s.record.intrinsics, &s.rgb, w, h, obj.bbox) else {
+                empty += 1;
+                continue;
+            };
+            let on_object = cloud.pixels.iter().filter(|&&p| s.mask[p as usize] == id).count();
+            let visible_valid = s.mask.iter().zip(&s.depth).filter(|(m, d)| **m == id && **d > 0).count();
+            precision.push(on_object as f64 / cloud.pixels.len() as f64);
+            recall.push(on_object as f64 / visible_valid.max(1) as f64);
+            by_cat.entry(obj.category.clone()).or_insert_with(Vec::new).push(*recall.last().unwrap());
+            let c = zsg_serve::geometry::summary(&cloud).0;
+            centroid_err.push(((c[0] - obj.centroid[0]).powi(2) + (c[1] - obj.centroid[1]).powi(2) + (c[2] - obj.centroid[2]).powi(2)).sqrt() as f64);
+        }
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    for (c, v) in &by_cat { println!("recall {c}: {:.3} ({})", mean(v), v.len()); }
+    centroid_err.sort_by(f64::total_cmp);
+    let median = centroid_err[centroid_err.len() / 2];
+    println!("objects {} (no cloud {empty}): mean precision {:.3}, mean recall {:.3}, median centroid error {:.1} mm", precision.len(), mean(&precision), mean(&recall), median * 1000.0);
+    assert!(precision.len() >= 400);
+    assert!(mean(&precision) >= 0.95, "precision {:.3}", mean(&precision));
+    assert!(mean(&recall) >= 0.90, "recall {:.3}", mean(&recall));
+    assert!(median <= 0.01, "median centroid error {median} m");
+}
