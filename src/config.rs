@@ -72,6 +72,18 @@ pub struct ServeArgs {
     /// Seconds in-flight requests get to finish after SIGTERM/SIGINT.
     #[arg(long, env = "ZSG_SHUTDOWN_TIMEOUT_S", default_value_t = 10)]
     pub shutdown_timeout_s: u64,
+    /// Most concurrent WebSocket streams.
+    #[arg(long, env = "ZSG_MAX_WS", default_value_t = 16)]
+    pub max_ws: usize,
+    /// Largest WebSocket message in bytes (beyond: close 1009).
+    #[arg(long, env = "ZSG_WS_MAX_MESSAGE", default_value_t = 16 * 1024 * 1024)]
+    pub ws_max_message: usize,
+    /// Seconds without client messages before a stream is closed.
+    #[arg(long, env = "ZSG_WS_IDLE_S", default_value_t = 60)]
+    pub ws_idle_s: u64,
+    /// Seconds between server pings on streams.
+    #[arg(long, env = "ZSG_WS_PING_S", default_value_t = 15)]
+    pub ws_ping_s: u64,
     /// Testing aid: sleep this long in every inference call, to exercise backpressure,
     /// deadlines, readiness and draining against a fast fixture model.
     #[arg(long, env = "ZSG_TEST_INFERENCE_DELAY_MS", hide = true, default_value_t = 0)]

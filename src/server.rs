@@ -72,6 +72,8 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
         request_timeout_ms: args.request_timeout_ms,
         model_name: manifest.name.clone(),
         api_key: args.api_key.clone().filter(|k| !k.is_empty()),
+        ws: crate::api::ws::WsConfig { max_connections: args.max_ws.max(1), max_message_bytes: args.ws_max_message, idle_timeout_s: args.ws_idle_s, ping_interval_s: args.ws_ping_s },
+        ws_slots: Arc::new(tokio::sync::Semaphore::new(args.max_ws.max(1))),
     });
     let listener = tokio::net::TcpListener::bind((args.host.as_str(), args.port)).await.with_context(|| format!("cannot bind {}:{}", args.host, args.port))?;
     let addr = listener.local_addr()?;

@@ -34,6 +34,9 @@ pub enum ApiError {
     /// A PLY was asked for but the chosen box has no points.
     #[error("no point cloud for box {0}")]
     NoCloud(String),
+    /// Every WebSocket slot is taken.
+    #[error("all {0} stream slots are in use (ZSG_MAX_WS); retry later")]
+    TooManyStreams(usize),
     /// Missing or wrong bearer token.
     #[error("missing or wrong API key: send the header `Authorization: Bearer <key>` (the server's ZSG_API_KEY)")]
     Unauthorized,
@@ -58,7 +61,7 @@ impl ApiError {
             ApiError::Input(_) | ApiError::Preprocess(_) | ApiError::NoCloud(_) => StatusCode::UNPROCESSABLE_ENTITY,
             ApiError::Batch(BatchError::QueueFull { .. }) => StatusCode::TOO_MANY_REQUESTS,
             ApiError::Batch(BatchError::Timeout { .. }) => StatusCode::GATEWAY_TIMEOUT,
-            ApiError::Batch(BatchError::Closed) | ApiError::NotReady => StatusCode::SERVICE_UNAVAILABLE,
+            ApiError::Batch(BatchError::Closed) | ApiError::NotReady | ApiError::TooManyStreams(_) => StatusCode::SERVICE_UNAVAILABLE,
             ApiError::Batch(BatchError::Model(_)) | ApiError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
             ApiError::Unauthorized => StatusCode::UNAUTHORIZED,
             ApiError::NotFound => StatusCode::NOT_FOUND,
@@ -86,6 +89,7 @@ impl ApiError {
                 I::NeedsDepth(_) => "needs_depth",
             },
             ApiError::NoCloud(_) => "no_cloud",
+            ApiError::TooManyStreams(_) => "too_many_streams",
             ApiError::Preprocess(PreprocessError::QueryTooLong { .. }) => "query_too_long",
             ApiError::Preprocess(PreprocessError::NoWords) => "empty_query",
             ApiError::Batch(BatchError::QueueFull { .. }) => "queue_full",

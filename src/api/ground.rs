@@ -4,7 +4,7 @@
 
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use axum::extract::multipart::{Multipart, MultipartRejection};
 use axum::extract::{Query, State};
@@ -13,9 +13,8 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 
 use super::error::{ApiError, ErrorBody};
-use super::schema::{BoxOut, CloudOut, GroundParams, GroundResponse, ImageSize, Timing};
-use super::AppState;
-use crate::batcher::ModelInput;
+use super::schema::{BoxOut, CloudOut, GroundParams, GroundResponse};
+use super::{pipeline, AppState};
 use crate::geometry::{self, ply::PlyFormat, Cloud, NoCloud};
 use crate::input::{self, InputError};
 use crate::model::ScoredBox;
@@ -72,7 +71,6 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
     if !app.ready.load(Ordering::Acquire) {
         return Err(ApiError::NotReady);
     }
-    let deadline = start + Duration::from_millis(app.request_timeout_ms);
     let ply = wanted(&params, headers)?;
     let mp = multipart.map_err(|e| InputError::InvalidMultipart(e.body_text()))?;
     let form = input::form::read(mp, &app.limits).await?;
@@ -80,8 +78,7 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
         return Err(InputError::NeedsDepth("format=ply").into());
     }
     let limits = app.limits;
-    let pre = app.clone();
-    let (frame, depth, prepared, form) = tokio::task::spawn_blocking(move || {
+    let (frame, depth, form) = tokio::task::spawn_blocking(move || {
         let frame = input::image::decode_rgb(&form.image, limits.image_pixels)?;
         let depth = match &form.depth {
             Some(bytes) => {
@@ -91,40 +88,20 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
             }
             None => None,
         };
-        let prepared = pre.preprocessor.prepare(&frame.pixels, frame.width as usize, frame.height as usize, &form.query, form.clahe)?;
-        Ok::<_, ApiError>((frame, depth, prepared, form))
+        Ok::<_, ApiError>((frame, depth, form))
     })
     .await
     .map_err(|e| ApiError::Internal(e.to_string()))??;
-    app.metrics.preprocess_seconds.observe(prepared.millis / 1e3);
-    let preprocess_ms = prepared.millis;
-    let done = app.batcher.infer(ModelInput { image: prepared.image, qvec: prepared.query.vectors }, deadline, app.request_timeout_ms).await?;
-    let boxes = app.decoder.boxes(&done.output, form.top_k, form.min_score, frame.width, frame.height);
-    let (clouds, frame, boxes) = match depth {
-        Some((d, k)) => tokio::task::spawn_blocking(move || {
-            let clouds = geometry::clouds(&d, &k, &frame.pixels, frame.width, frame.height, boxes.iter().map(|b| b.xyxy));
-            (Some(clouds), frame, boxes)
-        })
-        .await
-        .map_err(|e| ApiError::Internal(e.to_string()))?,
-        None => (None, frame, boxes),
-    };
+    let opts = pipeline::Options { top_k: form.top_k, min_score: form.min_score, clahe: form.clahe };
+    let grounded = pipeline::ground(app, frame, depth, form.query, opts, start).await?;
     if let Some(format) = ply {
         let i = params.box_index.unwrap_or(0);
-        let cloud = clouds.as_ref().and_then(|c| c.get(i)).ok_or_else(|| ApiError::NoCloud(format!("{i}: only {} boxes were found", boxes.len())))?;
+        let n = grounded.response.boxes.len();
+        let cloud = grounded.clouds.as_ref().and_then(|c| c.get(i)).ok_or_else(|| ApiError::NoCloud(format!("{i}: only {n} boxes were found")))?;
         let cloud = cloud.as_ref().map_err(|why| ApiError::NoCloud(format!("{i}: {why}")))?;
         return Ok(Reply::Ply(geometry::ply::write(cloud, format), cloud.points.len()));
     }
-    Ok(Reply::Json(GroundResponse {
-        query: form.query,
-        tokens: prepared.query.tokens,
-        unknown_words: prepared.query.unknown,
-        image: ImageSize { width: frame.width, height: frame.height },
-        boxes: boxes.iter().enumerate().map(|(i, b)| box_out(b, clouds.as_ref().map(|c| &c[i]))).collect(),
-        model: app.model_name.clone(),
-        batch_size: done.batch_size,
-        timing_ms: Timing { preprocess: round(preprocess_ms), queue: round(done.queue_ms), inference: round(done.inference_ms), total: round(start.elapsed().as_secs_f64() * 1e3) },
-    }))
+    Ok(Reply::Json(grounded.response))
 }
 
 /// Rounds milliseconds to microseconds for readable JSON.

@@ -4,7 +4,9 @@ pub mod error;
 pub mod ground;
 pub mod health;
 pub mod openapi;
+pub mod pipeline;
 pub mod schema;
+pub mod ws;
 
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
@@ -48,6 +50,10 @@ pub struct AppState {
     pub info: health::InfoStatic,
     /// Bearer token required on inference routes, if set.
     pub api_key: Option<String>,
+    /// WebSocket limits.
+    pub ws: ws::WsConfig,
+    /// One permit per open stream.
+    pub ws_slots: Arc<tokio::sync::Semaphore>,
 }
 
 async fn require_key(State(app): State<Arc<AppState>>, req: Request, next: Next) -> Response {
@@ -86,6 +92,7 @@ async fn not_found() -> ApiError {
 pub fn router(state: Arc<AppState>, cors_origins: &[String]) -> Router {
     let inference = Router::new()
         .route("/ground", post(ground::ground))
+        .route("/ws", get(ws::upgrade))
         .route_layer(middleware::from_fn_with_state(state.clone(), require_key))
         .layer(DefaultBodyLimit::max(state.limits.body_bytes));
     let mut app = Router::new()

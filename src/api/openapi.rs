@@ -11,7 +11,7 @@ use super::error::ApiError;
 #[derive(OpenApi)]
 #[openapi(
     info(title = "zsg-serve", description = "Point at an object with words: an RGB frame and a phrase in, the referred object's box out (ZSGNet, CPU real-time)."),
-    paths(super::ground::ground, super::health::healthz, super::health::readyz, super::health::info, super::health::metrics),
+    paths(super::ground::ground, super::ws::upgrade, super::health::healthz, super::health::readyz, super::health::info, super::health::metrics),
     modifiers(&ErrorExamples, &Bearer),
     tags((name = "grounding", description = "Grounding phrases in images"), (name = "operations", description = "Health, readiness, info and metrics"))
 )]

@@ -1,0 +1,155 @@
+"""The WebSocket stream end to end against a real server: 300 frames at 30 fps in continuous
+mode with the example client, results for the latest frames with the boxes POST /ground gives on
+the same frame; and misbehaving clients that must not disturb anyone else."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import subprocess
+import sys
+
+import pytest
+import websockets
+
+from conftest import ROOT, run
+
+FIXTURE = ROOT / "target" / "fixture-bundle"
+sys.path.insert(0, str(ROOT / "examples"))
+import stream_client  # noqa: E402
+
+
+def start(zsg, *extra: str):
+    p = subprocess.Popen([str(zsg), "serve", "--port", "0", "--model", str(FIXTURE), *extra], stdout=subprocess.PIPE, text=True)
+    addr = p.stdout.readline().split("http://")[1].split()[0]
+    while p.stdout.readline().strip() != "ready":
+        pass
+    return p, addr
+
+
+@pytest.fixture(scope="module")
+def data(zsg, tmp_path_factory):
+    out = tmp_path_factory.mktemp("stream")
+    run(zsg, "synth", "--out", out, "--scenes", "10", "--seed", "31")
+    return out
+
+
+@pytest.fixture(scope="module")
+def server(zsg):
+    p, addr = start(zsg, "--ws-max-message", "3000000")
+    yield addr
+    p.terminate()
+    p.wait(timeout=10)
+
+
+def ground_http(addr: str, image, query: str) -> dict:
+    out = subprocess.run(["curl", "-sS", "-F", f"image=@{image}", "-F", f"query={query}", f"http://{addr}/ground"], check=True, capture_output=True).stdout
+    return json.loads(out)
+
+
+def test_300_frames_at_30fps_latest_frame_wins_and_boxes_match_http(server, data, tmp_path) -> None:
+    out = tmp_path / "stream.json"
+    args = ["--url", f"ws://{server}/ws", "--data", str(data), "--query", "the red mug", "--fps", "30", "--frames", "300", "--json-out", str(out)]
+    subprocess.run([sys.executable, str(ROOT / "examples" / "stream_client.py"), *args], check=True, timeout=120)
+    got = json.loads(out.read_text())
+    s, results = got["summary"], got["results"]
+    assert not s["errors"], s["errors"]
+    assert s["results"] >= 30, s
+    ids = [r["frame_id"] for r in results]
+    assert ids == sorted(ids) and len(set(ids)) == len(ids), "results out of order or repeated"
+    assert ids[-1] >= 290, f"the last result is for frame {ids[-1]}, not one of the latest"
+    assert sum(r["skipped"] for r in results) + len(results) <= 300
+    frames = sorted((data / "rgb").glob("*.png"))
+    for r in results[-5:]:
+        want = ground_http(server, frames[r["frame_id"] % len(frames)], "the red mug")
+        assert [b for b in r["boxes"]] == want["boxes"], f"frame {r['frame_id']}"
+        assert r["tokens"] == want["tokens"]
+
+
+async def _misbehave(addr: str) -> None:
+    url = f"ws://{addr}/ws"
+    good = await websockets.connect(url, max_size=None)
+    bad = await websockets.connect(url, max_size=None)
+    mute = await websockets.connect(url, max_size=None)
+    for ws in (good, bad, mute):
+        assert json.loads(await ws.recv())["type"] == "hello"
+    frame = (ROOT / "tests" / "data" / "clahe" / "scene_320x240_in.png").read_bytes()
+    await good.send(json.dumps({"type": "config", "query": "mug"}))
+    assert json.loads(await good.recv())["type"] == "config"
+    # The bad client: each mistake gets an error message and the connection stays open.
+    mistakes = [
+        b"XXXX" + bytes(40),  # bad magic
+        stream_client.frame_message(1, frame, 1, b"", 0)[:-10],  # lengths disagree
+        stream_client.frame_message(2, frame, 7, b"", 0),  # unknown RGB encoding
+        stream_client.frame_message(3, frame, 1, b"ab", 9),  # unknown depth encoding
+        stream_client.frame_message(4, b"\x01\x02\x03", 2, b"", 0, 2, 2),  # raw RGB of the wrong size
+        bytes(10),  # shorter than a header
+    ]
+    for m in mistakes:
+        await bad.send(m)
+        e = json.loads(await asyncio.wait_for(bad.recv(), 5))
+        assert e["type"] == "error" and e["error_type"] == "invalid_frame", e
+    await bad.send("not json")
+    assert json.loads(await asyncio.wait_for(bad.recv(), 5))["error_type"] == "invalid_message"
+    await bad.send(json.dumps({"type": "config", "top_k": 0}))
+    assert json.loads(await asyncio.wait_for(bad.recv(), 5))["error_type"] == "invalid_field"
+    # A decodable header with an undecodable image: an error naming the frame.
+    await bad.send(json.dumps({"type": "config", "query": "mug"}))
+    await bad.recv()
+    await bad.send(stream_client.frame_message(5, b"not a png", 1, b"", 0))
+    e = json.loads(await asyncio.wait_for(bad.recv(), 5))
+    assert e["type"] == "error" and e["frame_id"] == 5 and e["error_type"] == "invalid_image", e
+    # The mute client floods frames and never reads; the good stream keeps getting results.
+    await mute.send(json.dumps({"type": "config", "query": "mug"}))
+    for i in range(200):
+        await mute.send(stream_client.frame_message(i, frame, 1, b"", 0))
+        if i % 20 == 0:
+            await good.send(stream_client.frame_message(i, frame, 1, b"", 0))
+            r = json.loads(await asyncio.wait_for(good.recv(), 10))
+            assert r["type"] == "result" and r["frame_id"] == i, r
+    # Oversized: close code 1009.
+    await bad.send(bytes(3_500_000))
+    with pytest.raises(websockets.ConnectionClosed) as closed:
+        await asyncio.wait_for(bad.recv(), 5)
+    assert closed.value.rcvd is not None and closed.value.rcvd.code == 1009, closed.value
+    for ws in (good, mute):
+        await ws.close()
+
+
+def test_misbehaving_clients_get_errors_and_others_are_unaffected(server) -> None:
+    asyncio.run(_misbehave(server))
+
+
+def test_on_query_mode_grounds_the_newest_frame_once(server) -> None:
+    async def go() -> None:
+        async with websockets.connect(f"ws://{server}/ws") as ws:
+            await ws.recv()
+            await ws.send(json.dumps({"type": "config", "mode": "on_query"}))
+            await ws.recv()
+            frame = (ROOT / "tests" / "data" / "clahe" / "scene_320x240_in.png").read_bytes()
+            for i in range(5):
+                await ws.send(stream_client.frame_message(i, frame, 1, b"", 0))
+            await asyncio.sleep(0.3)
+            await ws.send(json.dumps({"type": "query", "query": "the mug"}))
+            msgs = [json.loads(await asyncio.wait_for(ws.recv(), 5)) for _ in range(2)]
+            results = [m for m in msgs if m["type"] == "result"]
+            assert len(results) == 1 and results[0]["frame_id"] == 4, msgs
+            with pytest.raises(asyncio.TimeoutError):
+                await asyncio.wait_for(ws.recv(), 0.5)  # no more results without a new query
+
+    asyncio.run(go())
+
+
+def test_connection_cap(zsg) -> None:
+    p, addr = start(zsg, "--max-ws", "1")
+    try:
+        async def go() -> None:
+            async with websockets.connect(f"ws://{addr}/ws") as first:
+                await first.recv()
+                with pytest.raises(websockets.InvalidStatus) as e:
+                    await websockets.connect(f"ws://{addr}/ws")
+                assert e.value.response.status_code == 503
+        asyncio.run(go())
+    finally:
+        p.terminate()
+        p.wait(timeout=10)
