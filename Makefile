@@ -18,13 +18,23 @@ BIN := target/release/zsg
 FIXTURE := target/fixture-bundle
 export ZSG_ORT_LIB ?= $(ORT_LIB)
 
-.PHONY: run test build ort fixture openapi bench venv-test venv-train test-rust test-python test-training
+CHROMIUM ?= /usr/bin/chromium
+
+.PHONY: run test build ort fixture openapi bench venv-test venv-train chromium
 
 run: build ort
 	$(BIN) serve
 
-build:
+# npm packages (three.js for the demo page, embedded at build time; playwright-core for its test).
+node_modules/.package-lock.json: package.json package-lock.json
+	npm ci --no-audit --no-fund
+
+build: node_modules/.package-lock.json
 	cargo build --release --locked
+
+# Debian's Chromium for the browser test (no browser download: Playwright drives this one).
+chromium:
+	@command -v $(CHROMIUM) >/dev/null || (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium)
 
 $(TEST_VENV)/.ok: $(TEST_LOCK)
 	@mkdir -p $(CACHE)
@@ -56,10 +66,11 @@ fixture: $(FIXTURE)/manifest.json
 openapi: build
 	$(BIN) openapi > openapi/openapi.json
 
-test: build ort fixture venv-train
+test: build ort fixture venv-train chromium
 	cargo test --release --locked
 	$(TEST_VENV)/bin/python -m pytest -q tests/python
 	cd training && $(TRAIN_VENV)/bin/python -m pytest -q tests
+	CHROMIUM=$(CHROMIUM) node --test tests/browser/
 
 bench: build ort fixture
 	cargo bench --locked

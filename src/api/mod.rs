@@ -1,5 +1,6 @@
 //! The HTTP API: routes, shared state, authentication, CORS, and the docs.
 
+pub mod demo;
 pub mod error;
 pub mod ground;
 pub mod health;
@@ -97,6 +98,10 @@ pub fn router(state: Arc<AppState>, cors_origins: &[String]) -> Router {
         .layer(DefaultBodyLimit::max(state.limits.body_bytes));
     let mut app = Router::new()
         .merge(inference)
+        .route("/", get(demo::index))
+        .route("/static/{file}", get(demo::asset))
+        .route("/samples", get(demo::samples))
+        .route("/samples/{id}/{file}", get(demo::sample_file))
         .route("/healthz", get(health::healthz))
         .route("/readyz", get(health::readyz))
         .route("/info", get(health::info))

@@ -1,0 +1,98 @@
+//! The browser demo page (static/, embedded in the binary) and its sample scenes, rendered on
+//! first request by the synthetic scene generator so no image files need to ship.
+
+use std::sync::{Arc, OnceLock};
+
+use axum::extract::{Path, State};
+use axum::http::{header, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::Json;
+use serde::Serialize;
+
+use super::error::ApiError;
+use super::AppState;
+use crate::synth::{generate_scene, png16, png_rgb, SynthConfig};
+
+const INDEX: &str = include_str!("../../static/index.html");
+const APP_JS: &str = include_str!("../../static/app.js");
+const STYLE: &str = include_str!("../../static/style.css");
+const THREE: &str = include_str!(concat!(env!("OUT_DIR"), "/three.module.js"));
+const THREE_CORE: &str = include_str!(concat!(env!("OUT_DIR"), "/three.core.js"));
+const ORBIT: &str = include_str!(concat!(env!("OUT_DIR"), "/OrbitControls.js"));
+
+/// `GET /`: the demo page.
+pub async fn index() -> impl IntoResponse {
+    ([(header::CONTENT_TYPE, "text/html; charset=utf-8")], INDEX)
+}
+
+/// `GET /static/{file}`: the page's scripts and styles.
+pub async fn asset(Path(file): Path<String>) -> Response {
+    let (body, ty) = match file.as_str() {
+        "app.js" => (APP_JS, "text/javascript"),
+        "style.css" => (STYLE, "text/css"),
+        "three.module.js" => (THREE, "text/javascript"),
+        "three.core.js" => (THREE_CORE, "text/javascript"),
+        "OrbitControls.js" => (ORBIT, "text/javascript"),
+        _ => return ApiError::NotFound.into_response(),
+    };
+    ([(header::CONTENT_TYPE, ty), (header::CACHE_CONTROL, "public, max-age=3600")], body).into_response()
+}
+
+/// Sample scenes: (seed, index, title).
+const SAMPLES: [(u64, usize, &str); 4] = [(7, 0, "desk"), (7, 3, "kitchen"), (11, 2, "meeting room"), (5, 4, "small table")];
+
+struct Sample {
+    rgb: Vec<u8>,
+    depth: Vec<u8>,
+    queries: Vec<String>,
+    style: String,
+}
+
+fn sample(i: usize) -> &'static Sample {
+    static CACHE: [OnceLock<Sample>; 4] = [OnceLock::new(), OnceLock::new(), OnceLock::new(), OnceLock::new()];
+    CACHE[i].get_or_init(|| {
+        let (seed, index, _) = SAMPLES[i];
+        let cfg = SynthConfig { seed, disambiguation: 0.5, ..SynthConfig::default() };
+        let s = generate_scene(&cfg, index);
+        Sample { rgb: png_rgb(&s.rgb, cfg.width, cfg.height), depth: png16(&s.depth, cfg.width, cfg.height), queries: s.samples.iter().map(|q| q.query.clone()).collect(), style: s.record.style }
+    })
+}
+
+/// One sample scene in the list.
+#[derive(Serialize)]
+pub struct SampleInfo {
+    /// Index for the image URLs.
+    id: usize,
+    /// Short name.
+    title: String,
+    /// Scene style.
+    style: String,
+    /// Queries that pick out one object in it.
+    queries: Vec<String>,
+}
+
+/// `GET /samples`: the sample scenes.
+pub async fn samples(State(_app): State<Arc<AppState>>) -> Result<Json<Vec<SampleInfo>>, ApiError> {
+    let list = tokio::task::spawn_blocking(|| {
+        (0..SAMPLES.len()).map(|i| {
+            let s = sample(i);
+            SampleInfo { id: i, title: SAMPLES[i].2.to_string(), style: s.style.clone(), queries: s.queries.clone() }
+        }).collect::<Vec<_>>()
+    })
+    .await
+    .map_err(|e| ApiError::Internal(e.to_string()))?;
+    Ok(Json(list))
+}
+
+/// `GET /samples/{id}/{rgb.png|depth.png}`.
+pub async fn sample_file(Path((id, file)): Path<(usize, String)>) -> Response {
+    if id >= SAMPLES.len() || !(file == "rgb.png" || file == "depth.png") {
+        return ApiError::NotFound.into_response();
+    }
+    let s = match tokio::task::spawn_blocking(move || sample(id)).await {
+        Ok(s) => s,
+        Err(e) => return ApiError::Internal(e.to_string()).into_response(),
+    };
+    let body = if file == "rgb.png" { s.rgb.clone() } else { s.depth.clone() };
+    (StatusCode::OK, [(header::CONTENT_TYPE, "image/png")], body).into_response()
+}

@@ -1,0 +1,330 @@
+// zsg-serve demo page: upload or pick an RGB-D scene, type a phrase, see the boxes and the
+// object's 3-D points; or stream the webcam over /ws. Everything is served by zsg itself.
+
+import * as THREE from "three";
+import { OrbitControls } from "/static/OrbitControls.js";
+
+const $ = (id) => document.getElementById(id);
+const state = { image: null, depth: null, bitmap: null, lastPly: null, live: null };
+// Exposed for tests and curious people: the last answer and the rectangles drawn for it.
+window.zsgDemo = { answer: null, drawn: [], rendered3d: false };
+
+const COLOURS = ["#22d3ee", "#f97316", "#a3e635", "#e879f9", "#facc15"];
+
+function showError(message) {
+  $("error").textContent = message || "";
+}
+
+async function errorText(resp) {
+  try {
+    const body = await resp.json();
+    return `${resp.status} ${body.error_type}: ${body.error}`;
+  } catch {
+    return `${resp.status} ${resp.statusText}`;
+  }
+}
+
+// ---------------------------------------------------------------- inputs
+
+async function setImage(blob, depth) {
+  state.image = blob;
+  state.depth = depth || null;
+  state.bitmap = await createImageBitmap(blob);
+  window.zsgDemo.answer = null;
+  draw([]);
+  $("summary").textContent = depth ? "Image and depth loaded." : "Image loaded.";
+  $("cloud-panel").hidden = true;
+}
+
+$("image-file").addEventListener("change", async (e) => {
+  if (e.target.files[0]) await setImage(e.target.files[0], state.depth);
+});
+$("depth-file").addEventListener("change", (e) => {
+  state.depth = e.target.files[0] || null;
+});
+const drop = $("drop");
+drop.addEventListener("dragover", (e) => { e.preventDefault(); drop.classList.add("over"); });
+drop.addEventListener("dragleave", () => drop.classList.remove("over"));
+drop.addEventListener("drop", async (e) => {
+  e.preventDefault();
+  drop.classList.remove("over");
+  const files = [...e.dataTransfer.files];
+  // A 16-bit PNG named like depth goes to depth; the other file is the image.
+  const depth = files.find((f) => /depth/i.test(f.name) || f.type === "image/tiff");
+  const image = files.find((f) => f !== depth);
+  if (image) await setImage(image, depth);
+});
+
+async function loadSamples() {
+  const resp = await fetch("/samples");
+  if (!resp.ok) return showError(await errorText(resp));
+  const list = await resp.json();
+  for (const s of list) {
+    const b = document.createElement("button");
+    b.type = "button";
+    b.textContent = `${s.id + 1}. ${s.title}`;
+    b.dataset.sample = s.id;
+    b.addEventListener("click", async () => {
+      const [rgb, depth] = await Promise.all([fetch(`/samples/${s.id}/rgb.png`), fetch(`/samples/${s.id}/depth.png`)]);
+      await setImage(await rgb.blob(), new File([await depth.blob()], "depth.png", { type: "image/png" }));
+      $("query").value = s.queries[0] || "";
+      $("query").placeholder = s.queries.join(" · ");
+      $("query").focus();
+    });
+    $("samples").appendChild(b);
+  }
+}
+
+function recent() {
+  try { return JSON.parse(localStorage.getItem("zsg-recent") || "[]"); } catch { return []; }
+}
+function remember(q) {
+  const list = [q, ...recent().filter((x) => x !== q)].slice(0, 12);
+  try { localStorage.setItem("zsg-recent", JSON.stringify(list)); } catch { /* private mode */ }
+  renderRecent();
+}
+function renderRecent() {
+  $("recent").replaceChildren(...recent().map((q) => Object.assign(document.createElement("option"), { value: q })));
+}
+
+// ---------------------------------------------------------------- grounding
+
+function form() {
+  const f = new FormData();
+  f.append("image", state.image, "image.png");
+  f.append("query", $("query").value);
+  f.append("top_k", $("top-k").value || "1");
+  f.append("min_score", $("min-score").value || "0");
+  if ($("clahe").value) f.append("clahe", $("clahe").value);
+  if (state.depth) f.append("depth", state.depth, "depth.png");
+  return f;
+}
+
+$("query-form").addEventListener("submit", async (e) => {
+  e.preventDefault();
+  showError("");
+  if (!state.image) return showError("Choose an image first: pick a sample scene, drop a file, or use the file inputs.");
+  const query = $("query").value.trim();
+  remember(query);
+  $("go").disabled = true;
+  try {
+    const resp = await fetch("/ground", { method: "POST", body: form() });
+    if (!resp.ok) return showError(await errorText(resp));
+    const answer = await resp.json();
+    window.zsgDemo.answer = answer;
+    draw(answer.boxes, answer.query);
+    summarise(answer);
+    if (state.depth && answer.boxes[0]?.cloud) {
+      const plyResp = await fetch("/ground?format=ply", { method: "POST", body: form() });
+      if (plyResp.ok) showCloud(await plyResp.arrayBuffer());
+      else showError(await errorText(plyResp));
+    } else {
+      $("cloud-panel").hidden = true;
+      if (state.depth && answer.boxes[0]?.cloud_error) showError(`No 3-D points for the best box: ${answer.boxes[0].cloud_error}`);
+    }
+  } catch (err) {
+    showError(`The server could not be reached: ${err.message}`);
+  } finally {
+    $("go").disabled = false;
+  }
+});
+
+function draw(boxes, phrase) {
+  const canvas = $("view");
+  const ctx = canvas.getContext("2d");
+  const bm = state.bitmap;
+  if (!bm) return;
+  const scale = Math.min(1, 960 / bm.width);
+  canvas.width = Math.round(bm.width * scale);
+  canvas.height = Math.round(bm.height * scale);
+  ctx.drawImage(bm, 0, 0, canvas.width, canvas.height);
+  window.zsgDemo.drawn = [];
+  ctx.lineWidth = 3;
+  ctx.font = "15px system-ui, sans-serif";
+  boxes.forEach((b, i) => {
+    const r = { x: b.x1 * scale, y: b.y1 * scale, w: (b.x2 - b.x1) * scale, h: (b.y2 - b.y1) * scale, scale };
+    window.zsgDemo.drawn.push(r);
+    ctx.strokeStyle = COLOURS[i % COLOURS.length];
+    ctx.strokeRect(r.x, r.y, r.w, r.h);
+    const label = `${i === 0 && phrase ? phrase + " " : ""}${b.score.toFixed(2)}`;
+    const tw = ctx.measureText(label).width + 8;
+    ctx.fillStyle = "rgba(0,0,0,0.65)";
+    ctx.fillRect(r.x, Math.max(0, r.y - 20), tw, 20);
+    ctx.fillStyle = COLOURS[i % COLOURS.length];
+    ctx.fillText(label, r.x + 4, Math.max(15, r.y - 5));
+  });
+}
+
+function summarise(a) {
+  const s = $("summary");
+  s.replaceChildren();
+  const words = document.createElement("p");
+  words.append("Read as: ");
+  for (const t of a.tokens) {
+    const span = document.createElement("span");
+    span.textContent = t + " ";
+    if (a.unknown_words.includes(t)) {
+      span.className = "unknown";
+      span.title = "not in the model's vocabulary (embedded as zeros)";
+    }
+    words.append(span);
+  }
+  if (a.unknown_words.length) words.append(`(unknown: ${a.unknown_words.join(", ")})`);
+  const boxes = document.createElement("p");
+  boxes.textContent = a.boxes.length
+    ? a.boxes.map((b, i) => `#${i + 1} score ${b.score.toFixed(3)} at (${b.x1.toFixed(0)}, ${b.y1.toFixed(0)})–(${b.x2.toFixed(0)}, ${b.y2.toFixed(0)})${b.cloud ? `, ${b.cloud.points} points at ${b.cloud.centroid.map((v) => v.toFixed(3)).join(", ")} m` : ""}`).join(" · ")
+    : "No box above the minimum score.";
+  const t = a.timing_ms;
+  const timing = document.createElement("p");
+  timing.textContent = `Timing: preprocess ${t.preprocess.toFixed(1)} ms · queue ${t.queue.toFixed(1)} ms · inference ${t.inference.toFixed(1)} ms · total ${t.total.toFixed(1)} ms (batch of ${a.batch_size})`;
+  s.append(words, boxes, timing);
+}
+
+// ---------------------------------------------------------------- 3-D view
+
+function parsePly(buf) {
+  const bytes = new Uint8Array(buf);
+  const text = new TextDecoder().decode(bytes.subarray(0, Math.min(bytes.length, 1024)));
+  const end = text.indexOf("end_header\n") + "end_header\n".length;
+  const n = Number(/element vertex (\d+)/.exec(text)[1]);
+  const view = new DataView(buf, end);
+  const pos = new Float32Array(n * 3);
+  const col = new Float32Array(n * 3);
+  for (let i = 0; i < n; i++) {
+    const o = i * 15;
+    // Optical frame (x right, y down, z forward) to three.js (y up, camera looking down -z).
+    pos[i * 3] = view.getFloat32(o, true);
+    pos[i * 3 + 1] = -view.getFloat32(o + 4, true);
+    pos[i * 3 + 2] = -view.getFloat32(o + 8, true);
+    for (let k = 0; k < 3; k++) col[i * 3 + k] = view.getUint8(o + 12 + k) / 255;
+  }
+  return { n, pos, col };
+}
+
+let three = null;
+function showCloud(buf) {
+  const { n, pos, col } = parsePly(buf);
+  const panel = $("cloud-panel");
+  panel.hidden = false;
+  const canvas = $("cloud");
+  if (!three) {
+    const renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
+    const camera = new THREE.PerspectiveCamera(50, canvas.width / canvas.height, 0.01, 50);
+    const controls = new OrbitControls(camera, canvas);
+    const scene = new THREE.Scene();
+    scene.background = new THREE.Color(0x111111);
+    three = { renderer, camera, controls, scene, points: null };
+    controls.addEventListener("change", () => renderer.render(scene, camera));
+  }
+  const geom = new THREE.BufferGeometry();
+  geom.setAttribute("position", new THREE.BufferAttribute(pos, 3));
+  geom.setAttribute("color", new THREE.BufferAttribute(col, 3));
+  geom.computeBoundingSphere();
+  if (three.points) three.scene.remove(three.points);
+  three.points = new THREE.Points(geom, new THREE.PointsMaterial({ size: 0.004, vertexColors: true }));
+  three.scene.add(three.points);
+  const { center, radius } = geom.boundingSphere;
+  three.controls.target.copy(center);
+  three.camera.position.set(center.x, center.y + radius * 0.6, center.z + radius * 3);
+  three.controls.update();
+  three.renderer.render(three.scene, three.camera);
+  window.zsgDemo.rendered3d = n > 0;
+  if (state.lastPly) URL.revokeObjectURL(state.lastPly);
+  state.lastPly = URL.createObjectURL(new Blob([buf], { type: "application/x-ply" }));
+  $("download").href = state.lastPly;
+}
+
+// ---------------------------------------------------------------- live webcam over /ws
+
+function frameMessage(id, jpeg) {
+  const header = new ArrayBuffer(36);
+  const v = new DataView(header);
+  [..."ZSGF"].forEach((c, i) => v.setUint8(i, c.charCodeAt(0)));
+  v.setUint8(4, 1); // version
+  v.setUint8(5, 0); // JPEG
+  v.setUint8(6, 0); // no depth
+  v.setBigUint64(8, BigInt(id), true);
+  v.setBigUint64(16, BigInt(Math.round(performance.timeOrigin * 1000 + performance.now() * 1000)), true);
+  v.setUint32(28, jpeg.byteLength, true);
+  v.setUint32(32, 0, true);
+  const out = new Uint8Array(36 + jpeg.byteLength);
+  out.set(new Uint8Array(header), 0);
+  out.set(new Uint8Array(jpeg), 36);
+  return out;
+}
+
+async function startLive() {
+  const video = document.createElement("video");
+  let stream;
+  try {
+    stream = await navigator.mediaDevices.getUserMedia({ video: { width: 640, height: 480 } });
+  } catch (err) {
+    return showError(`No webcam: ${err.message}`);
+  }
+  video.srcObject = stream;
+  await video.play();
+  const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`);
+  ws.binaryType = "arraybuffer";
+  const grab = document.createElement("canvas");
+  grab.width = video.videoWidth || 640;
+  grab.height = video.videoHeight || 480;
+  let id = 0;
+  let inFlight = false;
+  const times = [];
+  const live = { ws, stream, running: true };
+  state.live = live;
+  $("live").textContent = "Stop live";
+  const send = () => {
+    if (!live.running || ws.readyState !== WebSocket.OPEN) return;
+    if (!inFlight) {
+      grab.getContext("2d").drawImage(video, 0, 0, grab.width, grab.height);
+      inFlight = true;
+      grab.toBlob(async (b) => ws.send(frameMessage(id++, await b.arrayBuffer())), "image/jpeg", 0.8);
+    }
+    requestAnimationFrame(send);
+  };
+  ws.onopen = () => {
+    ws.send(JSON.stringify({ type: "config", query: $("query").value || "the person", top_k: Number($("top-k").value) || 1 }));
+    send();
+  };
+  ws.onmessage = async (e) => {
+    if (typeof e.data !== "string") return;
+    const m = JSON.parse(e.data);
+    if (m.type === "error") showError(`${m.error_type}: ${m.error}`);
+    if (m.type !== "result") return;
+    inFlight = false;
+    state.bitmap = await createImageBitmap(grab);
+    draw(m.boxes, m.query);
+    const now = performance.now();
+    times.push(now);
+    while (times.length && now - times[0] > 2000) times.shift();
+    $("summary").textContent = `Live: ${(times.length / 2).toFixed(1)} results/s · latency ${m.latency_ms.toFixed(0)} ms · frame ${m.frame_id}`;
+  };
+  ws.onclose = () => stopLive();
+  $("query").addEventListener("change", () => ws.readyState === WebSocket.OPEN && ws.send(JSON.stringify({ type: "config", query: $("query").value })));
+}
+
+function stopLive() {
+  const live = state.live;
+  if (!live) return;
+  live.running = false;
+  live.stream.getTracks().forEach((t) => t.stop());
+  if (live.ws.readyState === WebSocket.OPEN) live.ws.close();
+  state.live = null;
+  $("live").textContent = "Live webcam";
+}
+
+$("live").addEventListener("click", () => (state.live ? stopLive() : startLive()));
+
+// ---------------------------------------------------------------- start
+
+(async () => {
+  renderRecent();
+  try {
+    const info = await (await fetch("/info")).json();
+    $("model").textContent = `model ${info.model} · ${info.input_size.join("×")} input · CLAHE ${info.clahe ? "on" : "off"}`;
+  } catch {
+    $("model").textContent = "model info unavailable";
+  }
+  await loadSamples();
+})();

@@ -1,0 +1,133 @@
+// Browser test of the demo page: Playwright (playwright-core) drives Debian's headless
+// Chromium against a real `zsg serve` on the fixture bundle. Screenshots go to target/artifacts/.
+
+import { test, before, after } from "node:test";
+import assert from "node:assert/strict";
+import { spawn } from "node:child_process";
+import { createInterface } from "node:readline";
+import { mkdirSync, readFileSync } from "node:fs";
+import { chromium } from "playwright-core";
+
+const root = new URL("../../", import.meta.url).pathname;
+const bundle = process.env.ZSG_TEST_BUNDLE || `${root}target/fixture-bundle`;
+const artifacts = `${root}target/artifacts`;
+let server, base, browser;
+
+before(async () => {
+  mkdirSync(artifacts, { recursive: true });
+  server = spawn(`${root}target/release/zsg`, ["serve", "--port", "0", "--model", bundle], { stdio: ["ignore", "pipe", "inherit"] });
+  const lines = createInterface({ input: server.stdout });
+  base = await new Promise((resolve, reject) => {
+    let addr = null;
+    lines.on("line", (l) => {
+      if (!addr && l.includes("http://")) addr = "http://" + l.split("http://")[1].split(/\s/)[0];
+      if (l === "ready") resolve(addr);
+    });
+    server.on("exit", (c) => reject(new Error(`server exited ${c}`)));
+  });
+  browser = await chromium.launch({
+    executablePath: process.env.CHROMIUM || "/usr/bin/chromium",
+    args: ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"],
+  });
+});
+
+after(async () => {
+  await browser?.close();
+  server?.kill();
+});
+
+async function apiAnswer(sample, query) {
+  const r = await post(sample, query);
+  assert.equal(r.status, 200);
+  return r.json();
+}
+
+async function post(sample, query) {
+  const [rgb, depth] = await Promise.all(["rgb", "depth"].map((k) => fetch(`${base}/samples/${sample}/${k}.png`).then((r) => r.blob())));
+  const f = new FormData();
+  f.append("image", rgb, "image.png");
+  f.append("query", query);
+  f.append("top_k", "1");
+  f.append("min_score", "0");
+  f.append("depth", depth, "depth.png");
+  return fetch(`${base}/ground`, { method: "POST", body: f });
+}
+
+// A sample and phrase whose best box holds a real cloud (any model: we ask the API first).
+async function pickCase() {
+  for (const sample of [0, 1, 2, 3]) {
+    for (const query of ["the red mug", "the mug", "pick up the red mug", "mug"]) {
+      const a = await (await post(sample, query)).json();
+      if ((a.boxes[0]?.cloud?.points ?? 0) >= 300) return { sample, query };
+    }
+  }
+  throw new Error("no sample gives a cloud of 300 points");
+}
+
+test("upload a sample scene, type a phrase, see the API's box drawn and the 3-D view rendered", async () => {
+  const page = await browser.newPage({ viewport: { width: 1400, height: 1000 } });
+  const requests = [];
+  const consoleErrors = [];
+  page.on("request", (r) => requests.push(r.url()));
+  page.on("console", (m) => m.type() === "error" && consoleErrors.push(m.text()));
+  page.on("pageerror", (e) => consoleErrors.push(String(e)));
+  const { sample, query } = await pickCase();
+  await page.goto(base + "/");
+  await page.getByRole("button", { name: new RegExp(`^${sample + 1}\\.`) }).click();
+  await page.waitForFunction(() => document.getElementById("summary").textContent.includes("depth loaded"));
+  await page.getByLabel("Phrase").fill(query);
+  await page.getByLabel("Phrase").press("Enter");
+  await page.waitForFunction(() => window.zsgDemo.answer !== null, null, { timeout: 20000 });
+  const { answer, drawn } = await page.evaluate(() => window.zsgDemo);
+  const api = await apiAnswer(sample, query);
+  assert.deepEqual(answer.boxes, api.boxes, "the page got a different answer than the API for the same input");
+  assert.equal(drawn.length, api.boxes.length);
+  const b = api.boxes[0];
+  for (const [got, want] of [[drawn[0].x, b.x1], [drawn[0].y, b.y1], [drawn[0].x + drawn[0].w, b.x2], [drawn[0].y + drawn[0].h, b.y2]]) {
+    assert.ok(Math.abs(got - want * drawn[0].scale) < 0.5, `drawn ${got} vs ${want * drawn[0].scale}`);
+  }
+  // The 3-D view: visible and not blank.
+  await page.waitForFunction(() => window.zsgDemo.rendered3d, null, { timeout: 20000 });
+  assert.ok(await page.locator("#cloud-panel").isVisible());
+  const lit = await page.evaluate(() => {
+    const src = document.getElementById("cloud");
+    const c = document.createElement("canvas");
+    c.width = src.width;
+    c.height = src.height;
+    const ctx = c.getContext("2d");
+    ctx.drawImage(src, 0, 0);
+    const d = ctx.getImageData(0, 0, c.width, c.height).data;
+    let n = 0;
+    for (let i = 0; i < d.length; i += 4) if (Math.abs(d[i] - 17) + Math.abs(d[i + 1] - 17) + Math.abs(d[i + 2] - 17) > 30) n++;
+    return n;
+  });
+  assert.ok(lit > 50, `the 3-D view looks blank (${lit} lit pixels)`);
+  assert.ok((await page.locator("#download").getAttribute("href")).startsWith("blob:"));
+  await page.screenshot({ path: `${artifacts}/demo-result.png`, fullPage: true });
+  // Server errors appear as readable text on the page.
+  await page.getByLabel("Phrase").fill("?!");
+  await page.getByLabel("Phrase").press("Enter");
+  await page.waitForFunction(() => document.getElementById("error").textContent.length > 0);
+  const err = await page.locator("#error").textContent();
+  assert.match(err, /422 empty_query: the query has no words/);
+  await page.screenshot({ path: `${artifacts}/demo-error.png` });
+  // Only our own origin was contacted, and nothing was logged as an error.
+  const foreign = requests.filter((u) => !u.startsWith(base) && !u.startsWith("blob:") && !u.startsWith("data:"));
+  assert.deepEqual(foreign, [], "requests outside the server's origin");
+  assert.deepEqual(consoleErrors.filter((e) => !/422/.test(e)), [], "console errors");
+  await page.close();
+});
+
+test("keyboard: labelled controls, Tab reaches the phrase box, Enter submits", async () => {
+  const page = await browser.newPage();
+  await page.goto(base + "/");
+  for (const label of ["Phrase", "Boxes", "Min score", "CLAHE", "Image", "Depth"]) {
+    assert.equal(await page.getByLabel(label, { exact: true }).count(), 1, `no control labelled ${label}`);
+  }
+  await page.getByRole("button", { name: /^2\./ }).focus();
+  await page.keyboard.press("Enter");
+  await page.waitForFunction(() => document.activeElement?.id === "query", null, { timeout: 10000 });
+  await page.keyboard.press("Enter");
+  await page.waitForFunction(() => window.zsgDemo.answer !== null, null, { timeout: 20000 });
+  await page.close();
+});
