@@ -12,7 +12,7 @@ fn bench(c: &mut Criterion) {
     let p = ClaheParams { clip_limit: 2.0, tiles_x: 8, tiles_y: 8 };
     let mut g = c.benchmark_group("preprocess_640x480");
     g.bench_function("png_decode", |b| b.iter(|| decode_rgb(&png, 40_000_000).unwrap().pixels.len()));
-    let (y, _, _) = zsg_serve::preprocess::colour::rgb_to_yuv(&scene.rgb);
+    let y = zsg_serve::preprocess::colour::luma(&scene.rgb);
     g.bench_function("clahe_y_plane", |b| {
         b.iter(|| {
             let mut plane = y.clone();

@@ -80,10 +80,11 @@ impl Preprocessor {
     pub fn image(&self, rgb: &[u8], width: usize, height: usize, clahe: Option<ClaheParams>) -> Vec<f32> {
         match clahe {
             Some(p) => {
-                let (mut y, u, v) = colour::rgb_to_yuv(rgb);
-                clahe::apply(&mut y, width, height, p);
-                let mut out = vec![0u8; rgb.len()];
-                colour::yuv_to_rgb(&y, &u, &v, &mut out);
+                let y = colour::luma(rgb);
+                let mut y2 = y.clone();
+                clahe::apply(&mut y2, width, height, p);
+                let mut out = rgb.to_vec();
+                colour::shift_luma(&mut out, &y, &y2);
                 resize::resize_normalise(&out, width, height, self.width, self.height, self.normalise)
             }
             None => resize::resize_normalise(rgb, width, height, self.width, self.height, self.normalise),
