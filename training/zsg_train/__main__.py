@@ -58,6 +58,7 @@ def main(argv: list[str] | None = None) -> None:
     t.add_argument("--images-per-batch", type=int, default=8)
     t.add_argument("--lr", type=float, default=1e-3)
     t.add_argument("--eval-every", type=int, default=0)
+    t.add_argument("--init", type=Path, help="start from a bundle's weights.pt (e.g. to continue the default model's training)")
     common(t)
 
     f = sub.add_parser("finetune", help="few-shot fine-tuning of a bundle on a small dataset (paper: batch 32)")
@@ -88,10 +89,10 @@ def main(argv: list[str] | None = None) -> None:
     torch.set_num_threads(a.threads)
     pre = Preprocess()
     if a.cmd == "train":
-        words = word_vectors(a)
+        model = checkpoint.load_model(a.init / "weights.pt")[0] if a.init else new_model(a.config, a.language)
+        words = WordVectors.load(a.init, model.cfg.word_dim) if a.init else word_vectors(a)
         data = GroundingData(a.data, pre, words)
         val = GroundingData(a.val, pre, words) if a.val else None
-        model = new_model(a.config, a.language)
         a.run.mkdir(parents=True, exist_ok=True)
         words.save(a.run / "words")
         cfg = TrainConfig(steps=a.steps, images_per_batch=a.images_per_batch, lr=a.lr, backbone_lr=a.lr / 10, eval_every=a.eval_every)
@@ -112,15 +113,12 @@ def main(argv: list[str] | None = None) -> None:
     elif a.cmd == "eval":
         if a.bundle:
             model, _ = checkpoint.load_model(a.bundle / "weights.pt")
+            words = word_vectors(a)
         elif a.checkpoint:
             model, _ = checkpoint.load_model(a.checkpoint)
-            a.bundle = None
-            words_dir = a.checkpoint.parent / "words"
-            if words_dir.exists():
-                a.bundle = None
+            words = WordVectors.load(a.checkpoint.parent / "words", model.cfg.word_dim)
         else:
             sys.exit("eval needs --bundle or --checkpoint")
-        words = WordVectors.load(a.checkpoint.parent / "words", 50) if a.checkpoint and (a.checkpoint.parent / "words").exists() else word_vectors(a)
         report = evaluate(model, GroundingData(a.data, pre, words), a.out)
         print(markdown(report))
     elif a.cmd == "export":
