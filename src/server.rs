@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 
-use crate::api::{self, health::InfoStatic, AppState};
+use crate::api::{self, health::ModelInfo, AppState};
 use crate::batcher::{Backend, BatchConfig, Batcher, ModelInput};
 use crate::config::ServeArgs;
 use crate::input::Limits;
@@ -55,7 +55,8 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
     let ready = Arc::new(AtomicBool::new(false));
     let state = Arc::new(AppState {
         ready: ready.clone(),
-        info: InfoStatic {
+        info: ModelInfo {
+            model: manifest.name.clone(),
             model_dir: model_dir.display().to_string(),
             input_size: [manifest.image.width, manifest.image.height],
             clahe: manifest.clahe.enabled,

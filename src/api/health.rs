@@ -32,11 +32,9 @@ pub async fn readyz(State(app): State<Arc<AppState>>) -> impl IntoResponse {
     }
 }
 
-/// What `/info` reports.
-#[derive(Serialize, ToSchema)]
-pub struct Info {
-    /// Server version.
-    pub version: String,
+/// The model half of `/info`, fixed at start-up.
+#[derive(Clone, Serialize, ToSchema)]
+pub struct ModelInfo {
     /// Model name.
     pub model: String,
     /// Bundle directory.
@@ -54,10 +52,22 @@ pub struct Info {
     /// Training provenance from the manifest.
     #[schema(value_type = Object)]
     pub provenance: serde_json::Value,
+}
+
+/// What `/info` reports.
+#[derive(Serialize, ToSchema)]
+pub struct Info {
+    /// Server version.
+    pub version: String,
+    /// The model.
+    #[serde(flatten)]
+    pub model: ModelInfo,
     /// Upload limits.
     pub limits: Limits,
     /// Batching knobs.
     pub batching: BatchConfig,
+    /// WebSocket limits.
+    pub websocket: super::ws::WsConfig,
     /// Request deadline in milliseconds.
     pub request_timeout_ms: u64,
 }
@@ -65,48 +75,11 @@ pub struct Info {
 /// Model and limits in force.
 #[utoipa::path(get, path = "/info", tag = "operations", responses((status = 200, body = Info)))]
 pub async fn info(State(app): State<Arc<AppState>>) -> Json<Info> {
-    Json(app.info.clone_info(&app))
+    Json(Info { version: env!("CARGO_PKG_VERSION").into(), model: app.info.clone(), limits: app.limits, batching: app.batcher.config(), websocket: app.ws, request_timeout_ms: app.request_timeout_ms })
 }
 
 /// Prometheus metrics.
 #[utoipa::path(get, path = "/metrics", tag = "operations", responses((status = 200, description = "Prometheus text format", content_type = "text/plain")))]
 pub async fn metrics(State(app): State<Arc<AppState>>) -> impl IntoResponse {
     ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], app.metrics.render())
-}
-
-/// The static part of `/info`, computed once at start.
-pub struct InfoStatic {
-    /// Model directory.
-    pub model_dir: String,
-    /// Input size.
-    pub input_size: [usize; 2],
-    /// CLAHE default.
-    pub clahe: bool,
-    /// Vocabulary size.
-    pub vocabulary: usize,
-    /// Max tokens.
-    pub max_query_tokens: usize,
-    /// Anchor count.
-    pub anchors: usize,
-    /// Provenance.
-    pub provenance: serde_json::Value,
-}
-
-impl InfoStatic {
-    fn clone_info(&self, app: &AppState) -> Info {
-        Info {
-            version: env!("CARGO_PKG_VERSION").into(),
-            model: app.model_name.clone(),
-            model_dir: self.model_dir.clone(),
-            input_size: self.input_size,
-            clahe: self.clahe,
-            vocabulary: self.vocabulary,
-            max_query_tokens: self.max_query_tokens,
-            anchors: self.anchors,
-            provenance: self.provenance.clone(),
-            limits: app.limits,
-            batching: app.batcher.config(),
-            request_timeout_ms: app.request_timeout_ms,
-        }
-    }
 }

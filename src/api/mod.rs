@@ -48,7 +48,7 @@ pub struct AppState {
     /// Model name reported in responses.
     pub model_name: String,
     /// The static part of `/info`.
-    pub info: health::InfoStatic,
+    pub info: health::ModelInfo,
     /// Bearer token required on inference routes, if set.
     pub api_key: Option<String>,
     /// WebSocket limits.
