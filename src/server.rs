@@ -71,7 +71,6 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
         metrics,
         limits: Limits { body_bytes: args.body_limit, image_pixels: args.max_pixels, ..Limits::default() },
         request_timeout_ms: args.request_timeout_ms,
-        model_name: manifest.name.clone(),
         api_key: args.api_key.clone().filter(|k| !k.is_empty()),
         ws: crate::api::ws::WsConfig { max_connections: args.max_ws.max(1), max_message_bytes: args.ws_max_message, idle_timeout_s: args.ws_idle_s, ping_interval_s: args.ws_ping_s },
         ws_slots: Arc::new(tokio::sync::Semaphore::new(args.max_ws.max(1))),

@@ -45,9 +45,7 @@ pub struct AppState {
     pub limits: Limits,
     /// Per-request deadline.
     pub request_timeout_ms: u64,
-    /// Model name reported in responses.
-    pub model_name: String,
-    /// The static part of `/info`.
+    /// The model half of `/info`; its name goes into every response.
     pub info: health::ModelInfo,
     /// Bearer token required on inference routes, if set.
     pub api_key: Option<String>,

@@ -62,7 +62,7 @@ pub async fn ground(app: &Arc<AppState>, frame: RgbFrame, depth: Option<(DepthFr
         unknown_words: prepared.query.unknown,
         image: ImageSize { width: frame.width, height: frame.height },
         boxes: boxes.iter().enumerate().map(|(i, b)| box_out(b, clouds.as_ref().map(|c| &c[i]))).collect(),
-        model: app.model_name.clone(),
+        model: app.info.model.clone(),
         batch_size: done.batch_size,
         timing_ms: Timing { preprocess: round(prepared.millis), queue: round(done.queue_ms), inference: round(done.inference_ms), total: round(start.elapsed().as_secs_f64() * 1e3) },
     };

@@ -104,7 +104,7 @@ async fn session(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSemaphoreP
     let settings = Settings { query: None, mode: Mode::Continuous, top_k: 1, min_score: 0.0, clahe: None, intrinsics: None, depth_scale: None, clouds: false };
     let slot = Arc::new(Mutex::new(Slot { newest: None, skipped: 0, triggered: false, last: None, settings, closed: false }));
     let wake = Arc::new(Notify::new());
-    let _ = out.send(event(&Event::Hello { protocol: protocol::VERSION, model: app.model_name.clone(), max_message_bytes: app.ws.max_message_bytes })).await;
+    let _ = out.send(event(&Event::Hello { protocol: protocol::VERSION, model: app.info.model.clone(), max_message_bytes: app.ws.max_message_bytes })).await;
     let worker = tokio::spawn(work(app.clone(), slot.clone(), wake.clone(), out.clone()));
     let mut ping = tokio::time::interval(Duration::from_secs(app.ws.ping_interval_s.max(1)));
     ping.tick().await;
