@@ -1,0 +1,31 @@
+"""The committed default bundle: loads, matches its manifest, and keeps an accuracy floor on a
+fixed small held-out split (seed 555, never used in training)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+from conftest import ROOT, ZSG
+from zsg_train import checkpoint
+from zsg_train.data import GroundingData, Preprocess
+from zsg_train.evaluate import evaluate
+from zsg_train.words import WordVectors
+
+BUNDLE = ROOT / "models" / "zsg-lite-synth"
+# Measured 75.8% (91/120) on 2026-12-15; the floor catches a broken or swapped bundle, not small drifts.
+FLOOR_OVERALL = 0.65
+
+
+def test_default_bundle_accuracy_floor(tmp_path) -> None:
+    m = json.loads((BUNDLE / "manifest.json").read_text())
+    model, _ = checkpoint.load_model(BUNDLE / "weights.pt")
+    assert m["network"] == model.cfg.to_dict()
+    words = WordVectors.load(BUNDLE, m["words"]["dim"])
+    assert len(words.words) == m["words"]["count"]
+    data = tmp_path / "split"
+    subprocess.run([str(ZSG), "synth", "--out", str(data), "--scenes", "40", "--seed", "555", "--styles", "desk,kitchen,meeting-room,small-table", "--split", "test"], check=True, capture_output=True)
+    report = evaluate(model, GroundingData(data, Preprocess(), words, workers=1))
+    print(json.dumps(report, indent=1))
+    assert report["overall"]["n"] == 120
+    assert report["overall"]["accuracy"] >= FLOOR_OVERALL, report["overall"]
