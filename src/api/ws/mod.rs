@@ -96,7 +96,15 @@ async fn session(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSemaphoreP
             let close = matches!(m, Message::Close(_));
             match tokio::time::timeout(Duration::from_secs(10), sink.send(m)).await {
                 Ok(Ok(())) if !close => {}
-                _ => break,
+                Ok(Ok(())) => break,
+                Ok(Err(e)) => {
+                    tracing::info!(error = %e, "stream write failed; closing");
+                    break;
+                }
+                Err(_) => {
+                    tracing::warn!("stream client has not read for 10 s; closing");
+                    break;
+                }
             }
         }
         let _ = sink.close().await;
@@ -130,6 +138,7 @@ async fn session(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSemaphoreP
         match msg {
             None | Some(Ok(Message::Close(_))) => break,
             Some(Err(e)) => {
+                tracing::info!(error = %e, "stream read failed; closing");
                 // Oversized messages surface as read errors: close with 1009 (message too big).
                 let too_big = e.to_string().to_lowercase().contains("too long") || e.to_string().to_lowercase().contains("too big") || e.to_string().to_lowercase().contains("capacity");
                 let code = if too_big { 1009 } else { 1002 };
