@@ -113,11 +113,6 @@ impl Mat3 {
         let (s, c) = a.sin_cos();
         Mat3::from_rows(Vec3::new(c, -s, 0.0), Vec3::new(s, c, 0.0), Vec3::new(0.0, 0.0, 1.0))
     }
-    /// Rotation about the x axis, radians.
-    pub fn rot_x(a: f32) -> Mat3 {
-        let (s, c) = a.sin_cos();
-        Mat3::from_rows(Vec3::new(1.0, 0.0, 0.0), Vec3::new(0.0, c, -s), Vec3::new(0.0, s, c))
-    }
     /// Rotation about the y axis, radians.
     pub fn rot_y(a: f32) -> Mat3 {
         let (s, c) = a.sin_cos();
@@ -174,7 +169,7 @@ mod tests {
 
     #[test]
     fn rotations_are_orthonormal_and_compose() {
-        let r = Mat3::rot_z(0.3).mul(Mat3::rot_x(-0.7));
+        let r = Mat3::rot_z(0.3).mul(Mat3::rot_y(-0.7));
         let i = r.mul(r.transpose());
         for (k, row) in i.rows.iter().enumerate() {
             let e = Mat3::IDENTITY.rows[k];
