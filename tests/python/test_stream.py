@@ -108,8 +108,9 @@ async def _misbehave(addr: str) -> None:
             r = json.loads(await asyncio.wait_for(good.recv(), 10))
             assert r["type"] == "result" and r["frame_id"] == i, r
     # Oversized: close code 1009.
-    await bad.send(bytes(3_500_000))
+    # The server may close while the message is still being sent: either call can see it.
     with pytest.raises(websockets.ConnectionClosed) as closed:
+        await bad.send(bytes(3_500_000))
         await asyncio.wait_for(bad.recv(), 5)
     assert closed.value.rcvd is not None and closed.value.rcvd.code == 1009, closed.value
     for ws in (good, mute):
