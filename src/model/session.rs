@@ -52,10 +52,6 @@ pub struct OrtModel {
     manifest: Manifest,
 }
 
-fn describe(t: &ValueType) -> String {
-    format!("{t}")
-}
-
 impl OrtModel {
     /// Loads `model.onnx` and checks it against the manifest.
     pub fn load(env: &Environment, path: &Path, manifest: &Manifest, threads: usize) -> Result<Self, ModelError> {
@@ -95,7 +91,7 @@ impl OrtModel {
             let Some(t) = t else { return Err(mismatch(format!("the manifest names {kind} `{name}` but the graph's {kind}s are {names:?}"))) };
             let (elem, shape) = match &t {
                 ValueType::Tensor { ty, shape, .. } => (format!("{ty:?}"), shape.to_vec()),
-                other => return Err(mismatch(format!("{kind} `{name}` is {}, not a tensor", describe(other)))),
+                other => return Err(mismatch(format!("{kind} `{name}` is {}, not a tensor", other))),
             };
             let elem_ok = match ty {
                 "f32" => elem == "Float32",

@@ -18,7 +18,7 @@ from .words import VECTORS_FILE, WORDS_FILE, WordVectors
 BUNDLE_FORMAT = 1
 
 
-def export_onnx(model: ZSGNet, path: Path, max_len: int) -> None:
+def export_onnx(model: ZSGNet, path: Path) -> None:
     model.eval()
     s = model.cfg.image_size
     args = (torch.zeros(2, 3, s, s), torch.zeros(2, 7, model.cfg.word_dim), torch.tensor([7, 3], dtype=torch.long))
@@ -55,7 +55,7 @@ def manifest(model: ZSGNet, name: str, pre: Preprocess, words: WordVectors, max_
 
 def write_bundle(model: ZSGNet, out: Path, name: str, pre: Preprocess, words: WordVectors, max_len: int, provenance: dict) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    export_onnx(model, out / "model.onnx", max_len)
+    export_onnx(model, out / "model.onnx")
     words.save(out)
     sd = {k: v.half() if v.is_floating_point() else v for k, v in model.state_dict().items()}
     torch.save({"config": model.cfg.to_dict(), "model": sd}, out / "weights.pt")

@@ -72,7 +72,7 @@ struct Slot {
     skipped: u64,
     /// In on_query mode: a query asked for the newest frame to be grounded.
     triggered: bool,
-    /// Last frame seen (kept for on_query, which grounds "the newest frame" when asked).
+    /// In on_query mode: the newest frame, grounded when a query arrives.
     last: Option<(Frame, Instant)>,
     settings: Settings,
     closed: bool,
@@ -151,10 +151,11 @@ async fn session(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSemaphoreP
                     if s.newest.is_some() {
                         s.skipped += 1;
                     }
+                    // Continuous mode grounds the newest frame; on_query keeps it for the next query.
                     let now = Instant::now();
-                    s.last = Some((frame.clone(), now));
-                    if s.settings.mode == Mode::Continuous {
-                        s.newest = Some((frame, now));
+                    match s.settings.mode {
+                        Mode::Continuous => s.newest = Some((frame, now)),
+                        Mode::OnQuery => s.last = Some((frame, now)),
                     }
                     drop(s);
                     wake.notify_one();
