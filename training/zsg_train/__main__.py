@@ -7,6 +7,7 @@ import json
 import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -15,6 +16,7 @@ from . import checkpoint
 from .data import GroundingData, Preprocess
 from .evaluate import evaluate, markdown
 from .export import onnx_parity, write_bundle
+from .model import grow
 from .train import TrainConfig, new_model, train
 from .words import WordVectors, glove_subset
 
@@ -49,7 +51,7 @@ def main(argv: list[str] | None = None) -> None:
         p.add_argument("--vocab-size", type=int, default=20000, help="most frequent GloVe words kept (the synth vocabulary is always kept)")
 
     t = sub.add_parser("train", help="train from scratch (resumes from RUN/checkpoint.pt)")
-    t.add_argument("--data", type=Path, required=True)
+    t.add_argument("--data", type=Path, nargs="+", required=True, help="one or more dataset directories")
     t.add_argument("--val", type=Path)
     t.add_argument("--run", type=Path, required=True)
     t.add_argument("--config", choices=["lite", "paper"], default="lite")
@@ -59,6 +61,8 @@ def main(argv: list[str] | None = None) -> None:
     t.add_argument("--lr", type=float, default=1e-3)
     t.add_argument("--eval-every", type=int, default=0)
     t.add_argument("--init", type=Path, help="start from a bundle's weights.pt (e.g. to continue the default model's training)")
+    t.add_argument("--relations", action=argparse.BooleanOptionalAction, help="relational context in the head (default: on for new lite models; with --init, as the bundle, and --relations grows it in)")
+    t.add_argument("--freeze-backbone", action="store_true", help="train everything but the backbone (about 2x faster on a CPU)")
     common(t)
 
     f = sub.add_parser("finetune", help="few-shot fine-tuning of a bundle on a small dataset (paper: batch 32)")
@@ -89,13 +93,18 @@ def main(argv: list[str] | None = None) -> None:
     torch.set_num_threads(a.threads)
     pre = Preprocess()
     if a.cmd == "train":
-        model = checkpoint.load_model(a.init / "weights.pt")[0] if a.init else new_model(a.config, a.language)
+        if a.init:
+            model = checkpoint.load_model(a.init / "weights.pt")[0]
+            if a.relations is not None and a.relations != model.cfg.relations:
+                model = grow(model, replace(model.cfg, relations=a.relations))
+        else:
+            model = new_model(a.config, a.language, a.relations)
         words = WordVectors.load(a.init, model.cfg.word_dim) if a.init else word_vectors(a)
         data = GroundingData(a.data, pre, words)
         val = GroundingData(a.val, pre, words) if a.val else None
         a.run.mkdir(parents=True, exist_ok=True)
         words.save(a.run / "words")
-        cfg = TrainConfig(steps=a.steps, images_per_batch=a.images_per_batch, lr=a.lr, backbone_lr=a.lr / 10, eval_every=a.eval_every)
+        cfg = TrainConfig(steps=a.steps, images_per_batch=a.images_per_batch, lr=a.lr, backbone_lr=a.lr / 10, eval_every=a.eval_every, freeze_backbone=a.freeze_backbone)
         start = time.time()
         train(model, data, a.run, cfg, val, device())
         print(f"trained in {time.time() - start:.0f} s")
@@ -103,7 +112,7 @@ def main(argv: list[str] | None = None) -> None:
         words = word_vectors(a)
         model, _ = checkpoint.load_model(a.bundle / "weights.pt")
         data = GroundingData(a.data, pre, words)
-        per_image = max(1, round(len(data.samples) / max(1, len(data.images))))
+        per_image = max(1, round(len(data.samples) / max(1, data.image_count)))
         cfg = TrainConfig(steps=a.steps, images_per_batch=max(1, a.batch // per_image), queries_per_image=per_image, lr=a.lr, backbone_lr=a.lr / 10, warmup=10, checkpoint_every=max(10, a.steps // 4))
         train(model, data, a.run, cfg, None, device())
         if a.out:

@@ -75,27 +75,48 @@ def _load(args: tuple[str, Preprocess]) -> np.ndarray:
     return pre(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
 
 
-class GroundingData:
-    """All samples of a dataset directory with their images preprocessed once into a cache."""
+def _pixel_cache(directory: Path, images: list[str], pre: Preprocess, workers: int) -> np.ndarray:
+    cache = directory / f".cache_{pre.key()}.npy"
+    if not (cache.exists() and np.load(cache, mmap_mode="r").shape[0] == len(images)):
+        jobs = [(str(directory / p), pre) for p in images]
+        with Pool(workers) as pool:
+            arr = np.stack(pool.map(_load, jobs, chunksize=16))
+        tmp = cache.with_suffix(".tmp.npy")
+        np.save(tmp, arr)
+        tmp.replace(cache)
+    return np.load(cache, mmap_mode="r")
 
-    def __init__(self, directory: Path, pre: Preprocess, words: WordVectors, max_len: int = 50, workers: int = 2):
-        self.dir, self.pre, self.words, self.max_len = directory, pre, words, max_len
-        self.samples = read_samples(directory)
-        self.images = sorted({s["image"] for s in self.samples})
-        self.image_index = {p: i for i, p in enumerate(self.images)}
-        cache = directory / f".cache_{pre.key()}.npy"
-        if cache.exists() and np.load(cache, mmap_mode="r").shape[0] == len(self.images):
-            self.pixels = np.load(cache, mmap_mode="r")
-        else:
-            jobs = [(str(directory / p), pre) for p in self.images]
-            with Pool(workers) as pool:
-                arr = np.stack(pool.map(_load, jobs, chunksize=16))
-            np.save(cache, arr)
-            self.pixels = np.load(cache, mmap_mode="r")
+
+class GroundingData:
+    """All samples of one or more dataset directories, their images preprocessed once into a
+    per-directory cache (`.cache_<preprocessing>.npy`, memory-mapped)."""
+
+    def __init__(self, directories: Path | list[Path], pre: Preprocess, words: WordVectors, max_len: int = 50, workers: int = 2):
+        dirs = [directories] if isinstance(directories, Path) else list(directories)
+        self.pre, self.words, self.max_len = pre, words, max_len
+        self.samples: list[dict] = []
         self.by_image: dict[int, list[int]] = {}
-        for i, s in enumerate(self.samples):
-            self.by_image.setdefault(self.image_index[s["image"]], []).append(i)
+        self._pixels: list[tuple[np.ndarray, int]] = []  # (cache of the image's directory, row in it)
+        for directory in dirs:
+            samples = read_samples(directory)
+            images = sorted({s["image"] for s in samples})
+            cache = _pixel_cache(directory, images, pre, workers)
+            first = len(self._pixels)
+            self._pixels += [(cache, i) for i in range(len(images))]
+            row = {p: first + i for i, p in enumerate(images)}
+            for s in samples:
+                self.by_image.setdefault(row[s["image"]], []).append(len(self.samples))
+                self.samples.append(s)
         self._vocab = words.index()
+
+    @property
+    def image_count(self) -> int:
+        return len(self._pixels)
+
+    def pixels(self, image: int) -> np.ndarray:
+        """The preprocessed uint8 RGB image [size, size, 3]."""
+        cache, row = self._pixels[image]
+        return np.asarray(cache[row])
 
     def encode_query(self, text: str, flip: bool = False) -> tuple[np.ndarray, int]:
         toks = tokenize(text)[: self.max_len]
@@ -178,7 +199,7 @@ def batches(data: GroundingData, images_per_batch: int, rng: random.Random, augm
                 if augment:
                     sids = rng.sample(sids, min(len(sids), queries_per_image))
                 boxes = [data.target(data.samples[s]) for s in sids]
-                img = np.asarray(data.pixels[img_idx])
+                img = data.pixels(img_idx)
                 flip = False
                 if augment:
                     img, boxes, flip = _augment(img, boxes, rng)

@@ -4,7 +4,9 @@ language: frozen GloVe vectors -> one-layer BiLSTM (final hidden state of each d
           honouring query lengths exactly) or one Transformer-encoder layer + mean pooling;
 visual:   pretrained backbone + FPN, feature maps L2-normalised over channels;
 fusion:   concat(visual, tiled L2-normalised language vector, 2 grid-centre channels)
-          [+ optional pooled RGB, + optional language gate visual * (1 + tanh(W lang))];
+          [+ optional pooled RGB, + optional language gate visual * (1 + tanh(W lang)),
+          + optional relational context: language-selected object maps summarised along rows and
+          columns, so a local head can tell "leftmost" or "left of the bowl" (see Relations)];
 head:     shared over pyramid levels, 9 anchors per cell x (1 score + 4 regression values).
 """
 
@@ -32,12 +34,18 @@ class ModelConfig:
     lstm_dim: int = 128
     colour_input: bool = True
     language_gate: bool = True
+    # Off for bundles made before it existed (their configs lack the key); new `lite` models use it.
+    relations: bool = False
     anchors_per_cell: int = 9
     anchor_scale: float = 2.0
 
     def feature_sizes(self) -> list[tuple[int, int]]:
         s = self.image_size
         return [(math.ceil(s / 2**k), math.ceil(s / 2**k)) for k in self.levels]
+
+    @staticmethod
+    def lite() -> "ModelConfig":
+        return ModelConfig(relations=True)
 
     @staticmethod
     def paper() -> "ModelConfig":
@@ -231,6 +239,46 @@ class TransformerEncoder(nn.Module):
         return (x * valid.unsqueeze(-1)).sum(1) / valid.sum(1, keepdim=True).clamp(min=1)
 
 
+# ---------------------------------------------------------------- relational context
+
+
+class Relations(nn.Module):
+    """Language-selected object maps and where their mass lies relative to each cell.
+
+    The paper's head sees one cell and its 3x3 neighbourhood, but "the leftmost mug" or "the mug
+    left of the bowl" depend on the other objects in the image. From the finest level's features
+    the sentence selects `maps` soft object maps (e.g. one for the named category, one for the
+    landmark); for each map and cell we give the head the share of the map's mass to the left,
+    right, above and below the cell (column and row cumulative sums) and in its neighbourhood.
+    Everything is a fixed-size tensor op, so it exports to ONNX."""
+
+    per_map = 6
+
+    def __init__(self, ch: int, lang_dim: int, maps: int = 2):
+        super().__init__()
+        self.maps = maps
+        self.select = nn.Linear(lang_dim, maps * ch)
+        self.bias = nn.Linear(lang_dim, maps)
+        self.out_channels = maps * self.per_map
+
+    def forward(self, vis: torch.Tensor, lang: torch.Tensor) -> torch.Tensor:
+        """vis [B, C, H, W] (L2-normalised), lang [B, L] -> [B, maps * 6, H, W]."""
+        b, c, h, w = vis.shape
+        sel = self.select(lang).view(b, self.maps, c)
+        logits = torch.einsum("bchw,bkc->bkhw", vis, sel * math.sqrt(c)) + self.bias(lang).view(b, self.maps, 1, 1)
+        m = torch.sigmoid(logits)  # [B, K, H, W]
+        total = m.sum((2, 3), keepdim=True) + 1e-3
+        cols = m.sum(2, keepdim=True)  # [B, K, 1, W]
+        rows = m.sum(3, keepdim=True)  # [B, K, H, 1]
+        left = torch.cumsum(cols, 3) - cols
+        right = cols.sum(3, keepdim=True) - torch.cumsum(cols, 3)
+        above = torch.cumsum(rows, 2) - rows
+        below = rows.sum(2, keepdim=True) - torch.cumsum(rows, 2)
+        near = F.avg_pool2d(m, 5, 1, 2, count_include_pad=True) * 25 - m
+        feats = [left.expand(b, self.maps, h, w), right.expand(b, self.maps, h, w), above.expand(b, self.maps, h, w), below.expand(b, self.maps, h, w), near]
+        return torch.cat([f / total for f in feats] + [m], 1)
+
+
 # ---------------------------------------------------------------- the network
 
 
@@ -248,7 +296,8 @@ class ZSGNet(nn.Module):
         self.lang = BiLSTM(cfg.word_dim, cfg.lstm_dim) if cfg.language == "lstm" else TransformerEncoder(cfg.word_dim)
         ld = self.lang.out_dim
         self.gate = nn.Linear(ld, ch) if cfg.language_gate else None
-        fused = ch + ld + 2 + (3 if cfg.colour_input else 0)
+        self.relations = Relations(ch, ld) if cfg.relations else None
+        fused = ch + ld + 2 + (3 if cfg.colour_input else 0) + (self.relations.out_channels if self.relations else 0)
         a = cfg.anchors_per_cell
         if cfg.head == "light":
             self.head = nn.Sequential(nn.Conv2d(fused, ch, 1), nn.ReLU(), sep_conv(ch), nn.ReLU(), sep_conv(ch), nn.ReLU(), nn.Conv2d(ch, 5 * a, 1))
@@ -274,10 +323,15 @@ class ZSGNet(nn.Module):
     def fuse_and_score(self, feats: list[torch.Tensor], qvec: torch.Tensor, qlens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         lang = F.normalize(self.lang(qvec, qlens), dim=1)
         ch = self.cfg.fpn_channels
+        # Computed once on the finest level, average-pooled to the coarser ones.
+        rel = self.relations(feats[0][:, :ch], lang) if self.relations is not None else None
         outs = []
-        for f in feats:
+        for i, f in enumerate(feats):
             b, _, h, w = f.shape
             vis, extra = f[:, :ch], f[:, ch:]
+            if rel is not None:
+                k = 2 ** (self.cfg.levels[i] - self.cfg.levels[0])
+                extra = torch.cat([extra, rel if k == 1 else F.avg_pool2d(rel, k, k, ceil_mode=True)], 1)
             if self.gate is not None:
                 vis = vis * (1 + torch.tanh(self.gate(lang))).view(b, ch, 1, 1)
             ys = torch.linspace(-1 + 1 / h, 1 - 1 / h, h, device=f.device) if h > 1 else torch.zeros(1, device=f.device)
@@ -296,6 +350,27 @@ class ZSGNet(nn.Module):
         bb = [p for n, p in self.backbone.named_parameters() if p.requires_grad]
         rest = [p for n, p in self.named_parameters() if not n.startswith("backbone.") and p.requires_grad]
         return [{"params": rest, "lr": lr}, {"params": bb, "lr": backbone_lr}]
+
+
+def grow(old: ZSGNet, cfg: ModelConfig) -> ZSGNet:
+    """A model of config `cfg` computing exactly what `old` computes: every shared weight copied,
+    the head's first layer widened with zero weights for the new input channels (e.g. relations)."""
+    new = ZSGNet(cfg, pretrained=False)
+    sd_old, sd_new = old.state_dict(), new.state_dict()
+    for k, v in sd_new.items():
+        if k not in sd_old:
+            continue
+        o = sd_old[k]
+        if o.shape == v.shape:
+            sd_new[k] = o
+        elif k == "head.0.weight" and o.shape[0] == v.shape[0] and o.shape[2:] == v.shape[2:]:
+            w = torch.zeros_like(v)
+            w[:, : o.shape[1]] = o
+            sd_new[k] = w
+        else:
+            raise ValueError(f"cannot grow {k}: {tuple(o.shape)} -> {tuple(v.shape)}")
+    new.load_state_dict(sd_new)
+    return new
 
 
 def freeze_backbone_bn(model: ZSGNet) -> None:

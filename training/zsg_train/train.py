@@ -1,7 +1,8 @@
 """Training and few-shot fine-tuning: resumable, with a progress bar showing loss and rate.
 
 Adam with linear warm-up; the backbone learns at a tenth of the rate of the rest and keeps its
-BatchNorm frozen. The backbone runs once per image, the head once per query on it."""
+BatchNorm frozen (or is frozen whole: about 2x faster on a CPU, for continuing a trained model).
+The backbone runs once per image, the head once per query on it."""
 
 from __future__ import annotations
 
@@ -35,6 +36,7 @@ class TrainConfig:
     checkpoint_every: int = 250
     eval_every: int = 0
     seed: int = 0
+    freeze_backbone: bool = False
 
 
 def lr_factor(step: int, cfg: TrainConfig) -> float:
@@ -52,7 +54,11 @@ def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: 
     ck_path = run / "checkpoint.pt"
     torch.manual_seed(cfg.seed)
     freeze_backbone_bn(model)
-    model.to(device)
+    if cfg.freeze_backbone:
+        model.backbone.requires_grad_(False)
+    # Channels-last convolutions are about 20% faster on CPU (oneDNN); weights stay the same.
+    memory_format = torch.channels_last if device == "cpu" else torch.contiguous_format
+    model.to(device, memory_format=memory_format)
     opt = torch.optim.Adam(model.trainable_groups(cfg.lr, cfg.backbone_lr), weight_decay=cfg.weight_decay)
     base_lrs = [g["lr"] for g in opt.param_groups]
     step = 0
@@ -74,7 +80,8 @@ def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: 
             b = next(stream)
             for g, base in zip(opt.param_groups, base_lrs):
                 g["lr"] = base * lr_factor(step, cfg)
-            feats = [f[b.owner.to(device)] for f in model.visual(b.images.to(device))]
+            images = b.images.to(device).contiguous(memory_format=memory_format)
+            feats = [f[b.owner.to(device)] for f in model.visual(images)]
             att, reg = model.fuse_and_score(feats, b.qvec.to(device), b.qlens.to(device))
             loss, parts = zsg_loss(att, reg, anchors, b.targets.to(device))
             opt.zero_grad(set_to_none=True)
@@ -85,7 +92,7 @@ def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: 
             seen += b.images.shape[0]
             ema = float(loss) if ema is None else 0.98 * ema + 0.02 * float(loss)
             rate = seen / (time.time() - t0)
-            bar.set_postfix(loss=f"{ema:.3f}", cls=f"{parts['cls']:.3f}", box=f"{parts['box']:.3f}", img_s=f"{rate:.1f}")
+            bar.set_postfix(loss=f"{ema:.3f}", cls=f"{parts['cls']:.3f}", box=f"{parts['box']:.3f}", img_s=f"{rate:.1f}", refresh=False)
             bar.update(1)
             log.write(f"{step}\t{float(loss):.4f}\t{parts['cls']:.4f}\t{parts['box']:.4f}\t{rate:.2f}\n")
             if step % cfg.checkpoint_every == 0 or step == cfg.steps:
@@ -100,7 +107,9 @@ def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: 
     return model.eval()
 
 
-def new_model(config: str, language: str = "lstm") -> ZSGNet:
-    cfg = ModelConfig() if config == "lite" else ModelConfig.paper()
+def new_model(config: str, language: str = "lstm", relations: bool | None = None) -> ZSGNet:
+    cfg = ModelConfig.lite() if config == "lite" else ModelConfig.paper()
     cfg.language = language
+    if relations is not None:
+        cfg.relations = relations
     return ZSGNet(cfg, pretrained=True)
