@@ -4,6 +4,8 @@
 # on a style held out of training. Writes Markdown and JSON reports into OUT.
 #
 #   training/experiments/evaluate_bundle.sh BUNDLE OUT [HELD_OUT_STYLE]
+#
+# FT_ARGS (default "--steps 60") are passed to every `finetune`.
 set -euo pipefail
 BUNDLE=$(realpath "$1"); OUT=$(realpath -m "$2"); HELD=${3:-floor}
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
@@ -28,7 +30,7 @@ $PY -m zsg_train eval --bundle "$BUNDLE" --data "$DATA/${HELD}_test_s3200" --out
 for n in 16 64; do
   seed=$([ $n = 16 ] && echo 3300 || echo 3400)
   rm -rf "$OUT/ft$n-run"
-  $PY -m zsg_train finetune --bundle "$BUNDLE" --data "$DATA/${HELD}_ft${n}_s${seed}" --run "$OUT/ft$n-run" --steps 60 --out "$OUT/ft$n-bundle"
+  $PY -m zsg_train finetune --bundle "$BUNDLE" --data "$DATA/${HELD}_ft${n}_s${seed}" --run "$OUT/ft$n-run" ${FT_ARGS:---steps 60} --out "$OUT/ft$n-bundle"
   $PY -m zsg_train eval --bundle "$OUT/ft$n-bundle" --data "$DATA/${HELD}_test_s3200" --out "$OUT/${HELD}_after_${n}_shots"
   rm -rf "$OUT/ft$n-run" "$OUT/ft$n-bundle"
 done

@@ -7,6 +7,7 @@ import math
 import torch
 
 from zsg_train.anchors import create_anchors, decode, encode, iou, match
+from zsg_train.data import Batch, concat
 from zsg_train.loss import focal_loss, zsg_loss
 
 
@@ -64,3 +65,12 @@ def test_zsg_loss_decreases_under_gradient_steps() -> None:
         loss.backward()
         opt.step()
     assert float(loss) < 0.5 * first
+
+
+def test_concat_keeps_each_query_with_its_own_image() -> None:
+    a = Batch(torch.zeros(2, 3, 4, 4), torch.ones(3, 2, 5), torch.tensor([2, 1, 2]), torch.tensor([0, 0, 1]), torch.zeros(3, 4), [0, 1, 2])
+    b = Batch(torch.ones(1, 3, 4, 4), torch.full((2, 4, 5), 2.0), torch.tensor([4, 3]), torch.tensor([0, 0]), torch.ones(2, 4), [7, 8])
+    c = concat(a, b)
+    assert c.images.shape == (3, 3, 4, 4) and c.qvec.shape == (5, 4, 5)
+    assert c.owner.tolist() == [0, 0, 1, 2, 2] and c.qlens.tolist() == [2, 1, 2, 4, 3]
+    assert c.qvec[0, 2:].abs().sum() == 0 and c.qvec[3].eq(2).all() and c.sample_ids == [0, 1, 2, 7, 8]

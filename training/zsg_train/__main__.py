@@ -73,6 +73,7 @@ def main(argv: list[str] | None = None) -> None:
     f.add_argument("--batch", type=int, default=32, help="queries per step")
     f.add_argument("--lr", type=float, default=2e-4)
     f.add_argument("--out", type=Path, help="write the fine-tuned bundle here")
+    f.add_argument("--replay", type=Path, nargs="+", help="dataset directories (e.g. from `zsg synth`) mixed 1:1 into every batch, against forgetting")
     common(f)
 
     e = sub.add_parser("eval", help="accuracy@0.5 breakdown of a bundle or checkpoint on a dataset")
@@ -114,10 +115,11 @@ def main(argv: list[str] | None = None) -> None:
         data = GroundingData(a.data, pre, words)
         per_image = max(1, round(len(data.samples) / max(1, data.image_count)))
         cfg = TrainConfig(steps=a.steps, images_per_batch=max(1, a.batch // per_image), queries_per_image=per_image, lr=a.lr, backbone_lr=a.lr / 10, warmup=10, checkpoint_every=max(10, a.steps // 4))
-        train(model, data, a.run, cfg, None, device())
+        replay = GroundingData(a.replay, pre, words) if a.replay else None
+        train(model, data, a.run, cfg, None, device(), replay)
         if a.out:
             m = json.loads((a.bundle / "manifest.json").read_text())
-            prov = dict(m.get("provenance", {}), finetuned_on=str(a.data), finetune_steps=a.steps, finetune_samples=len(data.samples))
+            prov = dict(m.get("provenance", {}), finetuned_on=str(a.data), finetune_steps=a.steps, finetune_samples=len(data.samples), finetune_replay=[str(r) for r in a.replay or []])
             write_bundle(model.cpu(), a.out, m["name"] + "-ft", pre, words, m["words"]["max_query_len"], prov)
     elif a.cmd == "eval":
         if a.bundle:

@@ -161,6 +161,13 @@ class Batch:
     sample_ids: list[int]
 
 
+def concat(a: Batch, b: Batch) -> Batch:
+    """One batch holding both (e.g. few-shot samples and replayed training samples)."""
+    t = max(a.qvec.shape[1], b.qvec.shape[1])
+    pad = lambda q: torch.nn.functional.pad(q, (0, 0, 0, t - q.shape[1]))
+    return Batch(torch.cat([a.images, b.images]), torch.cat([pad(a.qvec), pad(b.qvec)]), torch.cat([a.qlens, b.qlens]), torch.cat([a.owner, b.owner + a.images.shape[0]]), torch.cat([a.targets, b.targets]), a.sample_ids + b.sample_ids)
+
+
 def _augment(img: np.ndarray, boxes: list[list[float]], rng: random.Random) -> tuple[np.ndarray, list[list[float]], bool]:
     """Photometric jitter without hue change, a crop that keeps every target whole, and a flip.
     Boxes are (y1, x1, y2, x2) in [-1, 1]."""

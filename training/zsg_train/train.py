@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 from . import checkpoint
 from .anchors import create_anchors
-from .data import GroundingData, batches
+from .data import GroundingData, batches, concat
 from .evaluate import evaluate
 from .loss import zsg_loss
 from .model import ModelConfig, ZSGNet, freeze_backbone_bn
@@ -49,13 +49,18 @@ def lr_factor(step: int, cfg: TrainConfig) -> float:
     return 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * p))
 
 
-def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: GroundingData | None = None, device: str = "cpu") -> ZSGNet:
+def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: GroundingData | None = None, device: str = "cpu", replay: GroundingData | None = None) -> ZSGNet:
+    """Train `model` on `data` for `cfg.steps` steps (resuming from RUN/checkpoint.pt). With
+    `replay`, every batch also holds as many images again from it: fine-tuning on a few samples
+    then adapts to them without forgetting what the model could do."""
     run.mkdir(parents=True, exist_ok=True)
     ck_path = run / "checkpoint.pt"
     torch.manual_seed(cfg.seed)
     freeze_backbone_bn(model)
     if cfg.freeze_backbone:
         model.backbone.requires_grad_(False)
+    # Denormal floats (tiny gradients and Adam moments) are orders of magnitude slower on x86.
+    torch.set_flush_denormal(True)
     # Channels-last convolutions are about 20% faster on CPU (oneDNN); weights stay the same.
     memory_format = torch.channels_last if device == "cpu" else torch.contiguous_format
     model.to(device, memory_format=memory_format)
@@ -71,6 +76,7 @@ def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: 
     anchors = create_anchors(model.cfg.feature_sizes(), model.cfg.anchor_scale).to(device)
     rng = random.Random(cfg.seed * 1_000_003 + step)
     stream = batches(data, cfg.images_per_batch, rng, augment=True, queries_per_image=cfg.queries_per_image)
+    replayed = batches(replay, cfg.images_per_batch, rng, augment=True, queries_per_image=cfg.queries_per_image) if replay else None
     model.train()
     freeze_backbone_bn(model)
     bar = tqdm(total=cfg.steps, initial=step, dynamic_ncols=True, mininterval=5)
@@ -78,6 +84,8 @@ def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: 
     with open(run / "log.tsv", "a") as log:
         while step < cfg.steps:
             b = next(stream)
+            if replayed is not None:
+                b = concat(b, next(replayed))
             for g, base in zip(opt.param_groups, base_lrs):
                 g["lr"] = base * lr_factor(step, cfg)
             images = b.images.to(device).contiguous(memory_format=memory_format)
