@@ -5,7 +5,8 @@
 #
 #   training/experiments/evaluate_bundle.sh BUNDLE OUT [HELD_OUT_STYLE]
 #
-# FT_ARGS (default "--steps 60") are passed to every `finetune`.
+# FT_ARGS (default "--steps 60 --replay <300 synthetic scenes of the trained styles, seed 1002>")
+# are passed to every `finetune`.
 set -euo pipefail
 BUNDLE=$(realpath "$1"); OUT=$(realpath -m "$2"); HELD=${3:-floor}
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
@@ -20,6 +21,7 @@ synth test_disamb_s3100 --scenes 340 --seed 3100 --styles $TRAINED --disambiguat
 synth ${HELD}_test_s3200 --scenes 100 --seed 3200 --styles $HELD --disambiguation 0.2 --split test
 synth ${HELD}_ft16_s3300 --scenes 6 --seed 3300 --styles $HELD --split train
 synth ${HELD}_ft64_s3400 --scenes 22 --seed 3400 --styles $HELD --split train
+synth replay_s1002 --scenes 300 --seed 1002 --styles $TRAINED --disambiguation 0.5 --split train
 # Exactly 16 and 64 fine-tuning samples, from scenes disjoint from the test scenes.
 head -n 16 "$DATA/${HELD}_ft16_s3300/samples.jsonl" > "$DATA/${HELD}_ft16_s3300/s" && mv "$DATA/${HELD}_ft16_s3300/s" "$DATA/${HELD}_ft16_s3300/samples.jsonl"
 head -n 64 "$DATA/${HELD}_ft64_s3400/samples.jsonl" > "$DATA/${HELD}_ft64_s3400/s" && mv "$DATA/${HELD}_ft64_s3400/s" "$DATA/${HELD}_ft64_s3400/samples.jsonl"
@@ -30,7 +32,7 @@ $PY -m zsg_train eval --bundle "$BUNDLE" --data "$DATA/${HELD}_test_s3200" --out
 for n in 16 64; do
   seed=$([ $n = 16 ] && echo 3300 || echo 3400)
   rm -rf "$OUT/ft$n-run"
-  $PY -m zsg_train finetune --bundle "$BUNDLE" --data "$DATA/${HELD}_ft${n}_s${seed}" --run "$OUT/ft$n-run" ${FT_ARGS:---steps 60} --out "$OUT/ft$n-bundle"
+  $PY -m zsg_train finetune --bundle "$BUNDLE" --data "$DATA/${HELD}_ft${n}_s${seed}" --run "$OUT/ft$n-run" ${FT_ARGS:---steps 60 --replay $DATA/replay_s1002} --out "$OUT/ft$n-bundle"
   $PY -m zsg_train eval --bundle "$OUT/ft$n-bundle" --data "$DATA/${HELD}_test_s3200" --out "$OUT/${HELD}_after_${n}_shots"
   rm -rf "$OUT/ft$n-run" "$OUT/ft$n-bundle"
 done

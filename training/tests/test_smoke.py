@@ -12,7 +12,7 @@ from conftest import ZSG
 from zsg_train import checkpoint
 from zsg_train.data import GroundingData, Preprocess
 from zsg_train.evaluate import evaluate
-from zsg_train.export import onnx_parity, write_bundle
+from zsg_train.export import flush_denormals, onnx_parity, write_bundle
 from zsg_train.train import TrainConfig, new_model, train
 
 
@@ -30,6 +30,7 @@ def test_train_export_parity_eval(tiny_data, words, tmp_path) -> None:
     bundle = tmp_path / "bundle"
     write_bundle(resumed, bundle, "smoke", pre, words, 50, {"steps": 20})
     assert onnx_parity(resumed, bundle, batch=3, words=5) <= 1e-4
+    assert flush_denormals(resumed) == 0, "write_bundle leaves no denormal weight behind"
     m = json.loads((bundle / "manifest.json").read_text())
     assert m["anchors"]["feature_maps"] == [[38, 38], [19, 19], [10, 10]] and m["words"]["count"] == len(words.words)
     # The server reads the bundle's words exactly as Python does.

@@ -1,0 +1,77 @@
+"""Raw ONNX Runtime throughput of one or more bundles, measured in one run with interleaved
+rounds (the machine is shared: compare bundles within a run, quote medians).
+
+Usage: python tools/bench_ort.py BUNDLE [BUNDLE ...] [--batch 1] [--rounds 7] [--seconds 2]
+Prints, per bundle, the median images/s and the median per-call latency at that batch size.
+Session options as the server sets them: 2 intra-op threads, spinning off, denormals as zero.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+
+
+def session(bundle: Path, threads: int) -> tuple[ort.InferenceSession, dict]:
+    m = json.loads((bundle / "manifest.json").read_text())
+    o = ort.SessionOptions()
+    o.intra_op_num_threads = threads
+    o.inter_op_num_threads = 1
+    o.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    o.add_session_config_entry("session.inter_op.allow_spinning", "0")
+    o.add_session_config_entry("session.set_denormal_as_zero", "1")
+    return ort.InferenceSession(str(bundle / m["model"]), o, providers=["CPUExecutionProvider"]), m
+
+
+def feeds(m: dict, batch: int, rng: np.random.Generator) -> dict:
+    h, w, d = m["image"]["height"], m["image"]["width"], m["words"]["dim"]
+    names = m["inputs"]
+    return {
+        names["image"]: rng.standard_normal((batch, 3, h, w), dtype=np.float32),
+        names["qvec"]: rng.standard_normal((batch, 5, d), dtype=np.float32),
+        names["qlens"]: np.full((batch,), 5, np.int64),
+    }
+
+
+def round_once(sess: ort.InferenceSession, inputs: dict, seconds: float) -> tuple[float, float]:
+    """(images/s, median ms per call) over about `seconds`."""
+    lat, start = [], time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        t = time.perf_counter()
+        sess.run(None, inputs)
+        lat.append(time.perf_counter() - t)
+    batch = next(iter(inputs.values())).shape[0]
+    return batch * len(lat) / sum(lat), statistics.median(lat) * 1000
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("bundles", type=Path, nargs="+")
+    ap.add_argument("--batch", type=int, default=1)
+    ap.add_argument("--rounds", type=int, default=7)
+    ap.add_argument("--seconds", type=float, default=2.0)
+    ap.add_argument("--threads", type=int, default=2)
+    a = ap.parse_args()
+    rng = np.random.default_rng(0)
+    runs = []
+    for b in a.bundles:
+        sess, m = session(b, a.threads)
+        inputs = feeds(m, a.batch, rng)
+        sess.run(None, inputs)  # warm-up
+        runs.append((b, sess, inputs, []))
+    for _ in range(a.rounds):
+        for _, sess, inputs, results in runs:
+            results.append(round_once(sess, inputs, a.seconds))
+    print(f"| bundle | batch | images/s (median of {a.rounds}) | ms per call (median) |\n|---|---|---|---|")
+    for b, _, _, results in runs:
+        print(f"| {b} | {a.batch} | {statistics.median(r[0] for r in results):.1f} | {statistics.median(r[1] for r in results):.1f} |")
+
+
+if __name__ == "__main__":
+    main()
