@@ -2,8 +2,10 @@
 rounds (the machine is shared: compare bundles within a run, quote medians).
 
 Usage: python tools/bench_ort.py BUNDLE [BUNDLE ...] [--batch 1] [--rounds 7] [--seconds 2]
+                                 [--denormals zero|keep|both]
 Prints, per bundle, the median images/s and the median per-call latency at that batch size.
-Session options as the server sets them: 2 intra-op threads, spinning off, denormals as zero.
+Session options as the server sets them: 2 intra-op threads, spinning off, denormals as zero
+(`--denormals keep` turns that off, `both` measures each bundle both ways in the same run).
 """
 
 from __future__ import annotations
@@ -18,14 +20,14 @@ import numpy as np
 import onnxruntime as ort
 
 
-def session(bundle: Path, threads: int) -> tuple[ort.InferenceSession, dict]:
+def session(bundle: Path, threads: int, denormals_as_zero: bool) -> tuple[ort.InferenceSession, dict]:
     m = json.loads((bundle / "manifest.json").read_text())
     o = ort.SessionOptions()
     o.intra_op_num_threads = threads
     o.inter_op_num_threads = 1
     o.add_session_config_entry("session.intra_op.allow_spinning", "0")
     o.add_session_config_entry("session.inter_op.allow_spinning", "0")
-    o.add_session_config_entry("session.set_denormal_as_zero", "1")
+    o.add_session_config_entry("session.set_denormal_as_zero", "1" if denormals_as_zero else "0")
     return ort.InferenceSession(str(bundle / m["model"]), o, providers=["CPUExecutionProvider"]), m
 
 
@@ -57,20 +59,23 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--seconds", type=float, default=2.0)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--denormals", choices=["zero", "keep", "both"], default="zero")
     a = ap.parse_args()
     rng = np.random.default_rng(0)
     runs = []
+    modes = {"zero": [True], "keep": [False], "both": [True, False]}[a.denormals]
     for b in a.bundles:
-        sess, m = session(b, a.threads)
-        inputs = feeds(m, a.batch, rng)
-        sess.run(None, inputs)  # warm-up
-        runs.append((b, sess, inputs, []))
+        for zero in modes:
+            sess, m = session(b, a.threads, zero)
+            inputs = feeds(m, a.batch, rng)
+            sess.run(None, inputs)  # warm-up
+            runs.append((b, zero, sess, inputs, []))
     for _ in range(a.rounds):
-        for _, sess, inputs, results in runs:
+        for _, _, sess, inputs, results in runs:
             results.append(round_once(sess, inputs, a.seconds))
-    print(f"| bundle | batch | images/s (median of {a.rounds}) | ms per call (median) |\n|---|---|---|---|")
-    for b, _, _, results in runs:
-        print(f"| {b} | {a.batch} | {statistics.median(r[0] for r in results):.1f} | {statistics.median(r[1] for r in results):.1f} |")
+    print(f"| bundle | denormals | batch | images/s (median of {a.rounds}) | ms per call (median) |\n|---|---|---|---|---|")
+    for b, zero, _, _, results in runs:
+        print(f"| {b} | {'as zero' if zero else 'kept'} | {a.batch} | {statistics.median(r[0] for r in results):.1f} | {statistics.median(r[1] for r in results):.1f} |")
 
 
 if __name__ == "__main__":

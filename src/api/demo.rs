@@ -1,16 +1,15 @@
 //! The browser demo page (static/, embedded in the binary) and its sample scenes, rendered on
 //! first request by the synthetic scene generator so no image files need to ship.
 
-use std::sync::{Arc, OnceLock};
+use std::sync::OnceLock;
 
-use axum::extract::{Path, State};
+use axum::extract::Path;
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::Serialize;
 
 use super::error::ApiError;
-use super::AppState;
 use crate::synth::{generate_scene, png16, png_rgb, SynthConfig};
 
 const INDEX: &str = include_str!("../../static/index.html");
@@ -72,7 +71,7 @@ pub struct SampleInfo {
 }
 
 /// `GET /samples`: the sample scenes.
-pub async fn samples(State(_app): State<Arc<AppState>>) -> Result<Json<Vec<SampleInfo>>, ApiError> {
+pub async fn samples() -> Result<Json<Vec<SampleInfo>>, ApiError> {
     let list = tokio::task::spawn_blocking(|| {
         (0..SAMPLES.len()).map(|i| {
             let s = sample(i);

@@ -65,8 +65,8 @@ impl OrtModel {
             .map_err(|e| ort_err(e.into()))?
             .with_inter_op_spinning(false)
             .map_err(|e| ort_err(e.into()))?
-            // Denormal activations made a trained bundle run at less than half speed (13.9 vs 31.8
-            // images/s, tools/bench_ort.py); treating them as zero changes no score we can see.
+            // Denormal activations made a trained bundle run at less than half speed (19.0 vs 40.2
+            // images/s in one run of `tools/bench_ort.py --denormals both`).
             .with_flush_to_zero()
             .map_err(|e| ort_err(e.into()))?
             .commit_from_file(path)

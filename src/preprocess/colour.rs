@@ -3,7 +3,8 @@
 //!
 //! CLAHE changes only Y. Converting back with U and V unchanged adds the same ΔY to R, G and B
 //! (the inverse's Y coefficient is 1 for each), so the request path computes Y alone and shifts
-//! RGB by ΔY — a third of the work of a full round trip, within ±1 of OpenCV's 8-bit path.
+//! RGB by ΔY — a third of the work of a full round trip, within 2 levels of OpenCV's 8-bit path
+//! (tested below).
 
 /// Splits interleaved RGB8 into Y, U, V planes (OpenCV COLOR_RGB2YUV; the tests' reference).
 #[cfg(test)]
@@ -41,8 +42,7 @@ pub fn shift_luma(rgb: &mut [u8], old: &[u8], new: &[u8]) {
 mod tests {
     use super::*;
 
-    // The full inverse, as OpenCV's COLOR_YUV2RGB: the reference the luma shift is checked against.
-    /// Joins Y, U, V planes back into interleaved RGB8.
+    /// The full inverse, as OpenCV's COLOR_YUV2RGB: the reference the luma shift is checked against.
     fn yuv_to_rgb(y: &[u8], u: &[u8], v: &[u8], out: &mut [u8]) {
         for (i, px) in out.chunks_exact_mut(3).enumerate() {
             let (yy, uu, vv) = (y[i] as f32, u[i] as f32 - 128.0, v[i] as f32 - 128.0);
@@ -51,7 +51,6 @@ mod tests {
             px[2] = (yy + 2.032 * uu).round().clamp(0.0, 255.0) as u8;
         }
     }
-
 
     #[test]
     fn round_trip_is_within_two_levels_for_in_gamut_colours() {

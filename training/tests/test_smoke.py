@@ -7,12 +7,13 @@ import json
 import subprocess
 
 import numpy as np
+import torch
 
 from conftest import ZSG
 from zsg_train import checkpoint
 from zsg_train.data import GroundingData, Preprocess
 from zsg_train.evaluate import evaluate
-from zsg_train.export import flush_denormals, onnx_parity, write_bundle
+from zsg_train.export import onnx_parity, write_bundle
 from zsg_train.train import TrainConfig, new_model, train
 
 
@@ -28,9 +29,12 @@ def test_train_export_parity_eval(tiny_data, words, tmp_path) -> None:
     resumed, ck = checkpoint.load_model(run / "checkpoint.pt")
     assert ck["step"] == 20
     bundle = tmp_path / "bundle"
+    with torch.no_grad():
+        # The smallest denormal float32, written as bits (the process may be in flush-to-zero mode).
+        resumed.head[0].weight.view(-1)[:1].view(torch.int32).fill_(1)
     write_bundle(resumed, bundle, "smoke", pre, words, 50, {"steps": 20})
     assert onnx_parity(resumed, bundle, batch=3, words=5) <= 1e-4
-    assert flush_denormals(resumed) == 0, "write_bundle leaves no denormal weight behind"
+    assert denormal_initializers(bundle / "model.onnx") == 0, "write_bundle leaves no denormal weight behind"
     m = json.loads((bundle / "manifest.json").read_text())
     assert m["anchors"]["feature_maps"] == [[38, 38], [19, 19], [10, 10]] and m["words"]["count"] == len(words.words)
     # The server reads the bundle's words exactly as Python does.
@@ -59,9 +63,15 @@ def test_finetune_cli_writes_a_loadable_bundle(tiny_data, words, tmp_path) -> No
     assert changed, "fine-tuning changed no weight"
 
 
-def torch_close(a, b) -> bool:
-    import torch
+def denormal_initializers(path) -> int:
+    import onnx
+    from onnx import numpy_helper
 
+    arrays = [numpy_helper.to_array(t) for t in onnx.load(str(path)).graph.initializer]
+    return sum(int(((a != 0) & (np.abs(a) < np.finfo(np.float32).tiny)).sum()) for a in arrays if a.dtype == np.float32)
+
+
+def torch_close(a, b) -> bool:
     return bool(torch.allclose(a.float(), b.float(), atol=1e-3))
 
 

@@ -54,16 +54,17 @@ def manifest(model: ZSGNet, name: str, pre: Preprocess, words: WordVectors, max_
 
 
 def flush_denormals(model: ZSGNet) -> int:
-    """Zero the weights too small for a normal float32: x86 computes with denormals many times
-    slower, and we measured a bundle with 9,716 of them run at half speed in ONNX Runtime."""
-    tiny = torch.finfo(torch.float32).tiny
+    """Zero (in place) the float32 weights too small for a normal float: x86 computes with
+    denormals many times slower. Found by their bits, so it works under flush-to-zero too
+    (training turns that on, and then comparisons see denormals as zero)."""
     n = 0
     with torch.no_grad():
         for t in list(model.parameters()) + list(model.buffers()):
-            if t.is_floating_point():
-                small = (t != 0) & (t.abs() < tiny)
+            if t.dtype == torch.float32:
+                bits = t.view(torch.int32)
+                small = ((bits & 0x7F800000) == 0) & ((bits & 0x007FFFFF) != 0)
                 n += int(small.sum())
-                t[small] = 0
+                bits[small] = 0
     return n
 
 

@@ -140,7 +140,8 @@ async fn session(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSemaphoreP
             Some(Err(e)) => {
                 tracing::info!(error = %e, "stream read failed; closing");
                 // Oversized messages surface as read errors: close with 1009 (message too big).
-                let too_big = e.to_string().to_lowercase().contains("too long") || e.to_string().to_lowercase().contains("too big") || e.to_string().to_lowercase().contains("capacity");
+                let text = e.to_string().to_lowercase();
+                let too_big = ["too long", "too big", "capacity"].iter().any(|s| text.contains(s));
                 let code = if too_big { 1009 } else { 1002 };
                 let _ = out.send(Message::Close(Some(CloseFrame { code, reason: e.to_string().chars().take(100).collect::<String>().into() }))).await;
                 break;
