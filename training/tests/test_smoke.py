@@ -67,8 +67,9 @@ def denormal_initializers(path) -> int:
     import onnx
     from onnx import numpy_helper
 
-    arrays = [numpy_helper.to_array(t) for t in onnx.load(str(path)).graph.initializer]
-    return sum(int(((a != 0) & (np.abs(a) < np.finfo(np.float32).tiny)).sum()) for a in arrays if a.dtype == np.float32)
+    # By their bits: after `train()` this process flushes denormals, and comparisons see them as 0.
+    bits = [numpy_helper.to_array(t).view(np.int32) for t in onnx.load(str(path)).graph.initializer if t.data_type == onnx.TensorProto.FLOAT]
+    return sum(int((((b & 0x7F800000) == 0) & ((b & 0x007FFFFF) != 0)).sum()) for b in bits)
 
 
 def torch_close(a, b) -> bool:
