@@ -81,3 +81,17 @@ def test_grow_keeps_outputs_exactly() -> None:
         assert all(torch.equal(a, b) for a, b in zip(old(img, q, lens), new(img, q, lens)))
     with pytest.raises(ValueError, match="cannot grow"):
         grow(new, ModelConfig(image_size=96, relations=False, fpn_channels=64))
+
+
+def test_grow_by_a_level_keeps_the_old_anchors_outputs() -> None:
+    torch.manual_seed(2)
+    old_cfg = ModelConfig(image_size=96, relations=True)
+    old = ZSGNet(old_cfg, pretrained=False).eval()
+    new_cfg = ModelConfig(image_size=96, relations=True, levels=[3, 4, 5, 6])
+    new = grow(old, new_cfg).eval()
+    img, q, lens = torch.randn(2, 3, 96, 96), torch.randn(2, 4, 50), torch.tensor([4, 3])
+    n_old = create_anchors(old_cfg.feature_sizes()).shape[0]
+    with torch.no_grad():
+        (a0, b0), (a1, b1) = old(img, q, lens), new(img, q, lens)
+    assert a1.shape[1] == create_anchors(new_cfg.feature_sizes()).shape[0] > n_old
+    assert torch.equal(a0, a1[:, :n_old]) and torch.equal(b0, b1[:, :n_old])

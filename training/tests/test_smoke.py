@@ -36,7 +36,7 @@ def test_train_export_parity_eval(tiny_data, words, tmp_path) -> None:
     assert onnx_parity(resumed, bundle, batch=3, words=5) <= 1e-4
     assert denormal_initializers(bundle / "model.onnx") == 0, "write_bundle leaves no denormal weight behind"
     m = json.loads((bundle / "manifest.json").read_text())
-    assert m["anchors"]["feature_maps"] == [[38, 38], [19, 19], [10, 10]] and m["words"]["count"] == len(words.words)
+    assert m["anchors"]["feature_maps"] == [[38, 38], [19, 19], [10, 10], [5, 5]] and m["words"]["count"] == len(words.words)
     # The server reads the bundle's words exactly as Python does.
     out = subprocess.run([str(ZSG), "tokenize", "--model", str(bundle), "grab the red coffee mug"], check=True, capture_output=True, text=True).stdout
     idx = words.index()
@@ -76,21 +76,21 @@ def torch_close(a, b) -> bool:
     return bool(torch.allclose(a.float(), b.float(), atol=1e-3))
 
 
-def test_train_cli_grows_relations_into_a_bundle_and_keeps_a_frozen_backbone(tiny_data, words, tmp_path) -> None:
+def test_train_cli_grows_relations_and_a_level_into_a_bundle_and_keeps_a_frozen_backbone(tiny_data, words, tmp_path) -> None:
     import sys
 
     pre = Preprocess()
-    old = new_model("lite", relations=False)
+    old = new_model("lite", relations=False, levels=[3, 4, 5])
     base = tmp_path / "base"
     write_bundle(old, base, "base", pre, words, 50, {})
     second = tmp_path / "second"
     subprocess.run([str(ZSG), "synth", "--out", str(second), "--scenes", "4", "--seed", "78", "--size", "320x240"], check=True, capture_output=True)
     assert len(GroundingData([tiny_data, second], pre, words, workers=1).samples) == len(GroundingData(tiny_data, pre, words, workers=1).samples) + len(GroundingData(second, pre, words, workers=1).samples)
     run = tmp_path / "run"
-    cmd = [sys.executable, "-m", "zsg_train", "train", "--init", str(base), "--relations", "--freeze-backbone", "--data", str(tiny_data), str(second), "--run", str(run), "--steps", "3", "--images-per-batch", "4"]
+    cmd = [sys.executable, "-m", "zsg_train", "train", "--init", str(base), "--relations", "--levels", "3", "4", "5", "6", "--freeze-backbone", "--data", str(tiny_data), str(second), "--run", str(run), "--steps", "3", "--images-per-batch", "4"]
     subprocess.run(cmd, check=True, capture_output=True, cwd=ZSG.parents[2] / "training")
     trained, ck = checkpoint.load_model(run / "checkpoint.pt")
-    assert ck["step"] == 3 and trained.cfg.relations and not old.cfg.relations
+    assert ck["step"] == 3 and trained.cfg.relations and not old.cfg.relations and trained.cfg.levels == [3, 4, 5, 6]
     start = {k: v.float() for k, v in checkpoint.load_model(base / "weights.pt")[0].state_dict().items()}
     after = trained.state_dict()
     assert all(v.equal(start[k]) for k, v in after.items() if k.startswith("backbone.") and v.is_floating_point())

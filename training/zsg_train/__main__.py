@@ -62,6 +62,7 @@ def main(argv: list[str] | None = None) -> None:
     t.add_argument("--eval-every", type=int, default=0)
     t.add_argument("--init", type=Path, help="start from a bundle's weights.pt (e.g. to continue the default model's training)")
     t.add_argument("--relations", action=argparse.BooleanOptionalAction, help="relational context in the head (default: on for new lite models; with --init, as the bundle, and --relations grows it in)")
+    t.add_argument("--levels", type=int, nargs="+", help="pyramid levels (strides 2^k; default: 3 4 5 6 for new lite models; with --init, as the bundle, and other levels grow it)")
     t.add_argument("--freeze-backbone", action="store_true", help="train everything but the backbone (about 2x faster on a CPU)")
     common(t)
 
@@ -72,6 +73,7 @@ def main(argv: list[str] | None = None) -> None:
     f.add_argument("--steps", type=int, default=60)
     f.add_argument("--batch", type=int, default=32, help="queries per step")
     f.add_argument("--lr", type=float, default=2e-4)
+    f.add_argument("--backbone-lr", type=float, help="learning rate of the backbone (default: a tenth of --lr)")
     f.add_argument("--out", type=Path, help="write the fine-tuned bundle here")
     f.add_argument("--replay", type=Path, nargs="+", help="dataset directories (e.g. from `zsg synth`) mixed 1:1 into every batch, against forgetting")
     common(f)
@@ -96,10 +98,11 @@ def main(argv: list[str] | None = None) -> None:
     if a.cmd == "train":
         if a.init:
             model = checkpoint.load_model(a.init / "weights.pt")[0]
-            if a.relations is not None and a.relations != model.cfg.relations:
-                model = grow(model, replace(model.cfg, relations=a.relations))
+            grown = replace(model.cfg, relations=model.cfg.relations if a.relations is None else a.relations, levels=a.levels or model.cfg.levels)
+            if grown != model.cfg:
+                model = grow(model, grown)
         else:
-            model = new_model(a.config, a.language, a.relations)
+            model = new_model(a.config, a.language, a.relations, a.levels)
         words = WordVectors.load(a.init, model.cfg.word_dim) if a.init else word_vectors(a)
         data = GroundingData(a.data, pre, words)
         val = GroundingData(a.val, pre, words) if a.val else None
@@ -114,7 +117,7 @@ def main(argv: list[str] | None = None) -> None:
         model, _ = checkpoint.load_model(a.bundle / "weights.pt")
         data = GroundingData(a.data, pre, words)
         per_image = max(1, round(len(data.samples) / max(1, data.image_count)))
-        cfg = TrainConfig(steps=a.steps, images_per_batch=max(1, a.batch // per_image), queries_per_image=per_image, lr=a.lr, backbone_lr=a.lr / 10, warmup=10, checkpoint_every=max(10, a.steps // 4))
+        cfg = TrainConfig(steps=a.steps, images_per_batch=max(1, a.batch // per_image), queries_per_image=per_image, lr=a.lr, backbone_lr=a.backbone_lr if a.backbone_lr is not None else a.lr / 10, warmup=10, checkpoint_every=max(10, a.steps // 4))
         replay = GroundingData(a.replay, pre, words) if a.replay else None
         train(model, data, a.run, cfg, None, device(), replay)
         if a.out:

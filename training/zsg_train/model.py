@@ -45,7 +45,9 @@ class ModelConfig:
 
     @staticmethod
     def lite() -> "ModelConfig":
-        return ModelConfig(relations=True)
+        # P6 (5x5 at 300 px) carries the anchors for large boxes: with P3-P5 only, half of the
+        # plural queries' union boxes had no anchor at IoU >= 0.5 (3 % of the other targets).
+        return ModelConfig(relations=True, levels=[3, 4, 5, 6])
 
     @staticmethod
     def paper() -> "ModelConfig":
@@ -353,8 +355,9 @@ class ZSGNet(nn.Module):
 
 
 def grow(old: ZSGNet, cfg: ModelConfig) -> ZSGNet:
-    """A model of config `cfg` computing exactly what `old` computes: every shared weight copied,
-    the head's first layer widened with zero weights for the new input channels (e.g. relations)."""
+    """A model of config `cfg` computing exactly what `old` computes on `old`'s anchors: every shared
+    weight copied, the head's first layer widened with zero weights for new input channels (e.g.
+    relations); new pyramid levels (e.g. P6) start from fresh weights and add their anchors after."""
     new = ZSGNet(cfg, pretrained=False)
     sd_old, sd_new = old.state_dict(), new.state_dict()
     for k, v in sd_new.items():

@@ -115,9 +115,11 @@ def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: 
     return model.eval()
 
 
-def new_model(config: str, language: str = "lstm", relations: bool | None = None) -> ZSGNet:
+def new_model(config: str, language: str = "lstm", relations: bool | None = None, levels: list[int] | None = None) -> ZSGNet:
     cfg = ModelConfig.lite() if config == "lite" else ModelConfig.paper()
     cfg.language = language
     if relations is not None:
         cfg.relations = relations
+    if levels:
+        cfg.levels = levels
     return ZSGNet(cfg, pretrained=True)
