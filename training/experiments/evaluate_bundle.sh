@@ -5,7 +5,8 @@
 #
 #   training/experiments/evaluate_bundle.sh BUNDLE OUT [HELD_OUT_STYLE]
 #
-# FT_ARGS (default "--steps 60 --replay <300 synthetic scenes of the trained styles, seed 1002>")
+# FT_ARGS (default "--steps 60 --backbone-lr 2e-4 --replay <300 synthetic scenes of the trained styles,
+# seed 1002>", chosen on a floor validation split, seed 3600)
 # are passed to every `finetune`.
 set -euo pipefail
 BUNDLE=$(realpath "$1"); OUT=$(realpath -m "$2"); HELD=${3:-floor}
@@ -32,7 +33,7 @@ $PY -m zsg_train eval --bundle "$BUNDLE" --data "$DATA/${HELD}_test_s3200" --out
 for n in 16 64; do
   seed=$([ $n = 16 ] && echo 3300 || echo 3400)
   rm -rf "$OUT/ft$n-run"
-  $PY -m zsg_train finetune --bundle "$BUNDLE" --data "$DATA/${HELD}_ft${n}_s${seed}" --run "$OUT/ft$n-run" ${FT_ARGS:---steps 60 --replay $DATA/replay_s1002} --out "$OUT/ft$n-bundle"
+  $PY -m zsg_train finetune --bundle "$BUNDLE" --data "$DATA/${HELD}_ft${n}_s${seed}" --run "$OUT/ft$n-run" ${FT_ARGS:---steps 60 --backbone-lr 2e-4 --replay $DATA/replay_s1002} --out "$OUT/ft$n-bundle"
   $PY -m zsg_train eval --bundle "$OUT/ft$n-bundle" --data "$DATA/${HELD}_test_s3200" --out "$OUT/${HELD}_after_${n}_shots"
   rm -rf "$OUT/ft$n-run" "$OUT/ft$n-bundle"
 done

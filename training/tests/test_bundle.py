@@ -13,9 +13,9 @@ from zsg_train.evaluate import evaluate
 from zsg_train.words import WordVectors
 
 BUNDLE = ROOT / "models" / "zsg-lite-synth"
-# Measured 85.0% (102/120) on 2026-12-15 (the first default model: 75.8%); the floor catches a
+# Measured 92.5% (111/120) on 2026-12-15 (earlier bundles: 75.8%, 85.0%); the floor catches a
 # broken, swapped or stale bundle, not small drifts.
-FLOOR_OVERALL = 0.78
+FLOOR_OVERALL = 0.85
 
 
 def test_default_bundle_accuracy_floor(tmp_path) -> None:
