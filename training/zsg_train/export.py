@@ -53,19 +53,15 @@ def manifest(model: ZSGNet, name: str, pre: Preprocess, words: WordVectors, max_
     }
 
 
-def flush_denormals(model: ZSGNet) -> int:
+def flush_denormals(model: ZSGNet) -> None:
     """Zero (in place) the float32 weights too small for a normal float: x86 computes with
     denormals many times slower. Found by their bits, so it works under flush-to-zero too
     (training turns that on, and then comparisons see denormals as zero)."""
-    n = 0
     with torch.no_grad():
         for t in list(model.parameters()) + list(model.buffers()):
             if t.dtype == torch.float32:
                 bits = t.view(torch.int32)
-                small = ((bits & 0x7F800000) == 0) & ((bits & 0x007FFFFF) != 0)
-                n += int(small.sum())
-                bits[small] = 0
-    return n
+                bits[((bits & 0x7F800000) == 0) & ((bits & 0x007FFFFF) != 0)] = 0
 
 
 def write_bundle(model: ZSGNet, out: Path, name: str, pre: Preprocess, words: WordVectors, max_len: int, provenance: dict) -> None:
