@@ -64,6 +64,7 @@ def main(argv: list[str] | None = None) -> None:
     t.add_argument("--relations", action=argparse.BooleanOptionalAction, help="relational context in the head (default: on for new lite models; with --init, as the bundle, and --relations grows it in)")
     t.add_argument("--levels", type=int, nargs="+", help="pyramid levels (strides 2^k; default: 3 4 5 6 for new lite models; with --init, as the bundle, and other levels grow it)")
     t.add_argument("--freeze-backbone", action="store_true", help="train everything but the backbone (about 2x faster on a CPU)")
+    t.add_argument("--plural-weight", type=float, default=1.0, help="odds of drawing a plural query against another query of the same image (oversampling the hardest kind)")
     common(t)
 
     f = sub.add_parser("finetune", help="few-shot fine-tuning of a bundle on a small dataset (paper: batch 32)")
@@ -108,7 +109,7 @@ def main(argv: list[str] | None = None) -> None:
         val = GroundingData(a.val, pre, words) if a.val else None
         a.run.mkdir(parents=True, exist_ok=True)
         words.save(a.run / "words")
-        cfg = TrainConfig(steps=a.steps, images_per_batch=a.images_per_batch, lr=a.lr, backbone_lr=a.lr / 10, eval_every=a.eval_every, freeze_backbone=a.freeze_backbone)
+        cfg = TrainConfig(steps=a.steps, images_per_batch=a.images_per_batch, lr=a.lr, backbone_lr=a.lr / 10, eval_every=a.eval_every, freeze_backbone=a.freeze_backbone, plural_weight=a.plural_weight)
         start = time.time()
         train(model, data, a.run, cfg, val, device())
         print(f"trained in {time.time() - start:.0f} s")

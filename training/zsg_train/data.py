@@ -193,18 +193,41 @@ def _augment(img: np.ndarray, boxes: list[list[float]], rng: random.Random) -> t
     return np.clip(out, 0, 255).astype(np.uint8), boxes, flip
 
 
-def batches(data: GroundingData, images_per_batch: int, rng: random.Random, augment: bool, queries_per_image: int = 3):
-    """Endless (if augment) or one-pass batches of images with up to `queries_per_image` queries each."""
-    order = list(data.by_image)
+def is_plural(sample: dict) -> bool:
+    """A query whose answer is the box around several objects ("the soda cans")."""
+    return sample.get("target_kind") == "plural" or len(sample["boxes"]) > 1
+
+
+def pick_queries(sids: list[int], k: int, weights: list[float], rng: random.Random) -> list[int]:
+    """`k` of `sids` drawn without replacement, each with odds proportional to its weight
+    (Efraimidis-Spirakis keys); uniform weights draw exactly as `rng.sample` does."""
+    if len(set(weights)) <= 1:
+        return rng.sample(sids, min(len(sids), k))
+    keys = [rng.random() ** (1.0 / w) for w in weights]
+    return [sids[i] for i in sorted(range(len(sids)), key=keys.__getitem__, reverse=True)[:k]]
+
+
+def batches(data: GroundingData, images_per_batch: int, rng: random.Random, augment: bool, queries_per_image: int = 3, plural_weight: float = 1.0):
+    """Endless (if augment) or one-pass batches of images with up to `queries_per_image` queries
+    each. When augmenting with `plural_weight` w != 1 (plurals are a small share of the queries
+    and the hardest kind), an image holding a plural query is drawn with odds w against one that
+    does not (with replacement, an epoch's worth of images at a time), and within an image a plural
+    query is drawn with odds w against another query."""
+    images = list(data.by_image)
+    odds = [plural_weight if any(is_plural(data.samples[s]) for s in data.by_image[i]) else 1.0 for i in images]
+    order = images
     while True:
-        if augment:
+        if augment and plural_weight != 1.0:
+            order = rng.choices(images, weights=odds, k=len(images))
+        elif augment:
             rng.shuffle(order)
         for start in range(0, len(order), images_per_batch):
             imgs, vecs, owner, targets, ids = [], [], [], [], []
             for img_idx in order[start : start + images_per_batch]:
                 sids = data.by_image[img_idx]
                 if augment:
-                    sids = rng.sample(sids, min(len(sids), queries_per_image))
+                    weights = [plural_weight if is_plural(data.samples[s]) else 1.0 for s in sids]
+                    sids = pick_queries(sids, queries_per_image, weights, rng)
                 boxes = [data.target(data.samples[s]) for s in sids]
                 img = data.pixels(img_idx)
                 flip = False

@@ -37,6 +37,7 @@ class TrainConfig:
     eval_every: int = 0
     seed: int = 0
     freeze_backbone: bool = False
+    plural_weight: float = 1.0  # odds of drawing a plural query against another query of its image
 
 
 def lr_factor(step: int, cfg: TrainConfig) -> float:
@@ -75,7 +76,7 @@ def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: 
         print(f"resumed {ck_path} at step {step}")
     anchors = create_anchors(model.cfg.feature_sizes(), model.cfg.anchor_scale).to(device)
     rng = random.Random(cfg.seed * 1_000_003 + step)
-    stream = batches(data, cfg.images_per_batch, rng, augment=True, queries_per_image=cfg.queries_per_image)
+    stream = batches(data, cfg.images_per_batch, rng, augment=True, queries_per_image=cfg.queries_per_image, plural_weight=cfg.plural_weight)
     replayed = batches(replay, cfg.images_per_batch, rng, augment=True, queries_per_image=cfg.queries_per_image) if replay else None
     model.train()
     freeze_backbone_bn(model)
