@@ -44,6 +44,9 @@ def test_train_export_parity_eval(tiny_data, words, tmp_path) -> None:
     report = evaluate(resumed, data, tmp_path / "eval")
     assert report["overall"]["n"] == len(data.samples)
     assert "kind/category" in report and (tmp_path / "eval.md").read_text().startswith("| subset")
+    hits = json.loads((tmp_path / "eval.hits.json").read_text())
+    assert sorted(hits) == sorted(s["id"] for s in data.samples)
+    assert sum(hits.values()) == round(report["overall"]["accuracy"] * len(hits))
 
 
 def test_finetune_cli_writes_a_loadable_bundle(tiny_data, words, tmp_path) -> None:

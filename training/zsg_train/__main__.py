@@ -1,4 +1,4 @@
-"""`python -m zsg_train {train,eval,finetune,export,parity}`: the training side's command line."""
+"""`python -m zsg_train {train,eval,compare,finetune,export}`: the training side's command line."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import torch
 
 from . import checkpoint
 from .data import GroundingData, Preprocess
-from .evaluate import evaluate, markdown
+from .evaluate import evaluate, markdown, paired_change
 from .export import onnx_parity, write_bundle
 from .model import grow
 from .train import TrainConfig, new_model, train
@@ -86,6 +86,11 @@ def main(argv: list[str] | None = None) -> None:
     e.add_argument("--out", type=Path, help="write OUT.json and OUT.md")
     common(e)
 
+    c = sub.add_parser("compare", help="paired comparison of two eval runs on the same queries (their OUT.hits.json files)")
+    c.add_argument("before", type=Path)
+    c.add_argument("after", type=Path)
+    c.add_argument("--label", default="", help="a name for the change, printed first")
+
     x = sub.add_parser("export", help="write a model bundle from a checkpoint")
     x.add_argument("--checkpoint", type=Path, required=True)
     x.add_argument("--out", type=Path, required=True)
@@ -94,6 +99,10 @@ def main(argv: list[str] | None = None) -> None:
     common(x)
 
     a = ap.parse_args(argv)
+    if a.cmd == "compare":
+        r = paired_change(json.loads(a.before.read_text()), json.loads(a.after.read_text()))
+        print(f"{a.label}{' ' if a.label else ''}{r['before'] * 100:.1f}% -> {r['after'] * 100:.1f}% ({(r['after'] - r['before']) * 100:+.1f} points, n {r['n']}): {r['gained']} queries gained, {r['lost']} lost, McNemar exact p = {r['p_value']:.2g}")
+        return
     torch.set_num_threads(a.threads)
     pre = Preprocess()
     if a.cmd == "train":

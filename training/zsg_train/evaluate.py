@@ -4,6 +4,7 @@ needs (category / colour / position), single- vs multi-instance, scene style and
 from __future__ import annotations
 
 import json
+import math
 import random
 from collections import defaultdict
 from pathlib import Path
@@ -61,10 +62,29 @@ def markdown(report: dict) -> str:
     return "\n".join(rows) + "\n"
 
 
+def paired_change(before: dict[str, bool], after: dict[str, bool]) -> dict:
+    """Two models' hits on the same queries: accuracies, queries gained (wrong -> right) and lost,
+    and the exact McNemar p-value (two-sided binomial test on the discordant pairs), which tells
+    a real change from the noise of a small test set far better than two separate accuracies."""
+    common = sorted(before.keys() & after.keys())
+    if not common:
+        raise ValueError("the two hit files share no query ids: were they measured on the same dataset?")
+    gained = sum(after[k] and not before[k] for k in common)
+    lost = sum(before[k] and not after[k] for k in common)
+    d = gained + lost
+    p = min(1.0, 2 * sum(math.comb(d, k) for k in range(min(gained, lost) + 1)) / 2**d) if d else 1.0
+    acc = lambda h: sum(h[k] for k in common) / len(common)  # noqa: E731
+    return {"n": len(common), "before": acc(before), "after": acc(after), "gained": gained, "lost": lost, "p_value": p}
+
+
 def evaluate(model: ZSGNet, data: GroundingData, out: Path | None = None) -> dict:
-    report = breakdown(data.samples, predict(model, data))
+    """The breakdown report; with `out`, also OUT.json, OUT.md and OUT.hits.json (query id ->
+    hit, for paired comparisons of two models on the same queries)."""
+    hits = predict(model, data)
+    report = breakdown(data.samples, hits)
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.with_suffix(".json").write_text(json.dumps(report, indent=2) + "\n")
         out.with_suffix(".md").write_text(markdown(report))
+        out.with_suffix(".hits.json").write_text(json.dumps({data.samples[i]["id"]: h for i, h in sorted(hits.items())}) + "\n")
     return report

@@ -1,0 +1,21 @@
+"""Paired comparison of two models on the same queries, against hand-computed values."""
+
+import pytest
+
+from zsg_train.evaluate import paired_change
+
+
+def test_paired_change_counts_discordant_queries_and_gives_the_exact_p_value() -> None:
+    before = {"a": True, "b": False, "c": False, "d": True}
+    after = {"a": True, "b": True, "c": True, "d": False, "extra": True}  # ids only in one file are ignored
+    r = paired_change(before, after)
+    assert (r["n"], r["gained"], r["lost"]) == (4, 2, 1)
+    assert (r["before"], r["after"]) == (0.5, 0.75)
+    assert r["p_value"] == 1.0  # 2 * (C(3,0) + C(3,1)) / 2^3, capped at 1
+    ten_gained = paired_change({str(i): False for i in range(12)}, {str(i): i < 10 for i in range(12)})
+    assert ten_gained["p_value"] == pytest.approx(2 / 1024)  # 2 * C(10,0) / 2^10
+
+
+def test_paired_change_refuses_files_of_different_datasets() -> None:
+    with pytest.raises(ValueError, match="same dataset"):
+        paired_change({"a": True}, {"b": True})
