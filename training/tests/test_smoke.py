@@ -57,9 +57,9 @@ def test_finetune_cli_writes_a_loadable_bundle(tiny_data, words, tmp_path) -> No
     out = tmp_path / "ft"
     import sys
 
-    subprocess.run([sys.executable, "-m", "zsg_train", "finetune", "--bundle", str(base), "--data", str(tiny_data), "--run", str(tmp_path / "ftrun"), "--steps", "3", "--batch", "8", "--replay", str(tiny_data), "--out", str(out)], check=True, capture_output=True, cwd=ZSG.parents[2] / "training")
+    subprocess.run([sys.executable, "-m", "zsg_train", "finetune", "--bundle", str(base), "--data", str(tiny_data), "--run", str(tmp_path / "ftrun"), "--steps", "3", "--batch", "8", "--replay", str(tiny_data), "--plural-weight", "2", "--out", str(out)], check=True, capture_output=True, cwd=ZSG.parents[2] / "training")
     m = json.loads((out / "manifest.json").read_text())
-    assert m["name"] == "base-ft" and m["provenance"]["finetune_steps"] == 3 and m["provenance"]["finetune_replay"] == [str(tiny_data)]
+    assert m["name"] == "base-ft" and m["provenance"]["finetune_steps"] == 3 and m["provenance"]["finetune_replay"] == [str(tiny_data)] and m["provenance"]["finetune_plural_weight"] == 2
     tuned, _ = checkpoint.load_model(out / "weights.pt")
     before = dict(model.state_dict())
     changed = [k for k, v in tuned.state_dict().items() if v.is_floating_point() and not torch_close(v, before[k])]

@@ -77,6 +77,7 @@ def main(argv: list[str] | None = None) -> None:
     f.add_argument("--backbone-lr", type=float, help="learning rate of the backbone (default: a tenth of --lr)")
     f.add_argument("--out", type=Path, help="write the fine-tuned bundle here")
     f.add_argument("--replay", type=Path, nargs="+", help="dataset directories (e.g. from `zsg synth`) mixed 1:1 into every batch, against forgetting")
+    f.add_argument("--plural-weight", type=float, default=1.0, help="as for train, in both the samples and the replay (keep the mix a bundle was trained on)")
     common(f)
 
     e = sub.add_parser("eval", help="accuracy@0.5 breakdown of a bundle or checkpoint on a dataset")
@@ -127,12 +128,12 @@ def main(argv: list[str] | None = None) -> None:
         model, _ = checkpoint.load_model(a.bundle / "weights.pt")
         data = GroundingData(a.data, pre, words)
         per_image = max(1, round(len(data.samples) / max(1, data.image_count)))
-        cfg = TrainConfig(steps=a.steps, images_per_batch=max(1, a.batch // per_image), queries_per_image=per_image, lr=a.lr, backbone_lr=a.backbone_lr if a.backbone_lr is not None else a.lr / 10, warmup=10, checkpoint_every=max(10, a.steps // 4))
+        cfg = TrainConfig(steps=a.steps, images_per_batch=max(1, a.batch // per_image), queries_per_image=per_image, lr=a.lr, backbone_lr=a.backbone_lr if a.backbone_lr is not None else a.lr / 10, warmup=10, checkpoint_every=max(10, a.steps // 4), plural_weight=a.plural_weight)
         replay = GroundingData(a.replay, pre, words) if a.replay else None
         train(model, data, a.run, cfg, None, device(), replay)
         if a.out:
             m = json.loads((a.bundle / "manifest.json").read_text())
-            prov = dict(m.get("provenance", {}), finetuned_on=str(a.data), finetune_steps=a.steps, finetune_samples=len(data.samples), finetune_replay=[str(r) for r in a.replay or []])
+            prov = dict(m.get("provenance", {}), finetuned_on=str(a.data), finetune_steps=a.steps, finetune_samples=len(data.samples), finetune_replay=[str(r) for r in a.replay or []], finetune_plural_weight=a.plural_weight)
             write_bundle(model.cpu(), a.out, m["name"] + "-ft", pre, words, m["words"]["max_query_len"], prov)
     elif a.cmd == "eval":
         if a.bundle:

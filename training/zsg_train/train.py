@@ -77,7 +77,7 @@ def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: 
     anchors = create_anchors(model.cfg.feature_sizes(), model.cfg.anchor_scale).to(device)
     rng = random.Random(cfg.seed * 1_000_003 + step)
     stream = batches(data, cfg.images_per_batch, rng, augment=True, queries_per_image=cfg.queries_per_image, plural_weight=cfg.plural_weight)
-    replayed = batches(replay, cfg.images_per_batch, rng, augment=True, queries_per_image=cfg.queries_per_image) if replay else None
+    replayed = batches(replay, cfg.images_per_batch, rng, augment=True, queries_per_image=cfg.queries_per_image, plural_weight=cfg.plural_weight) if replay else None
     model.train()
     freeze_backbone_bn(model)
     bar = tqdm(total=cfg.steps, initial=step, dynamic_ncols=True, mininterval=5)
