@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Measures a bundle the way its README reports it: held-out synthetic test sets (seeds never used
 # in training), the zero-shot synonym comparison, and the paper's few-shot experiment (Table III)
-# on a style held out of training. Writes Markdown and JSON reports into OUT.
+# on a style held out of training. Writes Markdown and JSON reports (and per-query hits) into OUT,
+# and the paired few-shot rise (queries gained and lost, McNemar p) into OUT/STYLE_few_shot.txt.
 #
 #   training/experiments/evaluate_bundle.sh BUNDLE OUT [HELD_OUT_STYLE]
 #

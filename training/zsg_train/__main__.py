@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> None:
     t.add_argument("--relations", action=argparse.BooleanOptionalAction, help="relational context in the head (default: on for new lite models; with --init, as the bundle, and --relations grows it in)")
     t.add_argument("--levels", type=int, nargs="+", help="pyramid levels (strides 2^k; default: 3 4 5 6 for new lite models; with --init, as the bundle, and other levels grow it)")
     t.add_argument("--freeze-backbone", action="store_true", help="train everything but the backbone (about 2x faster on a CPU)")
-    t.add_argument("--plural-weight", type=float, default=1.0, help="odds of drawing a plural query against another query of the same image (oversampling the hardest kind)")
+    t.add_argument("--plural-weight", type=float, default=1.0, help="oversample plural queries (the hardest kind): an image holding one is drawn with these odds against one that does not, and the plural within its image likewise")
     common(t)
 
     f = sub.add_parser("finetune", help="few-shot fine-tuning of a bundle on a small dataset (paper: batch 32)")
@@ -84,7 +84,7 @@ def main(argv: list[str] | None = None) -> None:
     e.add_argument("--bundle", type=Path)
     e.add_argument("--checkpoint", type=Path)
     e.add_argument("--data", type=Path, required=True)
-    e.add_argument("--out", type=Path, help="write OUT.json and OUT.md")
+    e.add_argument("--out", type=Path, help="write OUT.json, OUT.md and OUT.hits.json (per-query hits, for `compare`)")
     common(e)
 
     c = sub.add_parser("compare", help="paired comparison of two eval runs on the same queries (their OUT.hits.json files)")
