@@ -2,7 +2,7 @@
 
 import pytest
 
-from zsg_train.evaluate import paired_change
+from zsg_train.evaluate import breakdown, paired_change
 
 
 def test_paired_change_counts_discordant_queries_and_gives_the_exact_p_value() -> None:
@@ -19,3 +19,17 @@ def test_paired_change_counts_discordant_queries_and_gives_the_exact_p_value() -
 def test_paired_change_refuses_files_of_different_datasets() -> None:
     with pytest.raises(ValueError, match="same dataset"):
         paired_change({"a": True}, {"b": True})
+
+
+def test_breakdown_files_a_query_with_several_boxes_under_plural() -> None:
+    box = [0, 0, 10, 10]
+    samples = [
+        {"id": "a", "boxes": [box]},  # no target_kind: a category query
+        {"id": "b", "boxes": [box, [20, 20, 30, 30]]},  # no target_kind, two boxes: plural
+        {"id": "c", "boxes": [box], "target_kind": "spatial", "disambiguation": True, "needs": "position"},
+    ]
+    r = breakdown(samples, {0: True, 1: False, 2: True})
+    assert r["kind/category"] == {"accuracy": 1.0, "n": 1}
+    assert r["kind/plural"] == {"accuracy": 0.0, "n": 1}
+    assert r["instances/multi"]["n"] == 2 and r["instances/single"]["n"] == 1
+    assert r["disambiguation/needs_position"] == {"accuracy": 1.0, "n": 1}

@@ -12,7 +12,7 @@ from pathlib import Path
 import torch
 
 from .anchors import create_anchors, decode, iou
-from .data import GroundingData, batches
+from .data import GroundingData, batches, is_plural
 from .model import ZSGNet
 
 
@@ -42,9 +42,10 @@ def breakdown(samples: list[dict], hits: dict[int, bool]) -> dict:
             groups["heldout_synonyms"].append(h)
             continue
         groups["overall"].append(h)
-        groups[f"kind/{s.get('target_kind', 'category')}"].append(h)
+        # A query with several boxes is plural even where a dataset leaves out `target_kind`.
+        groups[f"kind/{'plural' if is_plural(s) else s.get('target_kind', 'category')}"].append(h)
         groups[f"style/{s.get('style', 'unknown')}"].append(h)
-        multi = s.get("disambiguation", False) or s.get("target_kind") == "plural"
+        multi = s.get("disambiguation", False) or is_plural(s)
         groups["instances/multi" if multi else "instances/single"].append(h)
         if s.get("disambiguation"):
             groups["disambiguation"].append(h)
