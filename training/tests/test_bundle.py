@@ -13,8 +13,8 @@ from zsg_train.evaluate import evaluate
 from zsg_train.words import WordVectors
 
 BUNDLE = ROOT / "models" / "zsg-lite-synth"
-# Measured 92.5% (111/120) on 2026-12-15 for the stage-3 and the stage-4 bundle (earlier: 75.8%, 85.0%); the floor catches a
-# broken, swapped or stale bundle, not small drifts.
+# Measured 92.5% (111/120) on 2026-12-15 for the stage-3 and the stage-4 bundle (earlier: 75.8%,
+# 85.0%); the floor catches a broken, swapped or stale bundle, not small drifts.
 FLOOR_OVERALL = 0.85
 
 

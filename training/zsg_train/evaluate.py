@@ -74,8 +74,11 @@ def paired_change(before: dict[str, bool], after: dict[str, bool]) -> dict:
     lost = sum(before[k] and not after[k] for k in common)
     d = gained + lost
     p = min(1.0, 2 * sum(math.comb(d, k) for k in range(min(gained, lost) + 1)) / 2**d) if d else 1.0
-    acc = lambda h: sum(h[k] for k in common) / len(common)  # noqa: E731
-    return {"n": len(common), "before": acc(before), "after": acc(after), "gained": gained, "lost": lost, "p_value": p}
+
+    def accuracy(hits: dict[str, bool]) -> float:
+        return sum(hits[k] for k in common) / len(common)
+
+    return {"n": len(common), "before": accuracy(before), "after": accuracy(after), "gained": gained, "lost": lost, "p_value": p}
 
 
 def evaluate(model: ZSGNet, data: GroundingData, out: Path | None = None) -> dict:

@@ -37,7 +37,7 @@ class TrainConfig:
     eval_every: int = 0
     seed: int = 0
     freeze_backbone: bool = False
-    plural_weight: float = 1.0  # odds of drawing a plural query against another query of its image
+    plural_weight: float = 1.0  # odds of drawing an image holding a plural query (and the plural in it)
 
 
 def lr_factor(step: int, cfg: TrainConfig) -> float:
