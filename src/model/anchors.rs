@@ -69,6 +69,23 @@ pub fn nms(mut scored: Vec<(f32, YxBox)>, iou_threshold: f32, top_k: usize, min_
     kept
 }
 
+/// Box voting: `b` replaced by the score-weighted mean of the first `top` of `sorted` (candidates
+/// strongest first) that overlap it by IoU ≥ `min_iou`; `b` itself when none does.
+pub fn vote(b: YxBox, sorted: &[(f32, YxBox)], min_iou: f32, top: usize) -> YxBox {
+    let (mut sum, mut weight) = ([0.0f32; 4], 0.0f32);
+    for (s, c) in sorted.iter().filter(|(_, c)| iou(b, *c) >= min_iou).take(top) {
+        for (acc, v) in sum.iter_mut().zip(c) {
+            *acc += s * v;
+        }
+        weight += s;
+    }
+    if weight > 0.0 {
+        sum.map(|v| v / weight)
+    } else {
+        b
+    }
+}
+
 /// A box in pixels of an image `width`×`height`, clamped to it: (x1, y1, x2, y2).
 pub fn to_pixels(b: YxBox, width: u32, height: u32) -> [f32; 4] {
     let (w, h) = (width as f32, height as f32);
@@ -121,6 +138,23 @@ mod tests {
         assert!(close(to_pixels(d, 200, 100), [50.0, 0.0, 150.0, 100.0]));
         // Boxes past the image edge clamp.
         assert!(close(to_pixels([-2.0, -2.0, 0.0, 3.0], 10, 10), [0.0, 0.0, 10.0, 5.0]));
+    }
+
+    #[test]
+    fn box_voting_matches_the_shared_cases() {
+        // The same cases as training/tests/test_anchors_loss.py.
+        let doc: serde_json::Value = serde_json::from_str(include_str!("../../tests/data/box_vote_cases.json")).unwrap();
+        let cases = doc["cases"].as_array().unwrap();
+        assert!(cases.len() >= 3);
+        for c in cases {
+            let f = |v: &serde_json::Value| v.as_f64().unwrap() as f32;
+            let cands: Vec<(f32, YxBox)> = c["candidates"].as_array().unwrap().iter().map(|r| (f(&r[0]), [f(&r[1]), f(&r[2]), f(&r[3]), f(&r[4])])).collect();
+            let expected: Vec<f32> = c["expected"].as_array().unwrap().iter().map(f).collect();
+            let got = vote(cands[0].1, &cands, f(&c["min_iou"]), c["top"].as_u64().unwrap() as usize);
+            assert!(got.iter().zip(&expected).all(|(g, e)| (g - e).abs() < 1e-5), "{}: {got:?} vs {expected:?}", c["why"]);
+        }
+        // A box no candidate overlaps stays as it is.
+        assert_eq!(vote([0.5, 0.5, 0.9, 0.9], &[(0.9, [-1.0, -1.0, -0.8, -0.8])], 0.5, 5), [0.5, 0.5, 0.9, 0.9]);
     }
 
     #[test]

@@ -108,6 +108,21 @@ pub struct BoxSpec {
     pub convention: String,
     /// Only "zsgnet_cthw_exp".
     pub regression: String,
+    /// Box voting on the answer boxes; absent (older bundles, upstream models): each box is its
+    /// anchor's regression as is.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub voting: Option<BoxVoting>,
+}
+
+/// Box voting: an answer box becomes the score-weighted mean of the strongest candidate boxes
+/// overlapping it, which steadies the regression of boxes no single anchor fits well (the union
+/// box of a plural query).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct BoxVoting {
+    /// Least IoU with the answer box for a candidate to vote.
+    pub min_iou: f32,
+    /// How many of the overlapping candidates vote, strongest first (the answer box's own included).
+    pub top: usize,
 }
 
 /// The whole manifest.
@@ -182,11 +197,39 @@ impl Manifest {
         check(a.anchor_scale > 0.0, "anchors.anchor_scale", || "must be positive".into())?;
         check(self.boxes.convention == "yxyx_minus1_1", "boxes.convention", || format!("{:?} is not supported; only \"yxyx_minus1_1\" (upstream ZSGNet)", self.boxes.convention))?;
         check(self.boxes.regression == "zsgnet_cthw_exp", "boxes.regression", || format!("{:?} is not supported; only \"zsgnet_cthw_exp\"", self.boxes.regression))?;
+        if let Some(v) = self.boxes.voting {
+            check(v.min_iou > 0.0 && v.min_iou <= 1.0 && v.top >= 1, "boxes.voting", || format!("min_iou {} must be in (0, 1] and top {} at least 1", v.min_iou, v.top))?;
+        }
         Ok(())
     }
 
     /// Total anchors the graph must output.
     pub fn anchor_count(&self) -> usize {
         self.anchors.feature_maps.iter().map(|[h, w]| h * w).sum::<usize>() * self.anchors.per_cell
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn default_bundle() -> serde_json::Value {
+        serde_json::from_str(include_str!("../../models/zsg-lite-synth/manifest.json")).unwrap()
+    }
+
+    #[test]
+    fn box_voting_is_read_checked_and_optional() {
+        let m: Manifest = serde_json::from_value(default_bundle()).unwrap();
+        m.validate().unwrap();
+        assert_eq!(m.boxes.voting, Some(BoxVoting { min_iou: 0.5, top: 5 }));
+        // Older bundles and upstream models have none: boxes are decoded as they come.
+        let mut old = default_bundle();
+        old["boxes"].as_object_mut().unwrap().remove("voting");
+        let m: Manifest = serde_json::from_value(old).unwrap();
+        assert!(m.validate().is_ok() && m.boxes.voting.is_none());
+        let mut bad = default_bundle();
+        bad["boxes"]["voting"]["top"] = 0.into();
+        let e = serde_json::from_value::<Manifest>(bad).unwrap().validate().unwrap_err();
+        assert_eq!(e.field, "boxes.voting");
     }
 }

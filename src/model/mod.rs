@@ -49,6 +49,8 @@ pub enum ModelError {
 pub struct Decoder {
     /// Anchors in output order.
     pub anchors: Vec<anchors::YxBox>,
+    /// Box voting as the manifest asks (none: each box as its anchor regresses it).
+    pub voting: Option<manifest::BoxVoting>,
 }
 
 /// A scored box in the original image's pixels.
@@ -68,16 +70,25 @@ impl Decoder {
     pub fn boxes(&self, out: &session::RawOutput, top_k: usize, min_score: f32, width: u32, height: u32) -> Vec<ScoredBox> {
         // Decode only the strongest candidates: NMS never needs more than a few hundred.
         let mut order: Vec<usize> = (0..self.anchors.len()).collect();
-        let keep = (top_k * 50).clamp(64, self.anchors.len());
+        // (`min` last: `clamp` would panic for a graph with fewer than 64 anchors.)
+        let keep = (top_k * 50).max(64).min(self.anchors.len());
         order.select_nth_unstable_by(keep - 1, |&a, &b| out.logits[b].total_cmp(&out.logits[a]));
-        let cands = order[..keep]
+        let mut cands = order[..keep]
             .iter()
             .map(|&i| {
                 let t = [out.regression[i * 4], out.regression[i * 4 + 1], out.regression[i * 4 + 2], out.regression[i * 4 + 3]];
                 (1.0 / (1.0 + (-out.logits[i]).exp()), anchors::decode(self.anchors[i], t))
             })
-            .collect();
-        anchors::nms(cands, NMS_IOU, top_k, min_score).into_iter().map(|(score, b)| ScoredBox { xyxy: anchors::to_pixels(b, width, height), score }).collect()
+            .collect::<Vec<_>>();
+        cands.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let kept = anchors::nms(cands.clone(), NMS_IOU, top_k, min_score);
+        kept.into_iter()
+            .map(|(score, b)| {
+                // The strongest candidates overlapping a kept box are among these (it is one of them).
+                let b = self.voting.map_or(b, |v| anchors::vote(b, &cands, v.min_iou, v.top));
+                ScoredBox { xyxy: anchors::to_pixels(b, width, height), score }
+            })
+            .collect()
     }
 }
 
@@ -128,9 +139,36 @@ impl Bundle {
     pub fn load(dir: &Path, ort_library: &Path, threads: usize) -> Result<Self, ModelError> {
         let manifest = read_manifest(dir)?;
         let preprocessor = preprocessor(dir, &manifest)?;
-        let decoder = Decoder { anchors: anchors::generate(&manifest.anchors) };
+        let decoder = Decoder { anchors: anchors::generate(&manifest.anchors), voting: manifest.boxes.voting };
         let env = session::environment(ort_library)?;
         let model = session::OrtModel::load(env, &dir.join(&manifest.model), &manifest, threads)?;
         Ok(Self { dir: dir.to_path_buf(), manifest, preprocessor, decoder, model })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Three anchors: two overlapping on the left half, one apart on the right; zero regression.
+    fn output(logits: [f32; 3]) -> (Vec<anchors::YxBox>, session::RawOutput) {
+        let anchors = vec![[-1.0, -1.0, 1.0, 0.0], [-1.0, -1.0, 1.0, 0.2], [-1.0, 0.5, 1.0, 1.0]];
+        (anchors, session::RawOutput { logits: logits.to_vec(), regression: vec![0.0; 12] })
+    }
+
+    #[test]
+    fn voting_moves_each_answer_box_towards_its_overlapping_candidates() {
+        let logit = |p: f32| (p / (1.0 - p)).ln();
+        let (anchors, out) = output([logit(0.75), logit(0.25), logit(0.5)]);
+        let plain = Decoder { anchors: anchors.clone(), voting: None };
+        let voted = Decoder { anchors, voting: Some(manifest::BoxVoting { min_iou: 0.5, top: 5 }) };
+        // 100×100 pixels: x = (v + 1) * 50.
+        let p = plain.boxes(&out, 2, 0.0, 100, 100);
+        assert_eq!(p.iter().map(|b| b.xyxy).collect::<Vec<_>>(), vec![[0.0, 0.0, 50.0, 100.0], [75.0, 0.0, 100.0, 100.0]]);
+        let v = voted.boxes(&out, 2, 0.0, 100, 100);
+        // x2 = ((0.75 * 0 + 0.25 * 0.2) / 1.0 + 1) * 50 = 52.5; the score stays the top anchor's.
+        assert!((v[0].xyxy[2] - 52.5).abs() < 1e-4 && (v[0].score - 0.75).abs() < 1e-6, "{:?}", v[0]);
+        // The right box has no overlapping candidate but itself.
+        assert_eq!(v[1].xyxy, p[1].xyxy);
     }
 }

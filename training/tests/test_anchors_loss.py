@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import torch
 
-from zsg_train.anchors import create_anchors, decode, encode, iou, match
+from zsg_train.anchors import BoxVoting, create_anchors, decode, encode, iou, match, vote
 from zsg_train.data import Batch, concat
 from zsg_train.loss import focal_loss, zsg_loss
 
@@ -74,3 +76,16 @@ def test_concat_keeps_each_query_with_its_own_image() -> None:
     assert c.images.shape == (3, 3, 4, 4) and c.qvec.shape == (5, 4, 5)
     assert c.owner.tolist() == [0, 0, 1, 2, 2] and c.qlens.tolist() == [2, 1, 2, 4, 3]
     assert c.qvec[0, 2:].abs().sum() == 0 and c.qvec[3].eq(2).all() and c.sample_ids == [0, 1, 2, 7, 8]
+
+
+def test_box_voting_matches_the_shared_cases() -> None:
+    """The same cases as the server's decoder test (tests/data/box_vote_cases.json)."""
+    cases = json.loads((Path(__file__).resolve().parents[2] / "tests" / "data" / "box_vote_cases.json").read_text())["cases"]
+    assert len(cases) >= 3
+    for c in cases:
+        t = torch.tensor(c["candidates"], dtype=torch.float64)
+        got = vote(t[:, 1:], torch.logit(t[:, 0]), BoxVoting(c["min_iou"], c["top"]))
+        assert torch.allclose(got, torch.tensor(c["expected"], dtype=torch.float64), atol=1e-5), c["why"]
+    # Without voting the answer is the top box itself.
+    t = torch.tensor(cases[0]["candidates"], dtype=torch.float64)
+    assert torch.equal(vote(t[:, 1:], t[:, 0], None), t[0, 1:])

@@ -13,6 +13,7 @@ from pathlib import Path
 import torch
 
 from . import checkpoint
+from .anchors import BoxVoting
 from .data import GroundingData, Preprocess
 from .evaluate import evaluate, markdown, paired_change
 from .export import onnx_parity, write_bundle
@@ -136,15 +137,19 @@ def main(argv: list[str] | None = None) -> None:
             prov = dict(m.get("provenance", {}), finetuned_on=str(a.data), finetune_steps=a.steps, finetune_samples=len(data.samples), finetune_replay=[str(r) for r in a.replay or []], finetune_plural_weight=a.plural_weight)
             write_bundle(model.cpu(), a.out, m["name"] + "-ft", pre, words, m["words"]["max_query_len"], prov)
     elif a.cmd == "eval":
+        voting: BoxVoting | None = BoxVoting()  # as `export` will write it
         if a.bundle:
             model, _ = checkpoint.load_model(a.bundle / "weights.pt")
             words = word_vectors(a)
+            # Decode as the server decodes this bundle (bundles from before box voting have none).
+            v = json.loads((a.bundle / "manifest.json").read_text())["boxes"].get("voting")
+            voting = BoxVoting(**v) if v else None
         elif a.checkpoint:
             model, _ = checkpoint.load_model(a.checkpoint)
             words = WordVectors.load(a.checkpoint.parent / "words", model.cfg.word_dim)
         else:
             sys.exit("eval needs --bundle or --checkpoint")
-        report = evaluate(model, GroundingData(a.data, pre, words), a.out)
+        report = evaluate(model, GroundingData(a.data, pre, words), a.out, voting)
         print(markdown(report))
     elif a.cmd == "export":
         model, ck = checkpoint.load_model(a.checkpoint)

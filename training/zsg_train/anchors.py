@@ -10,6 +10,7 @@ size = anchor_size * exp(t_s), (y, x) order.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import torch
 
@@ -65,6 +66,26 @@ def iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     inter = (br - tl).clamp(min=0).prod(-1)
     area = lambda x: (x[:, 2:] - x[:, :2]).clamp(min=0).prod(-1)
     return inter / (area(a)[:, None] + area(b)[None, :] - inter + 1e-9)
+
+
+@dataclass(frozen=True)
+class BoxVoting:
+    """Box voting (Gidaris & Komodakis 2015): the answer box becomes the score-weighted mean of
+    the `top` strongest candidates overlapping it by IoU >= `min_iou` (itself included). Chosen
+    on validation: +0.7 points on the natural mix, almost all of it on plural queries, whose
+    union boxes one anchor regresses least well. The bundle manifest records it (`boxes.voting`)."""
+
+    min_iou: float = 0.5
+    top: int = 5
+
+
+def vote(boxes: torch.Tensor, logits: torch.Tensor, voting: BoxVoting | None) -> torch.Tensor:
+    """The first of `boxes` [K, 4] (sorted by `logits` [K], strongest first), refined by `voting`."""
+    if voting is None:
+        return boxes[0]
+    near = (iou(boxes[:1], boxes)[0] >= voting.min_iou).nonzero()[: voting.top, 0]
+    w = torch.sigmoid(logits[near])
+    return (boxes[near] * w[:, None]).sum(0) / w.sum()
 
 
 def match(anchors: torch.Tensor, gt: torch.Tensor, threshold: float = 0.5) -> torch.Tensor:

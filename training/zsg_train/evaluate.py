@@ -11,24 +11,26 @@ from pathlib import Path
 
 import torch
 
-from .anchors import create_anchors, decode, iou
+from .anchors import BoxVoting, create_anchors, decode, iou, vote
 from .data import GroundingData, batches, is_plural
 from .model import ZSGNet
 
 
 @torch.no_grad()
-def predict(model: ZSGNet, data: GroundingData, images_per_batch: int = 8) -> dict[int, bool]:
-    """Sample index -> whether the top box hits the target (IoU >= 0.5 with the union box)."""
+def predict(model: ZSGNet, data: GroundingData, voting: BoxVoting | None = BoxVoting(), images_per_batch: int = 8) -> dict[int, bool]:
+    """Sample index -> whether the answer box (the top anchor's, refined by `voting` as the server
+    does) hits the target (IoU >= 0.5 with the union box)."""
     model.eval()
     anchors = create_anchors(model.cfg.feature_sizes(), model.cfg.anchor_scale)
     hits = {}
     for b in batches(data, images_per_batch, random.Random(0), augment=False):
         feats = [f[b.owner] for f in model.visual(b.images)]
         att, reg = model.fuse_and_score(feats, b.qvec, b.qlens)
-        best = att[..., 0].argmax(1)
-        boxes = decode(anchors[best], reg[torch.arange(len(best)), best])
+        # The strongest few anchors hold every box voting can use (they all overlap the top one).
+        logits, best = att[..., 0].topk(64 if voting else 1, dim=1)
         for k, sid in enumerate(b.sample_ids):
-            hits[sid] = bool(iou(boxes[k : k + 1], b.targets[k : k + 1])[0, 0] >= 0.5)
+            box = vote(decode(anchors[best[k]], reg[k, best[k]]), logits[k], voting)
+            hits[sid] = bool(iou(box[None], b.targets[k : k + 1])[0, 0] >= 0.5)
     return hits
 
 
@@ -81,10 +83,10 @@ def paired_change(before: dict[str, bool], after: dict[str, bool]) -> dict:
     return {"n": len(common), "before": accuracy(before), "after": accuracy(after), "gained": gained, "lost": lost, "p_value": p}
 
 
-def evaluate(model: ZSGNet, data: GroundingData, out: Path | None = None) -> dict:
+def evaluate(model: ZSGNet, data: GroundingData, out: Path | None = None, voting: BoxVoting | None = BoxVoting()) -> dict:
     """The breakdown report; with `out`, also OUT.json, OUT.md and OUT.hits.json (query id ->
     hit, for paired comparisons of two models on the same queries)."""
-    hits = predict(model, data)
+    hits = predict(model, data, voting)
     report = breakdown(data.samples, hits)
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
