@@ -11,6 +11,7 @@ import torch
 
 from conftest import ZSG
 from zsg_train import checkpoint
+from zsg_train.anchors import BoxVoting
 from zsg_train.data import GroundingData, Preprocess
 from zsg_train.evaluate import evaluate
 from zsg_train.export import onnx_parity, write_bundle
@@ -37,6 +38,8 @@ def test_train_export_parity_eval(tiny_data, words, tmp_path) -> None:
     assert denormal_initializers(bundle / "model.onnx") == 0, "write_bundle leaves no denormal weight behind"
     m = json.loads((bundle / "manifest.json").read_text())
     assert m["anchors"]["feature_maps"] == [[38, 38], [19, 19], [10, 10], [5, 5]] and m["words"]["count"] == len(words.words)
+    # The server decodes with the box voting `eval` measured (src/model/manifest.rs reads it).
+    assert m["boxes"]["voting"] == {"min_iou": BoxVoting().min_iou, "top": BoxVoting().top}
     # The server reads the bundle's words exactly as Python does.
     out = subprocess.run([str(ZSG), "tokenize", "--model", str(bundle), "grab the red coffee mug"], check=True, capture_output=True, text=True).stdout
     idx = words.index()
