@@ -72,8 +72,8 @@ def iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 class BoxVoting:
     """Box voting (Gidaris & Komodakis 2015): the answer box becomes the score-weighted mean of
     the `top` strongest candidates overlapping it by IoU >= `min_iou` (itself included). Chosen
-    on validation: +0.7 points on the natural mix, almost all of it on plural queries, whose
-    union boxes one anchor regresses least well. The bundle manifest records it (`boxes.voting`)."""
+    on the natural-mix validation set (+0.7 points, all on plural queries, whose union boxes one
+    anchor regresses least well). The bundle manifest records it (`boxes.voting`)."""
 
     min_iou: float = 0.5
     top: int = 5
