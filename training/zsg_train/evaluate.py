@@ -26,7 +26,7 @@ def predict(model: ZSGNet, data: GroundingData, voting: BoxVoting | None = BoxVo
     for b in batches(data, images_per_batch, random.Random(0), augment=False):
         feats = [f[b.owner] for f in model.visual(b.images)]
         att, reg = model.fuse_and_score(feats, b.qvec, b.qlens)
-        # The strongest few anchors hold every box voting can use (they all overlap the top one).
+        # Voters come from the 64 strongest anchors, as in the server's decoder for one box.
         logits, best = att[..., 0].topk(64 if voting else 1, dim=1)
         for k, sid in enumerate(b.sample_ids):
             box = vote(decode(anchors[best[k]], reg[k, best[k]]), logits[k], voting)
