@@ -52,13 +52,11 @@ pub fn iou(a: YxBox, b: YxBox) -> f32 {
     }
 }
 
-/// Greedy non-maximum suppression: best first, skipping boxes overlapping a kept one by more
-/// than `iou_threshold`; stops after `top_k` boxes or below `min_score`.
-pub fn nms(mut scored: Vec<(f32, YxBox)>, iou_threshold: f32, top_k: usize, min_score: f32) -> Vec<(f32, YxBox)> {
-    scored.retain(|(s, _)| *s >= min_score);
-    scored.sort_by(|a, b| b.0.total_cmp(&a.0));
+/// Greedy non-maximum suppression over `sorted` (strongest first): skipping boxes overlapping a
+/// kept one by more than `iou_threshold`; stops after `top_k` boxes or below `min_score`.
+pub fn nms(sorted: &[(f32, YxBox)], iou_threshold: f32, top_k: usize, min_score: f32) -> Vec<(f32, YxBox)> {
     let mut kept: Vec<(f32, YxBox)> = Vec::with_capacity(top_k);
-    for (s, b) in scored {
+    for &(s, b) in sorted.iter().take_while(|(s, _)| *s >= min_score) {
         if kept.len() == top_k {
             break;
         }
@@ -160,9 +158,9 @@ mod tests {
     #[test]
     fn nms_keeps_distinct_objects() {
         let boxes = vec![(0.9, [0.0, 0.0, 0.5, 0.5]), (0.8, [0.01, 0.01, 0.5, 0.5]), (0.7, [-1.0, -1.0, -0.5, -0.5]), (0.1, [0.6, 0.6, 0.9, 0.9])];
-        let kept = nms(boxes.clone(), 0.5, 5, 0.2);
+        let kept = nms(&boxes, 0.5, 5, 0.2);
         assert_eq!(kept.iter().map(|k| k.0).collect::<Vec<_>>(), vec![0.9, 0.7]);
-        assert_eq!(nms(boxes, 0.5, 1, 0.0).len(), 1);
+        assert_eq!(nms(&boxes, 0.5, 1, 0.0).len(), 1);
         assert!((iou([0.0, 0.0, 1.0, 1.0], [0.0, 0.5, 1.0, 1.5]) - 1.0 / 3.0).abs() < 1e-6);
     }
 }

@@ -80,8 +80,9 @@ impl Decoder {
                 (1.0 / (1.0 + (-out.logits[i]).exp()), anchors::decode(self.anchors[i], t))
             })
             .collect::<Vec<_>>();
+        // Strongest first, for NMS and for voting alike.
         cands.sort_by(|a, b| b.0.total_cmp(&a.0));
-        let kept = anchors::nms(cands.clone(), NMS_IOU, top_k, min_score);
+        let kept = anchors::nms(&cands, NMS_IOU, top_k, min_score);
         kept.into_iter()
             .map(|(score, b)| {
                 // The strongest candidates overlapping a kept box are among these (it is one of them).
