@@ -140,7 +140,12 @@ async fn bearer_token_guards_inference_routes_only() {
     assert_eq!(r.status().as_u16(), 401);
     let r = client().post(s.url("/ground")).bearer_auth("s3cret").multipart(form(square(), "mug")).send().await.unwrap();
     assert_eq!(r.status().as_u16(), 200);
+    assert_eq!(client().get(s.url("/ws")).send().await.unwrap().status().as_u16(), 401);
     assert_eq!(client().get(s.url("/healthz")).send().await.unwrap().status().as_u16(), 200);
+    let metrics = client().get(s.url("/metrics")).send().await.unwrap().text().await.unwrap();
+    for line in ["zsg_requests_total{outcome=\"unauthorized\",route=\"ground\"} 2", "zsg_requests_total{outcome=\"unauthorized\",route=\"ws\"} 1", "zsg_requests_total{outcome=\"ok\",route=\"ground\"} 1"] {
+        assert!(metrics.contains(line), "{line} missing from\n{metrics}");
+    }
 }
 
 #[tokio::test]

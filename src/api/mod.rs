@@ -59,7 +59,9 @@ async fn require_key(State(app): State<Arc<AppState>>, req: Request, next: Next)
     if let Some(key) = &app.api_key {
         let ok = req.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer ")).is_some_and(|t| constant_time_eq(t.as_bytes(), key.as_bytes()));
         if !ok {
-            app.metrics.requests.with_label_values(&["ground", "unauthorized"]).inc();
+            // Counted under the route asked for: "ground", or "ws" for a refused stream upgrade.
+            let route = req.uri().path().trim_start_matches('/');
+            app.metrics.requests.with_label_values(&[route, "unauthorized"]).inc();
             return ApiError::Unauthorized.into_response();
         }
     }
