@@ -2,7 +2,8 @@
 # Measures a bundle the way its README reports it: held-out synthetic test sets (seeds never used
 # in training), the zero-shot synonym comparison, and the paper's few-shot experiment (Table III)
 # on a style held out of training. Writes Markdown and JSON reports (and per-query hits) into OUT,
-# and the paired few-shot rise (queries gained and lost, McNemar p) into OUT/STYLE_few_shot.txt.
+# and the paired few-shot rise (queries gained and lost, McNemar p) into OUT/STYLE_few_shot.txt:
+# after 16 and 64 samples (queries), and after every query of 16 and of 64 scenes.
 #
 #   training/experiments/evaluate_bundle.sh BUNDLE OUT [HELD_OUT_STYLE]
 #
@@ -23,6 +24,8 @@ synth test_disamb_s3100 --scenes 340 --seed 3100 --styles $TRAINED --disambiguat
 synth ${HELD}_test_s3200_n300 --scenes 300 --seed 3200 --styles $HELD --disambiguation 0.2 --split test
 synth ${HELD}_ft16_s3300 --scenes 6 --seed 3300 --styles $HELD --split train
 synth ${HELD}_ft64_s3400 --scenes 22 --seed 3400 --styles $HELD --split train
+synth ${HELD}_sc16_s3810 --scenes 16 --seed 3810 --styles $HELD --split train
+synth ${HELD}_sc64_s3820 --scenes 64 --seed 3820 --styles $HELD --split train
 synth replay_s1002 --scenes 300 --seed 1002 --styles $TRAINED --disambiguation 0.5 --split train
 # Exactly 16 and 64 fine-tuning samples, from scenes disjoint from the test scenes.
 head -n 16 "$DATA/${HELD}_ft16_s3300/samples.jsonl" > "$DATA/${HELD}_ft16_s3300/s" && mv "$DATA/${HELD}_ft16_s3300/s" "$DATA/${HELD}_ft16_s3300/samples.jsonl"
@@ -31,14 +34,19 @@ cd "$ROOT/training"
 $PY -m zsg_train eval --bundle "$BUNDLE" --data "$DATA/test_natural_s3000" --out "$OUT/natural"
 $PY -m zsg_train eval --bundle "$BUNDLE" --data "$DATA/test_disamb_s3100" --out "$OUT/disambiguation"
 $PY -m zsg_train eval --bundle "$BUNDLE" --data "$DATA/${HELD}_test_s3200_n300" --out "$OUT/${HELD}_zero_shot"
-for n in 16 64; do
-  seed=$([ $n = 16 ] && echo 3300 || echo 3400)
-  rm -rf "$OUT/ft$n-run"
-  $PY -m zsg_train finetune --bundle "$BUNDLE" --data "$DATA/${HELD}_ft${n}_s${seed}" --run "$OUT/ft$n-run" ${FT_ARGS:---steps 60 --backbone-lr 2e-4 --replay $DATA/replay_s1002} --out "$OUT/ft$n-bundle"
-  $PY -m zsg_train eval --bundle "$OUT/ft$n-bundle" --data "$DATA/${HELD}_test_s3200_n300" --out "$OUT/${HELD}_after_${n}_shots"
-  rm -rf "$OUT/ft$n-run" "$OUT/ft$n-bundle"
-done
-# The rise, paired query by query (same test queries before and after): gained, lost, McNemar p.
-for n in 16 64; do
-  $PY -m zsg_train compare --label "after $n samples:" "$OUT/${HELD}_zero_shot.hits.json" "$OUT/${HELD}_after_${n}_shots.hits.json"
-done | tee "$OUT/${HELD}_few_shot.txt"
+# Fine-tunes on DATA, tests on the held-out style's test scenes, and says the rise paired query by
+# query (same test queries before and after: gained, lost, McNemar p) into STYLE_few_shot.txt.
+few_shot() {  # NAME DATA LABEL
+  rm -rf "$OUT/$1-run" "$OUT/$1-bundle"
+  $PY -m zsg_train finetune --bundle "$BUNDLE" --data "$2" --run "$OUT/$1-run" ${FT_ARGS:---steps 60 --backbone-lr 2e-4 --replay $DATA/replay_s1002} --out "$OUT/$1-bundle"
+  $PY -m zsg_train eval --bundle "$OUT/$1-bundle" --data "$DATA/${HELD}_test_s3200_n300" --out "$OUT/${HELD}_$1"
+  rm -rf "$OUT/$1-run" "$OUT/$1-bundle"
+  $PY -m zsg_train compare --label "$3" "$OUT/${HELD}_zero_shot.hits.json" "$OUT/${HELD}_$1.hits.json" >> "$OUT/${HELD}_few_shot.txt"
+}
+rm -f "$OUT/${HELD}_few_shot.txt"
+few_shot after_16_shots "$DATA/${HELD}_ft16_s3300" "after 16 samples:"
+few_shot after_64_shots "$DATA/${HELD}_ft64_s3400" "after 64 samples:"
+# The same counted in scenes (images) rather than queries: every query of 16 and of 64 scenes.
+few_shot after_16_scenes "$DATA/${HELD}_sc16_s3810" "after 16 scenes (48 queries):"
+few_shot after_64_scenes "$DATA/${HELD}_sc64_s3820" "after 64 scenes (192 queries):"
+cat "$OUT/${HELD}_few_shot.txt"

@@ -24,4 +24,4 @@ def zsg_loss(att: torch.Tensor, reg: torch.Tensor, anchors: torch.Tensor, gt: to
     cls = focal_loss(att[..., 0], pos.float()) / n_pos
     tgt = encode(anchors[None].expand(gt.shape[0], -1, -1), gt[:, None, :].expand(-1, anchors.shape[0], -1))
     box = F.smooth_l1_loss(reg[pos], tgt[pos], reduction="sum") / n_pos
-    return cls + box, {"cls": float(cls), "box": float(box)}
+    return cls + box, {"cls": float(cls.detach()), "box": float(box.detach())}
