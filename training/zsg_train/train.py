@@ -99,11 +99,12 @@ def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: 
             opt.step()
             step += 1
             seen += b.images.shape[0]
-            ema = float(loss) if ema is None else 0.98 * ema + 0.02 * float(loss)
+            value = float(loss.detach())
+            ema = value if ema is None else 0.98 * ema + 0.02 * value
             rate = seen / (time.time() - t0)
             bar.set_postfix(loss=f"{ema:.3f}", cls=f"{parts['cls']:.3f}", box=f"{parts['box']:.3f}", img_s=f"{rate:.1f}", refresh=False)
             bar.update(1)
-            log.write(f"{step}\t{float(loss):.4f}\t{parts['cls']:.4f}\t{parts['box']:.4f}\t{rate:.2f}\n")
+            log.write(f"{step}\t{value:.4f}\t{parts['cls']:.4f}\t{parts['box']:.4f}\t{rate:.2f}\n")
             if step % cfg.checkpoint_every == 0 or step == cfg.steps:
                 checkpoint.save(ck_path, model, optimizer=opt.state_dict(), step=step)
                 log.flush()
