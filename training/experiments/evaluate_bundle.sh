@@ -47,6 +47,8 @@ rm -f "$OUT/${HELD}_few_shot.txt"
 few_shot after_16_shots "$DATA/${HELD}_ft16_s3300" "after 16 samples:"
 few_shot after_64_shots "$DATA/${HELD}_ft64_s3400" "after 64 samples:"
 # The same counted in scenes (images) rather than queries: every query of 16 and of 64 scenes.
-few_shot after_16_scenes "$DATA/${HELD}_sc16_s3810" "after 16 scenes (48 queries):"
-few_shot after_64_scenes "$DATA/${HELD}_sc64_s3820" "after 64 scenes (192 queries):"
+for n in 16 64; do
+  d=$DATA/${HELD}_sc${n}_s$([ $n = 16 ] && echo 3810 || echo 3820)
+  few_shot after_${n}_scenes "$d" "after $n scenes ($(wc -l < "$d/samples.jsonl") queries):"
+done
 cat "$OUT/${HELD}_few_shot.txt"
