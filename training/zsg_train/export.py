@@ -5,6 +5,7 @@ fine-tuning, and a README with provenance and accuracy."""
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import asdict
 from pathlib import Path
 
@@ -23,17 +24,24 @@ def export_onnx(model: ZSGNet, path: Path) -> None:
     model.eval()
     s = model.cfg.image_size
     args = (torch.zeros(2, 3, s, s), torch.zeros(2, 7, model.cfg.word_dim), torch.tensor([7, 3], dtype=torch.long))
-    torch.onnx.export(
-        model,
-        args,
-        str(path),
-        input_names=["image", "qvec", "qlens"],
-        output_names=["att_out", "bbx_out"],
-        dynamic_axes={"image": {0: "batch"}, "qvec": {0: "batch", 1: "words"}, "qlens": {0: "batch"}, "att_out": {0: "batch"}, "bbx_out": {0: "batch"}},
-        opset_version=17,
-        dynamo=False,
-        do_constant_folding=True,
-    )
+    with warnings.catch_warnings():
+        # Known and checked, so they do not drown other warnings: the tracer folds shape-derived
+        # values (TF "SAME" pads, grid sizes, the relations' scale) into constants, true for the
+        # one image size a bundle takes; the LSTM's variable batch and length are what
+        # `onnx_parity` (and the test suites) check with a batch and length other than these.
+        warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
+        warnings.filterwarnings("ignore", message="Exporting a model to ONNX with a batch_size other than 1")
+        torch.onnx.export(
+            model,
+            args,
+            str(path),
+            input_names=["image", "qvec", "qlens"],
+            output_names=["att_out", "bbx_out"],
+            dynamic_axes={"image": {0: "batch"}, "qvec": {0: "batch", 1: "words"}, "qlens": {0: "batch"}, "att_out": {0: "batch"}, "bbx_out": {0: "batch"}},
+            opset_version=17,
+            dynamo=False,
+            do_constant_folding=True,
+        )
 
 
 def manifest(model: ZSGNet, name: str, pre: Preprocess, words: WordVectors, max_len: int, provenance: dict) -> dict:
