@@ -17,9 +17,9 @@ fn bench(c: &mut Criterion) {
         state ^= state << 17;
         (state >> 40) as f32 / (1u64 << 24) as f32
     };
-    let out = RawOutput { logits: (0..anchors.len()).map(|_| -8.0 * next()).collect(), regression: (0..anchors.len() * 4).map(|_| 0.2 * next() - 0.1).collect() };
-    let plain = Decoder { anchors: anchors.clone(), voting: None };
-    let voted = Decoder { anchors, voting: manifest.boxes.voting };
+    let out = RawOutput { logits: (0..anchors.len()).map(|_| -8.0 * next()).collect(), regression: (0..anchors.len() * 4).map(|_| 0.2 * next() - 0.1).collect(), plural_logit: None };
+    let plain = Decoder { anchors: anchors.clone(), voting: None, plural: None };
+    let voted = Decoder { anchors, voting: manifest.boxes.voting, plural: None };
     assert!(voted.voting.is_some(), "the default bundle asks for box voting");
     let mut g = c.benchmark_group("decode_17370_anchors");
     for top_k in [1, 100] {

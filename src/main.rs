@@ -181,7 +181,7 @@ fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
     let out = bundle.model.run(&BatchInputs { images: vec![&prepared.image], queries: vec![&prepared.query.vectors] })?;
     let inference = t.elapsed().as_secs_f64() * 1e3;
     let boxes = bundle.decoder.boxes(&out[0], top_k, min_score, frame.width, frame.height);
-    let clouds = depth.map(|(d, k)| zsg_serve::geometry::clouds(&d, &k, &frame.pixels, frame.width, frame.height, boxes.iter().map(|b| b.xyxy)));
+    let clouds = depth.map(|(d, k)| zsg_serve::geometry::clouds(&d, &k, &frame.pixels, frame.width, frame.height, boxes.iter().map(|b| b.parts())));
     if let Some(path) = &a.ply {
         match clouds.as_ref().and_then(|c| c.first()) {
             Some(Ok(cloud)) => std::fs::write(path, zsg_serve::geometry::ply::write(cloud, zsg_serve::geometry::ply::PlyFormat::Binary))?,

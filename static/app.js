@@ -146,6 +146,12 @@ function draw(boxes, phrase) {
     window.zsgDemo.drawn.push(r);
     ctx.strokeStyle = COLOURS[i % COLOURS.length];
     ctx.strokeRect(r.x, r.y, r.w, r.h);
+    // A plural answer ("the mugs"): its objects, thin and dashed inside the union box.
+    ctx.save();
+    ctx.lineWidth = 1.5;
+    ctx.setLineDash([6, 4]);
+    for (const o of b.objects ?? []) ctx.strokeRect(o.x1 * scale, o.y1 * scale, (o.x2 - o.x1) * scale, (o.y2 - o.y1) * scale);
+    ctx.restore();
     const label = `${i === 0 && phrase ? phrase + " " : ""}${b.score.toFixed(2)}`;
     const tw = ctx.measureText(label).width + 8;
     ctx.fillStyle = "rgba(0,0,0,0.65)";
@@ -172,7 +178,7 @@ function summarise(a) {
   if (a.unknown_words.length) words.append(`(unknown: ${a.unknown_words.join(", ")})`);
   const boxes = document.createElement("p");
   boxes.textContent = a.boxes.length
-    ? a.boxes.map((b, i) => `#${i + 1} score ${b.score.toFixed(3)} at (${b.x1.toFixed(0)}, ${b.y1.toFixed(0)})–(${b.x2.toFixed(0)}, ${b.y2.toFixed(0)})${b.cloud ? `, ${b.cloud.points} points at ${b.cloud.centroid.map((v) => v.toFixed(3)).join(", ")} m` : ""}`).join(" · ")
+    ? a.boxes.map((b, i) => `#${i + 1} score ${b.score.toFixed(3)} at (${b.x1.toFixed(0)}, ${b.y1.toFixed(0)})–(${b.x2.toFixed(0)}, ${b.y2.toFixed(0)})${b.objects?.length ? `, the union of ${b.objects.length} objects` : ""}${b.cloud ? `, ${b.cloud.points} points at ${b.cloud.centroid.map((v) => v.toFixed(3)).join(", ")} m` : ""}`).join(" · ")
     : "No box above the minimum score.";
   const t = a.timing_ms;
   const timing = document.createElement("p");

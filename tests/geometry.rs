@@ -1,7 +1,7 @@
 //! Point-cloud extraction on rendered scenes with ground-truth masks, using the ground-truth box:
 //! precision and recall of the object's visible points and the centroid error, over 200 scenes.
 
-use zsg_serve::geometry::{extract, DepthFrame};
+use zsg_serve::geometry::{clouds, extract, DepthFrame};
 use zsg_serve::synth::{generate_scene, SynthConfig};
 
 #[test]
@@ -41,4 +41,36 @@ fn ground_truth_boxes_give_precise_complete_clouds() {
     assert!(mean(&precision) >= 0.95, "precision {:.3}", mean(&precision));
     assert!(mean(&recall) >= 0.90, "recall {:.3}", mean(&recall));
     assert!(median <= 0.01, "median centroid error {median} m");
+}
+
+#[test]
+fn a_plural_answer_gets_every_objects_points() {
+    // Plural queries on rendered scenes: the answer's cloud from its objects' ground-truth boxes
+    // holds each object's points (the union box alone keeps one cluster, the one at its centre).
+    let cfg = SynthConfig { scenes: 60, seed: 4343, ..SynthConfig::default() };
+    let (mut plurals, mut covered, mut union_covered) = (0, 0, 0);
+    for i in 0..cfg.scenes {
+        let s = generate_scene(&cfg, i);
+        let (w, h) = (s.record.width, s.record.height);
+        let depth = DepthFrame { width: w, height: h, metres: s.depth.iter().map(|&mm| if mm == 0 { f32::NAN } else { mm as f32 / 1000.0 }).collect() };
+        for q in s.samples.iter().filter(|q| q.target_ids.len() > 1) {
+            let parts: Vec<[f32; 4]> = q.target_ids.iter().map(|&id| s.record.objects[id as usize - 1].bbox).collect();
+            let union = parts.iter().fold([f32::MAX, f32::MAX, f32::MIN, f32::MIN], |u, b| [u[0].min(b[0]), u[1].min(b[1]), u[2].max(b[2]), u[3].max(b[3])]);
+            let clouds = clouds(&depth, &s.record.intrinsics, &s.rgb, w, h, [parts, vec![union]].into_iter());
+            let has_all = |c: &Result<zsg_serve::geometry::Cloud, _>| c.as_ref().is_ok_and(|c| q.target_ids.iter().all(|&id| c.pixels.iter().filter(|&&p| s.mask[p as usize] == id).count() >= 20));
+            plurals += 1;
+            covered += has_all(&clouds[0]) as usize;
+            union_covered += has_all(&clouds[1]) as usize;
+            if let Ok(c) = &clouds[0] {
+                let mut px = c.pixels.clone();
+                px.sort_unstable();
+                px.dedup();
+                assert_eq!(px.len(), c.pixels.len(), "a pixel shared by two objects' boxes is one point");
+            }
+        }
+    }
+    println!("plural queries {plurals}: every object in the cloud {covered} (from the union box alone {union_covered})");
+    assert!(plurals >= 20);
+    assert!(covered as f64 >= 0.9 * plurals as f64, "{covered} of {plurals}");
+    assert!(union_covered < covered);
 }

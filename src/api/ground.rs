@@ -13,7 +13,7 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 
 use super::error::{ApiError, ErrorBody};
-use super::schema::{BoxOut, CloudOut, GroundParams, GroundResponse};
+use super::schema::{BoxOut, CloudOut, GroundParams, GroundResponse, ObjectBox};
 use super::{pipeline, AppState};
 use crate::geometry::{self, ply::PlyFormat, Cloud, NoCloud};
 use crate::input::{self, InputError};
@@ -119,5 +119,6 @@ pub fn box_out(b: &ScoredBox, cloud: Option<&Result<Cloud, NoCloud>>) -> BoxOut 
             (Some(CloudOut { points: c.points.len(), centroid, min, max }), None)
         }
     };
-    BoxOut { x1: b.xyxy[0], y1: b.xyxy[1], x2: b.xyxy[2], y2: b.xyxy[3], score: b.score, cloud, cloud_error }
+    let objects = b.objects.iter().map(|o| ObjectBox { x1: o.xyxy[0], y1: o.xyxy[1], x2: o.xyxy[2], y2: o.xyxy[3], score: o.score }).collect();
+    BoxOut { x1: b.xyxy[0], y1: b.xyxy[1], x2: b.xyxy[2], y2: b.xyxy[3], score: b.score, cloud, cloud_error, objects }
 }

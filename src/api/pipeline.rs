@@ -49,7 +49,7 @@ pub async fn ground(app: &Arc<AppState>, frame: RgbFrame, depth: Option<(DepthFr
     let boxes = app.decoder.boxes(&done.output, opts.top_k, opts.min_score, frame.width, frame.height);
     let (clouds, frame, boxes) = match depth {
         Some((d, k)) => tokio::task::spawn_blocking(move || {
-            let clouds = geometry::clouds(&d, &k, &frame.pixels, frame.width, frame.height, boxes.iter().map(|b| b.xyxy));
+            let clouds = geometry::clouds(&d, &k, &frame.pixels, frame.width, frame.height, boxes.iter().map(|b| b.parts()));
             (Some(clouds), frame, boxes)
         })
         .await

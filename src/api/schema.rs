@@ -22,6 +22,25 @@ pub struct BoxOut {
     /// Why this box has no cloud although depth was sent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cloud_error: Option<String>,
+    /// When the model reads the phrase as several objects ("the mugs"), each one's own box,
+    /// strongest first; this box is their union. Absent otherwise.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub objects: Vec<ObjectBox>,
+}
+
+/// One of the objects a plural answer is made of, in the original image's pixel coordinates.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ObjectBox {
+    /// Left edge.
+    pub x1: f32,
+    /// Top edge.
+    pub y1: f32,
+    /// Right edge.
+    pub x2: f32,
+    /// Bottom edge.
+    pub y2: f32,
+    /// Confidence in [0, 1].
+    pub score: f32,
 }
 
 /// Summary of a box's point cloud, metres in the camera optical frame (+x right, +y down, +z forward).

@@ -17,7 +17,7 @@ impl Backend for Recorder {
         std::thread::sleep(self.delay);
         self.batches.lock().unwrap().push(batch.images.iter().map(|i| i[0]).collect());
         // Echo the tag so each caller can check it got its own answer.
-        Ok(batch.images.iter().map(|i| RawOutput { logits: vec![i[0]], regression: vec![0.0; 4] }).collect())
+        Ok(batch.images.iter().map(|i| RawOutput { logits: vec![i[0]], regression: vec![0.0; 4], plural_logit: None }).collect())
     }
 }
 

@@ -160,9 +160,38 @@ fn central_cluster(z: &[f32], w: usize, h: usize) -> Option<Vec<usize>> {
     best.map(|(_, _, m)| m)
 }
 
-/// Clouds for several boxes of one frame.
-pub fn clouds(depth: &DepthFrame, k: &Intrinsics, rgb: &[u8], rgb_w: u32, rgb_h: u32, boxes: impl Iterator<Item = [f32; 4]>) -> Vec<Result<Cloud, NoCloud>> {
-    boxes.map(|b| extract(depth, k, rgb, rgb_w, rgb_h, b)).collect()
+/// Clouds for several answers of one frame. An answer is one box, or the objects' boxes of a
+/// plural answer, whose cloud is their clouds together (one cluster per object: the union box's
+/// centre may well be empty table between them).
+pub fn clouds(depth: &DepthFrame, k: &Intrinsics, rgb: &[u8], rgb_w: u32, rgb_h: u32, answers: impl Iterator<Item = Vec<[f32; 4]>>) -> Vec<Result<Cloud, NoCloud>> {
+    answers.map(|parts| merged(parts.into_iter().map(|b| extract(depth, k, rgb, rgb_w, rgb_h, b)))).collect()
+}
+
+/// The points of every part that has some (each pixel once); the first part's error if none has.
+fn merged(parts: impl Iterator<Item = Result<Cloud, NoCloud>>) -> Result<Cloud, NoCloud> {
+    let (mut out, mut first_error, mut any) = (Cloud::default(), None, false);
+    let mut seen = std::collections::HashSet::new();
+    for part in parts {
+        match part {
+            Ok(c) => {
+                any = true;
+                for ((p, col), px) in c.points.into_iter().zip(c.colours).zip(c.pixels) {
+                    if seen.insert(px) {
+                        out.points.push(p);
+                        out.colours.push(col);
+                        out.pixels.push(px);
+                    }
+                }
+            }
+            Err(e) => {
+                first_error.get_or_insert(e);
+            }
+        }
+    }
+    match (any, first_error) {
+        (false, Some(e)) => Err(e),
+        _ => Ok(out),
+    }
 }
 
 /// Centroid, minimum and maximum of a cloud.

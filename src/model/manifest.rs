@@ -25,6 +25,10 @@ pub struct OutputNames {
     pub scores: String,
     /// f32 [B,A,4] regression.
     pub regression: String,
+    /// f32 [B] logits that a query refers to several objects; absent for models that answer
+    /// plural queries with one union box (older bundles, upstream models).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plural: Option<String>,
 }
 
 /// How images are fed.
@@ -112,6 +116,23 @@ pub struct BoxSpec {
     /// anchor's regression as is.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub voting: Option<BoxVoting>,
+    /// How to answer a query the plurality output calls plural; present exactly when
+    /// `outputs.plural` is.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plural: Option<PluralUnion>,
+}
+
+/// The answer to a plural query: the union of the distinct boxes (non-maximum suppression at
+/// IoU `nms_iou`, each refined by box voting) that score at least `min_score` — the strongest
+/// always —, at most `max_boxes` of them. Their own boxes go with it as the answer's objects.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct PluralUnion {
+    /// Least score for a box to join the union.
+    pub min_score: f32,
+    /// IoU above which a box is a duplicate of a stronger one.
+    pub nms_iou: f32,
+    /// Most objects in one answer.
+    pub max_boxes: usize,
 }
 
 /// Box voting: an answer box becomes the score-weighted mean of the strongest candidate boxes
@@ -200,6 +221,10 @@ impl Manifest {
         if let Some(v) = self.boxes.voting {
             check(v.min_iou > 0.0 && v.min_iou <= 1.0 && v.top >= 1, "boxes.voting", || format!("min_iou {} must be in (0, 1] and top {} at least 1", v.min_iou, v.top))?;
         }
+        check(self.outputs.plural.is_some() == self.boxes.plural.is_some(), "boxes.plural", || "must be given exactly when outputs.plural is (a plurality output needs its decoding rule, and the rule its output)".into())?;
+        if let Some(p) = self.boxes.plural {
+            check((0.0..=1.0).contains(&p.min_score) && p.nms_iou > 0.0 && p.nms_iou <= 1.0 && (1..=100).contains(&p.max_boxes), "boxes.plural", || format!("min_score {} must be in [0, 1], nms_iou {} in (0, 1] and max_boxes {} within 1..=100", p.min_score, p.nms_iou, p.max_boxes))?;
+        }
         Ok(())
     }
 
@@ -231,5 +256,25 @@ mod tests {
         bad["boxes"]["voting"]["top"] = 0.into();
         let e = serde_json::from_value::<Manifest>(bad).unwrap().validate().unwrap_err();
         assert_eq!(e.field, "boxes.voting");
+    }
+
+    #[test]
+    fn plural_union_needs_its_output_and_sane_settings() {
+        let mut m = default_bundle();
+        m["outputs"]["plural"] = "plural_out".into();
+        m["boxes"]["plural"] = serde_json::json!({"min_score": 0.3, "nms_iou": 0.4, "max_boxes": 10});
+        let ok: Manifest = serde_json::from_value(m.clone()).unwrap();
+        ok.validate().unwrap();
+        assert_eq!(ok.boxes.plural, Some(PluralUnion { min_score: 0.3, nms_iou: 0.4, max_boxes: 10 }));
+        for (field, bad) in [("outputs", serde_json::Value::Null), ("max_boxes", 0.into()), ("min_score", 1.5.into())] {
+            let mut b = m.clone();
+            if field == "outputs" {
+                b["outputs"].as_object_mut().unwrap().remove("plural");
+            } else {
+                b["boxes"]["plural"][field] = bad;
+            }
+            let e = serde_json::from_value::<Manifest>(b).unwrap().validate().unwrap_err();
+            assert_eq!(e.field, "boxes.plural", "{field}: {e}");
+        }
     }
 }

@@ -51,27 +51,45 @@ pub struct Decoder {
     pub anchors: Vec<anchors::YxBox>,
     /// Box voting as the manifest asks (none: each box as its anchor regresses it).
     pub voting: Option<manifest::BoxVoting>,
+    /// How to answer a query the model calls plural (none: models without a plurality output).
+    pub plural: Option<manifest::PluralUnion>,
 }
 
 /// A scored box in the original image's pixels.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct ScoredBox {
     /// (x1, y1, x2, y2) in pixels.
     pub xyxy: [f32; 4],
-    /// Sigmoid of the anchor logit.
+    /// Sigmoid of the anchor logit (of the strongest object's, for a plural answer).
     pub score: f32,
+    /// For the answer to a plural query, each object's own box (this box is their union); empty otherwise.
+    pub objects: Vec<ScoredBox>,
+}
+
+impl ScoredBox {
+    /// The boxes whose points make this answer's cloud: its objects' for a plural answer, else itself.
+    pub fn parts(&self) -> Vec<[f32; 4]> {
+        if self.objects.is_empty() {
+            vec![self.xyxy]
+        } else {
+            self.objects.iter().map(|o| o.xyxy).collect()
+        }
+    }
 }
 
 /// IoU above which a lower-scored box is a duplicate of a kept one.
 const NMS_IOU: f32 = 0.4;
 
 impl Decoder {
-    /// The best `top_k` distinct boxes scoring at least `min_score`, in pixels of a `width`×`height` image.
+    /// The best `top_k` distinct boxes scoring at least `min_score`, in pixels of a `width`×`height`
+    /// image. For a query the model calls plural the first is the union of its objects' boxes.
     pub fn boxes(&self, out: &session::RawOutput, top_k: usize, min_score: f32, width: u32, height: u32) -> Vec<ScoredBox> {
+        let plural = self.plural.filter(|_| out.plural_logit.is_some_and(|l| l >= 0.0));
         // Decode only the strongest candidates: NMS never needs more than a few hundred.
+        let wanted = plural.map_or(top_k, |p| top_k.max(p.max_boxes));
         let mut order: Vec<usize> = (0..self.anchors.len()).collect();
         // (`min` last: `clamp` would panic for a graph with fewer than 64 anchors.)
-        let keep = (top_k * 50).max(64).min(self.anchors.len());
+        let keep = (wanted * 50).max(64).min(self.anchors.len());
         order.select_nth_unstable_by(keep - 1, |&a, &b| out.logits[b].total_cmp(&out.logits[a]));
         let mut cands = order[..keep]
             .iter()
@@ -82,14 +100,24 @@ impl Decoder {
             .collect::<Vec<_>>();
         // Strongest first, for NMS and for voting alike.
         cands.sort_by(|a, b| b.0.total_cmp(&a.0));
-        let kept = anchors::nms(&cands, NMS_IOU, top_k, min_score);
-        kept.into_iter()
-            .map(|(score, b)| {
-                // The strongest candidates overlapping a kept box are among these (it is one of them).
-                let b = self.voting.map_or(b, |v| anchors::vote(b, &cands, v.min_iou, v.top));
-                ScoredBox { xyxy: anchors::to_pixels(b, width, height), score }
-            })
-            .collect()
+        // The strongest candidates overlapping a kept box are among these (it is one of them).
+        let refine = |b: anchors::YxBox| self.voting.map_or(b, |v| anchors::vote(b, &cands, v.min_iou, v.top));
+        let mut boxes: Vec<ScoredBox> = anchors::nms(&cands, NMS_IOU, top_k, min_score)
+            .into_iter()
+            .map(|(score, b)| ScoredBox { xyxy: anchors::to_pixels(refine(b), width, height), score, objects: Vec::new() })
+            .collect();
+        if let (Some(p), Some(first)) = (plural, boxes.first_mut()) {
+            let parts: Vec<(f32, anchors::YxBox)> = anchors::nms(&cands, p.nms_iou, p.max_boxes, 0.0)
+                .into_iter()
+                .enumerate()
+                .filter(|(n, (score, _))| *n == 0 || *score >= p.min_score)
+                .map(|(_, (score, b))| (score, refine(b)))
+                .collect();
+            let union = parts.iter().fold([f32::MAX, f32::MAX, f32::MIN, f32::MIN], |u, (_, b)| [u[0].min(b[0]), u[1].min(b[1]), u[2].max(b[2]), u[3].max(b[3])]);
+            first.xyxy = anchors::to_pixels(union, width, height);
+            first.objects = parts.into_iter().map(|(score, b)| ScoredBox { xyxy: anchors::to_pixels(b, width, height), score, objects: Vec::new() }).collect();
+        }
+        boxes
     }
 }
 
@@ -140,7 +168,7 @@ impl Bundle {
     pub fn load(dir: &Path, ort_library: &Path, threads: usize) -> Result<Self, ModelError> {
         let manifest = read_manifest(dir)?;
         let preprocessor = preprocessor(dir, &manifest)?;
-        let decoder = Decoder { anchors: anchors::generate(&manifest.anchors), voting: manifest.boxes.voting };
+        let decoder = Decoder { anchors: anchors::generate(&manifest.anchors), voting: manifest.boxes.voting, plural: manifest.boxes.plural };
         let env = session::environment(ort_library)?;
         let model = session::OrtModel::load(env, &dir.join(&manifest.model), &manifest, threads)?;
         Ok(Self { dir: dir.to_path_buf(), manifest, preprocessor, decoder, model })
@@ -154,15 +182,15 @@ mod tests {
     /// Three anchors: two overlapping on the left half, one apart on the right; zero regression.
     fn output(logits: [f32; 3]) -> (Vec<anchors::YxBox>, session::RawOutput) {
         let anchors = vec![[-1.0, -1.0, 1.0, 0.0], [-1.0, -1.0, 1.0, 0.2], [-1.0, 0.5, 1.0, 1.0]];
-        (anchors, session::RawOutput { logits: logits.to_vec(), regression: vec![0.0; 12] })
+        (anchors, session::RawOutput { logits: logits.to_vec(), regression: vec![0.0; 12], plural_logit: None })
     }
 
     #[test]
     fn voting_moves_each_answer_box_towards_its_overlapping_candidates() {
         let logit = |p: f32| (p / (1.0 - p)).ln();
         let (anchors, out) = output([logit(0.75), logit(0.25), logit(0.5)]);
-        let plain = Decoder { anchors: anchors.clone(), voting: None };
-        let voted = Decoder { anchors, voting: Some(manifest::BoxVoting { min_iou: 0.5, top: 5 }) };
+        let plain = Decoder { anchors: anchors.clone(), voting: None, plural: None };
+        let voted = Decoder { anchors, voting: Some(manifest::BoxVoting { min_iou: 0.5, top: 5 }), plural: None };
         // 100×100 pixels: x = (v + 1) * 50.
         let p = plain.boxes(&out, 2, 0.0, 100, 100);
         assert_eq!(p.iter().map(|b| b.xyxy).collect::<Vec<_>>(), vec![[0.0, 0.0, 50.0, 100.0], [75.0, 0.0, 100.0, 100.0]]);
@@ -171,5 +199,33 @@ mod tests {
         assert!((v[0].xyxy[2] - 52.5).abs() < 1e-4 && (v[0].score - 0.75).abs() < 1e-6, "{:?}", v[0]);
         // The right box has no overlapping candidate but itself.
         assert_eq!(v[1].xyxy, p[1].xyxy);
+    }
+
+    #[test]
+    fn plural_answers_match_the_shared_cases() {
+        // The same cases as training/tests/test_anchors_loss.py: each candidate becomes an anchor
+        // with zero regression, and a 2×2-pixel image makes pixels = normalised + 1.
+        let doc: serde_json::Value = serde_json::from_str(include_str!("../../tests/data/plural_union_cases.json")).unwrap();
+        let cases = doc["cases"].as_array().unwrap();
+        assert!(cases.len() >= 4);
+        let f = |v: &serde_json::Value| v.as_f64().unwrap() as f32;
+        for c in cases {
+            let rows = c["candidates"].as_array().unwrap();
+            let anchors: Vec<anchors::YxBox> = rows.iter().map(|r| [f(&r[1]), f(&r[2]), f(&r[3]), f(&r[4])]).collect();
+            let logits = rows.iter().map(|r| (f(&r[0]) / (1.0 - f(&r[0]))).ln()).collect();
+            let voting = c["voting"].as_object().map(|v| manifest::BoxVoting { min_iou: f(&v["min_iou"]), top: v["top"].as_u64().unwrap() as usize });
+            let rule = manifest::PluralUnion { min_score: f(&c["min_score"]), nms_iou: f(&c["nms_iou"]), max_boxes: c["max_boxes"].as_u64().unwrap() as usize };
+            let decoder = Decoder { anchors: anchors.clone(), voting, plural: Some(rule) };
+            let e: Vec<f32> = c["expected"].as_array().unwrap().iter().map(f).collect();
+            let out = session::RawOutput { logits, regression: vec![0.0; rows.len() * 4], plural_logit: Some(2.0) };
+            let b = decoder.boxes(&out, 1, 0.0, 2, 2);
+            let want = [e[1] + 1.0, e[0] + 1.0, e[3] + 1.0, e[2] + 1.0];
+            assert!(b.len() == 1 && b[0].xyxy.iter().zip(want).all(|(g, w)| (g - w).abs() < 1e-5), "{}: {:?} vs {want:?}", c["why"], b[0].xyxy);
+            // Its objects are listed, strongest first, and the score is the strongest one's.
+            assert!(!b[0].objects.is_empty() && b[0].objects[0].score == b[0].score && b[0].objects.windows(2).all(|w| w[0].score >= w[1].score));
+            // The same output read as singular: the strongest box alone, no objects.
+            let single = decoder.boxes(&session::RawOutput { plural_logit: Some(-2.0), ..out }, 1, 0.0, 2, 2);
+            assert!(single[0].objects.is_empty() && single[0].score == b[0].score);
+        }
     }
 }

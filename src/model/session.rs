@@ -42,6 +42,8 @@ pub struct RawOutput {
     pub logits: Vec<f32>,
     /// Regression, 4 per anchor.
     pub regression: Vec<f32>,
+    /// Logit that the query refers to several objects, from bundles with a plurality output.
+    pub plural_logit: Option<f32>,
 }
 
 /// A loaded graph.
@@ -81,13 +83,16 @@ impl OrtModel {
         let mismatch = |what: String| ModelError::Signature(what);
         let find_in = |name: &str| self.session.inputs().iter().find(|o| o.name() == name).map(|o| o.dtype().clone());
         let find_out = |name: &str| self.session.outputs().iter().find(|o| o.name() == name).map(|o| o.dtype().clone());
-        let want = [
+        let mut want = vec![
             (m.inputs.image.as_str(), "f32", vec![-1, 3, m.image.height as i64, m.image.width as i64], true),
             (m.inputs.qvec.as_str(), "f32", vec![-1, -1, m.words.dim as i64], true),
             (m.inputs.qlens.as_str(), "i64", vec![-1], true),
             (m.outputs.scores.as_str(), "f32", vec![-1, m.anchor_count() as i64, 1], false),
             (m.outputs.regression.as_str(), "f32", vec![-1, m.anchor_count() as i64, 4], false),
         ];
+        if let Some(plural) = &m.outputs.plural {
+            want.push((plural.as_str(), "f32", vec![-1], false));
+        }
         for (name, ty, dims, is_input) in want {
             let kind = if is_input { "input" } else { "output" };
             let t = if is_input { find_in(name) } else { find_out(name) };
@@ -146,6 +151,18 @@ impl OrtModel {
         if s_shape.to_vec() != vec![b as i64, anchors as i64, 1] || r_shape.to_vec() != vec![b as i64, anchors as i64, 4] {
             return Err(ModelError::Signature(format!("outputs have shapes {s_shape:?} and {r_shape:?}; the manifest implies [{b}, {anchors}, 1] and [{b}, {anchors}, 4]")));
         }
-        Ok((0..b).map(|i| RawOutput { logits: scores[i * anchors..][..anchors].to_vec(), regression: reg[i * anchors * 4..][..anchors * 4].to_vec() }).collect())
+        let plural = match &m.outputs.plural {
+            Some(name) => {
+                let (p_shape, p) = outputs[name.as_str()].try_extract_tensor::<f32>().map_err(run_err)?;
+                if p_shape.to_vec() != vec![b as i64] {
+                    return Err(ModelError::Signature(format!("output `{name}` has shape {p_shape:?}; expected [{b}]")));
+                }
+                Some(p.to_vec())
+            }
+            None => None,
+        };
+        Ok((0..b)
+            .map(|i| RawOutput { logits: scores[i * anchors..][..anchors].to_vec(), regression: reg[i * anchors * 4..][..anchors * 4].to_vec(), plural_logit: plural.as_ref().map(|p| p[i]) })
+            .collect())
     }
 }

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import torch
 
-from zsg_train.anchors import BoxVoting, create_anchors, decode, encode, iou, match, vote
+from zsg_train.anchors import BoxVoting, PluralUnion, assign, create_anchors, decode, encode, iou, match, plural_union, vote
 from zsg_train.data import Batch, concat
 from zsg_train.loss import focal_loss, zsg_loss
 
@@ -42,6 +42,30 @@ def test_matching_takes_iou_half_and_always_the_best_anchor() -> None:
     assert pos.tolist() == [[False, False, True]]
 
 
+def test_matching_several_boxes_gives_each_its_best_anchor_and_its_own_target() -> None:
+    anchors = torch.tensor([[0.0, 0.0, 1.0, 1.0], [0.0, 0.5, 1.0, 1.5], [0.5, 0.5, 0.9, 0.9], [-1.0, -1.0, -0.5, -0.5]])
+    gts = torch.tensor([[[0.0, 0.05, 1.0, 1.05], [0.55, 0.55, 0.85, 0.85], [0.0, 0.0, 0.0, 0.0]]])
+    valid = torch.tensor([[True, True, False]])
+    pos, gt = assign(anchors, gts, valid)
+    # The padded box is no target: anchor 3 (its place, if it counted) stays negative.
+    assert pos.tolist() == [[True, False, True, False]]
+    assert torch.equal(gt[0, 0], gts[0, 0]) and torch.equal(gt[0, 2], gts[0, 1])
+    # One box per query: the same as `match`.
+    one = assign(anchors, gts[:, 1:2], valid[:, :1])[0]
+    assert torch.equal(one, match(anchors, gts[0, 1:2]))
+
+
+def test_plural_union_matches_the_shared_cases() -> None:
+    """The same cases as the server's decoder test (tests/data/plural_union_cases.json)."""
+    cases = json.loads((Path(__file__).resolve().parents[2] / "tests" / "data" / "plural_union_cases.json").read_text())["cases"]
+    assert len(cases) >= 4
+    for c in cases:
+        t = torch.tensor(c["candidates"], dtype=torch.float64)
+        voting = BoxVoting(**c["voting"]) if c["voting"] else None
+        got = plural_union(t[:, 1:], torch.logit(t[:, 0]), PluralUnion(c["min_score"], c["nms_iou"], c["max_boxes"]), voting)
+        assert torch.allclose(got, torch.tensor(c["expected"], dtype=torch.float64), atol=1e-5), c["why"]
+
+
 def test_focal_loss_is_small_when_right_and_large_when_wrong() -> None:
     t = torch.tensor([1.0, 0.0, 0.0])
     right = focal_loss(torch.tensor([6.0, -6.0, -6.0]), t)
@@ -70,10 +94,13 @@ def test_zsg_loss_decreases_under_gradient_steps() -> None:
 
 
 def test_concat_keeps_each_query_with_its_own_image() -> None:
-    a = Batch(torch.zeros(2, 3, 4, 4), torch.ones(3, 2, 5), torch.tensor([2, 1, 2]), torch.tensor([0, 0, 1]), torch.zeros(3, 4), [0, 1, 2])
-    b = Batch(torch.ones(1, 3, 4, 4), torch.full((2, 4, 5), 2.0), torch.tensor([4, 3]), torch.tensor([0, 0]), torch.ones(2, 4), [7, 8])
+    a = Batch(torch.zeros(2, 3, 4, 4), torch.ones(3, 2, 5), torch.tensor([2, 1, 2]), torch.tensor([0, 0, 1]), torch.zeros(3, 4), [0, 1, 2], torch.ones(3, 1, 4), torch.tensor([False, False, True]))
+    b = Batch(torch.ones(1, 3, 4, 4), torch.full((2, 4, 5), 2.0), torch.tensor([4, 3]), torch.tensor([0, 0]), torch.ones(2, 4), [7, 8], torch.full((2, 3, 4), 2.0), torch.tensor([True, False]))
     c = concat(a, b)
     assert c.images.shape == (3, 3, 4, 4) and c.qvec.shape == (5, 4, 5)
+    # Object boxes padded with empty ones to the most any query has.
+    assert c.instances.shape == (5, 3, 4) and c.instances[0, 1:].abs().sum() == 0 and c.instances[3].eq(2).all()
+    assert c.plural.tolist() == [False, False, True, True, False]
     assert c.owner.tolist() == [0, 0, 1, 2, 2] and c.qlens.tolist() == [2, 1, 2, 4, 3]
     assert c.qvec[0, 2:].abs().sum() == 0 and c.qvec[3].eq(2).all() and c.sample_ids == [0, 1, 2, 7, 8]
 

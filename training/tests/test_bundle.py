@@ -10,6 +10,7 @@ from conftest import ROOT, ZSG
 from zsg_train import checkpoint
 from zsg_train.data import GroundingData, Preprocess
 from zsg_train.evaluate import evaluate
+from zsg_train.model import ModelConfig
 from zsg_train.words import WordVectors
 
 BUNDLE = ROOT / "models" / "zsg-lite-synth"
@@ -21,7 +22,8 @@ FLOOR_OVERALL = 0.85
 def test_default_bundle_accuracy_floor(tmp_path) -> None:
     m = json.loads((BUNDLE / "manifest.json").read_text())
     model, _ = checkpoint.load_model(BUNDLE / "weights.pt")
-    assert m["network"] == model.cfg.to_dict()
+    # (Keys newer than a bundle take their defaults, as when its weights load.)
+    assert ModelConfig(**m["network"]) == model.cfg
     words = WordVectors.load(BUNDLE, m["words"]["dim"])
     assert len(words.words) == m["words"]["count"]
     data = tmp_path / "split"

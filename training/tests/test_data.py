@@ -1,8 +1,10 @@
-"""Query sampling: plural oversampling draws plurals at the asked odds and nothing twice."""
+"""Query sampling (plural oversampling draws plurals at the asked odds and nothing twice) and the boxes batches carry."""
 
 import itertools
 import random
 from pathlib import Path
+
+import torch
 
 from zsg_train.data import GroundingData, Preprocess, batches, is_plural, pick_queries
 
@@ -41,3 +43,19 @@ def test_plural_weight_raises_the_share_of_plural_queries_in_batches(tiny_data: 
     assert 0 < base < 0.5, "the tiny set must hold some plural queries for this test"
     assert abs(share(1.0) - base) < 0.02
     assert share(4.0) > 2 * base  # 2 of 12 images hold a plural: odds 4 give about 0.15
+
+
+def test_batches_carry_each_querys_object_boxes_through_augmentation(tiny_data: Path, words) -> None:
+    data = GroundingData(tiny_data, Preprocess(), words)
+    seen_plural = 0
+    for b in itertools.islice(batches(data, 4, random.Random(6), True, 3, 4.0), 40):
+        assert b.plural.tolist() == [is_plural(data.samples[i]) for i in b.sample_ids]
+        for k, sid in enumerate(b.sample_ids):
+            n = len(data.samples[sid]["boxes"])
+            real, pad = b.instances[k, :n], b.instances[k, n:]
+            assert (real[:, 2:] > real[:, :2]).all() and pad.abs().sum() == 0
+            # Cropped and flipped with the image, the objects' boxes still make up the answer box.
+            union = torch.cat([real[:, :2].min(0).values, real[:, 2:].max(0).values])
+            assert torch.allclose(union, b.targets[k], atol=1e-6)
+            seen_plural += n > 1
+    assert seen_plural >= 5

@@ -101,3 +101,41 @@ def test_train_cli_grows_relations_and_a_level_into_a_bundle_and_keeps_a_frozen_
     after = trained.state_dict()
     assert all(v.equal(start[k]) for k, v in after.items() if k.startswith("backbone.") and v.is_floating_point())
     assert not all(v.equal(start[k]) for k, v in after.items() if k.startswith("head.") and v.shape == start[k].shape)
+
+
+def test_plural_instances_grow_export_and_load_in_the_server(tiny_data, words, tmp_path) -> None:
+    """A bundle grown a plurality output: trained a few steps through the CLI, exported with its
+    plural rule, ONNX parity on the plurality logits too, and `zsg ground` loads and answers."""
+    import os
+    import sys
+
+    pre = Preprocess()
+    base = tmp_path / "base"
+    write_bundle(new_model("lite"), base, "base", pre, words, 50, {})
+    run, bundle = tmp_path / "run", tmp_path / "bundle"
+    cwd = ZSG.parents[2] / "training"
+    subprocess.run([sys.executable, "-m", "zsg_train", "train", "--init", str(base), "--plural-instances", "--freeze-backbone", "--data", str(tiny_data), "--run", str(run), "--steps", "3", "--images-per-batch", "4"], check=True, capture_output=True, cwd=cwd)
+    trained, _ = checkpoint.load_model(run / "checkpoint.pt")
+    assert trained.cfg.plural_instances and trained.plurality is not None
+    # Three steps teach it nothing: make it call every query plural, so the server must unite boxes.
+    with torch.no_grad():
+        trained.plurality.weight.zero_()
+        trained.plurality.bias.fill_(10.0)
+    checkpoint.save(run / "plural.pt", trained)
+    subprocess.run([sys.executable, "-m", "zsg_train", "export", "--checkpoint", str(run / "plural.pt"), "--out", str(bundle), "--name", "plural", "--plural-min-score", "0"], check=True, capture_output=True, cwd=cwd)
+    m = json.loads((bundle / "manifest.json").read_text())
+    assert m["outputs"]["plural"] == "plural_out" and m["boxes"]["plural"] == {"min_score": 0.0, "nms_iou": 0.4, "max_boxes": 10}
+    assert onnx_parity(trained, bundle, batch=3, words=5) <= 1e-4
+    # Bundles without the output say nothing of it (the server then never unions boxes).
+    assert "plural" not in json.loads((base / "manifest.json").read_text())["boxes"]
+    if not os.environ.get("ZSG_ORT_LIB"):
+        return  # `make test` sets it; the server half needs ONNX Runtime
+    image = tiny_data / json.loads((tiny_data / "samples.jsonl").read_text().splitlines()[0])["image"]
+    out = subprocess.run([str(ZSG), "ground", "--model", str(bundle), "--image", str(image), "--query", "the bowls"], check=True, capture_output=True, text=True).stdout
+    (answer,) = json.loads(out)["boxes"]
+    # A plural answer: its box is the union of its objects' boxes, the strongest object's score its own.
+    objects = answer["objects"]
+    # (Every distinct box joins at min_score 0: as many as the rule allows.)
+    assert len(objects) == 10 and objects[0]["score"] == answer["score"]
+    for edge, pick in (("x1", min), ("y1", min), ("x2", max), ("y2", max)):
+        assert abs(answer[edge] - pick(o[edge] for o in objects)) < 1e-3

@@ -13,10 +13,10 @@ from pathlib import Path
 import torch
 
 from . import checkpoint
-from .anchors import BoxVoting
+from .anchors import BoxVoting, PluralUnion
 from .data import GroundingData, Preprocess
 from .evaluate import evaluate, markdown, paired_change
-from .export import onnx_parity, write_bundle
+from .export import decoding, onnx_parity, write_bundle
 from .model import grow
 from .train import TrainConfig, new_model, train
 from .words import WordVectors, glove_subset
@@ -64,6 +64,7 @@ def main(argv: list[str] | None = None) -> None:
     t.add_argument("--init", type=Path, help="start from a bundle's weights.pt (e.g. to continue the default model's training)")
     t.add_argument("--relations", action=argparse.BooleanOptionalAction, help="relational context in the head (default: on for new lite models; with --init, as the bundle, and --relations grows it in)")
     t.add_argument("--levels", type=int, nargs="+", help="pyramid levels (strides 2^k; default: 3 4 5 6 for new lite models; with --init, as the bundle, and other levels grow it)")
+    t.add_argument("--plural-instances", action=argparse.BooleanOptionalAction, help="answer plural queries object by object: each object's box is a positive, a plurality output picks the union of the boxes found (default: off for new models; with --init, as the bundle, and --plural-instances grows it in)")
     t.add_argument("--freeze-backbone", action="store_true", help="train everything but the backbone (about 2x faster on a CPU)")
     t.add_argument("--plural-weight", type=float, default=1.0, help="oversample plural queries (the hardest kind): an image holding one is drawn with these odds against one that does not, and the plural within its image likewise")
     common(t)
@@ -86,6 +87,7 @@ def main(argv: list[str] | None = None) -> None:
     e.add_argument("--checkpoint", type=Path)
     e.add_argument("--data", type=Path, required=True)
     e.add_argument("--out", type=Path, help="write OUT.json, OUT.md and OUT.hits.json (per-query hits, for `compare`)")
+    e.add_argument("--plural-min-score", type=float, default=PluralUnion.min_score, help="with --checkpoint: least score of a box joining a plural answer's union (a bundle's manifest says it)")
     common(e)
 
     c = sub.add_parser("compare", help="paired comparison of two eval runs on the same queries (their OUT.hits.json files)")
@@ -98,6 +100,7 @@ def main(argv: list[str] | None = None) -> None:
     x.add_argument("--out", type=Path, required=True)
     x.add_argument("--name", required=True)
     x.add_argument("--provenance", type=Path, help="JSON file merged into the manifest's provenance")
+    x.add_argument("--plural-min-score", type=float, default=PluralUnion.min_score, help="for a model with a plurality output: least score of a box joining a plural answer's union (choose it on validation data)")
     common(x)
 
     a = ap.parse_args(argv)
@@ -110,11 +113,12 @@ def main(argv: list[str] | None = None) -> None:
     if a.cmd == "train":
         if a.init:
             model = checkpoint.load_model(a.init / "weights.pt")[0]
-            grown = replace(model.cfg, relations=model.cfg.relations if a.relations is None else a.relations, levels=a.levels or model.cfg.levels)
+            keep = lambda flag, current: current if flag is None else flag
+            grown = replace(model.cfg, relations=keep(a.relations, model.cfg.relations), levels=a.levels or model.cfg.levels, plural_instances=keep(a.plural_instances, model.cfg.plural_instances))
             if grown != model.cfg:
                 model = grow(model, grown)
         else:
-            model = new_model(a.config, a.language, a.relations, a.levels)
+            model = new_model(a.config, a.language, a.relations, a.levels, bool(a.plural_instances))
         words = WordVectors.load(a.init, model.cfg.word_dim) if a.init else word_vectors(a)
         data = GroundingData(a.data, pre, words)
         val = GroundingData(a.val, pre, words) if a.val else None
@@ -135,21 +139,21 @@ def main(argv: list[str] | None = None) -> None:
         if a.out:
             m = json.loads((a.bundle / "manifest.json").read_text())
             prov = dict(m.get("provenance", {}), finetuned_on=str(a.data), finetune_steps=a.steps, finetune_samples=len(data.samples), finetune_replay=[str(r) for r in a.replay or []], finetune_plural_weight=a.plural_weight)
-            write_bundle(model.cpu(), a.out, m["name"] + "-ft", pre, words, m["words"]["max_query_len"], prov)
+            write_bundle(model.cpu(), a.out, m["name"] + "-ft", pre, words, m["words"]["max_query_len"], prov, decoding(m)[1])
     elif a.cmd == "eval":
         voting: BoxVoting | None = BoxVoting()  # as `export` will write it
+        plural = PluralUnion(min_score=a.plural_min_score)
         if a.bundle:
             model, _ = checkpoint.load_model(a.bundle / "weights.pt")
             words = word_vectors(a)
-            # Decode as the server decodes this bundle (bundles from before box voting have none).
-            v = json.loads((a.bundle / "manifest.json").read_text())["boxes"].get("voting")
-            voting = BoxVoting(**v) if v else None
+            # Decode as the server decodes this bundle.
+            voting, plural = decoding(json.loads((a.bundle / "manifest.json").read_text()))
         elif a.checkpoint:
             model, _ = checkpoint.load_model(a.checkpoint)
             words = WordVectors.load(a.checkpoint.parent / "words", model.cfg.word_dim)
         else:
             sys.exit("eval needs --bundle or --checkpoint")
-        report = evaluate(model, GroundingData(a.data, pre, words), a.out, voting)
+        report = evaluate(model, GroundingData(a.data, pre, words), a.out, voting, plural)
         print(markdown(report))
     elif a.cmd == "export":
         model, ck = checkpoint.load_model(a.checkpoint)
@@ -157,7 +161,7 @@ def main(argv: list[str] | None = None) -> None:
         prov = {"steps": ck.get("step")}
         if a.provenance:
             prov.update(json.loads(a.provenance.read_text()))
-        write_bundle(model, a.out, a.name, pre, words, 50, prov)
+        write_bundle(model, a.out, a.name, pre, words, 50, prov, PluralUnion(min_score=a.plural_min_score))
         print(f"bundle written to {a.out}; ONNX vs PyTorch max |diff| on scores: {onnx_parity(model, a.out):.2e}")
 
 

@@ -79,18 +79,67 @@ class BoxVoting:
     top: int = 5
 
 
-def vote(boxes: torch.Tensor, logits: torch.Tensor, voting: BoxVoting | None) -> torch.Tensor:
-    """The first of `boxes` [K, 4] (sorted by `logits` [K], strongest first), refined by `voting`."""
+def vote(boxes: torch.Tensor, logits: torch.Tensor, voting: BoxVoting | None, which: int = 0) -> torch.Tensor:
+    """Box `which` of `boxes` [K, 4] (sorted by `logits` [K], strongest first), refined by `voting`
+    with all of them as candidates."""
     if voting is None:
-        return boxes[0]
-    near = (iou(boxes[:1], boxes)[0] >= voting.min_iou).nonzero()[: voting.top, 0]
+        return boxes[which]
+    near = (iou(boxes[which : which + 1], boxes)[0] >= voting.min_iou).nonzero()[: voting.top, 0]
     w = torch.sigmoid(logits[near])
     return (boxes[near] * w[:, None]).sum(0) / w.sum()
 
 
+@dataclass(frozen=True)
+class PluralUnion:
+    """How a model that finds a plural query's objects one by one answers one: the union of the
+    boxes left by non-maximum suppression (IoU `nms_iou`, as the server's decoder) that score at
+    least `min_score` (the strongest always), each refined by box voting first. Applies when the
+    model's plurality output says the query is plural; the bundle manifest records it
+    (`boxes.plural`)."""
+
+    min_score: float = 0.3
+    nms_iou: float = 0.4
+    max_boxes: int = 10
+
+
+def nms(boxes: torch.Tensor, iou_threshold: float, top_k: int) -> list[int]:
+    """Greedy non-maximum suppression over `boxes` [N, 4] sorted strongest first (as the server's
+    decoder): indices of the kept ones, at most `top_k`, skipping overlaps above `iou_threshold`."""
+    keep: list[int] = []
+    ious = iou(boxes, boxes)
+    for i in range(boxes.shape[0]):
+        if len(keep) == top_k:
+            break
+        if all(float(ious[i, j]) <= iou_threshold for j in keep):
+            keep.append(i)
+    return keep
+
+
+def plural_union(boxes: torch.Tensor, logits: torch.Tensor, rule: PluralUnion, voting: BoxVoting | None) -> torch.Tensor:
+    """The answer to a plural query from candidate `boxes` [N, 4] sorted by `logits` [N]."""
+    probs = torch.sigmoid(logits)
+    kept = [i for n, i in enumerate(nms(boxes, rule.nms_iou, rule.max_boxes)) if n == 0 or float(probs[i]) >= rule.min_score]
+    parts = torch.stack([vote(boxes, logits, voting, i) for i in kept])
+    return torch.cat([parts[:, :2].min(0).values, parts[:, 2:].max(0).values])
+
+
 def match(anchors: torch.Tensor, gt: torch.Tensor, threshold: float = 0.5) -> torch.Tensor:
     """Positive-anchor mask [B, A] for one gt box per sample [B, 4]: IoU >= threshold, plus the best."""
-    ious = iou(gt, anchors)  # [B, A]
-    pos = ious >= threshold
-    pos[torch.arange(gt.shape[0]), ious.argmax(1)] = True
-    return pos
+    return assign(anchors, gt[:, None, :], torch.ones(gt.shape[0], 1, dtype=torch.bool), threshold)[0]
+
+
+def assign(anchors: torch.Tensor, gts: torch.Tensor, valid: torch.Tensor, threshold: float = 0.5) -> tuple[torch.Tensor, torch.Tensor]:
+    """Upstream's matching for several gt boxes per sample (gts [B, K, 4], `valid` [B, K] marks the
+    real ones): an anchor is positive at IoU >= threshold with any of them, and each gt's best
+    anchor is positive too. Returns the mask [B, A] and each anchor's gt (its best overlap) [B, A, 4]."""
+    b, k, _ = gts.shape
+    ious = iou(gts.reshape(-1, 4), anchors).view(b, k, -1)
+    ious = torch.where(valid[..., None], ious, torch.full_like(ious, -1.0))
+    best, which = ious.max(1)  # over gts: [B, A]
+    pos = best >= threshold
+    top = ious.argmax(2)  # each gt's best anchor: [B, K]
+    rows = torch.arange(b, device=gts.device)[:, None].expand(b, k)
+    pos[rows[valid], top[valid]] = True
+    # An anchor made positive as a gt's best takes that gt even if another overlaps it more.
+    which[rows[valid], top[valid]] = torch.arange(k, device=gts.device)[None].expand(b, k)[valid]
+    return pos, gts.gather(1, which[..., None].expand(-1, -1, 4))

@@ -129,8 +129,9 @@ class GroundingData:
                 vec[t] = self.words.vectors[i]
         return vec, max(len(toks), 1)
 
-    def target(self, s: dict) -> list[float]:
-        return norm_box(union(s["boxes"]), s["width"], s["height"])
+    def instances(self, s: dict) -> list[list[float]]:
+        """Each referred object's box (several for a plural query), normalised."""
+        return [norm_box(b, s["width"], s["height"]) for b in s["boxes"]]
 
 
 def to_tensor(images: np.ndarray) -> torch.Tensor:
@@ -157,15 +158,38 @@ class Batch:
     qvec: torch.Tensor
     qlens: torch.Tensor
     owner: torch.Tensor
+    # The answer box of each query (the union of its objects' boxes), [Q, 4].
     targets: torch.Tensor
     sample_ids: list[int]
+    # Each query's object boxes, padded with empty boxes to the batch's most, [Q, K, 4]: the
+    # positives of a model that finds a plural query's objects one by one.
+    instances: torch.Tensor
+    # Whether each query is plural, [Q]: the target of such a model's plurality output.
+    plural: torch.Tensor
+
+
+def pad_instances(boxes: list[list[list[float]]]) -> torch.Tensor:
+    """Per-query box lists -> [Q, K, 4], padded with empty boxes (IoU 0 with every anchor)."""
+    k = max(len(b) for b in boxes)
+    return torch.tensor([b + [[0.0, 0.0, 0.0, 0.0]] * (k - len(b)) for b in boxes], dtype=torch.float32)
 
 
 def concat(a: Batch, b: Batch) -> Batch:
     """One batch holding both (e.g. few-shot samples and replayed training samples)."""
     t = max(a.qvec.shape[1], b.qvec.shape[1])
     pad = lambda q: torch.nn.functional.pad(q, (0, 0, 0, t - q.shape[1]))
-    return Batch(torch.cat([a.images, b.images]), torch.cat([pad(a.qvec), pad(b.qvec)]), torch.cat([a.qlens, b.qlens]), torch.cat([a.owner, b.owner + a.images.shape[0]]), torch.cat([a.targets, b.targets]), a.sample_ids + b.sample_ids)
+    k = max(a.instances.shape[1], b.instances.shape[1])
+    pad_k = lambda x: torch.nn.functional.pad(x, (0, 0, 0, k - x.shape[1]))
+    return Batch(
+        torch.cat([a.images, b.images]),
+        torch.cat([pad(a.qvec), pad(b.qvec)]),
+        torch.cat([a.qlens, b.qlens]),
+        torch.cat([a.owner, b.owner + a.images.shape[0]]),
+        torch.cat([a.targets, b.targets]),
+        a.sample_ids + b.sample_ids,
+        torch.cat([pad_k(a.instances), pad_k(b.instances)]),
+        torch.cat([a.plural, b.plural]),
+    )
 
 
 def _augment(img: np.ndarray, boxes: list[list[float]], rng: random.Random) -> tuple[np.ndarray, list[list[float]], bool]:
@@ -222,25 +246,29 @@ def batches(data: GroundingData, images_per_batch: int, rng: random.Random, augm
         elif augment:
             rng.shuffle(order)
         for start in range(0, len(order), images_per_batch):
-            imgs, vecs, owner, targets, ids = [], [], [], [], []
+            imgs, vecs, owner, instances, ids = [], [], [], [], []
             for img_idx in order[start : start + images_per_batch]:
                 sids = data.by_image[img_idx]
                 if augment:
                     weights = [plural_weight if is_plural(data.samples[s]) else 1.0 for s in sids]
                     sids = pick_queries(sids, queries_per_image, weights, rng)
-                boxes = [data.target(data.samples[s]) for s in sids]
+                per_query = [data.instances(data.samples[s]) for s in sids]
                 img = data.pixels(img_idx)
                 flip = False
                 if augment:
-                    img, boxes, flip = _augment(img, boxes, rng)
-                for s, b in zip(sids, boxes):
+                    img, flat, flip = _augment(img, [b for q in per_query for b in q], rng)
+                    it = iter(flat)
+                    per_query = [[next(it) for _ in q] for q in per_query]
+                for s, b in zip(sids, per_query):
                     v, _ = data.encode_query(data.samples[s]["query"], flip)
                     vecs.append(v)
                     owner.append(len(imgs))
-                    targets.append(b)
+                    instances.append(b)
                     ids.append(s)
                 imgs.append(img)
             qvec, qlens = pad_queries(vecs)
-            yield Batch(to_tensor(np.stack(imgs)), qvec, qlens, torch.tensor(owner), torch.tensor(targets, dtype=torch.float32), ids)
+            targets = torch.tensor([union(b) for b in instances], dtype=torch.float32)
+            plural = torch.tensor([is_plural(data.samples[s]) for s in ids])
+            yield Batch(to_tensor(np.stack(imgs)), qvec, qlens, torch.tensor(owner), targets, ids, pad_instances(instances), plural)
         if not augment:
             return

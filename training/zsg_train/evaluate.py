@@ -11,25 +11,33 @@ from pathlib import Path
 
 import torch
 
-from .anchors import BoxVoting, create_anchors, decode, iou, vote
+from .anchors import BoxVoting, PluralUnion, create_anchors, decode, iou, plural_union, vote
 from .data import GroundingData, batches, is_plural
 from .model import ZSGNet
 
 
 @torch.no_grad()
-def predict(model: ZSGNet, data: GroundingData, voting: BoxVoting | None = BoxVoting(), images_per_batch: int = 8) -> dict[int, bool]:
-    """Sample index -> whether the answer box (the top anchor's, refined by `voting` as the server
-    does) hits the target (IoU >= 0.5 with the union box)."""
+def predict(model: ZSGNet, data: GroundingData, voting: BoxVoting | None = BoxVoting(), images_per_batch: int = 8, plural: PluralUnion = PluralUnion()) -> dict[int, bool]:
+    """Sample index -> whether the answer box (decoded as the server decodes it: the top anchor's
+    box refined by `voting`, or for a query the plurality output calls plural the `plural` union)
+    hits the target (IoU >= 0.5 with the union box)."""
     model.eval()
     anchors = create_anchors(model.cfg.feature_sizes(), model.cfg.anchor_scale)
+    # Candidates as many as the server's decoder takes: 64 for one box, 50 per box for several.
+    one, several = 64, max(64, 50 * plural.max_boxes)
     hits = {}
     for b in batches(data, images_per_batch, random.Random(0), augment=False):
         feats = [f[b.owner] for f in model.visual(b.images)]
-        att, reg = model.fuse_and_score(feats, b.qvec, b.qlens)
-        # Voters come from the 64 strongest anchors, as in the server's decoder for one box.
-        logits, best = att[..., 0].topk(64 if voting else 1, dim=1)
+        lang = model.sentence(b.qvec, b.qlens)
+        att, reg = model.fuse_and_score(feats, b.qvec, b.qlens, lang)
+        is_plural = model.plural_logit(lang) >= 0 if model.plurality is not None else torch.zeros(len(b.sample_ids), dtype=torch.bool)
+        logits, best = att[..., 0].topk(several if is_plural.any() else one, dim=1)
         for k, sid in enumerate(b.sample_ids):
-            box = vote(decode(anchors[best[k]], reg[k, best[k]]), logits[k], voting)
+            if is_plural[k]:
+                box = plural_union(decode(anchors[best[k]], reg[k, best[k]]), logits[k], plural, voting)
+            else:
+                n = one if voting else 1
+                box = vote(decode(anchors[best[k, :n]], reg[k, best[k, :n]]), logits[k, :n], voting)
             hits[sid] = bool(iou(box[None], b.targets[k : k + 1])[0, 0] >= 0.5)
     return hits
 
@@ -83,10 +91,10 @@ def paired_change(before: dict[str, bool], after: dict[str, bool]) -> dict:
     return {"n": len(common), "before": accuracy(before), "after": accuracy(after), "gained": gained, "lost": lost, "p_value": p}
 
 
-def evaluate(model: ZSGNet, data: GroundingData, out: Path | None = None, voting: BoxVoting | None = BoxVoting()) -> dict:
+def evaluate(model: ZSGNet, data: GroundingData, out: Path | None = None, voting: BoxVoting | None = BoxVoting(), plural: PluralUnion = PluralUnion()) -> dict:
     """The breakdown report; with `out`, also OUT.json, OUT.md and OUT.hits.json (query id ->
     hit, for paired comparisons of two models on the same queries)."""
-    hits = predict(model, data, voting)
+    hits = predict(model, data, voting, plural=plural)
     report = breakdown(data.samples, hits)
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)

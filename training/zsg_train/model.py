@@ -38,6 +38,10 @@ class ModelConfig:
     relations: bool = False
     anchors_per_cell: int = 9
     anchor_scale: float = 2.0
+    # Plural queries answered object by object: their objects' own boxes are the positives, a
+    # plurality output (from the sentence vector) says when to answer with the union of the boxes
+    # found. Off: the union box is the one positive target, as upstream (and older bundles).
+    plural_instances: bool = False
 
     def feature_sizes(self) -> list[tuple[int, int]]:
         s = self.image_size
@@ -285,7 +289,8 @@ class Relations(nn.Module):
 
 
 class ZSGNet(nn.Module):
-    """image [B,3,H,W] (normalised), qvec [B,T,D], qlens [B] -> att_out [B,A,1], bbx_out [B,A,4]."""
+    """image [B,3,H,W] (normalised), qvec [B,T,D], qlens [B] -> att_out [B,A,1], bbx_out [B,A,4]
+    (and plural_out [B] with `plural_instances`)."""
 
     def __init__(self, cfg: ModelConfig, pretrained: bool = True):
         super().__init__()
@@ -299,6 +304,7 @@ class ZSGNet(nn.Module):
         ld = self.lang.out_dim
         self.gate = nn.Linear(ld, ch) if cfg.language_gate else None
         self.relations = Relations(ch, ld) if cfg.relations else None
+        self.plurality = nn.Linear(ld, 1) if cfg.plural_instances else None
         fused = ch + ld + 2 + (3 if cfg.colour_input else 0) + (self.relations.out_channels if self.relations else 0)
         a = cfg.anchors_per_cell
         if cfg.head == "light":
@@ -322,8 +328,18 @@ class ZSGNet(nn.Module):
             feats = [torch.cat([f, F.avg_pool2d(image, 2**k, 2**k, ceil_mode=True)], 1) for f, k in zip(feats, self.cfg.levels)]
         return feats
 
-    def fuse_and_score(self, feats: list[torch.Tensor], qvec: torch.Tensor, qlens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        lang = F.normalize(self.lang(qvec, qlens), dim=1)
+    def sentence(self, qvec: torch.Tensor, qlens: torch.Tensor) -> torch.Tensor:
+        """The normalised sentence vector [B, lang_dim]."""
+        return F.normalize(self.lang(qvec, qlens), dim=1)
+
+    def plural_logit(self, lang: torch.Tensor) -> torch.Tensor:
+        """[B] logit that a query (its sentence vector) refers to several objects."""
+        assert self.plurality is not None, "this model has no plurality output"
+        return self.plurality(lang)[:, 0]
+
+    def fuse_and_score(self, feats: list[torch.Tensor], qvec: torch.Tensor, qlens: torch.Tensor, lang: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        if lang is None:
+            lang = self.sentence(qvec, qlens)
         ch = self.cfg.fpn_channels
         # Computed once on the finest level, average-pooled to the coarser ones.
         rel = self.relations(feats[0][:, :ch], lang) if self.relations is not None else None
@@ -345,8 +361,11 @@ class ZSGNet(nn.Module):
         out = torch.cat(outs, 1)
         return out[..., :1], out[..., 1:]
 
-    def forward(self, image: torch.Tensor, qvec: torch.Tensor, qlens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        return self.fuse_and_score(self.visual(image), qvec, qlens)
+    def forward(self, image: torch.Tensor, qvec: torch.Tensor, qlens: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """(att_out, bbx_out), and plural_out [B] (logits) with `plural_instances`."""
+        lang = self.sentence(qvec, qlens)
+        att, reg = self.fuse_and_score(self.visual(image), qvec, qlens, lang)
+        return (att, reg) if self.plurality is None else (att, reg, self.plural_logit(lang))
 
     def trainable_groups(self, lr: float, backbone_lr: float) -> list[dict]:
         bb = [p for n, p in self.backbone.named_parameters() if p.requires_grad]

@@ -19,7 +19,7 @@ from . import checkpoint
 from .anchors import create_anchors
 from .data import GroundingData, batches, concat
 from .evaluate import evaluate
-from .loss import zsg_loss
+from .loss import plurality_loss, zsg_loss
 from .model import ModelConfig, ZSGNet, freeze_backbone_bn
 
 
@@ -91,8 +91,16 @@ def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: 
                 g["lr"] = base * lr_factor(step, cfg)
             images = b.images.to(device).contiguous(memory_format=memory_format)
             feats = [f[b.owner.to(device)] for f in model.visual(images)]
-            att, reg = model.fuse_and_score(feats, b.qvec.to(device), b.qlens.to(device))
-            loss, parts = zsg_loss(att, reg, anchors, b.targets.to(device))
+            lang = model.sentence(b.qvec.to(device), b.qlens.to(device))
+            att, reg = model.fuse_and_score(feats, b.qvec.to(device), b.qlens.to(device), lang)
+            if model.plurality is None:
+                loss, parts = zsg_loss(att, reg, anchors, b.targets.to(device))
+            else:
+                # Each object of a plural query is a target of its own (empty boxes pad the rest).
+                valid = (b.instances[..., 2:] > b.instances[..., :2]).all(-1)
+                loss, parts = zsg_loss(att, reg, anchors, b.instances.to(device), valid.to(device))
+                plural = plurality_loss(model.plural_logit(lang), b.plural.to(device))
+                loss, parts = loss + plural, dict(parts, plural=float(plural.detach()))
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
@@ -117,9 +125,10 @@ def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: 
     return model.eval()
 
 
-def new_model(config: str, language: str = "lstm", relations: bool | None = None, levels: list[int] | None = None) -> ZSGNet:
+def new_model(config: str, language: str = "lstm", relations: bool | None = None, levels: list[int] | None = None, plural_instances: bool = False) -> ZSGNet:
     cfg = ModelConfig.lite() if config == "lite" else ModelConfig.paper()
     cfg.language = language
+    cfg.plural_instances = plural_instances
     if relations is not None:
         cfg.relations = relations
     if levels:
