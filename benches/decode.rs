@@ -1,5 +1,6 @@
-//! Cost of box decoding on the default bundle's 17,370 anchors: top-k selection, NMS, and box
-//! voting on or off (the ratio is what matters: voting must stay small beside inference).
+//! Cost of box decoding on the default bundle's 17,370 anchors: top-k selection, NMS, box voting
+//! on or off, and a plural answer's union (the ratios matter: decoding must stay small beside
+//! inference).
 
 use std::path::Path;
 
@@ -19,13 +20,18 @@ fn bench(c: &mut Criterion) {
     };
     let out = RawOutput { logits: (0..anchors.len()).map(|_| -8.0 * next()).collect(), regression: (0..anchors.len() * 4).map(|_| 0.2 * next() - 0.1).collect(), plural_logit: None };
     let plain = Decoder { anchors: anchors.clone(), voting: None, plural: None };
-    let voted = Decoder { anchors, voting: manifest.boxes.voting, plural: None };
+    let voted = Decoder { anchors: anchors.clone(), voting: manifest.boxes.voting, plural: None };
     assert!(voted.voting.is_some(), "the default bundle asks for box voting");
+    // A plural answer: up to 10 objects from 500 candidates, each voted, then their union.
+    let plural = Decoder { anchors, voting: manifest.boxes.voting, plural: manifest.boxes.plural };
+    assert!(plural.plural.is_some(), "the default bundle answers plural queries object by object");
+    let plural_out = RawOutput { plural_logit: Some(1.0), ..out.clone() };
     let mut g = c.benchmark_group("decode_17370_anchors");
     for top_k in [1, 100] {
         g.bench_function(format!("top_{top_k}_plain"), |b| b.iter(|| plain.boxes(&out, top_k, 0.0, 640, 480).len()));
         g.bench_function(format!("top_{top_k}_voting"), |b| b.iter(|| voted.boxes(&out, top_k, 0.0, 640, 480).len()));
     }
+    g.bench_function("top_1_plural_union", |b| b.iter(|| plural.boxes(&plural_out, 1, 0.0, 640, 480).len()));
     g.finish();
 }
 

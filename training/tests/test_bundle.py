@@ -6,16 +6,20 @@ from __future__ import annotations
 import json
 import subprocess
 
+import pytest
+import torch
+
 from conftest import ROOT, ZSG
 from zsg_train import checkpoint
-from zsg_train.data import GroundingData, Preprocess
-from zsg_train.evaluate import evaluate
+from zsg_train.anchors import iou as box_iou
+from zsg_train.data import GroundingData, Preprocess, is_plural, read_samples, union
+from zsg_train.evaluate import evaluate, predict
 from zsg_train.model import ModelConfig
 from zsg_train.words import WordVectors
 
 BUNDLE = ROOT / "models" / "zsg-lite-synth"
-# Measured 92.5% (111/120) on 2026-12-15 for the stage-3 and the stage-4 bundle (earlier: 75.8%,
-# 85.0%); the floor catches a broken, swapped or stale bundle, not small drifts.
+# Measured 96.7% (116/120) on 2026-12-15 for the stage-5 bundle (stages 3 and 4: 92.5%; earlier
+# 75.8%, 85.0%); the floor catches a broken, swapped or stale bundle, not small drifts.
 FLOOR_OVERALL = 0.85
 
 
@@ -32,3 +36,37 @@ def test_default_bundle_accuracy_floor(tmp_path) -> None:
     print(json.dumps(report, indent=1))
     assert report["overall"]["n"] == 120
     assert report["overall"]["accuracy"] >= FLOOR_OVERALL, report["overall"]
+
+
+def test_the_server_answers_plural_queries_as_the_evaluation_does(tmp_path) -> None:
+    """The committed bundle through `zsg ground` (the server's preprocessing and decoder): plural
+    phrases are read as plural and answered with the union of their objects (listed with it), and
+    each answer hits or misses the box around all the phrase's objects as Python's evaluation of
+    the same query says (the accuracy a bundle's README reports is the server's)."""
+    import os
+
+    if not os.environ.get("ZSG_ORT_LIB"):
+        pytest.skip("needs ONNX Runtime for the server (`make test` sets ZSG_ORT_LIB)")
+    data = tmp_path / "split"
+    subprocess.run([str(ZSG), "synth", "--out", str(data), "--scenes", "40", "--seed", "556", "--styles", "desk,kitchen,meeting-room,small-table", "--split", "test"], check=True, capture_output=True)
+    model, _ = checkpoint.load_model(BUNDLE / "weights.pt")
+    dataset = GroundingData(data, Preprocess(), WordVectors.load(BUNDLE, model.cfg.word_dim), workers=1)
+    python_hits = predict(model, dataset)
+    plural = [i for i, s in enumerate(dataset.samples) if is_plural(s)][:12]
+    assert len(plural) >= 8
+    agree = hits = 0
+    for i in plural:
+        s = dataset.samples[i]
+        out = subprocess.run([str(ZSG), "ground", "--model", str(BUNDLE), "--image", str(data / s["image"]), "--query", s["query"]], check=True, capture_output=True, text=True).stdout
+        answer = json.loads(out)["boxes"][0]
+        assert len(answer["objects"]) >= 1, f"{s['query']!r} not read as plural"
+        for edge, pick in (("x1", min), ("y1", min), ("x2", max), ("y2", max)):
+            assert abs(answer[edge] - pick(o[edge] for o in answer["objects"])) < 1e-3
+        got = torch.tensor([[answer["x1"], answer["y1"], answer["x2"], answer["y2"]]])
+        hit = float(box_iou(got, torch.tensor([union(s["boxes"])]))[0, 0]) >= 0.5
+        hits += hit
+        agree += hit == python_hits[i]
+    print(f"{hits} of {len(plural)} plural answers hit; the server and the evaluation agree on {agree}")
+    # (Measured: 9 of 12 hit, all 12 agree; OpenCV's and the server's CLAHE and resize may differ
+    # by a grey level, which could move one borderline box.)
+    assert agree >= len(plural) - 1 and hits >= len(plural) // 2
