@@ -30,10 +30,10 @@ def predict(model: ZSGNet, data: GroundingData, voting: BoxVoting | None = BoxVo
         feats = [f[b.owner] for f in model.visual(b.images)]
         lang = model.sentence(b.qvec, b.qlens)
         att, reg = model.fuse_and_score(feats, b.qvec, b.qlens, lang)
-        is_plural = model.plural_logit(lang) >= 0 if model.plurality is not None else torch.zeros(len(b.sample_ids), dtype=torch.bool)
-        logits, best = att[..., 0].topk(several if is_plural.any() else one, dim=1)
+        read_plural = model.plural_logit(lang) >= 0 if model.plurality is not None else torch.zeros(len(b.sample_ids), dtype=torch.bool)
+        logits, best = att[..., 0].topk(several if read_plural.any() else one, dim=1)
         for k, sid in enumerate(b.sample_ids):
-            if is_plural[k]:
+            if read_plural[k]:
                 box = plural_union(decode(anchors[best[k]], reg[k, best[k]]), logits[k], plural, voting)
             else:
                 n = one if voting else 1
