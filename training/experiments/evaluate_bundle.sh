@@ -7,7 +7,7 @@
 #
 #   training/experiments/evaluate_bundle.sh BUNDLE OUT [HELD_OUT_STYLE]
 #
-# FT_ARGS (default "--steps 60 --backbone-lr 2e-4 --replay <300 synthetic scenes of the trained styles,
+# FT_ARGS (default "--steps 120 --backbone-lr 2e-4 --replay <300 synthetic scenes of the trained styles,
 # seed 1002>", chosen on a floor validation split, seed 3600)
 # are passed to every `finetune`.
 set -euo pipefail
@@ -38,7 +38,7 @@ $PY -m zsg_train eval --bundle "$BUNDLE" --data "$DATA/${HELD}_test_s3200_n300" 
 # query (same test queries before and after: gained, lost, McNemar p) into STYLE_few_shot.txt.
 few_shot() {  # NAME DATA LABEL
   rm -rf "$OUT/$1-run" "$OUT/$1-bundle"
-  $PY -m zsg_train finetune --bundle "$BUNDLE" --data "$2" --run "$OUT/$1-run" ${FT_ARGS:---steps 60 --backbone-lr 2e-4 --replay $DATA/replay_s1002} --out "$OUT/$1-bundle"
+  $PY -m zsg_train finetune --bundle "$BUNDLE" --data "$2" --run "$OUT/$1-run" ${FT_ARGS:---steps 120 --backbone-lr 2e-4 --replay $DATA/replay_s1002} --out "$OUT/$1-bundle"
   $PY -m zsg_train eval --bundle "$OUT/$1-bundle" --data "$DATA/${HELD}_test_s3200_n300" --out "$OUT/${HELD}_$1"
   rm -rf "$OUT/$1-run" "$OUT/$1-bundle"
   $PY -m zsg_train compare --label "$3" "$OUT/${HELD}_zero_shot.hits.json" "$OUT/${HELD}_$1.hits.json" >> "$OUT/${HELD}_few_shot.txt"

@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> None:
     f.add_argument("--bundle", type=Path, required=True)
     f.add_argument("--data", type=Path, required=True)
     f.add_argument("--run", type=Path, required=True)
-    f.add_argument("--steps", type=int, default=60)
+    f.add_argument("--steps", type=int, default=120, help="fine-tuning steps (120: chosen for the default bundle on a validation split of a held-out style)")
     f.add_argument("--batch", type=int, default=32, help="queries per step")
     f.add_argument("--lr", type=float, default=2e-4)
     f.add_argument("--backbone-lr", type=float, help="learning rate of the backbone (default: a tenth of --lr)")
