@@ -167,6 +167,10 @@ class Batch:
     # Whether each query is plural, [Q]: the target of such a model's plurality output.
     plural: torch.Tensor
 
+    def instance_mask(self) -> torch.Tensor:
+        """[Q, K]: which of `instances` are real boxes (the padding is empty)."""
+        return (self.instances[..., 2:] > self.instances[..., :2]).all(-1)
+
 
 def pad_instances(boxes: list[list[list[float]]]) -> torch.Tensor:
     """Per-query box lists -> [Q, K, 4], padded with empty boxes (IoU 0 with every anchor)."""

@@ -29,7 +29,7 @@ def predict(model: ZSGNet, data: GroundingData, voting: BoxVoting | None = BoxVo
     for b in batches(data, images_per_batch, random.Random(0), augment=False):
         feats = [f[b.owner] for f in model.visual(b.images)]
         lang = model.sentence(b.qvec, b.qlens)
-        att, reg = model.fuse_and_score(feats, b.qvec, b.qlens, lang)
+        att, reg = model.fuse_and_score(feats, lang)
         read_plural = model.plural_logit(lang) >= 0 if model.plurality is not None else torch.zeros(len(b.sample_ids), dtype=torch.bool)
         logits, best = att[..., 0].topk(several if read_plural.any() else one, dim=1)
         for k, sid in enumerate(b.sample_ids):

@@ -337,9 +337,8 @@ class ZSGNet(nn.Module):
         assert self.plurality is not None, "this model has no plurality output"
         return self.plurality(lang)[:, 0]
 
-    def fuse_and_score(self, feats: list[torch.Tensor], qvec: torch.Tensor, qlens: torch.Tensor, lang: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        if lang is None:
-            lang = self.sentence(qvec, qlens)
+    def fuse_and_score(self, feats: list[torch.Tensor], lang: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Scores and regression of every anchor from a query's image features and its sentence vector."""
         ch = self.cfg.fpn_channels
         # Computed once on the finest level, average-pooled to the coarser ones.
         rel = self.relations(feats[0][:, :ch], lang) if self.relations is not None else None
@@ -364,7 +363,7 @@ class ZSGNet(nn.Module):
     def forward(self, image: torch.Tensor, qvec: torch.Tensor, qlens: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """(att_out, bbx_out), and plural_out [B] (logits) with `plural_instances`."""
         lang = self.sentence(qvec, qlens)
-        att, reg = self.fuse_and_score(self.visual(image), qvec, qlens, lang)
+        att, reg = self.fuse_and_score(self.visual(image), lang)
         return (att, reg) if self.plurality is None else (att, reg, self.plural_logit(lang))
 
     def trainable_groups(self, lr: float, backbone_lr: float) -> list[dict]:

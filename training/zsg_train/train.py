@@ -92,13 +92,12 @@ def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: 
             images = b.images.to(device).contiguous(memory_format=memory_format)
             feats = [f[b.owner.to(device)] for f in model.visual(images)]
             lang = model.sentence(b.qvec.to(device), b.qlens.to(device))
-            att, reg = model.fuse_and_score(feats, b.qvec.to(device), b.qlens.to(device), lang)
+            att, reg = model.fuse_and_score(feats, lang)
             if model.plurality is None:
                 loss, parts = zsg_loss(att, reg, anchors, b.targets.to(device))
             else:
-                # Each object of a plural query is a target of its own (empty boxes pad the rest).
-                valid = (b.instances[..., 2:] > b.instances[..., :2]).all(-1)
-                loss, parts = zsg_loss(att, reg, anchors, b.instances.to(device), valid.to(device))
+                # Each object of a plural query is a target of its own.
+                loss, parts = zsg_loss(att, reg, anchors, b.instances.to(device), b.instance_mask().to(device))
                 plural = plurality_loss(model.plural_logit(lang), b.plural.to(device))
                 loss, parts = loss + plural, dict(parts, plural=float(plural.detach()))
             opt.zero_grad(set_to_none=True)
