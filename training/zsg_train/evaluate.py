@@ -1,5 +1,6 @@
 """Accuracy at IoU >= 0.5 (as the paper reports it), broken down by query kind, by what a query
-needs (category / colour / position), single- vs multi-instance, scene style and held-out words."""
+needs (category / colour / position), single- vs multi-instance, scene style, held-out words and
+(on real photos) objects of categories never trained."""
 
 from __future__ import annotations
 
@@ -55,6 +56,9 @@ def breakdown(samples: list[dict], hits: dict[int, bool]) -> dict:
         # A query with several boxes is plural even where a dataset leaves out `target_kind`.
         groups[f"kind/{'plural' if is_plural(s) else s.get('target_kind', 'category')}"].append(h)
         groups[f"style/{s.get('style', 'unknown')}"].append(h)
+        if "zero_shot" in s:
+            # Real-photo sets mark objects whose category is none of the trained ones.
+            groups["words/zero_shot" if s["zero_shot"] else "words/trained_categories"].append(h)
         multi = s.get("disambiguation", False) or is_plural(s)
         groups["instances/multi" if multi else "instances/single"].append(h)
         if s.get("disambiguation"):
