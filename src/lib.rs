@@ -12,6 +12,7 @@ pub mod input;
 pub mod metrics;
 pub mod model;
 pub mod preprocess;
+pub mod progress;
 pub mod server;
 pub mod shutdown;
 pub mod synth;

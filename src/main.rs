@@ -10,6 +10,7 @@ use zsg_serve::api::schema::{GroundResponse, ImageSize, Timing};
 use zsg_serve::config::{ModelArgs, ServeArgs};
 use zsg_serve::input::{self, Limits};
 use zsg_serve::model::{self, session::BatchInputs, Bundle};
+use zsg_serve::progress;
 use zsg_serve::synth::{self, scene::Style, SynthConfig};
 
 /// Point at an object with words.
@@ -107,6 +108,9 @@ struct SynthArgs {
     /// Exact depth and sharp RGB, without the sensor model.
     #[arg(long, env = "ZSG_SYNTH_NO_NOISE")]
     no_noise: bool,
+    /// Share of close-up scenes: the camera 0.2–0.6 m from at most four objects that fill much of the frame.
+    #[arg(long, env = "ZSG_SYNTH_CLOSEUPS", default_value_t = 0.0)]
+    closeups: f32,
     /// Worker threads (default: all cores).
     #[arg(long, env = "ZSG_SYNTH_THREADS")]
     threads: Option<usize>,
@@ -134,6 +138,7 @@ fn synth_cmd(a: SynthArgs) -> anyhow::Result<()> {
     }
     anyhow::ensure!((0.0..=1.0).contains(&a.disambiguation), "--disambiguation must be within 0..=1");
     anyhow::ensure!((1..=10).contains(&a.queries), "--queries must be within 1..=10");
+    anyhow::ensure!((0.0..=1.0).contains(&a.closeups), "--closeups must be within 0..=1");
     if let Some(t) = a.threads {
         rayon::ThreadPoolBuilder::new().num_threads(t).build_global()?;
     }
@@ -149,9 +154,11 @@ fn synth_cmd(a: SynthArgs) -> anyhow::Result<()> {
         split: a.split,
         synonym_twins: a.synonym_twins,
         noise: !a.no_noise,
+        closeups: a.closeups,
     };
     let start = std::time::Instant::now();
-    let n = synth::write_dataset(&cfg, &out)?;
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let n = progress::while_counting(&done, cfg.scenes, "scenes", || synth::write_dataset_counted(&cfg, &out, &done))?;
     let secs = start.elapsed().as_secs_f64();
     eprintln!("wrote {} scenes, {n} samples to {} in {secs:.1} s ({:.1} scenes/s)", cfg.scenes, out.display(), cfg.scenes as f64 / secs);
     Ok(())

@@ -138,3 +138,23 @@ fn every_query_word_is_in_the_generator_vocabulary_and_train_never_uses_synonyms
         }
     }
 }
+
+/// Median share of the frame that a query's first target box covers.
+fn median_box_share(c: &SynthConfig) -> f32 {
+    let mut shares: Vec<f32> = (0..c.scenes)
+        .flat_map(|i| generate_scene(c, i).samples)
+        .map(|s| {
+            let b = s.boxes[0];
+            (b[2] - b[0]) * (b[3] - b[1]) / (c.width * c.height) as f32
+        })
+        .collect();
+    shares.sort_by(f32::total_cmp);
+    shares[shares.len() / 2]
+}
+
+#[test]
+fn close_ups_show_their_targets_several_times_larger() {
+    let far = median_box_share(&cfg(30, 21));
+    let near = median_box_share(&SynthConfig { closeups: 1.0, ..cfg(30, 21) });
+    assert!(near > 3.0 * far, "close-up targets cover a median {near:.3} of the frame, default ones {far:.3}");
+}

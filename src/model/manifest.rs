@@ -4,6 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::preprocess::words::VectorStorage;
+
 /// The bundle format this server reads.
 pub const BUNDLE_FORMAT_VERSION: u32 = 1;
 
@@ -70,7 +72,7 @@ pub struct WordsSpec {
     pub vocab: String,
     /// Vector file.
     pub vectors: String,
-    /// Only "f16" (little-endian).
+    /// "f16" (little-endian float16) or "i8" (per word a float16 scale, then one signed byte a dimension).
     pub dtype: String,
     /// Vector dimension.
     pub dim: usize,
@@ -208,7 +210,7 @@ impl Manifest {
         check(c.colour_space == "yuv", "clahe.colour_space", || format!("{:?} is not supported; only \"yuv\"", c.colour_space))?;
         check(c.clip_limit >= 0.0 && c.tile_grid.iter().all(|t| (1..=64).contains(t)), "clahe", || "clip_limit must be ≥ 0 and tile_grid within 1..=64".into())?;
         let w = &self.words;
-        check(w.dtype == "f16", "words.dtype", || format!("{:?} is not supported; only \"f16\"", w.dtype))?;
+        check(VectorStorage::parse(&w.dtype).is_some(), "words.dtype", || format!("{:?} is not supported; only \"f16\" or \"i8\"", w.dtype))?;
         check(w.tokenizer == "lowercase_alnum_runs", "words.tokenizer", || format!("{:?} is not supported; only \"lowercase_alnum_runs\"", w.tokenizer))?;
         check(w.dim > 0 && w.max_query_len > 0, "words.dim/max_query_len", || "must be positive".into())?;
         let a = &self.anchors;

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use manifest::Manifest;
 
 use crate::preprocess::resize::Normalise;
-use crate::preprocess::words::{WordVectors, WordsError};
+use crate::preprocess::words::{VectorStorage, WordVectors, WordsError};
 use crate::preprocess::{ClaheParams, Preprocessor};
 
 /// Why a bundle could not be loaded or run.
@@ -147,7 +147,8 @@ pub fn read_manifest(dir: &Path) -> Result<Manifest, ModelError> {
 /// The preprocessing a bundle's manifest asks for, with its word vectors.
 pub fn preprocessor(dir: &Path, manifest: &Manifest) -> Result<Preprocessor, ModelError> {
     let w = &manifest.words;
-    let words = WordVectors::load(&dir.join(&w.vocab), &dir.join(&w.vectors), w.dim)?;
+    let storage = VectorStorage::parse(&w.dtype).ok_or_else(|| ModelError::ManifestParse { path: dir.join("manifest.json").display().to_string(), problem: format!("words.dtype {:?} is not supported; only \"f16\" or \"i8\"", w.dtype) })?;
+    let words = WordVectors::load(&dir.join(&w.vocab), &dir.join(&w.vectors), w.dim, storage)?;
     if words.len() != w.count {
         return Err(ModelError::WordCount { manifest: w.count, found: words.len(), file: dir.join(&w.vocab).display().to_string() });
     }

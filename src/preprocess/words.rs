@@ -1,6 +1,7 @@
 //! Tokenizer and frozen word vectors, identical to `training/zsg_train/words.py`: tokens are the
 //! maximal runs of alphanumeric characters of the lower-cased text; vectors are the bundle's
-//! frequency-ordered GloVe subset (float16); unknown words embed to zeros and are reported.
+//! frequency-ordered GloVe subset, stored as float16 or as 8-bit integers with a float16 scale
+//! per word; unknown words embed to zeros and are reported.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -27,22 +28,71 @@ pub enum WordsError {
     #[error("cannot read {path}: {source}")]
     Io { path: String, source: std::io::Error },
     /// Word list and vector file disagree.
-    #[error("{vectors} holds {bytes} bytes, but {words} words × {dim} dims of float16 need {need}")]
-    SizeMismatch { vectors: String, bytes: usize, words: usize, dim: usize, need: usize },
+    #[error("{vectors} holds {bytes} bytes, but {words} words × {dim} dims stored as {dtype} need {need}: are vocab and vectors from the same bundle?")]
+    SizeMismatch { vectors: String, bytes: usize, words: usize, dim: usize, dtype: &'static str, need: usize },
+}
+
+/// How a bundle stores its word vectors (the manifest's `words.dtype`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum VectorStorage {
+    /// Little-endian float16, words × dim.
+    F16,
+    /// Per word: its scale as little-endian float16, then dim signed bytes; value = byte × scale.
+    I8,
+}
+
+impl VectorStorage {
+    /// The storage a manifest's `words.dtype` names, if supported.
+    pub fn parse(dtype: &str) -> Option<Self> {
+        match dtype {
+            "f16" => Some(Self::F16),
+            "i8" => Some(Self::I8),
+            _ => None,
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Self::F16 => "f16",
+            Self::I8 => "i8",
+        }
+    }
+
+    fn bytes_per_word(self, dim: usize) -> usize {
+        match self {
+            Self::F16 => 2 * dim,
+            Self::I8 => 2 + dim,
+        }
+    }
+
+    /// The float32 values, computed as the training side computes them.
+    fn decode(self, raw: &[u8], dim: usize) -> Vec<f32> {
+        let f16 = |b: &[u8]| half::f16::from_le_bytes([b[0], b[1]]).to_f32();
+        match self {
+            Self::F16 => raw.chunks_exact(2).map(f16).collect(),
+            Self::I8 => raw
+                .chunks_exact(2 + dim)
+                .flat_map(|row| {
+                    let scale = f16(&row[..2]);
+                    row[2..].iter().map(move |&b| b as i8 as f32 * scale)
+                })
+                .collect(),
+        }
+    }
 }
 
 impl WordVectors {
-    /// Loads `vocab` (one word per line) and `vectors` (little-endian f16, words × dim).
-    pub fn load(vocab: &Path, vectors: &Path, dim: usize) -> Result<Self, WordsError> {
+    /// Loads `vocab` (one word per line) and `vectors` (words × dim, stored as `storage` says).
+    pub fn load(vocab: &Path, vectors: &Path, dim: usize, storage: VectorStorage) -> Result<Self, WordsError> {
         let read = |p: &Path| std::fs::read(p).map_err(|source| WordsError::Io { path: p.display().to_string(), source });
         let text = String::from_utf8_lossy(&read(vocab)?).into_owned();
         let words: Vec<&str> = text.lines().collect();
         let raw = read(vectors)?;
-        let need = words.len() * dim * 2;
+        let need = words.len() * storage.bytes_per_word(dim);
         if raw.len() != need {
-            return Err(WordsError::SizeMismatch { vectors: vectors.display().to_string(), bytes: raw.len(), words: words.len(), dim, need });
+            return Err(WordsError::SizeMismatch { vectors: vectors.display().to_string(), bytes: raw.len(), words: words.len(), dim, dtype: storage.name(), need });
         }
-        let vectors = raw.chunks_exact(2).map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32()).collect();
+        let vectors = storage.decode(&raw, dim);
         let mut index = HashMap::with_capacity(words.len());
         for (i, w) in words.iter().enumerate() {
             // First occurrence wins, in both implementations.
@@ -83,6 +133,25 @@ impl WordVectors {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn eight_bit_vectors_are_each_byte_times_its_words_scale() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("vocab.txt"), "mug\nbowl\n").unwrap();
+        let mut raw = Vec::new();
+        for (scale, bytes) in [(0.5f32, [2i8, -4, 127]), (0.25, [-127, 0, 1])] {
+            raw.extend(half::f16::from_f32(scale).to_le_bytes());
+            raw.extend(bytes.map(|b| b as u8));
+        }
+        std::fs::write(dir.path().join("vectors.i8"), &raw).unwrap();
+        let w = WordVectors::load(&dir.path().join("vocab.txt"), &dir.path().join("vectors.i8"), 3, VectorStorage::I8).unwrap();
+        let (v, unknown) = w.embed(&["bowl".into(), "mug".into(), "cup".into()]);
+        assert_eq!(v, vec![-31.75, 0.0, 0.25, 1.0, -2.0, 63.5, 0.0, 0.0, 0.0]);
+        assert_eq!(unknown, vec!["cup".to_string()]);
+        // The same bytes read as float16 are the wrong size, and the error says what was expected.
+        let err = WordVectors::load(&dir.path().join("vocab.txt"), &dir.path().join("vectors.i8"), 3, VectorStorage::F16).err().unwrap();
+        assert!(err.to_string().contains("stored as f16 need 12"), "{err}");
+    }
 
     #[test]
     fn shared_tokenizer_cases_match() {

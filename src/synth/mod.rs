@@ -12,6 +12,7 @@ pub mod sensor;
 
 use std::io::Write;
 use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ExtendedColorType, ImageEncoder};
@@ -45,6 +46,8 @@ pub struct SynthConfig {
     pub synonym_twins: f32,
     /// Sensor noise on (false: exact depth, sharp RGB; for tests).
     pub noise: bool,
+    /// Share of close-up scenes (camera 0.2–0.6 m away, at most four larger objects).
+    pub closeups: f32,
 }
 
 impl Default for SynthConfig {
@@ -60,6 +63,7 @@ impl Default for SynthConfig {
             split: "train".into(),
             synonym_twins: 0.0,
             noise: true,
+            closeups: 0.0,
         }
     }
 }
@@ -137,7 +141,12 @@ pub fn generate_scene(cfg: &SynthConfig, index: usize) -> SceneOutput {
     let id = format!("{index:06}");
     let mut last = None;
     for attempt in 0..40 {
-        let mut plan = Plan { count: rng.gen_range(2..=10), repeated: None };
+        let mut plan = Plan { count: rng.gen_range(2..=10), repeated: None, closeup: false };
+        // Drawn only when asked for, so that datasets made without close-ups stay as they were.
+        if cfg.closeups > 0.0 && rng.gen_bool(cfg.closeups as f64) {
+            plan.closeup = true;
+            plan.count = plan.count.min(4);
+        }
         if want > 0 {
             let cat = scene::pick_category(style, &mut rng);
             let n = if cat.colours.len() >= 3 && rng.gen_bool(0.4) { 3 } else { 2 };
@@ -230,6 +239,11 @@ pub fn png_rgb(data: &[u8], w: u32, h: u32) -> Vec<u8> {
 
 /// Writes a dataset of `cfg.scenes` scenes into `out`, in parallel; returns the sample count.
 pub fn write_dataset(cfg: &SynthConfig, out: &Path) -> anyhow::Result<usize> {
+    write_dataset_counted(cfg, out, &AtomicUsize::new(0))
+}
+
+/// As [`write_dataset`], adding one to `done` as each scene is written (for a progress display).
+pub fn write_dataset_counted(cfg: &SynthConfig, out: &Path, done: &AtomicUsize) -> anyhow::Result<usize> {
     for sub in ["rgb", "depth", "mask"] {
         std::fs::create_dir_all(out.join(sub))?;
     }
@@ -243,6 +257,7 @@ pub fn write_dataset(cfg: &SynthConfig, out: &Path) -> anyhow::Result<usize> {
             std::fs::write(out.join(&s.record.mask), png16(&s.mask, w, h))?;
             let scene_line = serde_json::to_string(&s.record)?;
             let sample_lines = s.samples.iter().map(serde_json::to_string).collect::<Result<Vec<_>, _>>()?.join("\n");
+            done.fetch_add(1, Ordering::Relaxed);
             Ok((scene_line, sample_lines))
         })
         .collect();
@@ -268,6 +283,7 @@ pub fn write_dataset(cfg: &SynthConfig, out: &Path) -> anyhow::Result<usize> {
         "size": [cfg.width, cfg.height],
         "styles": cfg.styles.iter().map(|s| s.name()).collect::<Vec<_>>(),
         "disambiguation": cfg.disambiguation,
+        "closeups": cfg.closeups,
         "split": cfg.split,
         "noise": cfg.noise,
     });

@@ -139,6 +139,9 @@ pub struct Plan {
     pub count: usize,
     /// A category to place 2–3 times in different colours, when disambiguation queries are wanted.
     pub repeated: Option<(&'static Category, usize)>,
+    /// A close-up: the camera 0.2–0.6 m from the objects, which fill much of the frame (real
+    /// photographs are often taken so; the default views never show an object that large).
+    pub closeup: bool,
 }
 
 fn jitter(rng: &mut impl Rng, base: Vec3, amount: f32) -> Vec3 {
@@ -185,7 +188,7 @@ pub fn layout(style: Style, plan: &Plan, width: u32, height: u32, rng: &mut impl
     let on_floor = style == Style::Floor;
     let elevation = rng.gen_range(elev.0..elev.1).to_radians();
     let azimuth = rng.gen_range(-35.0..35.0f32).to_radians();
-    let distance = rng.gen_range(dist.0..dist.1);
+    let distance = if plan.closeup { rng.gen_range(0.2..0.6) } else { rng.gen_range(dist.0..dist.1) };
     let target = Vec3::new(rng.gen_range(-0.1..0.1), rng.gen_range(-0.08..0.08), 0.0);
     // The camera sits in front of the table (−y) looking at the target.
     let back = Vec3::new(azimuth.sin() * elevation.cos(), -azimuth.cos() * elevation.cos(), elevation.sin());
@@ -218,11 +221,13 @@ pub fn layout(style: Style, plan: &Plan, width: u32, height: u32, rng: &mut impl
         texture_seed: rng.gen(),
         objects: Vec::new(),
     };
-    place_objects(&mut scene, plan, (table_w.min(3.0), table_d.min(3.0)), width, height, rng);
+    // A close-up places its objects within the small patch of table the camera sees.
+    let (area, origin) = if plan.closeup { ((distance * 0.9, distance * 0.7), (target.x, target.y)) } else { ((table_w.min(3.0), table_d.min(3.0)), (0.0, 0.0)) };
+    place_objects(&mut scene, plan, area, origin, width, height, rng);
     scene
 }
 
-fn place_objects(scene: &mut Scene, plan: &Plan, (w, d): (f32, f32), width: u32, height: u32, rng: &mut impl Rng) {
+fn place_objects(scene: &mut Scene, plan: &Plan, (w, d): (f32, f32), (ox, oy): (f32, f32), width: u32, height: u32, rng: &mut impl Rng) {
     let mut wanted: Vec<(&'static Category, Option<Colour>)> = Vec::new();
     if let Some((cat, n)) = plan.repeated {
         let mut colours: Vec<&str> = cat.colours.to_vec();
@@ -239,8 +244,10 @@ fn place_objects(scene: &mut Scene, plan: &Plan, (w, d): (f32, f32), width: u32,
     for (cat, colour) in wanted {
         let colour = colour.unwrap_or_else(|| catalog::colour(cat.colours[rng.gen_range(0..cat.colours.len())]));
         for _attempt in 0..300 {
-            let x = rng.gen_range(-w / 2.0 + cat.footprint..w / 2.0 - cat.footprint);
-            let y = rng.gen_range(-d / 2.0 + cat.footprint..d / 2.0 - cat.footprint);
+            // The patch may be narrower than a large object's footprint: then it sits at the centre.
+            let (hw, hd) = ((w / 2.0 - cat.footprint).max(0.0), (d / 2.0 - cat.footprint).max(0.0));
+            let x = ox + if hw > 0.0 { rng.gen_range(-hw..hw) } else { 0.0 };
+            let y = oy + if hd > 0.0 { rng.gen_range(-hd..hd) } else { 0.0 };
             if placed.iter().any(|&(px, py, pr)| ((px - x).powi(2) + (py - y).powi(2)).sqrt() < pr + cat.footprint + 0.015) {
                 continue;
             }

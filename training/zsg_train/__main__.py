@@ -1,4 +1,4 @@
-"""`python -m zsg_train {train,eval,compare,finetune,export}`: the training side's command line."""
+"""`python -m zsg_train {train,eval,compare,finetune,export,vocabulary}`: the training side's command line."""
 
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ from .evaluate import evaluate, markdown, paired_change
 from .export import decoding, onnx_parity, write_bundle
 from .model import grow
 from .train import TrainConfig, new_model, train
-from .words import WordVectors, glove_subset
+from .words import WordVectors, glove_subset, object_vocabulary
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> None:
 
     t = sub.add_parser("train", help="train from scratch (resumes from RUN/checkpoint.pt)")
     t.add_argument("--data", type=Path, nargs="+", required=True, help="one or more dataset directories")
-    t.add_argument("--val", type=Path)
+    t.add_argument("--val", type=Path, nargs="+", help="validation datasets, each evaluated every --eval-every steps (the checkpoint kept beside)")
     t.add_argument("--run", type=Path, required=True)
     t.add_argument("--config", choices=["lite", "paper"], default="lite")
     t.add_argument("--language", choices=["lstm", "transformer"], default="lstm")
@@ -103,7 +103,16 @@ def main(argv: list[str] | None = None) -> None:
     x.add_argument("--plural-min-score", type=float, default=PluralUnion.min_score, help="for a model with a plurality output: least score of a box joining a plural answer's union (choose it on validation data)")
     common(x)
 
+    w = sub.add_parser("vocabulary", help="write the object vocabulary (GloVe's most frequent words and every COCO/LVIS name, 8-bit) into a directory, e.g. a run's words/ before export")
+    w.add_argument("--out", type=Path, required=True)
+    w.add_argument("--top", type=int, default=95000, help="most frequent GloVe words kept besides the object names and the synth vocabulary")
+
     a = ap.parse_args(argv)
+    if a.cmd == "vocabulary":
+        words = object_vocabulary(a.top, synth_vocabulary())
+        words.save(a.out)
+        print(f"{len(words.words)} words ({words.dtype}) written to {a.out}")
+        return
     if a.cmd == "compare":
         r = paired_change(json.loads(a.before.read_text()), json.loads(a.after.read_text()))
         print(f"{a.label}{' ' if a.label else ''}{r['before'] * 100:.1f}% -> {r['after'] * 100:.1f}% ({(r['after'] - r['before']) * 100:+.1f} points, n {r['n']}): {r['gained']} queries gained, {r['lost']} lost, McNemar exact p = {r['p_value']:.2g}")
@@ -121,7 +130,7 @@ def main(argv: list[str] | None = None) -> None:
             model = new_model(a.config, a.language, a.relations, a.levels, bool(a.plural_instances))
         words = WordVectors.load(a.init, model.cfg.word_dim) if a.init else word_vectors(a)
         data = GroundingData(a.data, pre, words)
-        val = GroundingData(a.val, pre, words) if a.val else None
+        val = {v.name: GroundingData(v, pre, words) for v in a.val or []}
         a.run.mkdir(parents=True, exist_ok=True)
         words.save(a.run / "words")
         cfg = TrainConfig(steps=a.steps, images_per_batch=a.images_per_batch, lr=a.lr, backbone_lr=a.lr / 10, eval_every=a.eval_every, freeze_backbone=a.freeze_backbone, plural_weight=a.plural_weight)

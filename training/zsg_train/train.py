@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import random
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,8 +51,10 @@ def lr_factor(step: int, cfg: TrainConfig) -> float:
     return 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * p))
 
 
-def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: GroundingData | None = None, device: str = "cpu", replay: GroundingData | None = None) -> ZSGNet:
-    """Train `model` on `data` for `cfg.steps` steps (resuming from RUN/checkpoint.pt). With
+def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: dict[str, GroundingData] | None = None, device: str = "cpu", replay: GroundingData | None = None) -> ZSGNet:
+    """Train `model` on `data` for `cfg.steps` steps (resuming from RUN/checkpoint.pt). Every
+    `cfg.eval_every` steps each `val` set (by name) is evaluated and the checkpoint kept as
+    RUN/checkpoint_step{N}.pt, so that the one to export can be chosen afterwards. With
     `replay`, every batch also holds as many images again from it: fine-tuning on a few samples
     then adapts to them without forgetting what the model could do."""
     run.mkdir(parents=True, exist_ok=True)
@@ -112,12 +115,15 @@ def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: 
             bar.set_postfix(loss=f"{ema:.3f}", cls=f"{parts['cls']:.3f}", box=f"{parts['box']:.3f}", img_s=f"{rate:.1f}", refresh=False)
             bar.update(1)
             log.write(f"{step}\t{value:.4f}\t{parts['cls']:.4f}\t{parts['box']:.4f}\t{rate:.2f}\n")
-            if step % cfg.checkpoint_every == 0 or step == cfg.steps:
+            evaluating = bool(val) and cfg.eval_every > 0 and step % cfg.eval_every == 0
+            if step % cfg.checkpoint_every == 0 or step == cfg.steps or evaluating:
                 checkpoint.save(ck_path, model, optimizer=opt.state_dict(), step=step)
                 log.flush()
-            if val is not None and cfg.eval_every and step % cfg.eval_every == 0:
-                r = evaluate(model, val, run / f"eval_step{step}")
-                print(f"\nstep {step}: " + ", ".join(f"{k} {v['accuracy']:.3f}" for k, v in r.items() if k in ("overall", "disambiguation", "disambiguation/needs_colour", "disambiguation/needs_position")))
+            if evaluating:
+                shutil.copyfile(ck_path, run / f"checkpoint_step{step}.pt")
+                for name, vset in val.items():
+                    r = evaluate(model, vset, run / f"eval_{name}_step{step}")
+                    print(f"\nstep {step} {name}: " + ", ".join(f"{k} {v['accuracy']:.3f}" for k, v in r.items() if k in ("overall", "disambiguation", "disambiguation/needs_colour", "disambiguation/needs_position", "words/zero_shot")))
                 model.train()
                 freeze_backbone_bn(model)
     bar.close()
