@@ -135,6 +135,9 @@ pub struct Sample {
     /// For a held-out-synonym sample, the id of the same query with the trained word.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub twin_of: Option<String>,
+    /// The phrase names nothing in the image (`boxes` is empty): the right answer is "not found".
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub absent: bool,
 }
 
 fn default_kind() -> TargetKind {

@@ -56,6 +56,9 @@ struct GroundArgs {
     /// Minimum score.
     #[arg(long, default_value = "0")]
     min_score: String,
+    /// Minimum calibrated confidence (0..=1; default: the model's threshold, under which nothing is found).
+    #[arg(long)]
+    min_confidence: Option<String>,
     /// Force CLAHE on or off (default: the model's setting).
     #[arg(long)]
     clahe: Option<String>,
@@ -111,6 +114,9 @@ struct SynthArgs {
     /// Share of close-up scenes: the camera 0.2–0.6 m from at most four objects that fill much of the frame.
     #[arg(long, env = "ZSG_SYNTH_CLOSEUPS", default_value_t = 0.0)]
     closeups: f32,
+    /// Share of scenes that also get a query naming a category absent from them ("not found" is right).
+    #[arg(long, env = "ZSG_SYNTH_ABSENT", default_value_t = 0.0)]
+    absent: f32,
     /// Worker threads (default: all cores).
     #[arg(long, env = "ZSG_SYNTH_THREADS")]
     threads: Option<usize>,
@@ -139,6 +145,7 @@ fn synth_cmd(a: SynthArgs) -> anyhow::Result<()> {
     anyhow::ensure!((0.0..=1.0).contains(&a.disambiguation), "--disambiguation must be within 0..=1");
     anyhow::ensure!((1..=10).contains(&a.queries), "--queries must be within 1..=10");
     anyhow::ensure!((0.0..=1.0).contains(&a.closeups), "--closeups must be within 0..=1");
+    anyhow::ensure!((0.0..=1.0).contains(&a.absent), "--absent must be within 0..=1");
     if let Some(t) = a.threads {
         rayon::ThreadPoolBuilder::new().num_threads(t).build_global()?;
     }
@@ -155,6 +162,7 @@ fn synth_cmd(a: SynthArgs) -> anyhow::Result<()> {
         synonym_twins: a.synonym_twins,
         noise: !a.no_noise,
         closeups: a.closeups,
+        absent: a.absent,
     };
     let start = std::time::Instant::now();
     let done = std::sync::atomic::AtomicUsize::new(0);
@@ -188,6 +196,8 @@ fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
     let out = bundle.model.run(&BatchInputs { images: vec![&prepared.image], queries: vec![&prepared.query.vectors] })?;
     let inference = t.elapsed().as_secs_f64() * 1e3;
     let boxes = bundle.decoder.boxes(&out[0], top_k, min_score, frame.width, frame.height);
+    let answer = bundle.decoder.threshold(boxes, input::form::min_confidence(a.min_confidence.as_deref())?)?;
+    let boxes = answer.boxes;
     let clouds = depth.map(|(d, k)| zsg_serve::geometry::clouds(&d, &k, &frame.pixels, frame.width, frame.height, boxes.iter().map(|b| b.parts())));
     if let Some(path) = &a.ply {
         match clouds.as_ref().and_then(|c| c.first()) {
@@ -202,6 +212,8 @@ fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
         unknown_words: prepared.query.unknown,
         image: ImageSize { width: frame.width, height: frame.height },
         boxes: boxes.iter().enumerate().map(|(i, b)| box_out(b, clouds.as_ref().map(|c| &c[i]))).collect(),
+        found: answer.found,
+        best_confidence: answer.best_confidence,
         model: bundle.manifest.name.clone(),
         batch_size: 1,
         timing_ms: Timing { preprocess: round(prepared.millis), queue: 0.0, inference: round(inference), total: round(start.elapsed().as_secs_f64() * 1e3) },

@@ -178,8 +178,10 @@ function summarise(a) {
   if (a.unknown_words.length) words.append(`(unknown: ${a.unknown_words.join(", ")})`);
   const boxes = document.createElement("p");
   boxes.textContent = a.boxes.length
-    ? a.boxes.map((b, i) => `#${i + 1} score ${b.score.toFixed(3)} at (${b.x1.toFixed(0)}, ${b.y1.toFixed(0)})–(${b.x2.toFixed(0)}, ${b.y2.toFixed(0)})${b.objects?.length ? `, the union of ${b.objects.length} objects` : ""}${b.cloud ? `, ${b.cloud.points} points at ${b.cloud.centroid.map((v) => v.toFixed(3)).join(", ")} m` : ""}`).join(" · ")
-    : "No box above the minimum score.";
+    ? a.boxes.map((b, i) => `#${i + 1} score ${b.score.toFixed(3)}${b.confidence !== undefined ? ` (confidence ${b.confidence.toFixed(2)})` : ""} at (${b.x1.toFixed(0)}, ${b.y1.toFixed(0)})–(${b.x2.toFixed(0)}, ${b.y2.toFixed(0)})${b.objects?.length ? `, the union of ${b.objects.length} objects` : ""}${b.cloud ? `, ${b.cloud.points} points at ${b.cloud.centroid.map((v) => v.toFixed(3)).join(", ")} m` : ""}`).join(" · ")
+    : a.found === false && a.best_confidence !== undefined
+      ? `Not found: nothing here matches the phrase well enough (best candidate's confidence ${a.best_confidence.toFixed(2)}, under the model's threshold).`
+      : "No box above the minimum score.";
   const t = a.timing_ms;
   const timing = document.createElement("p");
   timing.textContent = `Timing: preprocess ${t.preprocess.toFixed(1)} ms · queue ${t.queue.toFixed(1)} ms · inference ${t.inference.toFixed(1)} ms · total ${t.total.toFixed(1)} ms (batch of ${a.batch_size})`;

@@ -4,7 +4,7 @@ mod common;
 
 use std::time::{Duration, Instant};
 
-use common::{form, jpeg_with_square, png_header_claiming, png_with_square, Server};
+use common::{edited_fixture, form, jpeg_with_square, png_header_claiming, png_with_square, Server};
 use reqwest::multipart::{Form, Part};
 use serde_json::Value;
 
@@ -63,6 +63,36 @@ async fn grounding_returns_the_documented_json_with_boxes_in_image_pixels() {
     // Moving the square moves the box: cell (column 0, row 1).
     let (_, body, _) = post(&s, form(png_with_square(640, 480, 0, 120, 160, 240), "mug").text("clahe", "false")).await;
     assert_box(&body["boxes"][0], [0.0, 120.0, 160.0, 240.0]);
+}
+
+#[tokio::test]
+async fn a_calibrated_bundle_answers_not_found_under_its_threshold_and_a_request_can_move_it() {
+    // Calibration as Platt scaling: confidence = sigmoid(a·logit + b). With b = -20 the fixture's
+    // confident box (score 0.99995, a logit of about 10) falls short of the bundle's threshold 0.5.
+    let strict = edited_fixture(|m| m["boxes"]["confidence"] = serde_json::json!({"a": 1.0, "b": -20.0, "min_confidence": 0.5}));
+    let s = Server::start_bundle(strict.path(), &[], true);
+    let (st, body, _) = post(&s, form(square(), "mug")).await;
+    assert_eq!(st, 200, "{body}");
+    assert_eq!(body["found"], false, "{body}");
+    assert_eq!(body["boxes"], serde_json::json!([]));
+    let best = body["best_confidence"].as_f64().unwrap();
+    assert!(best > 0.0 && best < 0.5, "{body}");
+    // The request's own threshold: under the best confidence, the box comes back with it.
+    let (_, body, _) = post(&s, form(square(), "mug").text("min_confidence", format!("{}", best * 0.9))).await;
+    assert_eq!(body["found"], true, "{body}");
+    assert_box(&body["boxes"][0], [320.0, 240.0, 480.0, 360.0]);
+    assert!((body["boxes"][0]["confidence"].as_f64().unwrap() - best).abs() < 1e-6);
+    let (st, body, _) = post(&s, form(square(), "mug").text("min_confidence", "1.5")).await;
+    assert_eq!((st, body["error_type"].as_str()), (422, Some("invalid_field")), "{body}");
+    assert!(body["error"].as_str().unwrap().contains("min_confidence"), "{body}");
+    // The fixture itself has no calibration: every answer is found, and a threshold is refused.
+    let plain = Server::start(&[]);
+    let (_, body, _) = post(&plain, form(square(), "mug")).await;
+    assert_eq!(body["found"], true);
+    assert!(body.get("best_confidence").is_none() && body["boxes"][0].get("confidence").is_none(), "{body}");
+    let (st, body, _) = post(&plain, form(square(), "mug").text("min_confidence", "0.5")).await;
+    assert_eq!(st, 422, "{body}");
+    assert!(body["error"].as_str().unwrap().contains("no calibrated confidence"), "{body}");
 }
 
 #[tokio::test]

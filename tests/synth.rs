@@ -158,3 +158,22 @@ fn close_ups_show_their_targets_several_times_larger() {
     let near = median_box_share(&SynthConfig { closeups: 1.0, ..cfg(30, 21) });
     assert!(near > 3.0 * far, "close-up targets cover a median {near:.3} of the frame, default ones {far:.3}");
 }
+
+#[test]
+fn absent_queries_name_a_category_no_visible_object_has_and_carry_no_box() {
+    let c = SynthConfig { absent: 1.0, ..cfg(20, 23) };
+    let mut absent = 0;
+    for i in 0..c.scenes {
+        let s = generate_scene(&c, i);
+        let visible: HashSet<&str> = expressions::present(&s.record.objects, c.width, c.height).iter().map(|o| o.category.as_str()).collect();
+        for q in s.samples.iter().filter(|q| q.absent) {
+            absent += 1;
+            let named = &q.reference.as_ref().unwrap().category;
+            assert!(q.boxes.is_empty() && q.target_ids.is_empty(), "{}", q.id);
+            assert!(!visible.contains(named.as_str()), "{}: {:?} names a visible {named}", q.id, q.query);
+            assert!(q.query.contains(named.as_str()), "{:?} does not say {named}", q.query);
+        }
+        assert_eq!(s.samples.iter().filter(|q| !q.absent).count(), c.queries_per_scene);
+    }
+    assert_eq!(absent, c.scenes, "every scene gets one at --absent 1");
+}

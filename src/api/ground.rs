@@ -92,7 +92,7 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
     })
     .await
     .map_err(|e| ApiError::Internal(e.to_string()))??;
-    let opts = pipeline::Options { top_k: form.top_k, min_score: form.min_score, clahe: form.clahe };
+    let opts = pipeline::Options { top_k: form.top_k, min_score: form.min_score, min_confidence: form.min_confidence, clahe: form.clahe };
     let grounded = pipeline::ground(app, frame, depth, form.query, opts, start).await?;
     if let Some(format) = ply {
         let i = params.box_index.unwrap_or(0);
@@ -120,5 +120,5 @@ pub fn box_out(b: &ScoredBox, cloud: Option<&Result<Cloud, NoCloud>>) -> BoxOut 
         }
     };
     let objects = b.objects.iter().map(|o| ObjectBox { x1: o.xyxy[0], y1: o.xyxy[1], x2: o.xyxy[2], y2: o.xyxy[3], score: o.score }).collect();
-    BoxOut { x1: b.xyxy[0], y1: b.xyxy[1], x2: b.xyxy[2], y2: b.xyxy[3], score: b.score, cloud, cloud_error, objects }
+    BoxOut { x1: b.xyxy[0], y1: b.xyxy[1], x2: b.xyxy[2], y2: b.xyxy[3], score: b.score, confidence: b.confidence, cloud, cloud_error, objects }
 }

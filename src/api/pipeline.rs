@@ -13,6 +13,7 @@ use crate::batcher::ModelInput;
 use crate::dataset::Intrinsics;
 use crate::geometry::{self, Cloud, DepthFrame, NoCloud};
 use crate::input::image::RgbFrame;
+use crate::input::InputError;
 
 /// What to ask besides the phrase.
 #[derive(Clone, Copy, Debug)]
@@ -21,6 +22,8 @@ pub struct Options {
     pub top_k: usize,
     /// Minimum score.
     pub min_score: f32,
+    /// Minimum calibrated confidence (None: the model's threshold).
+    pub min_confidence: Option<f32>,
     /// CLAHE override.
     pub clahe: Option<bool>,
 }
@@ -47,6 +50,8 @@ pub async fn ground(app: &Arc<AppState>, frame: RgbFrame, depth: Option<(DepthFr
     app.metrics.preprocess_seconds.observe(prepared.millis / 1e3);
     let done = app.batcher.infer(ModelInput { image: prepared.image, qvec: prepared.query.vectors }, deadline, app.request_timeout_ms).await?;
     let boxes = app.decoder.boxes(&done.output, opts.top_k, opts.min_score, frame.width, frame.height);
+    let answer = app.decoder.threshold(boxes, opts.min_confidence).map_err(|e| InputError::InvalidField { field: "min_confidence", problem: e.to_string() })?;
+    let (found, best_confidence, boxes) = (answer.found, answer.best_confidence, answer.boxes);
     let (clouds, frame, boxes) = match depth {
         Some((d, k)) => tokio::task::spawn_blocking(move || {
             let clouds = geometry::clouds(&d, &k, &frame.pixels, frame.width, frame.height, boxes.iter().map(|b| b.parts()));
@@ -62,6 +67,8 @@ pub async fn ground(app: &Arc<AppState>, frame: RgbFrame, depth: Option<(DepthFr
         unknown_words: prepared.query.unknown,
         image: ImageSize { width: frame.width, height: frame.height },
         boxes: boxes.iter().enumerate().map(|(i, b)| box_out(b, clouds.as_ref().map(|c| &c[i]))).collect(),
+        found,
+        best_confidence,
         model: app.info.model.clone(),
         batch_size: done.batch_size,
         timing_ms: Timing { preprocess: round(prepared.millis), queue: round(done.queue_ms), inference: round(done.inference_ms), total: round(start.elapsed().as_secs_f64() * 1e3) },

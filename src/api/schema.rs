@@ -14,8 +14,12 @@ pub struct BoxOut {
     pub x2: f32,
     /// Bottom edge.
     pub y2: f32,
-    /// Confidence in [0, 1].
+    /// The model's score in [0, 1] (the sigmoid of its anchor's logit).
     pub score: f32,
+    /// The probability that this is the right answer, calibrated on validation data (left out
+    /// for bundles without calibration).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confidence: Option<f32>,
     /// The object's 3-D points inside this box (when depth was sent and some survived segmentation).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cloud: Option<CloudOut>,
@@ -89,8 +93,15 @@ pub struct GroundResponse {
     pub unknown_words: Vec<String>,
     /// Size of the uploaded image.
     pub image: ImageSize,
-    /// Distinct boxes, best first.
+    /// Distinct boxes, best first, each at or over the confidence threshold (empty when nothing was found).
     pub boxes: Vec<BoxOut>,
+    /// False when no box reached the confidence threshold (the model's, or `min_confidence`):
+    /// the phrase names nothing the model can find in this image.
+    pub found: bool,
+    /// The best candidate's calibrated confidence, also when it fell short of the threshold
+    /// (left out for bundles without calibration).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best_confidence: Option<f32>,
     /// Model name.
     pub model: String,
     /// Requests in the inference batch.
@@ -112,6 +123,8 @@ pub struct GroundForm {
     pub top_k: Option<u32>,
     /// Minimum score of a returned box (0..=1), default 0.
     pub min_score: Option<f32>,
+    /// Minimum calibrated confidence of a returned box (0..=1); default: the model's threshold. Under it the answer is `found: false`.
+    pub min_confidence: Option<f32>,
     /// Apply CLAHE before inference; default: the model's setting.
     pub clahe: Option<bool>,
     /// Registered depth: 16-bit PNG (millimetres unless depth_scale says otherwise; 0 = invalid) or 32-bit float TIFF (metres; non-finite = invalid).

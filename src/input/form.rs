@@ -18,6 +18,8 @@ pub struct GroundForm {
     pub top_k: usize,
     /// Minimum score of a returned box.
     pub min_score: f32,
+    /// Minimum calibrated confidence of a returned box (None: the model's threshold).
+    pub min_confidence: Option<f32>,
     /// CLAHE override (None: the model's default).
     pub clahe: Option<bool>,
     /// Registered depth image bytes, if sent.
@@ -28,7 +30,7 @@ pub struct GroundForm {
     pub intrinsics: Option<Intrinsics>,
 }
 
-const ACCEPTED: &str = "image, query, top_k, min_score, clahe, depth, depth_scale, fx, fy, cx, cy, camera_info";
+const ACCEPTED: &str = "image, query, top_k, min_score, min_confidence, clahe, depth, depth_scale, fx, fy, cx, cy, camera_info";
 
 fn multipart_error(e: MultipartError, limits: &Limits) -> InputError {
     if e.status() == axum::http::StatusCode::PAYLOAD_TOO_LARGE {
@@ -82,6 +84,15 @@ pub fn options(top_k: Option<&str>, min_score: Option<&str>, clahe: Option<&str>
     Ok((top_k, min_score, clahe))
 }
 
+/// Parses the optional confidence threshold (0..=1).
+pub fn min_confidence(s: Option<&str>) -> Result<Option<f32>, InputError> {
+    s.map(|s| match s.trim().parse::<f32>() {
+        Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
+        _ => Err(InputError::InvalidField { field: "min_confidence", problem: format!("{s:?} is not a number within 0..=1") }),
+    })
+    .transpose()
+}
+
 fn number(field: &'static str, s: &str) -> Result<f32, InputError> {
     s.trim().parse::<f32>().ok().filter(|v| v.is_finite()).ok_or_else(|| InputError::InvalidField { field, problem: format!("{s:?} is not a finite number") })
 }
@@ -116,7 +127,7 @@ pub fn depth_options(has_depth: bool, scale: Option<&str>, fxyz: [Option<&str>; 
 
 /// Reads the whole form.
 pub async fn read(mut mp: Multipart, limits: &Limits) -> Result<GroundForm, InputError> {
-    let (mut image, mut query, mut top_k, mut min_score, mut clahe) = (None, None, None, None, None);
+    let (mut image, mut query, mut top_k, mut min_score, mut clahe, mut min_conf) = (None, None, None, None, None, None);
     let (mut depth, mut depth_scale, mut camera_info) = (None, None, None);
     let mut fxyz: [Option<String>; 4] = Default::default();
     while let Some(field) = mp.next_field().await.map_err(|e| multipart_error(e, limits))? {
@@ -127,6 +138,7 @@ pub async fn read(mut mp: Multipart, limits: &Limits) -> Result<GroundForm, Inpu
             "query" => query = Some(text("query", bytes)?),
             "top_k" => top_k = Some(text("top_k", bytes)?),
             "min_score" => min_score = Some(text("min_score", bytes)?),
+            "min_confidence" => min_conf = Some(text("min_confidence", bytes)?),
             "clahe" => clahe = Some(text("clahe", bytes)?),
             "depth" => depth = Some(bytes),
             "depth_scale" => depth_scale = Some(text("depth_scale", bytes)?),
@@ -143,7 +155,8 @@ pub async fn read(mut mp: Multipart, limits: &Limits) -> Result<GroundForm, Inpu
     validate_query(&query, limits)?;
     let (top_k, min_score, clahe) = options(top_k.as_deref(), min_score.as_deref(), clahe.as_deref(), limits)?;
     let (depth_scale, intrinsics) = depth_options(depth.is_some(), depth_scale.as_deref(), fxyz.each_ref().map(|v| v.as_deref()), camera_info.as_deref())?;
-    Ok(GroundForm { image, query, top_k, min_score, clahe, depth, depth_scale, intrinsics })
+    let min_confidence = min_confidence(min_conf.as_deref())?;
+    Ok(GroundForm { image, query, top_k, min_score, min_confidence, clahe, depth, depth_scale, intrinsics })
 }
 
 #[cfg(test)]

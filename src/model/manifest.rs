@@ -122,6 +122,32 @@ pub struct BoxSpec {
     /// `outputs.plural` is.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plural: Option<PluralUnion>,
+    /// The answer's score calibrated into the probability that it is right, and the threshold
+    /// under which the answer is "not found"; absent (uncalibrated bundles): every answer is found.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confidence: Option<ConfidenceRule>,
+}
+
+/// Platt scaling of the answer's logit, fitted on validation queries (absent-object ones among
+/// them): confidence = sigmoid(a·logit + b); below `min_confidence` nothing is found.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ConfidenceRule {
+    /// Slope on the logit.
+    pub a: f32,
+    /// Offset.
+    pub b: f32,
+    /// Least confidence of an answer that counts as found (chosen on validation data).
+    pub min_confidence: f32,
+}
+
+impl ConfidenceRule {
+    /// The calibrated confidence of a box whose sigmoid score is `score`.
+    pub fn of_score(&self, score: f32) -> f32 {
+        // The score is the sigmoid of the logit; its inverse, kept finite at 0 and 1.
+        let s = (score as f64).clamp(1e-12, 1.0 - 1e-12);
+        let logit = (s / (1.0 - s)).ln();
+        (1.0 / (1.0 + (-(self.a as f64 * logit + self.b as f64)).exp())) as f32
+    }
 }
 
 /// The answer to a plural query: the union of the distinct boxes (non-maximum suppression at
@@ -227,6 +253,9 @@ impl Manifest {
         if let Some(p) = self.boxes.plural {
             check((0.0..=1.0).contains(&p.min_score) && p.nms_iou > 0.0 && p.nms_iou <= 1.0 && (1..=100).contains(&p.max_boxes), "boxes.plural", || format!("min_score {} must be in [0, 1], nms_iou {} in (0, 1] and max_boxes {} within 1..=100", p.min_score, p.nms_iou, p.max_boxes))?;
         }
+        if let Some(c) = self.boxes.confidence {
+            check(c.a.is_finite() && c.a > 0.0 && c.b.is_finite() && (0.0..=1.0).contains(&c.min_confidence), "boxes.confidence", || format!("a {} must be positive, b {} finite and min_confidence {} in [0, 1]", c.a, c.b, c.min_confidence))?;
+        }
         Ok(())
     }
 
@@ -277,6 +306,25 @@ mod tests {
             }
             let e = serde_json::from_value::<Manifest>(b).unwrap().validate().unwrap_err();
             assert_eq!(e.field, "boxes.plural", "{field}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_confidence_rule_is_optional_and_checked_and_is_platt_scaling_of_the_logit() {
+        let mut m = default_bundle();
+        m["boxes"]["confidence"] = serde_json::json!({"a": 2.0, "b": -1.0, "min_confidence": 0.4});
+        let ok: Manifest = serde_json::from_value(m.clone()).unwrap();
+        ok.validate().unwrap();
+        let rule = ok.boxes.confidence.unwrap();
+        // A score of sigmoid(1.5) is a logit of 1.5: confidence sigmoid(2·1.5 − 1) = sigmoid(2).
+        let score = 1.0 / (1.0 + (-1.5f32).exp());
+        assert!((rule.of_score(score) - 1.0 / (1.0 + (-2.0f32).exp())).abs() < 1e-5);
+        assert!(rule.of_score(0.0) < 1e-6 && rule.of_score(1.0) > 1.0 - 1e-6);
+        for (field, bad) in [("a", serde_json::json!(-1.0)), ("min_confidence", serde_json::json!(1.2))] {
+            let mut b = m.clone();
+            b["boxes"]["confidence"][field] = bad;
+            let e = serde_json::from_value::<Manifest>(b).unwrap().validate().unwrap_err();
+            assert_eq!(e.field, "boxes.confidence", "{field}: {e}");
         }
     }
 }

@@ -53,6 +53,8 @@ pub struct Decoder {
     pub voting: Option<manifest::BoxVoting>,
     /// How to answer a query the model calls plural (none: models without a plurality output).
     pub plural: Option<manifest::PluralUnion>,
+    /// How scores become calibrated confidences (none: an uncalibrated bundle).
+    pub confidence: Option<manifest::ConfidenceRule>,
 }
 
 /// A scored box in the original image's pixels.
@@ -62,6 +64,8 @@ pub struct ScoredBox {
     pub xyxy: [f32; 4],
     /// Sigmoid of the anchor logit (of the strongest object's, for a plural answer).
     pub score: f32,
+    /// The score calibrated into the probability that this answer is right (calibrated bundles).
+    pub confidence: Option<f32>,
     /// For the answer to a plural query, each object's own box (this box is their union); empty otherwise.
     pub objects: Vec<ScoredBox>,
 }
@@ -76,6 +80,22 @@ impl ScoredBox {
         }
     }
 }
+
+/// The boxes that reach the confidence threshold, and whether any did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Answer {
+    /// The decoded boxes at or over the threshold, best first (empty: not found).
+    pub boxes: Vec<ScoredBox>,
+    /// False when a threshold applied and no box reached it.
+    pub found: bool,
+    /// The best box's confidence, also when it fell short (calibrated bundles).
+    pub best_confidence: Option<f32>,
+}
+
+/// A confidence threshold was asked of a bundle that has no calibration.
+#[derive(Debug, thiserror::Error)]
+#[error("this model has no calibrated confidence (its manifest has no boxes.confidence): leave min_confidence out, or use min_score")]
+pub struct NotCalibrated;
 
 /// IoU above which a lower-scored box is a duplicate of a kept one.
 const NMS_IOU: f32 = 0.4;
@@ -104,7 +124,7 @@ impl Decoder {
         let refine = |b: anchors::YxBox| self.voting.map_or(b, |v| anchors::vote(b, &cands, v.min_iou, v.top));
         let mut boxes: Vec<ScoredBox> = anchors::nms(&cands, NMS_IOU, top_k, min_score)
             .into_iter()
-            .map(|(score, b)| ScoredBox { xyxy: anchors::to_pixels(refine(b), width, height), score, objects: Vec::new() })
+            .map(|(score, b)| ScoredBox { xyxy: anchors::to_pixels(refine(b), width, height), score, confidence: self.confidence.map(|c| c.of_score(score)), objects: Vec::new() })
             .collect();
         if let (Some(p), Some(first)) = (plural, boxes.first_mut()) {
             let parts: Vec<(f32, anchors::YxBox)> = anchors::nms(&cands, p.nms_iou, p.max_boxes, 0.0)
@@ -115,9 +135,25 @@ impl Decoder {
                 .collect();
             let union = parts.iter().fold([f32::MAX, f32::MAX, f32::MIN, f32::MIN], |u, (_, b)| [u[0].min(b[0]), u[1].min(b[1]), u[2].max(b[2]), u[3].max(b[3])]);
             first.xyxy = anchors::to_pixels(union, width, height);
-            first.objects = parts.into_iter().map(|(score, b)| ScoredBox { xyxy: anchors::to_pixels(b, width, height), score, objects: Vec::new() }).collect();
+            first.objects = parts.into_iter().map(|(score, b)| ScoredBox { xyxy: anchors::to_pixels(b, width, height), score, confidence: self.confidence.map(|c| c.of_score(score)), objects: Vec::new() }).collect();
         }
         boxes
+    }
+
+    /// Keeps the boxes whose confidence reaches `min_confidence`, or else the bundle's own
+    /// threshold: none left means the phrase names nothing the model can find in the image.
+    /// Uncalibrated bundles keep every box (and refuse an explicit threshold).
+    pub fn threshold(&self, mut boxes: Vec<ScoredBox>, min_confidence: Option<f32>) -> Result<Answer, NotCalibrated> {
+        let best_confidence = boxes.first().and_then(|b| b.confidence);
+        let Some(rule) = self.confidence else {
+            return match min_confidence {
+                Some(_) => Err(NotCalibrated),
+                None => Ok(Answer { found: !boxes.is_empty(), boxes, best_confidence }),
+            };
+        };
+        let t = min_confidence.unwrap_or(rule.min_confidence);
+        boxes.retain(|b| b.confidence.is_some_and(|c| c >= t));
+        Ok(Answer { found: !boxes.is_empty(), boxes, best_confidence })
     }
 }
 
@@ -169,7 +205,7 @@ impl Bundle {
     pub fn load(dir: &Path, ort_library: &Path, threads: usize) -> Result<Self, ModelError> {
         let manifest = read_manifest(dir)?;
         let preprocessor = preprocessor(dir, &manifest)?;
-        let decoder = Decoder { anchors: anchors::generate(&manifest.anchors), voting: manifest.boxes.voting, plural: manifest.boxes.plural };
+        let decoder = Decoder { anchors: anchors::generate(&manifest.anchors), voting: manifest.boxes.voting, plural: manifest.boxes.plural, confidence: manifest.boxes.confidence };
         let env = session::environment(ort_library)?;
         let model = session::OrtModel::load(env, &dir.join(&manifest.model), &manifest, threads)?;
         Ok(Self { dir: dir.to_path_buf(), manifest, preprocessor, decoder, model })
@@ -190,8 +226,8 @@ mod tests {
     fn voting_moves_each_answer_box_towards_its_overlapping_candidates() {
         let logit = |p: f32| (p / (1.0 - p)).ln();
         let (anchors, out) = output([logit(0.75), logit(0.25), logit(0.5)]);
-        let plain = Decoder { anchors: anchors.clone(), voting: None, plural: None };
-        let voted = Decoder { anchors, voting: Some(manifest::BoxVoting { min_iou: 0.5, top: 5 }), plural: None };
+        let plain = Decoder { anchors: anchors.clone(), voting: None, plural: None, confidence: None };
+        let voted = Decoder { anchors, voting: Some(manifest::BoxVoting { min_iou: 0.5, top: 5 }), plural: None, confidence: None };
         // 100×100 pixels: x = (v + 1) * 50.
         let p = plain.boxes(&out, 2, 0.0, 100, 100);
         assert_eq!(p.iter().map(|b| b.xyxy).collect::<Vec<_>>(), vec![[0.0, 0.0, 50.0, 100.0], [75.0, 0.0, 100.0, 100.0]]);
@@ -216,7 +252,7 @@ mod tests {
             let logits = rows.iter().map(|r| (f(&r[0]) / (1.0 - f(&r[0]))).ln()).collect();
             let voting = c["voting"].as_object().map(|v| manifest::BoxVoting { min_iou: f(&v["min_iou"]), top: v["top"].as_u64().unwrap() as usize });
             let rule = manifest::PluralUnion { min_score: f(&c["min_score"]), nms_iou: f(&c["nms_iou"]), max_boxes: c["max_boxes"].as_u64().unwrap() as usize };
-            let decoder = Decoder { anchors: anchors.clone(), voting, plural: Some(rule) };
+            let decoder = Decoder { anchors: anchors.clone(), voting, plural: Some(rule), confidence: None };
             let e: Vec<f32> = c["expected"].as_array().unwrap().iter().map(f).collect();
             let out = session::RawOutput { logits, regression: vec![0.0; rows.len() * 4], plural_logit: Some(2.0) };
             let b = decoder.boxes(&out, 1, 0.0, 2, 2);
@@ -228,5 +264,27 @@ mod tests {
             let single = decoder.boxes(&session::RawOutput { plural_logit: Some(-2.0), ..out }, 1, 0.0, 2, 2);
             assert!(single[0].objects.is_empty() && single[0].score == b[0].score);
         }
+    }
+
+    #[test]
+    fn the_confidence_threshold_keeps_only_boxes_that_reach_it_and_says_when_none_did() {
+        let logit = |p: f32| (p / (1.0 - p)).ln();
+        let (anchors, out) = output([logit(0.9), logit(0.2), logit(0.6)]);
+        let rule = manifest::ConfidenceRule { a: 1.0, b: 0.0, min_confidence: 0.5 };
+        let d = Decoder { anchors: anchors.clone(), voting: None, plural: None, confidence: Some(rule) };
+        let boxes = d.boxes(&out, 2, 0.0, 100, 100);
+        assert!((boxes[0].confidence.unwrap() - 0.9).abs() < 1e-5);
+        let a = d.threshold(boxes.clone(), None).unwrap();
+        assert!(a.found && a.boxes.len() == 2 && a.best_confidence == boxes[0].confidence);
+        let a = d.threshold(boxes.clone(), Some(0.7)).unwrap();
+        assert_eq!(a.boxes.len(), 1);
+        let a = d.threshold(boxes.clone(), Some(0.95)).unwrap();
+        assert!(!a.found && a.boxes.is_empty() && (a.best_confidence.unwrap() - 0.9).abs() < 1e-5);
+        // Without calibration every box is kept, and an explicit threshold is refused.
+        let plain = Decoder { anchors, voting: None, plural: None, confidence: None };
+        let boxes = plain.boxes(&out, 2, 0.0, 100, 100);
+        assert!(boxes[0].confidence.is_none());
+        assert!(plain.threshold(boxes.clone(), None).unwrap().found);
+        assert!(plain.threshold(boxes, Some(0.5)).is_err());
     }
 }

@@ -297,6 +297,18 @@ pub fn choose(objects: &[ObjectRecord], width: u32, height: u32, total: usize, d
     )
 }
 
+/// A phrase naming something the scene does not hold: a category none of its visible objects
+/// has, sometimes with a colour — the query a grounding model must answer with "not found".
+pub fn absent(objects: &[ObjectRecord], width: u32, height: u32, rng: &mut impl Rng) -> Option<(Reference, String)> {
+    let seen = present(objects, width, height);
+    let missing: Vec<&Category> = catalog::CATEGORIES.iter().filter(|c| seen.iter().all(|o| o.category != c.name)).collect();
+    let cat = missing.choose(rng)?;
+    let colour = rng.gen_bool(0.5).then(|| cat.colours[rng.gen_range(0..cat.colours.len())].to_string());
+    let r = Reference { category: cat.name.to_string(), colour, relation: None, landmark: None, plural: false };
+    let text = phrase(&r, rng.gen_range(0..1000), false)?;
+    Some((r, text))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -20,7 +20,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use crate::dataset::{ObjectRecord, Sample, SceneRecord, FORMAT_VERSION, SAMPLES_FILE, SCENES_FILE};
+use crate::dataset::{Needs, ObjectRecord, Sample, SceneRecord, TargetKind, FORMAT_VERSION, SAMPLES_FILE, SCENES_FILE};
 use scene::{Plan, Style};
 
 /// What to generate.
@@ -48,6 +48,8 @@ pub struct SynthConfig {
     pub noise: bool,
     /// Share of close-up scenes (camera 0.2–0.6 m away, at most four larger objects).
     pub closeups: f32,
+    /// Share of scenes that also get a query naming something absent from them (no boxes).
+    pub absent: f32,
 }
 
 impl Default for SynthConfig {
@@ -64,6 +66,7 @@ impl Default for SynthConfig {
             synonym_twins: 0.0,
             noise: true,
             closeups: 0.0,
+            absent: 0.0,
         }
     }
 }
@@ -205,6 +208,7 @@ pub fn generate_scene(cfg: &SynthConfig, index: usize) -> SceneOutput {
             target_ids: query.targets.clone(),
             reference: Some(query.reference.clone()),
             twin_of: None,
+            absent: false,
         };
         let twin = match &query.synonym_text {
             Some(text) if cfg.split != "train" && cfg.synonym_twins > 0.0 && rng.gen::<f32>() < cfg.synonym_twins => {
@@ -214,6 +218,34 @@ pub fn generate_scene(cfg: &SynthConfig, index: usize) -> SceneOutput {
         };
         samples.push(base);
         samples.extend(twin);
+    }
+    // Drawn only when asked for, so that datasets made without absent queries stay as they were.
+    if cfg.absent > 0.0 && rng.gen_bool(cfg.absent as f64) {
+        if let Some((reference, text)) = expressions::absent(&objects, cfg.width, cfg.height, &mut rng) {
+            samples.push(Sample {
+                version: FORMAT_VERSION,
+                id: format!("{id}_absent"),
+                image,
+                depth: Some(depth_path),
+                depth_scale: 1000.0,
+                intrinsics: Some(sc.camera.intrinsics),
+                width: cfg.width,
+                height: cfg.height,
+                query: text,
+                boxes: Vec::new(),
+                target_kind: if reference.colour.is_some() { TargetKind::Attribute } else { TargetKind::Category },
+                needs: Needs::Category,
+                disambiguation: false,
+                heldout_words: false,
+                style: Some(style.name().to_string()),
+                split: Some(cfg.split.clone()),
+                scene: Some(id.clone()),
+                target_ids: Vec::new(),
+                reference: Some(reference),
+                twin_of: None,
+                absent: true,
+            });
+        }
     }
     SceneOutput { rgb, depth, mask: r.ids, record, samples }
 }
@@ -284,6 +316,7 @@ pub fn write_dataset_counted(cfg: &SynthConfig, out: &Path, done: &AtomicUsize) 
         "styles": cfg.styles.iter().map(|s| s.name()).collect::<Vec<_>>(),
         "disambiguation": cfg.disambiguation,
         "closeups": cfg.closeups,
+        "absent": cfg.absent,
         "split": cfg.split,
         "noise": cfg.noise,
     });

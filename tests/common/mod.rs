@@ -16,6 +16,22 @@ pub fn fixture_bundle() -> PathBuf {
     p
 }
 
+/// A copy of the fixture bundle in a temporary directory, its manifest changed by `edit`.
+pub fn edited_fixture(edit: impl FnOnce(&mut serde_json::Value)) -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    for entry in std::fs::read_dir(fixture_bundle()).unwrap() {
+        let path = entry.unwrap().path();
+        if path.is_file() {
+            std::fs::copy(&path, dir.path().join(path.file_name().unwrap())).unwrap();
+        }
+    }
+    let manifest = dir.path().join("manifest.json");
+    let mut m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
+    edit(&mut m);
+    std::fs::write(&manifest, serde_json::to_string_pretty(&m).unwrap()).unwrap();
+    dir
+}
+
 /// A running server process, killed on drop.
 pub struct Server {
     /// The child process.
@@ -29,9 +45,14 @@ pub struct Server {
 impl Server {
     /// Starts `zsg serve` with extra flags and waits for its address (and for "ready" if `wait_ready`).
     pub fn start_with(extra: &[&str], wait_ready: bool) -> Server {
+        Self::start_bundle(&fixture_bundle(), extra, wait_ready)
+    }
+
+    /// As [`Server::start_with`], serving the bundle in `bundle`.
+    pub fn start_bundle(bundle: &std::path::Path, extra: &[&str], wait_ready: bool) -> Server {
         let mut child = Command::new(env!("CARGO_BIN_EXE_zsg"))
             .args(["serve", "--host", "127.0.0.1", "--port", "0", "--model"])
-            .arg(fixture_bundle())
+            .arg(bundle)
             .args(extra)
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())

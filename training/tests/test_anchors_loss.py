@@ -9,7 +9,7 @@ from pathlib import Path
 import torch
 
 from zsg_train.anchors import BoxVoting, PluralUnion, assign, create_anchors, decode, encode, iou, match, plural_union, vote
-from zsg_train.data import Batch, concat
+from zsg_train.data import NO_BOX, Batch, concat
 from zsg_train.loss import focal_loss, zsg_loss
 
 
@@ -116,3 +116,16 @@ def test_box_voting_matches_the_shared_cases() -> None:
     # Without voting the answer is the top box itself.
     t = torch.tensor(cases[0]["candidates"], dtype=torch.float64)
     assert torch.equal(vote(t[:, 1:], t[:, 0], None), t[0, 1:])
+
+
+def test_a_query_naming_nothing_has_no_positive_and_its_loss_pushes_every_score_down() -> None:
+    anchors = create_anchors([(4, 4)], 2.0)
+    present = torch.tensor([[-0.5, -0.5, 0.5, 0.5]])
+    gts = torch.cat([present, torch.tensor([NO_BOX])])  # the second query names nothing there
+    valid = (gts[..., 2:] > gts[..., :2]).all(-1)[:, None]
+    pos, _ = assign(anchors, gts[:, None], valid)
+    assert pos[0].any() and not pos[1].any()
+    att = torch.zeros(2, anchors.shape[0], 1, requires_grad=True)
+    loss, _ = zsg_loss(att, torch.zeros(2, anchors.shape[0], 4), anchors, gts)
+    loss.backward()
+    assert (att.grad[1] > 0).all(), "descending the loss lowers every score of the absent query"

@@ -1,4 +1,4 @@
-"""`python -m zsg_train {train,eval,compare,finetune,export,vocabulary}`: the training side's command line."""
+"""`python -m zsg_train {train,eval,compare,finetune,export,vocabulary,calibrate}`: the training side's command line."""
 
 from __future__ import annotations
 
@@ -14,9 +14,10 @@ import torch
 
 from . import checkpoint
 from .anchors import BoxVoting, PluralUnion
-from .data import GroundingData, Preprocess
-from .evaluate import evaluate, markdown, paired_change
-from .export import decoding, onnx_parity, write_bundle
+from .confidence import calibrate, precision_recall
+from .data import GroundingData, Preprocess, is_absent
+from .evaluate import evaluate, markdown, paired_change, predict_scored
+from .export import confidence_rule, decoding, onnx_parity, write_bundle
 from .model import grow
 from .train import TrainConfig, new_model, train
 from .words import WordVectors, glove_subset, object_vocabulary
@@ -107,6 +108,12 @@ def main(argv: list[str] | None = None) -> None:
     w.add_argument("--out", type=Path, required=True)
     w.add_argument("--top", type=int, default=95000, help="most frequent GloVe words kept besides the object names and the synth vocabulary")
 
+    k = sub.add_parser("calibrate", help="fit a bundle's confidence (Platt scaling of the answer's logit) and its \"not found\" threshold on validation sets holding absent-object queries, and record both in its manifest")
+    k.add_argument("--bundle", type=Path, required=True)
+    k.add_argument("--data", type=Path, nargs="+", required=True, help="validation datasets (absent-object queries among them: `zsg synth --absent`)")
+    k.add_argument("--keep", type=float, default=0.97, help="share of the right answers on validation that must pass the threshold")
+    common(k)
+
     a = ap.parse_args(argv)
     if a.cmd == "vocabulary":
         words = object_vocabulary(a.top, synth_vocabulary())
@@ -152,18 +159,40 @@ def main(argv: list[str] | None = None) -> None:
     elif a.cmd == "eval":
         voting: BoxVoting | None = BoxVoting()  # as `export` will write it
         plural = PluralUnion(min_score=a.plural_min_score)
+        confidence = None
         if a.bundle:
             model, _ = checkpoint.load_model(a.bundle / "weights.pt")
             words = word_vectors(a)
             # Decode as the server decodes this bundle.
-            voting, plural = decoding(json.loads((a.bundle / "manifest.json").read_text()))
+            m = json.loads((a.bundle / "manifest.json").read_text())
+            voting, plural = decoding(m)
+            confidence = confidence_rule(m)
         elif a.checkpoint:
             model, _ = checkpoint.load_model(a.checkpoint)
             words = WordVectors.load(a.checkpoint.parent / "words", model.cfg.word_dim)
         else:
             sys.exit("eval needs --bundle or --checkpoint")
-        report = evaluate(model, GroundingData(a.data, pre, words), a.out, voting, plural)
+        report = evaluate(model, GroundingData(a.data, pre, words), a.out, voting, plural, confidence)
         print(markdown(report))
+    elif a.cmd == "calibrate":
+        manifest_path = a.bundle / "manifest.json"
+        m = json.loads(manifest_path.read_text())
+        model, _ = checkpoint.load_model(a.bundle / "weights.pt")
+        words = word_vectors(a)
+        voting, plural = decoding(m)
+        scored = []
+        for d in a.data:
+            data = GroundingData(d, pre, words)
+            scored += [(h, z, is_absent(data.samples[i])) for i, (h, z) in predict_scored(model, data, voting, plural=plural).items()]
+        rule = calibrate(scored, a.keep)
+        m["boxes"]["confidence"] = rule.to_manifest()
+        m.setdefault("provenance", {})["confidence_chosen_on"] = f"{', '.join(str(d) for d in a.data)}: {len(scored)} queries, {sum(ab for *_, ab in scored)} absent; threshold keeps {a.keep:.0%} of the right answers"
+        manifest_path.write_text(json.dumps(m, indent=2) + "\n")
+        print(f"confidence = sigmoid({rule.a:.4f} * logit + {rule.b:.4f}), not found below {rule.min_confidence:.4f}")
+        print("| threshold | precision | recall (right answers passing) | absent answered not found |\n|---|---|---|---|")
+        for r in precision_recall(scored, rule, [round(0.05 * i, 2) for i in range(1, 20)] + [round(rule.min_confidence, 4)]):
+            ab = "" if r["absent_not_found"] is None else f"{r['absent_not_found'] * 100:.1f}%"
+            print(f"| {r['threshold']} | {r['precision'] * 100:.1f}% | {r['recall'] * 100:.1f}% | {ab} |")
     elif a.cmd == "export":
         model, ck = checkpoint.load_model(a.checkpoint)
         words = WordVectors.load(a.checkpoint.parent / "words", model.cfg.word_dim)

@@ -63,8 +63,19 @@ def norm_box(box: list[float], w: int, h: int) -> list[float]:
     return [y1 / h * 2 - 1, x1 / w * 2 - 1, y2 / h * 2 - 1, x2 / w * 2 - 1]
 
 
+# The target of a query naming nothing in the image: an empty box, which no anchor overlaps.
+NO_BOX = [0.0, 0.0, 0.0, 0.0]
+
+
 def union(boxes: list[list[float]]) -> list[float]:
+    if not boxes:
+        return list(NO_BOX)
     return [min(b[0] for b in boxes), min(b[1] for b in boxes), max(b[2] for b in boxes), max(b[3] for b in boxes)]
+
+
+def is_absent(sample: dict) -> bool:
+    """A query naming nothing in the image: its right answer is "not found"."""
+    return bool(sample.get("absent")) or not sample["boxes"]
 
 
 def _load(args: tuple[str, Preprocess]) -> np.ndarray:
@@ -173,8 +184,9 @@ class Batch:
 
 
 def pad_instances(boxes: list[list[list[float]]]) -> torch.Tensor:
-    """Per-query box lists -> [Q, K, 4], padded with empty boxes (IoU 0 with every anchor)."""
-    k = max(len(b) for b in boxes)
+    """Per-query box lists -> [Q, K, 4], padded with empty boxes (IoU 0 with every anchor); a
+    query naming nothing in the image has only padding, so no positive anchor."""
+    k = max(1, max(len(b) for b in boxes))
     return torch.tensor([b + [[0.0, 0.0, 0.0, 0.0]] * (k - len(b)) for b in boxes], dtype=torch.float32)
 
 
@@ -202,7 +214,7 @@ def _augment(img: np.ndarray, boxes: list[list[float]], rng: random.Random) -> t
     size = img.shape[0]
     out = img.astype(np.float32)
     out = (out - 128) * rng.uniform(0.75, 1.3) + 128 + rng.uniform(-25, 25)
-    if rng.random() < 0.4:
+    if boxes and rng.random() < 0.4:
         u = union(boxes)
         lo_y, lo_x, hi_y, hi_x = (np.array(u) + 1) / 2 * size
         scale = rng.uniform(0.6, 1.0)

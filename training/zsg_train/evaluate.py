@@ -13,15 +13,22 @@ from pathlib import Path
 import torch
 
 from .anchors import BoxVoting, PluralUnion, create_anchors, decode, iou, plural_union, vote
-from .data import GroundingData, batches, is_plural
+from .confidence import Confidence
+from .data import GroundingData, batches, is_absent, is_plural
 from .model import ZSGNet
 
 
-@torch.no_grad()
 def predict(model: ZSGNet, data: GroundingData, voting: BoxVoting | None = BoxVoting(), images_per_batch: int = 8, plural: PluralUnion = PluralUnion()) -> dict[int, bool]:
     """Sample index -> whether the answer box (decoded as the server decodes it: the top anchor's
     box refined by `voting`, or for a query the plurality output calls plural the `plural` union)
-    hits the target (IoU >= 0.5 with the union box)."""
+    hits the target (IoU >= 0.5 with the union box; never for a query naming nothing there)."""
+    return {sid: hit for sid, (hit, _) in predict_scored(model, data, voting, images_per_batch, plural).items()}
+
+
+@torch.no_grad()
+def predict_scored(model: ZSGNet, data: GroundingData, voting: BoxVoting | None = BoxVoting(), images_per_batch: int = 8, plural: PluralUnion = PluralUnion()) -> dict[int, tuple[bool, float]]:
+    """As `predict`, with the answer's logit (the top anchor's score before the sigmoid): what
+    calibration turns into a confidence that tells a right answer from a wrong or absent one."""
     model.eval()
     anchors = create_anchors(model.cfg.feature_sizes(), model.cfg.anchor_scale)
     # Candidates as many as the server's decoder takes: 64 for one box, 50 per box for several.
@@ -39,7 +46,7 @@ def predict(model: ZSGNet, data: GroundingData, voting: BoxVoting | None = BoxVo
             else:
                 n = one if voting else 1
                 box = vote(decode(anchors[best[k, :n]], reg[k, best[k, :n]]), logits[k, :n], voting)
-            hits[sid] = bool(iou(box[None], b.targets[k : k + 1])[0, 0] >= 0.5)
+            hits[sid] = (bool(iou(box[None], b.targets[k : k + 1])[0, 0] >= 0.5), float(logits[k, 0]))
     return hits
 
 
@@ -49,6 +56,8 @@ def breakdown(samples: list[dict], hits: dict[int, bool]) -> dict:
         if i not in hits:
             continue
         h = hits[i]
+        if is_absent(s):
+            continue  # scored by `absent_report`: whether its answer's confidence stays low
         if s.get("heldout_words"):
             groups["heldout_synonyms"].append(h)
             continue
@@ -95,14 +104,29 @@ def paired_change(before: dict[str, bool], after: dict[str, bool]) -> dict:
     return {"n": len(common), "before": accuracy(before), "after": accuracy(after), "gained": gained, "lost": lost, "p_value": p}
 
 
-def evaluate(model: ZSGNet, data: GroundingData, out: Path | None = None, voting: BoxVoting | None = BoxVoting(), plural: PluralUnion = PluralUnion()) -> dict:
-    """The breakdown report; with `out`, also OUT.json, OUT.md and OUT.hits.json (query id ->
-    hit, for paired comparisons of two models on the same queries)."""
-    hits = predict(model, data, voting, plural=plural)
+def absent_report(samples: list[dict], scored: dict[int, tuple[bool, float]], confidence: Confidence) -> dict:
+    """At the confidence threshold: the share of absent-object queries answered "not found" and
+    the share of right answers to present-object queries that pass (the two a threshold trades)."""
+    absent = [confidence.passes(z) is False for i, (_, z) in scored.items() if is_absent(samples[i])]
+    right = [confidence.passes(z) for i, (h, z) in scored.items() if h and not is_absent(samples[i])]
+    groups = {"confidence/absent_not_found": absent, "confidence/right_answers_pass": right}
+    return {k: {"accuracy": sum(v) / len(v), "n": len(v)} for k, v in groups.items() if v}
+
+
+def evaluate(model: ZSGNet, data: GroundingData, out: Path | None = None, voting: BoxVoting | None = BoxVoting(), plural: PluralUnion = PluralUnion(), confidence: Confidence | None = None) -> dict:
+    """The breakdown report (with `confidence`, also how its threshold treats absent-object queries
+    and right answers); with `out`, also OUT.json, OUT.md and OUT.hits.json (query id -> hit,
+    for paired comparisons of two models on the same queries) and OUT.scores.json (query id ->
+    [hit, logit, absent], for calibration)."""
+    scored = predict_scored(model, data, voting, plural=plural)
+    hits = {i: h for i, (h, _) in scored.items()}
     report = breakdown(data.samples, hits)
+    if confidence is not None:
+        report.update(absent_report(data.samples, scored, confidence))
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.with_suffix(".json").write_text(json.dumps(report, indent=2) + "\n")
         out.with_suffix(".md").write_text(markdown(report))
-        out.with_suffix(".hits.json").write_text(json.dumps({data.samples[i]["id"]: h for i, h in sorted(hits.items())}) + "\n")
+        out.with_suffix(".hits.json").write_text(json.dumps({data.samples[i]["id"]: h for i, h in sorted(hits.items()) if not is_absent(data.samples[i])}) + "\n")
+        out.with_suffix(".scores.json").write_text(json.dumps({data.samples[i]["id"]: [h, round(z, 5), is_absent(data.samples[i])] for i, (h, z) in sorted(scored.items())}) + "\n")
     return report

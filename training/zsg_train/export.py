@@ -13,6 +13,7 @@ import numpy as np
 import torch
 
 from .anchors import RATIOS, SCALES, BoxVoting, PluralUnion
+from .confidence import Confidence
 from .data import MEAN, STD, Preprocess
 from .model import ZSGNet
 from .words import WORDS_FILE, WordVectors
@@ -66,6 +67,12 @@ def manifest(model: ZSGNet, name: str, pre: Preprocess, words: WordVectors, max_
         "network": model.cfg.to_dict(),
         "provenance": provenance,
     }
+
+
+def confidence_rule(m: dict) -> Confidence | None:
+    """The calibration and "not found" threshold a bundle's manifest records (none before calibration)."""
+    c = m["boxes"].get("confidence")
+    return Confidence(**c) if c else None
 
 
 def decoding(m: dict) -> tuple[BoxVoting | None, PluralUnion]:

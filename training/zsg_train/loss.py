@@ -20,9 +20,11 @@ def focal_loss(logits: torch.Tensor, targets: torch.Tensor, alpha: float = 0.25,
 
 def zsg_loss(att: torch.Tensor, reg: torch.Tensor, anchors: torch.Tensor, gts: torch.Tensor, valid: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, float]]:
     """att [B, A, 1], reg [B, A, 4], anchors [A, 4], gts [B, 4] (one box per query) or [B, K, 4]
-    with `valid` [B, K] marking the real ones (tlbr in [-1, 1])."""
+    with `valid` [B, K] marking the real ones (tlbr in [-1, 1]). A query without a real box (it
+    names nothing in the image) has no positive anchor: every score is pushed down."""
     if gts.dim() == 2:
-        gts, valid = gts[:, None, :], torch.ones(gts.shape[0], 1, dtype=torch.bool, device=gts.device)
+        gts = gts[:, None, :]
+        valid = (gts[..., 2:] > gts[..., :2]).all(-1)
     assert valid is not None, "several boxes per query need their `valid` mask"
     pos, gt = assign(anchors, gts, valid)
     n_pos = pos.sum().clamp(min=1).float()

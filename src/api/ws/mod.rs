@@ -58,6 +58,7 @@ struct Settings {
     mode: Mode,
     top_k: usize,
     min_score: f32,
+    min_confidence: Option<f32>,
     clahe: Option<bool>,
     intrinsics: Option<Intrinsics>,
     depth_scale: Option<f32>,
@@ -109,7 +110,7 @@ async fn session(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSemaphoreP
         }
         let _ = sink.close().await;
     });
-    let settings = Settings { query: None, mode: Mode::Continuous, top_k: 1, min_score: 0.0, clahe: None, intrinsics: None, depth_scale: None, clouds: false };
+    let settings = Settings { query: None, mode: Mode::Continuous, top_k: 1, min_score: 0.0, min_confidence: None, clahe: None, intrinsics: None, depth_scale: None, clouds: false };
     let slot = Arc::new(Mutex::new(Slot { newest: None, skipped: 0, triggered: false, last: None, settings, closed: false }));
     let wake = Arc::new(Notify::new());
     let _ = out.send(event(&Event::Hello { protocol: protocol::VERSION, model: app.info.model.clone(), max_message_bytes: app.ws.max_message_bytes })).await;
@@ -194,7 +195,7 @@ async fn apply(slot: &Mutex<Slot>, c: Control) -> Message {
                 s.triggered = true;
             }
         }
-        Control::Config { query, mode, top_k, min_score, clahe, intrinsics, depth_scale, clouds } => {
+        Control::Config { query, mode, top_k, min_score, min_confidence, clahe, intrinsics, depth_scale, clouds } => {
             if let Some(k) = top_k {
                 if !(1..=100).contains(&k) {
                     return error_event("invalid_field", "top_k must be within 1..=100", None);
@@ -206,6 +207,12 @@ async fn apply(slot: &Mutex<Slot>, c: Control) -> Message {
                     return error_event("invalid_field", "min_score must be within 0..=1", None);
                 }
                 s.settings.min_score = m;
+            }
+            if let Some(m) = min_confidence {
+                if !(0.0..=1.0).contains(&m) {
+                    return error_event("invalid_field", "min_confidence must be within 0..=1", None);
+                }
+                s.settings.min_confidence = Some(m);
             }
             if let Some(k) = intrinsics {
                 if let Err(e) = input::depth::check(k, "intrinsics") {
@@ -299,7 +306,7 @@ async fn work(app: Arc<AppState>, slot: Arc<Mutex<Slot>>, wake: Arc<Notify>, out
                     continue;
                 }
             };
-            let opts = pipeline::Options { top_k: st.top_k, min_score: st.min_score, clahe: st.clahe };
+            let opts = pipeline::Options { top_k: st.top_k, min_score: st.min_score, min_confidence: st.min_confidence, clahe: st.clahe };
             let query = st.query.clone().unwrap_or_default();
             match pipeline::ground(&app, rgb, depth, query, opts, arrived).await {
                 Ok(g) => {

@@ -198,6 +198,9 @@ pub enum Control {
         /// Minimum score.
         #[serde(default)]
         min_score: Option<f32>,
+        /// Minimum calibrated confidence (default: the model's threshold).
+        #[serde(default)]
+        min_confidence: Option<f32>,
         /// CLAHE override.
         #[serde(default)]
         clahe: Option<bool>,
