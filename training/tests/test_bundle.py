@@ -14,6 +14,7 @@ from zsg_train import checkpoint
 from zsg_train.anchors import iou as box_iou
 from zsg_train.data import GroundingData, Preprocess, is_plural, read_samples, union
 from zsg_train.evaluate import evaluate, predict
+from zsg_train.export import confidence_rule, decoding
 from zsg_train.model import ModelConfig
 from zsg_train.words import WordVectors
 
@@ -21,6 +22,9 @@ BUNDLE = ROOT / "models" / "zsg-lite-synth"
 # Measured 96.7% (116/120) on 2026-12-15 for the stage-5 bundle (stages 3 and 4: 92.5%; earlier
 # 75.8%, 85.0%); the floor catches a broken, swapped or stale bundle, not small drifts.
 FLOOR_OVERALL = 0.85
+# Real photographs (tests/data/real_photos/val, 24 present-object queries): the committed bundle's
+# measured accuracy less one query, so that a bundle that stopped seeing real photos fails.
+REAL_VAL_HITS = 5
 
 
 def test_default_bundle_accuracy_floor(tmp_path) -> None:
@@ -36,6 +40,21 @@ def test_default_bundle_accuracy_floor(tmp_path) -> None:
     print(json.dumps(report, indent=1))
     assert report["overall"]["n"] == 120
     assert report["overall"]["accuracy"] >= FLOOR_OVERALL, report["overall"]
+
+
+def test_default_bundle_real_photo_floor_and_its_not_found_threshold() -> None:
+    m = json.loads((BUNDLE / "manifest.json").read_text())
+    model, _ = checkpoint.load_model(BUNDLE / "weights.pt")
+    words = WordVectors.load(BUNDLE, m["words"]["dim"])
+    voting, plural = decoding(m)
+    report = evaluate(model, GroundingData(ROOT / "tests" / "data" / "real_photos" / "val", Preprocess(), words, workers=1), None, voting, plural, confidence_rule(m))
+    print(json.dumps(report, indent=1))
+    assert report["overall"]["n"] == 24
+    assert round(report["overall"]["accuracy"] * 24) >= REAL_VAL_HITS - 1, report["overall"]
+    if confidence_rule(m) is not None:
+        # 13 absent-object queries on real photographs: most must come back "not found".
+        assert report["confidence/absent_not_found"]["n"] == 13
+        assert report["confidence/absent_not_found"]["accuracy"] >= 0.5, report
 
 
 def test_the_server_answers_plural_queries_as_the_evaluation_does(tmp_path) -> None:
