@@ -17,7 +17,7 @@ from .anchors import BoxVoting, PluralUnion
 from .confidence import calibrate, precision_recall
 from .data import GroundingData, Preprocess, is_absent
 from .evaluate import evaluate, markdown, paired_change, predict_scored
-from .export import confidence_rule, decoding, onnx_parity, write_bundle
+from .export import confidence_rule, decoding, onnx_parity, words_entry, write_bundle
 from .model import grow
 from .train import TrainConfig, new_model, train
 from .words import WordVectors, glove_subset, object_vocabulary
@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> None:
     x.add_argument("--plural-min-score", type=float, default=PluralUnion.min_score, help="for a model with a plurality output: least score of a box joining a plural answer's union (choose it on validation data)")
     common(x)
 
-    w = sub.add_parser("vocabulary", help="write the object vocabulary (GloVe's most frequent words and every COCO/LVIS name, 8-bit) into a directory, e.g. a run's words/ before export")
+    w = sub.add_parser("vocabulary", help="write the object vocabulary (GloVe's most frequent words and every COCO/LVIS name, 8-bit) into a directory: a run's words/ before export, or a bundle (its manifest follows)")
     w.add_argument("--out", type=Path, required=True)
     w.add_argument("--top", type=int, default=95000, help="most frequent GloVe words kept besides the object names and the synth vocabulary")
 
@@ -118,6 +118,10 @@ def main(argv: list[str] | None = None) -> None:
     if a.cmd == "vocabulary":
         words = object_vocabulary(a.top, synth_vocabulary())
         words.save(a.out)
+        if (a.out / "manifest.json").exists():
+            m = json.loads((a.out / "manifest.json").read_text())
+            m["words"].update(words_entry(words))
+            (a.out / "manifest.json").write_text(json.dumps(m, indent=2) + "\n")
         print(f"{len(words.words)} words ({words.dtype}) written to {a.out}")
         return
     if a.cmd == "compare":
