@@ -2,7 +2,8 @@
 photograph, the labelled box (white) and the server's answer (green: right at IoU >= 0.5; red:
 wrong; for an absent-object query, "not found" is right), hits and misses both.
 
-Each answer comes from `zsg ground` (the server's own preprocessing and decoding) on the bundle.
+Each answer comes from `zsg ground` (the server's own preprocessing, decoding and "not found"
+threshold) on the bundle, so a right box under the threshold counts as a miss here.
 
 Usage: python tools/real_photo_sheet.py OUT.png [--model models/zsg-lite-synth] [--half test]
        [--cols 6] [--width 260]
@@ -83,7 +84,7 @@ def main() -> None:
     while len(tiles) % a.cols:
         tiles.append(np.zeros_like(tiles[0]))
     rows = [np.concatenate(tiles[i : i + a.cols], axis=1) for i in range(0, len(tiles), a.cols)]
-    cv2.imwrite(str(a.out), np.concatenate(rows, axis=0))
+    cv2.imwrite(str(a.out), np.concatenate(rows, axis=0), [cv2.IMWRITE_JPEG_QUALITY, 80])
     print(f"{a.out}: {hits} of {len(samples)} right ({a.half} half, {a.model.name})")
 
 

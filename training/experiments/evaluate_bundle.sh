@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Measures a bundle the way its README reports it: held-out synthetic test sets (seeds never used
-# in training), the zero-shot synonym comparison, and the paper's few-shot experiment (Table III)
+# Measures a bundle the way its README reports it: the real-photo halves (tests/data/real_photos),
+# held-out synthetic test sets (seeds never used in training) with close-ups and absent-object
+# queries, the zero-shot synonym comparison, and the paper's few-shot experiment (Table III)
 # on a style held out of training. Writes Markdown and JSON reports (and per-query hits) into OUT,
 # and the paired few-shot rise (queries gained and lost, McNemar p) into OUT/STYLE_few_shot.txt:
 # after 16 and 64 samples (queries), and after every query of 16 and of 64 scenes.
@@ -27,13 +28,20 @@ synth ${HELD}_ft64_s3400 --scenes 22 --seed 3400 --styles $HELD --split train
 synth ${HELD}_sc16_s3810 --scenes 16 --seed 3810 --styles $HELD --split train
 synth ${HELD}_sc64_s3820 --scenes 64 --seed 3820 --styles $HELD --split train
 synth replay_s1002 --scenes 300 --seed 1002 --styles $TRAINED --disambiguation 0.5 --split train
+synth test_absent_s3900 --scenes 300 --seed 3900 --styles $TRAINED --disambiguation 0.2 --split test --absent 1
+synth test_closeup_s3950 --scenes 200 --seed 3950 --styles $TRAINED --disambiguation 0.2 --split test --closeups 1 --absent 0.5
 # Exactly 16 and 64 fine-tuning samples, from scenes disjoint from the test scenes.
 head -n 16 "$DATA/${HELD}_ft16_s3300/samples.jsonl" > "$DATA/${HELD}_ft16_s3300/s" && mv "$DATA/${HELD}_ft16_s3300/s" "$DATA/${HELD}_ft16_s3300/samples.jsonl"
 head -n 64 "$DATA/${HELD}_ft64_s3400/samples.jsonl" > "$DATA/${HELD}_ft64_s3400/s" && mv "$DATA/${HELD}_ft64_s3400/s" "$DATA/${HELD}_ft64_s3400/samples.jsonl"
 cd "$ROOT/training"
+$PY -m zsg_train eval --bundle "$BUNDLE" --data "$ROOT/tests/data/real_photos/test" --out "$OUT/real_test"
+$PY -m zsg_train eval --bundle "$BUNDLE" --data "$ROOT/tests/data/real_photos/val" --out "$OUT/real_val"
+$PY -m zsg_train eval --bundle "$BUNDLE" --data "$DATA/test_absent_s3900" --out "$OUT/absent"
+$PY -m zsg_train eval --bundle "$BUNDLE" --data "$DATA/test_closeup_s3950" --out "$OUT/closeup"
 $PY -m zsg_train eval --bundle "$BUNDLE" --data "$DATA/test_natural_s3000" --out "$OUT/natural"
 $PY -m zsg_train eval --bundle "$BUNDLE" --data "$DATA/test_disamb_s3100" --out "$OUT/disambiguation"
 $PY -m zsg_train eval --bundle "$BUNDLE" --data "$DATA/${HELD}_test_s3200_n300" --out "$OUT/${HELD}_zero_shot"
+[ -n "${SKIP_FEW_SHOT:-}" ] && exit 0  # SKIP_FEW_SHOT=1: the evaluations above, without the fine-tunes
 # Fine-tunes on DATA, tests on the held-out style's test scenes, and says the rise paired query by
 # query (same test queries before and after: gained, lost, McNemar p) into STYLE_few_shot.txt.
 few_shot() {  # NAME DATA LABEL

@@ -22,9 +22,12 @@ BUNDLE = ROOT / "models" / "zsg-lite-synth"
 # Measured 96.7% (116/120) on 2026-12-15 for the stage-5 bundle (stages 3 and 4: 92.5%; earlier
 # 75.8%, 85.0%); the floor catches a broken, swapped or stale bundle, not small drifts.
 FLOOR_OVERALL = 0.85
-# Real photographs (tests/data/real_photos/val, 24 present-object queries): the committed bundle's
-# measured accuracy less one query, so that a bundle that stopped seeing real photos fails.
-REAL_VAL_HITS = 5
+# Real photographs (tests/data/real_photos/val, 24 present-object queries, 13 absent-object ones):
+# the committed stage-6 bundle measured 4 right and 7 "not found" on 2026-12-16 (stage 5: 5 right);
+# the floors sit a little under, so that a bundle that stopped seeing real photos, or lost its
+# calibration, fails.
+REAL_VAL_HITS = 4
+REAL_VAL_NOT_FOUND = 7
 
 
 def test_default_bundle_accuracy_floor(tmp_path) -> None:
@@ -51,10 +54,9 @@ def test_default_bundle_real_photo_floor_and_its_not_found_threshold() -> None:
     print(json.dumps(report, indent=1))
     assert report["overall"]["n"] == 24
     assert round(report["overall"]["accuracy"] * 24) >= REAL_VAL_HITS - 1, report["overall"]
-    if confidence_rule(m) is not None:
-        # 13 absent-object queries on real photographs: most must come back "not found".
-        assert report["confidence/absent_not_found"]["n"] == 13
-        assert report["confidence/absent_not_found"]["accuracy"] >= 0.5, report
+    assert confidence_rule(m) is not None, "the default bundle is calibrated (boxes.confidence)"
+    absent = report["confidence/absent_not_found"]
+    assert absent["n"] == 13 and round(absent["accuracy"] * 13) >= REAL_VAL_NOT_FOUND - 2, absent
 
 
 def test_the_server_answers_plural_queries_as_the_evaluation_does(tmp_path) -> None:
@@ -76,7 +78,8 @@ def test_the_server_answers_plural_queries_as_the_evaluation_does(tmp_path) -> N
     agree = hits = 0
     for i in plural:
         s = dataset.samples[i]
-        out = subprocess.run([str(ZSG), "ground", "--model", str(BUNDLE), "--image", str(data / s["image"]), "--query", s["query"]], check=True, capture_output=True, text=True).stdout
+        # Every answer, whatever its confidence: this compares decoding, not the threshold.
+        out = subprocess.run([str(ZSG), "ground", "--model", str(BUNDLE), "--min-confidence", "0", "--image", str(data / s["image"]), "--query", s["query"]], check=True, capture_output=True, text=True).stdout
         answer = json.loads(out)["boxes"][0]
         assert len(answer["objects"]) >= 1, f"{s['query']!r} not read as plural"
         for edge, pick in (("x1", min), ("y1", min), ("x2", max), ("y2", max)):
