@@ -93,6 +93,10 @@ async def _misbehave(addr: str) -> None:
     assert json.loads(await asyncio.wait_for(bad.recv(), 5))["error_type"] == "invalid_message"
     await bad.send(json.dumps({"type": "config", "top_k": 0}))
     assert json.loads(await asyncio.wait_for(bad.recv(), 5))["error_type"] == "invalid_field"
+    # The fixture has no calibration: a confidence threshold is refused when set, not per frame.
+    await bad.send(json.dumps({"type": "config", "min_confidence": 0.5}))
+    e = json.loads(await asyncio.wait_for(bad.recv(), 5))
+    assert e["error_type"] == "invalid_field" and "no calibrated confidence" in e["error"], e
     # A decodable header with an undecodable image: an error naming the frame.
     await bad.send(json.dumps({"type": "config", "query": "mug"}))
     await bad.recv()

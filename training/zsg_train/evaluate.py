@@ -107,7 +107,7 @@ def paired_change(before: dict[str, bool], after: dict[str, bool]) -> dict:
 def absent_report(samples: list[dict], scored: dict[int, tuple[bool, float]], confidence: Confidence) -> dict:
     """At the confidence threshold: the share of absent-object queries answered "not found" and
     the share of right answers to present-object queries that pass (the two a threshold trades)."""
-    absent = [confidence.passes(z) is False for i, (_, z) in scored.items() if is_absent(samples[i])]
+    absent = [not confidence.passes(z) for i, (_, z) in scored.items() if is_absent(samples[i])]
     right = [confidence.passes(z) for i, (h, z) in scored.items() if h and not is_absent(samples[i])]
     groups = {"confidence/absent_not_found": absent, "confidence/right_answers_pass": right}
     return {k: {"accuracy": sum(v) / len(v), "n": len(v)} for k, v in groups.items() if v}

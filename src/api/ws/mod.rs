@@ -168,7 +168,7 @@ async fn session(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSemaphoreP
             },
             Some(Ok(Message::Text(t))) => match serde_json::from_str::<Control>(&t) {
                 Ok(c) => {
-                    let reply = apply(&slot, c).await;
+                    let reply = apply(&slot, c, app.decoder.confidence.is_some()).await;
                     let _ = out.try_send(reply);
                     wake.notify_one();
                 }
@@ -186,7 +186,8 @@ async fn session(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSemaphoreP
     let _ = writer.await;
 }
 
-async fn apply(slot: &Mutex<Slot>, c: Control) -> Message {
+/// Applies a control message; `calibrated`: whether the model has a confidence a threshold can use.
+async fn apply(slot: &Mutex<Slot>, c: Control, calibrated: bool) -> Message {
     let mut s = slot.lock().await;
     match c {
         Control::Query { query } => {
@@ -211,6 +212,9 @@ async fn apply(slot: &Mutex<Slot>, c: Control) -> Message {
             if let Some(m) = min_confidence {
                 if !(0.0..=1.0).contains(&m) {
                     return error_event("invalid_field", "min_confidence must be within 0..=1", None);
+                }
+                if !calibrated {
+                    return error_event("invalid_field", format!("min_confidence: {}", crate::model::NotCalibrated), None);
                 }
                 s.settings.min_confidence = Some(m);
             }
