@@ -12,7 +12,7 @@ import torch
 from conftest import ROOT, ZSG
 from zsg_train import checkpoint
 from zsg_train.anchors import iou as box_iou
-from zsg_train.data import GroundingData, Preprocess, is_plural, read_samples, union
+from zsg_train.data import GroundingData, Preprocess, is_plural, union
 from zsg_train.evaluate import evaluate, predict
 from zsg_train.export import confidence_rule, decoding
 from zsg_train.model import ModelConfig
