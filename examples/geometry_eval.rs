@@ -32,7 +32,12 @@ fn main() {
     let scenes: usize = args.next().and_then(|s| s.parse().ok()).unwrap_or(200);
     let ort = std::env::var("ZSG_ORT_LIB").map(std::path::PathBuf::from).unwrap_or_else(|_| zsg_serve::config::default_ort_library());
     let mut b = Bundle::load(std::path::Path::new(&bundle), &ort, 2).expect("bundle loads");
-    let cfg = SynthConfig { scenes, seed: 4242, styles: vec![zsg_serve::synth::scene::Style::Desk, zsg_serve::synth::scene::Style::Kitchen, zsg_serve::synth::scene::Style::MeetingRoom, zsg_serve::synth::scene::Style::SmallTable], ..SynthConfig::default() };
+    let cfg = SynthConfig {
+        scenes,
+        seed: 4242,
+        styles: vec![zsg_serve::synth::scene::Style::Desk, zsg_serve::synth::scene::Style::Kitchen, zsg_serve::synth::scene::Style::MeetingRoom, zsg_serve::synth::scene::Style::SmallTable],
+        ..SynthConfig::default()
+    };
     let (mut gt, mut model) = (Tally::default(), Tally::default());
     for i in 0..cfg.scenes {
         let s = generate_scene(&cfg, i);

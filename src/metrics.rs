@@ -43,7 +43,16 @@ impl Metrics {
             requests: IntCounterVec::new(Opts::new("zsg_requests_total", "Requests by route and outcome"), &["route", "outcome"]).expect("valid counter"),
             skipped: IntCounterVec::new(Opts::new("zsg_skipped_jobs_total", "Jobs dropped before inference"), &["reason"]).expect("valid counter"),
         };
-        for c in [Box::new(m.queue_depth.clone()) as Box<dyn prometheus::core::Collector>, Box::new(m.batch_size.clone()), Box::new(m.queue_seconds.clone()), Box::new(m.inference_seconds.clone()), Box::new(m.preprocess_seconds.clone()), Box::new(m.total_seconds.clone()), Box::new(m.requests.clone()), Box::new(m.skipped.clone())] {
+        for c in [
+            Box::new(m.queue_depth.clone()) as Box<dyn prometheus::core::Collector>,
+            Box::new(m.batch_size.clone()),
+            Box::new(m.queue_seconds.clone()),
+            Box::new(m.inference_seconds.clone()),
+            Box::new(m.preprocess_seconds.clone()),
+            Box::new(m.total_seconds.clone()),
+            Box::new(m.requests.clone()),
+            Box::new(m.skipped.clone()),
+        ] {
             m.registry.register(c).expect("unique metric names");
         }
         m

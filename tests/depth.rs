@@ -71,7 +71,12 @@ async fn bad_depth_is_a_clear_4xx_or_an_empty_cloud_with_a_reason() {
     let (rgb, depth) = scene();
     // The scene's depth at half resolution, as a lower-resolution registered sensor gives it.
     let mm = scene_depth_mm();
-    let half: Vec<u16> = (0..240).flat_map(|v| { let mm = &mm; (0..320).map(move |u| mm[(2 * v) * 640 + 2 * u]) }).collect();
+    let half: Vec<u16> = (0..240)
+        .flat_map(|v| {
+            let mm = &mm;
+            (0..320).map(move |u| mm[(2 * v) * 640 + 2 * u])
+        })
+        .collect();
     let small = png16(&half, 320, 240);
     let grey8 = {
         let mut out = Vec::new();

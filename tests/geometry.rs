@@ -33,7 +33,9 @@ fn ground_truth_boxes_give_precise_complete_clouds() {
         }
     }
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
-    for (c, v) in &by_cat { println!("recall {c}: {:.3} ({})", mean(v), v.len()); }
+    for (c, v) in &by_cat {
+        println!("recall {c}: {:.3} ({})", mean(v), v.len());
+    }
     centroid_err.sort_by(f64::total_cmp);
     let median = centroid_err[centroid_err.len() / 2];
     println!("objects {} (no cloud {empty}): mean precision {:.3}, mean recall {:.3}, median centroid error {:.1} mm", precision.len(), mean(&precision), mean(&recall), median * 1000.0);

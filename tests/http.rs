@@ -173,7 +173,9 @@ async fn bearer_token_guards_inference_routes_only() {
     assert_eq!(client().get(s.url("/ws")).send().await.unwrap().status().as_u16(), 401);
     assert_eq!(client().get(s.url("/healthz")).send().await.unwrap().status().as_u16(), 200);
     let metrics = client().get(s.url("/metrics")).send().await.unwrap().text().await.unwrap();
-    for line in ["zsg_requests_total{outcome=\"unauthorized\",route=\"ground\"} 2", "zsg_requests_total{outcome=\"unauthorized\",route=\"ws\"} 1", "zsg_requests_total{outcome=\"ok\",route=\"ground\"} 1"] {
+    for line in
+        ["zsg_requests_total{outcome=\"unauthorized\",route=\"ground\"} 2", "zsg_requests_total{outcome=\"unauthorized\",route=\"ws\"} 1", "zsg_requests_total{outcome=\"ok\",route=\"ground\"} 1"]
+    {
         assert!(metrics.contains(line), "{line} missing from\n{metrics}");
     }
 }
@@ -181,7 +183,15 @@ async fn bearer_token_guards_inference_routes_only() {
 #[tokio::test]
 async fn a_full_queue_answers_429_with_retry_after_and_batches_form_under_load() {
     let s = Server::start(&["--max-queue", "1", "--max-batch", "1", "--test-inference-delay-ms", "300"]);
-    let futs: Vec<_> = (0..8).map(|_| { let url = s.url("/ground"); tokio::spawn(async move { let r = client().post(url).multipart(form(square(), "mug")).send().await.unwrap(); (r.status().as_u16(), r.headers().get("retry-after").cloned()) }) }).collect();
+    let futs: Vec<_> = (0..8)
+        .map(|_| {
+            let url = s.url("/ground");
+            tokio::spawn(async move {
+                let r = client().post(url).multipart(form(square(), "mug")).send().await.unwrap();
+                (r.status().as_u16(), r.headers().get("retry-after").cloned())
+            })
+        })
+        .collect();
     let mut got = Vec::new();
     for f in futs {
         got.push(f.await.unwrap());
@@ -190,7 +200,12 @@ async fn a_full_queue_answers_429_with_retry_after_and_batches_form_under_load()
     assert!(got.iter().any(|(s, h)| *s == 429 && h.as_ref().is_some_and(|v| v == "1")), "{got:?}");
     drop(s);
     let s = Server::start(&["--max-batch", "8", "--max-wait-us", "50000"]);
-    let futs: Vec<_> = (0..8).map(|_| { let url = s.url("/ground"); tokio::spawn(async move { client().post(url).multipart(form(square(), "mug")).send().await.unwrap().json::<Value>().await.unwrap() }) }).collect();
+    let futs: Vec<_> = (0..8)
+        .map(|_| {
+            let url = s.url("/ground");
+            tokio::spawn(async move { client().post(url).multipart(form(square(), "mug")).send().await.unwrap().json::<Value>().await.unwrap() })
+        })
+        .collect();
     let mut biggest = 0;
     for f in futs {
         biggest = biggest.max(f.await.unwrap()["batch_size"].as_u64().unwrap());

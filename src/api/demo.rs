@@ -73,10 +73,12 @@ pub struct SampleInfo {
 /// `GET /samples`: the sample scenes.
 pub async fn samples() -> Result<Json<Vec<SampleInfo>>, ApiError> {
     let list = tokio::task::spawn_blocking(|| {
-        (0..SAMPLES.len()).map(|i| {
-            let s = sample(i);
-            SampleInfo { id: i, title: SAMPLES[i].2.to_string(), style: s.style.clone(), queries: s.queries.clone() }
-        }).collect::<Vec<_>>()
+        (0..SAMPLES.len())
+            .map(|i| {
+                let s = sample(i);
+                SampleInfo { id: i, title: SAMPLES[i].2.to_string(), style: s.style.clone(), queries: s.queries.clone() }
+            })
+            .collect::<Vec<_>>()
     })
     .await
     .map_err(|e| ApiError::Internal(e.to_string()))?;

@@ -46,7 +46,15 @@ pub async fn ground(State(app): State<Arc<AppState>>, Query(params): Query<Groun
     app.metrics.total_seconds.observe(start.elapsed().as_secs_f64());
     match result {
         Ok(Reply::Json(r)) => Json(r).into_response(),
-        Ok(Reply::Ply(bytes, points)) => ([(header::CONTENT_TYPE, "application/x-ply".to_string()), (header::CONTENT_DISPOSITION, "attachment; filename=\"cloud.ply\"".to_string()), (header::HeaderName::from_static("x-zsg-points"), points.to_string())], bytes).into_response(),
+        Ok(Reply::Ply(bytes, points)) => (
+            [
+                (header::CONTENT_TYPE, "application/x-ply".to_string()),
+                (header::CONTENT_DISPOSITION, "attachment; filename=\"cloud.ply\"".to_string()),
+                (header::HeaderName::from_static("x-zsg-points"), points.to_string()),
+            ],
+            bytes,
+        )
+            .into_response(),
         Err(e) => e.into_response(),
     }
 }

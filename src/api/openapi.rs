@@ -22,7 +22,10 @@ struct Bearer;
 impl Modify for Bearer {
     fn modify(&self, doc: &mut Doc) {
         let comps = doc.components.get_or_insert_with(Default::default);
-        comps.add_security_scheme("bearer", SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).description(Some("Required on inference routes when the server runs with ZSG_API_KEY")).build()));
+        comps.add_security_scheme(
+            "bearer",
+            SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).description(Some("Required on inference routes when the server runs with ZSG_API_KEY")).build()),
+        );
     }
 }
 

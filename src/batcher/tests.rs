@@ -38,10 +38,12 @@ fn later(ms: u64) -> Instant {
 #[tokio::test]
 async fn concurrent_requests_share_a_batch_and_get_their_own_answers() {
     let (b, batches) = setup(5, BatchConfig { max_batch: 8, max_wait_us: 50_000, max_queue: 64 });
-    let futs: Vec<_> = (0..6).map(|k| {
-        let b = b.clone();
-        tokio::spawn(async move { (k, b.infer(input(k as f32), later(5000), 5000).await.unwrap()) })
-    }).collect();
+    let futs: Vec<_> = (0..6)
+        .map(|k| {
+            let b = b.clone();
+            tokio::spawn(async move { (k, b.infer(input(k as f32), later(5000), 5000).await.unwrap()) })
+        })
+        .collect();
     for f in futs {
         let (k, done) = f.await.unwrap();
         assert_eq!(done.output.logits, vec![k as f32], "request {k} got someone else's answer");
@@ -53,7 +55,12 @@ async fn concurrent_requests_share_a_batch_and_get_their_own_answers() {
 #[tokio::test]
 async fn max_batch_caps_the_batch() {
     let (b, batches) = setup(5, BatchConfig { max_batch: 2, max_wait_us: 50_000, max_queue: 64 });
-    let futs: Vec<_> = (0..5).map(|k| { let b = b.clone(); tokio::spawn(async move { b.infer(input(k as f32), later(5000), 5000).await.unwrap() }) }).collect();
+    let futs: Vec<_> = (0..5)
+        .map(|k| {
+            let b = b.clone();
+            tokio::spawn(async move { b.infer(input(k as f32), later(5000), 5000).await.unwrap() })
+        })
+        .collect();
     for f in futs {
         assert!(f.await.unwrap().batch_size <= 2);
     }
@@ -98,10 +105,16 @@ async fn a_full_queue_refuses_at_once() {
 #[tokio::test]
 async fn a_dropped_client_never_reaches_the_model() {
     let (b, batches) = setup(200, BatchConfig { max_batch: 1, max_wait_us: 0, max_queue: 8 });
-    let busy = { let b = b.clone(); tokio::spawn(async move { b.infer(input(1.0), later(5000), 5000).await }) };
+    let busy = {
+        let b = b.clone();
+        tokio::spawn(async move { b.infer(input(1.0), later(5000), 5000).await })
+    };
     tokio::time::sleep(Duration::from_millis(30)).await;
     // Queued behind the busy batch, then abandoned by its client.
-    let gone = { let b = b.clone(); tokio::spawn(async move { b.infer(input(666.0), later(5000), 5000).await }) };
+    let gone = {
+        let b = b.clone();
+        tokio::spawn(async move { b.infer(input(666.0), later(5000), 5000).await })
+    };
     tokio::time::sleep(Duration::from_millis(30)).await;
     gone.abort();
     let _ = gone.await;
@@ -114,7 +127,10 @@ async fn a_dropped_client_never_reaches_the_model() {
 #[tokio::test]
 async fn a_deadline_gives_timeout_and_the_expired_job_is_skipped() {
     let (b, batches) = setup(200, BatchConfig { max_batch: 1, max_wait_us: 0, max_queue: 8 });
-    let busy = { let b = b.clone(); tokio::spawn(async move { b.infer(input(1.0), later(5000), 5000).await }) };
+    let busy = {
+        let b = b.clone();
+        tokio::spawn(async move { b.infer(input(1.0), later(5000), 5000).await })
+    };
     tokio::time::sleep(Duration::from_millis(20)).await;
     let t = Instant::now();
     let err = b.infer(input(7.0), later(50), 50).await.unwrap_err();

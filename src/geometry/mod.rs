@@ -3,8 +3,8 @@
 //! of pixels around the box, which is mostly table), and keep the connected depth cluster at the
 //! box's centre, rejecting background behind and clutter beside it. Clouds are written as PLY.
 
-pub mod ply;
 pub mod plane;
+pub mod ply;
 
 use crate::dataset::Intrinsics;
 use plane::Plane;

@@ -124,10 +124,12 @@ mod tests {
         assert!(pl.d > 0.0 && pl.distance([0.1, 0.1, 0.5]) > 0.0, "points nearer the camera are above the plane");
         assert!(pl.distance([0.1, 0.1, 1.05]).abs() < 1e-4);
         // Refinement on noisy points recovers the plane better than any 3-point sample.
-        let noisy: Vec<[f32; 3]> = (0..400).map(|i| {
-            let (x, y) = ((i % 20) as f32 * 0.02, (i / 20) as f32 * 0.02);
-            [x, y, 1.0 + 0.5 * x + if i % 2 == 0 { 0.002 } else { -0.002 }]
-        }).collect();
+        let noisy: Vec<[f32; 3]> = (0..400)
+            .map(|i| {
+                let (x, y) = ((i % 20) as f32 * 0.02, (i / 20) as f32 * 0.02);
+                [x, y, 1.0 + 0.5 * x + if i % 2 == 0 { 0.002 } else { -0.002 }]
+            })
+            .collect();
         let (raw, _) = ransac(&noisy, 0.006, 50, 3).unwrap();
         let fine = refine(&noisy, raw, 0.006).facing_origin();
         let err = |p: Plane| noisy.iter().map(|q| p.distance([q[0], q[1], 1.0 + 0.5 * q[0]]).abs()).fold(0.0f32, f32::max);

@@ -62,7 +62,9 @@ fn decode_tiff(bytes: &[u8], scale: f32, max_pixels: u64) -> Result<DepthFrame, 
         other => return Err(invalid(format!("the depth TIFF is {other:?}; send single-channel 32-bit float metres (32FC1)"))),
     }
     match dec.read_image().map_err(|e| invalid(format!("unreadable depth TIFF: {e}")))? {
-        DecodingResult::F32(v) if v.len() == (w * h) as usize => Ok(DepthFrame { width: w, height: h, metres: v.into_iter().map(|z| if z.is_finite() && z > 0.0 { z / scale } else { f32::NAN }).collect() }),
+        DecodingResult::F32(v) if v.len() == (w * h) as usize => {
+            Ok(DepthFrame { width: w, height: h, metres: v.into_iter().map(|z| if z.is_finite() && z > 0.0 { z / scale } else { f32::NAN }).collect() })
+        }
         _ => Err(invalid("the depth TIFF is not 32-bit float; send 32FC1 metres")),
     }
 }

@@ -249,12 +249,18 @@ impl Manifest {
         if let Some(v) = self.boxes.voting {
             check(v.min_iou > 0.0 && v.min_iou <= 1.0 && v.top >= 1, "boxes.voting", || format!("min_iou {} must be in (0, 1] and top {} at least 1", v.min_iou, v.top))?;
         }
-        check(self.outputs.plural.is_some() == self.boxes.plural.is_some(), "boxes.plural", || "must be given exactly when outputs.plural is (a plurality output needs its decoding rule, and the rule its output)".into())?;
+        check(self.outputs.plural.is_some() == self.boxes.plural.is_some(), "boxes.plural", || {
+            "must be given exactly when outputs.plural is (a plurality output needs its decoding rule, and the rule its output)".into()
+        })?;
         if let Some(p) = self.boxes.plural {
-            check((0.0..=1.0).contains(&p.min_score) && p.nms_iou > 0.0 && p.nms_iou <= 1.0 && (1..=100).contains(&p.max_boxes), "boxes.plural", || format!("min_score {} must be in [0, 1], nms_iou {} in (0, 1] and max_boxes {} within 1..=100", p.min_score, p.nms_iou, p.max_boxes))?;
+            check((0.0..=1.0).contains(&p.min_score) && p.nms_iou > 0.0 && p.nms_iou <= 1.0 && (1..=100).contains(&p.max_boxes), "boxes.plural", || {
+                format!("min_score {} must be in [0, 1], nms_iou {} in (0, 1] and max_boxes {} within 1..=100", p.min_score, p.nms_iou, p.max_boxes)
+            })?;
         }
         if let Some(c) = self.boxes.confidence {
-            check(c.a.is_finite() && c.a > 0.0 && c.b.is_finite() && (0.0..=1.0).contains(&c.min_confidence), "boxes.confidence", || format!("a {} must be positive, b {} finite and min_confidence {} in [0, 1]", c.a, c.b, c.min_confidence))?;
+            check(c.a.is_finite() && c.a > 0.0 && c.b.is_finite() && (0.0..=1.0).contains(&c.min_confidence), "boxes.confidence", || {
+                format!("a {} must be positive, b {} finite and min_confidence {} in [0, 1]", c.a, c.b, c.min_confidence)
+            })?;
         }
         Ok(())
     }

@@ -135,7 +135,10 @@ impl Decoder {
                 .collect();
             let union = parts.iter().fold([f32::MAX, f32::MAX, f32::MIN, f32::MIN], |u, (_, b)| [u[0].min(b[0]), u[1].min(b[1]), u[2].max(b[2]), u[3].max(b[3])]);
             first.xyxy = anchors::to_pixels(union, width, height);
-            first.objects = parts.into_iter().map(|(score, b)| ScoredBox { xyxy: anchors::to_pixels(b, width, height), score, confidence: self.confidence.map(|c| c.of_score(score)), objects: Vec::new() }).collect();
+            first.objects = parts
+                .into_iter()
+                .map(|(score, b)| ScoredBox { xyxy: anchors::to_pixels(b, width, height), score, confidence: self.confidence.map(|c| c.of_score(score)), objects: Vec::new() })
+                .collect();
         }
         boxes
     }
@@ -183,7 +186,8 @@ pub fn read_manifest(dir: &Path) -> Result<Manifest, ModelError> {
 /// The preprocessing a bundle's manifest asks for, with its word vectors.
 pub fn preprocessor(dir: &Path, manifest: &Manifest) -> Result<Preprocessor, ModelError> {
     let w = &manifest.words;
-    let storage = VectorStorage::parse(&w.dtype).ok_or_else(|| ModelError::ManifestParse { path: dir.join("manifest.json").display().to_string(), problem: format!("words.dtype {:?} is not supported; only \"f16\" or \"i8\"", w.dtype) })?;
+    let storage = VectorStorage::parse(&w.dtype)
+        .ok_or_else(|| ModelError::ManifestParse { path: dir.join("manifest.json").display().to_string(), problem: format!("words.dtype {:?} is not supported; only \"f16\" or \"i8\"", w.dtype) })?;
     let words = WordVectors::load(&dir.join(&w.vocab), &dir.join(&w.vectors), w.dim, storage)?;
     if words.len() != w.count {
         return Err(ModelError::WordCount { manifest: w.count, found: words.len(), file: dir.join(&w.vocab).display().to_string() });

@@ -231,10 +231,7 @@ pub fn build(cat: &'static Category, colour: Colour, x: f32, y: f32, yaw: f32, r
     let lo_hi = parts.iter().fold((Vec3::new(f32::MAX, f32::MAX, f32::MAX), Vec3::new(f32::MIN, f32::MIN, f32::MIN)), |(lo, hi), p| {
         let r = p.prim.bound_radius;
         let c = p.prim.center;
-        (
-            Vec3::new(lo.x.min(c.x - r), lo.y.min(c.y - r), lo.z.min(c.z - r)),
-            Vec3::new(hi.x.max(c.x + r), hi.y.max(c.y + r), hi.z.max(c.z + r)),
-        )
+        (Vec3::new(lo.x.min(c.x - r), lo.y.min(c.y - r), lo.z.min(c.z - r)), Vec3::new(hi.x.max(c.x + r), hi.y.max(c.y + r), hi.z.max(c.z + r)))
     });
     let bound_center = (lo_hi.0 + lo_hi.1) * 0.5;
     let bound_radius = parts.iter().map(|p| (p.prim.center - bound_center).length() + p.prim.bound_radius).fold(0.0, f32::max);

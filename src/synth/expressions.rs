@@ -283,15 +283,7 @@ pub fn choose(objects: &[ObjectRecord], width: u32, height: u32, total: usize, d
             .map(|i| {
                 let (r, ids, kind, needs, d) = cands[i].clone();
                 let template = rng.gen_range(0..1000);
-                Query {
-                    text: phrase(&r, template, false).expect("generated references phrase"),
-                    synonym_text: phrase(&r, template, true),
-                    reference: r,
-                    targets: ids,
-                    kind,
-                    needs,
-                    disambiguation: d,
-                }
+                Query { text: phrase(&r, template, false).expect("generated references phrase"), synonym_text: phrase(&r, template, true), reference: r, targets: ids, kind, needs, disambiguation: d }
             })
             .collect(),
     )

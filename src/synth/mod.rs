@@ -167,7 +167,8 @@ pub fn generate_scene(cfg: &SynthConfig, index: usize) -> SceneOutput {
         }
     }
     let (sc, r, objects, queries) = last.expect("at least one attempt");
-    let params = sensor::SensorParams { seed: rng.gen(), rgb_noise: if cfg.noise { rng.gen_range(1.0..4.0) } else { 0.0 }, blur: if cfg.noise { rng.gen_range(0.1..0.5) } else { 0.0 }, depth_noise: cfg.noise };
+    let params =
+        sensor::SensorParams { seed: rng.gen(), rgb_noise: if cfg.noise { rng.gen_range(1.0..4.0) } else { 0.0 }, blur: if cfg.noise { rng.gen_range(0.1..0.5) } else { 0.0 }, depth_noise: cfg.noise };
     let rgb = sensor::rgb8(&r, params);
     let depth = sensor::depth_mm(&r, params);
     let (image, depth_path, mask_path) = (format!("rgb/{id}.png"), format!("depth/{id}.png"), format!("mask/{id}.png"));

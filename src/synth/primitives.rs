@@ -60,9 +60,7 @@ impl Primitive {
         let o = self.to_local.apply(origin - self.center);
         let d = self.to_local.apply(dir);
         let (t, n_local, top) = match self.shape {
-            Shape::Sphere => sphere_roots(o, d).and_then(|(t0, t1)| {
-                pick(t0, t1, t_min, t_max).map(|t| (t, o + d * t, false))
-            })?,
+            Shape::Sphere => sphere_roots(o, d).and_then(|(t0, t1)| pick(t0, t1, t_min, t_max).map(|t| (t, o + d * t, false)))?,
             Shape::Bowl => {
                 let (t0, t1) = sphere_roots(o, d)?;
                 let below = |t: f32| (o + d * t).z <= 0.0 && t > t_min && t < t_max;

@@ -44,8 +44,7 @@ fn screen_rects(scene: &Scene, width: u32, height: u32) -> Vec<(f32, f32, f32, f
             let r = o.bound_radius;
             let mut rect = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
             for k in 0..8 {
-                let corner = o.bound_center
-                    + Vec3::new(if k & 1 == 0 { -r } else { r }, if k & 2 == 0 { -r } else { r }, if k & 4 == 0 { -r } else { r });
+                let corner = o.bound_center + Vec3::new(if k & 1 == 0 { -r } else { r }, if k & 2 == 0 { -r } else { r }, if k & 4 == 0 { -r } else { r });
                 match scene.camera.project(corner) {
                     Some((u, v)) => rect = (rect.0.min(u), rect.1.min(v), rect.2.max(u), rect.3.max(v)),
                     None => return (0.0, 0.0, width as f32, height as f32),
@@ -66,7 +65,13 @@ fn surface_albedo(surface: Surface, seed: u32, x: f32, y: f32) -> Vec3 {
         Surface::Granite(base) => {
             let fine = value_noise(seed, x * 260.0, y * 260.0);
             let coarse = value_noise(seed ^ 7, x * 30.0, y * 30.0);
-            let speck = if fine > 0.82 { 0.45 } else if fine < 0.12 { 1.25 } else { 1.0 };
+            let speck = if fine > 0.82 {
+                0.45
+            } else if fine < 0.12 {
+                1.25
+            } else {
+                1.0
+            };
             base * ((0.85 + 0.2 * coarse) * speck)
         }
         Surface::Laminate(base) => base * (0.95 + 0.06 * value_noise(seed, x * 8.0, y * 8.0)),

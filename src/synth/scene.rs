@@ -145,11 +145,7 @@ pub struct Plan {
 }
 
 fn jitter(rng: &mut impl Rng, base: Vec3, amount: f32) -> Vec3 {
-    Vec3::new(
-        (base.x + rng.gen_range(-amount..amount)).clamp(0.0, 1.0),
-        (base.y + rng.gen_range(-amount..amount)).clamp(0.0, 1.0),
-        (base.z + rng.gen_range(-amount..amount)).clamp(0.0, 1.0),
-    )
+    Vec3::new((base.x + rng.gen_range(-amount..amount)).clamp(0.0, 1.0), (base.y + rng.gen_range(-amount..amount)).clamp(0.0, 1.0), (base.z + rng.gen_range(-amount..amount)).clamp(0.0, 1.0))
 }
 
 /// Chooses a category for `style`, favoured ones four times as likely.
@@ -177,11 +173,8 @@ pub fn layout(style: Style, plan: &Plan, width: u32, height: u32, rng: &mut impl
         Style::MeetingRoom => (2.2, 1.1, (25.0, 50.0), (0.9, 1.5), Surface::Laminate(jitter(rng, Vec3::new(0.78, 0.78, 0.76), 0.15))),
         Style::SmallTable => (0.8, 0.7, (40.0, 68.0), (0.7, 1.1), Surface::Wood(jitter(rng, Vec3::new(0.8, 0.66, 0.48), 0.1))),
         Style::Floor => {
-            let surface = if rng.gen_bool(0.5) {
-                Surface::Tiles(jitter(rng, Vec3::new(0.7, 0.68, 0.62), 0.2), rng.gen_range(0.2..0.45))
-            } else {
-                Surface::Carpet(jitter(rng, Vec3::new(0.4, 0.4, 0.45), 0.2))
-            };
+            let surface =
+                if rng.gen_bool(0.5) { Surface::Tiles(jitter(rng, Vec3::new(0.7, 0.68, 0.62), 0.2), rng.gen_range(0.2..0.45)) } else { Surface::Carpet(jitter(rng, Vec3::new(0.4, 0.4, 0.45), 0.2)) };
             (4.0, 4.0, (62.0, 82.0), (0.9, 1.5), surface)
         }
     };
@@ -204,9 +197,7 @@ pub fn layout(style: Style, plan: &Plan, width: u32, height: u32, rng: &mut impl
         ambient: rng.gen_range(0.22..0.45),
         tint: Vec3::new(1.0, rng.gen_range(0.93..1.03), rng.gen_range(0.82..1.06)),
     };
-    let table = (!on_floor).then(|| {
-        Primitive::new(Shape::Cube, Vec3::new(0.0, 0.0, -0.02), Vec3::new(table_w / 2.0, table_d / 2.0, 0.02), Mat3::IDENTITY)
-    });
+    let table = (!on_floor).then(|| Primitive::new(Shape::Cube, Vec3::new(0.0, 0.0, -0.02), Vec3::new(table_w / 2.0, table_d / 2.0, 0.02), Mat3::IDENTITY));
     let floor = if rng.gen_bool(0.5) { Surface::Tiles(jitter(rng, Vec3::new(0.6, 0.6, 0.58), 0.2), 0.4) } else { Surface::Carpet(jitter(rng, Vec3::new(0.35, 0.33, 0.3), 0.15)) };
     let mut scene = Scene {
         style,

@@ -66,9 +66,7 @@ pub fn depth_mm(r: &Render, p: SensorParams) -> Vec<u16> {
                 let (xx, yy) = (x as i32 + dx, y as i32 + dy);
                 xx >= 0 && yy >= 0 && xx < w as i32 && yy < h as i32 && (r.depth[yy as usize * w + xx as usize] - z).abs() > 0.03
             });
-            let drop = (edge && hash_unit(p.seed, key) < 0.6)
-                || (r.albedo[i] < 0.09 && hash_unit(p.seed ^ 1, key) < 0.6)
-                || (r.highlight[i] > 0.35 && hash_unit(p.seed ^ 2, key) < 0.8);
+            let drop = (edge && hash_unit(p.seed, key) < 0.6) || (r.albedo[i] < 0.09 && hash_unit(p.seed ^ 1, key) < 0.6) || (r.highlight[i] > 0.35 && hash_unit(p.seed ^ 2, key) < 0.8);
             if drop {
                 continue;
             }

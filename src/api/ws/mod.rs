@@ -315,7 +315,14 @@ async fn work(app: Arc<AppState>, slot: Arc<Mutex<Slot>>, wake: Arc<Notify>, out
             match pipeline::ground(&app, rgb, depth, query, opts, arrived).await {
                 Ok(g) => {
                     let cloud = if st.clouds { g.clouds.as_ref().and_then(|c| c.first()).and_then(|c| c.as_ref().ok()).map(|c| ply::write(c, ply::PlyFormat::Binary)) } else { None };
-                    let result = event(&Event::Result { frame_id: id, timestamp_us: ts, latency_ms: super::ground::round(arrived.elapsed().as_secs_f64() * 1e3), skipped, ply: cloud.is_some(), result: g.response });
+                    let result = event(&Event::Result {
+                        frame_id: id,
+                        timestamp_us: ts,
+                        latency_ms: super::ground::round(arrived.elapsed().as_secs_f64() * 1e3),
+                        skipped,
+                        ply: cloud.is_some(),
+                        result: g.response,
+                    });
                     // Result and PLY go together or not at all: a reader that keeps up gets both.
                     if out.capacity() >= 2 {
                         let _ = out.try_send(result);
