@@ -185,31 +185,42 @@ pub fn generate_scene(cfg: &SynthConfig, index: usize) -> SceneOutput {
         height: cfg.height,
         objects: objects.clone(),
     };
+    // What every query on this scene shares; each query fills in its own phrase and targets.
+    let scene_sample = Sample {
+        version: FORMAT_VERSION,
+        id: String::new(),
+        image,
+        depth: Some(depth_path),
+        depth_scale: 1000.0,
+        intrinsics: Some(sc.camera.intrinsics),
+        width: cfg.width,
+        height: cfg.height,
+        query: String::new(),
+        boxes: Vec::new(),
+        target_kind: TargetKind::Category,
+        needs: Needs::Category,
+        disambiguation: false,
+        heldout_words: false,
+        style: Some(style.name().to_string()),
+        split: Some(cfg.split.clone()),
+        scene: Some(id.clone()),
+        target_ids: Vec::new(),
+        reference: None,
+        twin_of: None,
+        absent: false,
+    };
     let mut samples = Vec::new();
     for (q, query) in queries.iter().enumerate() {
-        let boxes = query.targets.iter().map(|t| objects[*t as usize - 1].bbox).collect::<Vec<_>>();
         let base = Sample {
-            version: FORMAT_VERSION,
             id: format!("{id}_{q}"),
-            image: image.clone(),
-            depth: Some(depth_path.clone()),
-            depth_scale: 1000.0,
-            intrinsics: Some(sc.camera.intrinsics),
-            width: cfg.width,
-            height: cfg.height,
             query: query.text.clone(),
-            boxes,
+            boxes: query.targets.iter().map(|t| objects[*t as usize - 1].bbox).collect(),
             target_kind: query.kind,
             needs: query.needs,
             disambiguation: query.disambiguation,
-            heldout_words: false,
-            style: Some(style.name().to_string()),
-            split: Some(cfg.split.clone()),
-            scene: Some(id.clone()),
             target_ids: query.targets.clone(),
             reference: Some(query.reference.clone()),
-            twin_of: None,
-            absent: false,
+            ..scene_sample.clone()
         };
         let twin = match &query.synonym_text {
             Some(text) if cfg.split != "train" && cfg.synonym_twins > 0.0 && rng.gen::<f32>() < cfg.synonym_twins => {
@@ -223,29 +234,8 @@ pub fn generate_scene(cfg: &SynthConfig, index: usize) -> SceneOutput {
     // Drawn only when asked for, so that datasets made without absent queries stay as they were.
     if cfg.absent > 0.0 && rng.gen_bool(cfg.absent as f64) {
         if let Some((reference, text)) = expressions::absent(&objects, cfg.width, cfg.height, &mut rng) {
-            samples.push(Sample {
-                version: FORMAT_VERSION,
-                id: format!("{id}_absent"),
-                image,
-                depth: Some(depth_path),
-                depth_scale: 1000.0,
-                intrinsics: Some(sc.camera.intrinsics),
-                width: cfg.width,
-                height: cfg.height,
-                query: text,
-                boxes: Vec::new(),
-                target_kind: if reference.colour.is_some() { TargetKind::Attribute } else { TargetKind::Category },
-                needs: Needs::Category,
-                disambiguation: false,
-                heldout_words: false,
-                style: Some(style.name().to_string()),
-                split: Some(cfg.split.clone()),
-                scene: Some(id.clone()),
-                target_ids: Vec::new(),
-                reference: Some(reference),
-                twin_of: None,
-                absent: true,
-            });
+            let target_kind = if reference.colour.is_some() { TargetKind::Attribute } else { TargetKind::Category };
+            samples.push(Sample { id: format!("{id}_absent"), query: text, target_kind, reference: Some(reference), absent: true, ..scene_sample });
         }
     }
     SceneOutput { rgb, depth, mask: r.ids, record, samples }

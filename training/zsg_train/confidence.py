@@ -8,6 +8,11 @@ import math
 from dataclasses import asdict, dataclass
 
 
+def _sigmoid(z: float) -> float:
+    """1 / (1 + e^-z) without overflow for large |z|."""
+    return 1 / (1 + math.exp(-z)) if z >= 0 else math.exp(z) / (1 + math.exp(z))
+
+
 @dataclass(frozen=True)
 class Confidence:
     """confidence = sigmoid(a * logit + b); an answer passes at confidence >= min_confidence.
@@ -18,8 +23,7 @@ class Confidence:
     min_confidence: float = 0.0
 
     def of(self, logit: float) -> float:
-        z = self.a * logit + self.b
-        return 1 / (1 + math.exp(-z)) if z >= 0 else math.exp(z) / (1 + math.exp(z))
+        return _sigmoid(self.a * logit + self.b)
 
     def passes(self, logit: float) -> bool:
         return self.of(logit) >= self.min_confidence
@@ -41,8 +45,7 @@ def fit_platt(logits: list[float], right: list[bool], iterations: int = 100) -> 
     for _ in range(iterations):
         ga = gb = haa = hab = hbb = 0.0
         for x, y in zip(logits, t):
-            z = a * x + b
-            p = 1 / (1 + math.exp(-z)) if z >= 0 else math.exp(z) / (1 + math.exp(z))
+            p = _sigmoid(a * x + b)
             w = max(p * (1 - p), 1e-12)
             ga += (p - y) * x
             gb += p - y

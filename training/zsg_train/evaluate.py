@@ -13,7 +13,7 @@ from pathlib import Path
 import torch
 
 from .anchors import BoxVoting, PluralUnion, create_anchors, decode, iou, plural_union, vote
-from .confidence import Confidence
+from .confidence import Confidence, precision_recall
 from .data import GroundingData, batches, is_absent, is_plural
 from .model import ZSGNet
 
@@ -107,10 +107,16 @@ def paired_change(before: dict[str, bool], after: dict[str, bool]) -> dict:
 def absent_report(samples: list[dict], scored: dict[int, tuple[bool, float]], confidence: Confidence) -> dict:
     """At the confidence threshold: the share of absent-object queries answered "not found" and
     the share of right answers to present-object queries that pass (the two a threshold trades)."""
-    absent = [not confidence.passes(z) for i, (_, z) in scored.items() if is_absent(samples[i])]
-    right = [confidence.passes(z) for i, (h, z) in scored.items() if h and not is_absent(samples[i])]
-    groups = {"confidence/absent_not_found": absent, "confidence/right_answers_pass": right}
-    return {k: {"accuracy": sum(v) / len(v), "n": len(v)} for k, v in groups.items() if v}
+    answers = [(h, z, is_absent(samples[i])) for i, (h, z) in scored.items()]
+    row = precision_recall(answers, confidence, [confidence.min_confidence])[0]
+    n_absent = sum(a for *_, a in answers)
+    n_right = sum(h and not a for h, _, a in answers)
+    report = {}
+    if n_absent:
+        report["confidence/absent_not_found"] = {"accuracy": row["absent_not_found"], "n": n_absent}
+    if n_right:
+        report["confidence/right_answers_pass"] = {"accuracy": row["recall"], "n": n_right}
+    return report
 
 
 def evaluate(model: ZSGNet, data: GroundingData, out: Path | None = None, voting: BoxVoting | None = BoxVoting(), plural: PluralUnion = PluralUnion(), confidence: Confidence | None = None) -> dict:
