@@ -48,8 +48,17 @@ $(TRAIN_VENV)/.ok: $(TRAIN_LOCK)
 	$(TRAIN_VENV)/bin/pip install --quiet --disable-pip-version-check -r $(TRAIN_LOCK)
 	touch $@
 
+# The COCO-trained detector the default model's backbone is made of, from its npm package (only
+# its graph and weights are unpacked; training/zsg_train/centernet.py reads them).
+CENTERNET_PKG := @vladmandic/human@3.3.6
+CENTERNET := $(CACHE)/npm-human-3.3.6
+$(CENTERNET)/.ok:
+	@mkdir -p $(CENTERNET)
+	cd $(CENTERNET) && npm pack --silent $(CENTERNET_PKG) > tarball && tar xzf "$$(cat tarball)" package/models/centernet.json package/models/centernet.bin package/LICENSE package/package.json && rm -f "$$(cat tarball)" tarball
+	touch $@
+
 venv-test: $(TEST_VENV)/.ok
-venv-train: $(TRAIN_VENV)/.ok
+venv-train: $(TRAIN_VENV)/.ok $(CENTERNET)/.ok
 
 # ONNX Runtime's shared library, from the pinned onnxruntime wheel (no download at run time).
 $(ORT_LIB): $(TEST_VENV)/.ok

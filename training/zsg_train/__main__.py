@@ -18,7 +18,7 @@ from .confidence import calibrate, precision_recall
 from .data import GroundingData, Preprocess, is_absent
 from .evaluate import evaluate, markdown, paired_change, predict_scored
 from .export import confidence_rule, decoding, onnx_parity, words_entry, write_bundle
-from .model import grow
+from .model import grow, transplant
 from .train import TrainConfig, new_model, train
 from .words import WordVectors, glove_subset, object_vocabulary
 
@@ -66,6 +66,7 @@ def main(argv: list[str] | None = None) -> None:
     t.add_argument("--relations", action=argparse.BooleanOptionalAction, help="relational context in the head (default: on for new lite models; with --init, as the bundle, and --relations grows it in)")
     t.add_argument("--levels", type=int, nargs="+", help="pyramid levels (strides 2^k; default: 3 4 5 6 for new lite models; with --init, as the bundle, and other levels grow it)")
     t.add_argument("--plural-instances", action=argparse.BooleanOptionalAction, help="answer plural queries object by object: each object's box is a positive, a plurality output picks the union of the boxes found (default: off for new models; with --init, as the bundle, and --plural-instances grows it in)")
+    t.add_argument("--backbone", choices=["efficientnet_lite0", "centernet_mnv3"], help="the visual backbone (default: efficientnet_lite0 for new models; with --init, as the bundle, and another one is put in its place, the rest of the bundle's weights kept)")
     t.add_argument("--freeze-backbone", action="store_true", help="train everything but the backbone (about 2x faster on a CPU)")
     t.add_argument("--plural-weight", type=float, default=1.0, help="oversample plural queries (the hardest kind): an image holding one is drawn with these odds against one that does not, and the plural within its image likewise")
     common(t)
@@ -137,8 +138,10 @@ def main(argv: list[str] | None = None) -> None:
             grown = replace(model.cfg, relations=keep(a.relations, model.cfg.relations), levels=a.levels or model.cfg.levels, plural_instances=keep(a.plural_instances, model.cfg.plural_instances))
             if grown != model.cfg:
                 model = grow(model, grown)
+            if a.backbone and a.backbone != model.cfg.backbone:
+                model = transplant(model, replace(model.cfg, backbone=a.backbone))
         else:
-            model = new_model(a.config, a.language, a.relations, a.levels, bool(a.plural_instances))
+            model = new_model(a.config, a.language, a.relations, a.levels, bool(a.plural_instances), a.backbone)
         words = WordVectors.load(a.init, model.cfg.word_dim) if a.init else word_vectors(a)
         data = GroundingData(a.data, pre, words)
         val = {v.name: GroundingData(v, pre, words) for v in a.val or []}

@@ -24,7 +24,7 @@ import torch.nn.functional as F
 class ModelConfig:
     """Everything that defines the network's shape; saved with checkpoints and bundles."""
 
-    backbone: str = "efficientnet_lite0"  # or "resnet50"
+    backbone: str = "efficientnet_lite0"  # or "centernet_mnv3" (COCO-trained, frozen: centernet.py), "resnet50"
     image_size: int = 300
     fpn_channels: int = 128
     levels: list[int] = field(default_factory=lambda: [3, 4, 5])  # strides 2^k
@@ -285,6 +285,19 @@ class Relations(nn.Module):
         return torch.cat([f / total for f in feats] + [m], 1)
 
 
+def make_backbone(name: str) -> nn.Module:
+    """The backbone a config names (its `out_channels` maps stride exponents to channels)."""
+    if name == "efficientnet_lite0":
+        return EfficientNetLite0()
+    if name == "centernet_mnv3":
+        from .centernet import CenterNetBackbone  # reads the detector from its npm package
+
+        return CenterNetBackbone()
+    if name == "resnet50":
+        return ResNet50()
+    raise ValueError(f"unknown backbone {name!r}: efficientnet_lite0, centernet_mnv3 or resnet50")
+
+
 # ---------------------------------------------------------------- the network
 
 
@@ -295,7 +308,7 @@ class ZSGNet(nn.Module):
     def __init__(self, cfg: ModelConfig, pretrained: bool = True):
         super().__init__()
         self.cfg = cfg
-        self.backbone = EfficientNetLite0() if cfg.backbone == "efficientnet_lite0" else ResNet50()
+        self.backbone = make_backbone(cfg.backbone)
         if pretrained and cfg.backbone == "efficientnet_lite0":
             self.backbone.load_pretrained()
         ch = cfg.fpn_channels
@@ -390,6 +403,19 @@ def grow(old: ZSGNet, cfg: ModelConfig) -> ZSGNet:
             sd_new[k] = w
         else:
             raise ValueError(f"cannot grow {k}: {tuple(o.shape)} -> {tuple(v.shape)}")
+    new.load_state_dict(sd_new)
+    return new
+
+
+def transplant(old: ZSGNet, cfg: ModelConfig) -> ZSGNet:
+    """A model of config `cfg` (e.g. another backbone) that starts from every weight of `old` whose
+    name and shape it shares: the language side, the head and the pyramid's smoothing layers carry
+    over; the backbone and the layers reading it start afresh."""
+    new = ZSGNet(cfg, pretrained=True)
+    sd_old, sd_new = old.state_dict(), new.state_dict()
+    for k, v in sd_new.items():
+        if not k.startswith("backbone.") and k in sd_old and sd_old[k].shape == v.shape:
+            sd_new[k] = sd_old[k]
     new.load_state_dict(sd_new)
     return new
 

@@ -130,8 +130,10 @@ def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: 
     return model.eval()
 
 
-def new_model(config: str, language: str = "lstm", relations: bool | None = None, levels: list[int] | None = None, plural_instances: bool = False) -> ZSGNet:
+def new_model(config: str, language: str = "lstm", relations: bool | None = None, levels: list[int] | None = None, plural_instances: bool = False, backbone: str | None = None) -> ZSGNet:
     cfg = ModelConfig.lite() if config == "lite" else ModelConfig.paper()
+    if backbone:
+        cfg.backbone = backbone
     cfg.language = language
     cfg.plural_instances = plural_instances
     if relations is not None:
