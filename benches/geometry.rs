@@ -1,7 +1,8 @@
 //! Cost of the geometry step at 640×480: plane removal, clustering and colouring inside one box.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use zsg_serve::geometry::{extract, DepthFrame};
+use zsg_serve::frame::DepthFrame;
+use zsg_serve::geometry::extract;
 use zsg_serve::synth::{generate_scene, SynthConfig};
 
 fn bench(c: &mut Criterion) {

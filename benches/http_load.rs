@@ -9,8 +9,8 @@ use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use zsg_serve::bundle::Bundle;
 use zsg_serve::model::session::BatchInputs;
-use zsg_serve::model::Bundle;
 use zsg_serve::synth::{generate_scene, png_rgb, SynthConfig};
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {

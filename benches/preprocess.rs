@@ -21,8 +21,7 @@ fn bench(c: &mut Criterion) {
         })
     });
     let bundle = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/fixture-bundle");
-    if let Ok(manifest) = zsg_serve::model::read_manifest(&bundle) {
-        let pre = zsg_serve::model::preprocessor(&bundle, &manifest).unwrap();
+    if let Ok((_, pre)) = zsg_serve::bundle::Bundle::preprocessor(&bundle) {
         g.bench_function("image_clahe_resize_normalise", |b| b.iter(|| pre.image(&scene.rgb, 640, 480, Some(p)).len()));
         g.bench_function("image_resize_normalise_only", |b| b.iter(|| pre.image(&scene.rgb, 640, 480, None).len()));
         g.bench_function("query_tokens_to_vectors", |b| b.iter(|| pre.query("grab the red coffee mug next to the cereal box please").unwrap().vectors.len()));

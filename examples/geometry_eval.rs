@@ -4,9 +4,10 @@
 //! `cargo run --release --example geometry_eval -- [BUNDLE] [SCENES]`
 //! (default models/zsg-lite-synth, 200 scenes; ZSG_ORT_LIB as for the server).
 
-use zsg_serve::geometry::{extract, summary, DepthFrame};
+use zsg_serve::bundle::Bundle;
+use zsg_serve::frame::DepthFrame;
+use zsg_serve::geometry::{extract, summary};
 use zsg_serve::model::session::BatchInputs;
-use zsg_serve::model::Bundle;
 use zsg_serve::synth::{generate_scene, SynthConfig};
 
 #[derive(Default)]

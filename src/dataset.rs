@@ -9,6 +9,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::camera::Intrinsics;
+
 /// Version written into every record; readers accept this version and refuse newer ones.
 pub const FORMAT_VERSION: u32 = 1;
 
@@ -16,19 +18,6 @@ pub const FORMAT_VERSION: u32 = 1;
 pub const SAMPLES_FILE: &str = "samples.jsonl";
 /// File name of the per-scene ground truth (synthetic data only).
 pub const SCENES_FILE: &str = "scenes.jsonl";
-
-/// Pinhole intrinsics in pixels for the frame they belong to.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
-pub struct Intrinsics {
-    /// Focal length along x.
-    pub fx: f32,
-    /// Focal length along y.
-    pub fy: f32,
-    /// Principal point x.
-    pub cx: f32,
-    /// Principal point y.
-    pub cy: f32,
-}
 
 /// What kind of referring expression a sample is, as the paper breaks accuracy down.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]

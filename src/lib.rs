@@ -5,9 +5,14 @@
 
 pub mod api;
 pub mod batcher;
+pub mod bundle;
+pub mod camera;
 pub mod config;
 pub mod dataset;
+pub mod frame;
 pub mod geometry;
+pub mod grounding;
+pub mod hash;
 pub mod input;
 pub mod metrics;
 pub mod model;

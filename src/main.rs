@@ -2,14 +2,19 @@
 //! server), `synth` (generate datasets), `openapi` (print the API spec).
 
 use std::path::PathBuf;
-use std::time::Instant;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use clap::{Parser, Subcommand};
-use zsg_serve::api::ground::{box_out, round};
-use zsg_serve::api::schema::{GroundResponse, ImageSize, Timing};
+use zsg_serve::api::schema::GroundResponse;
+use zsg_serve::batcher::{BatchConfig, Batcher};
+use zsg_serve::bundle::Bundle;
+use zsg_serve::camera::Intrinsics;
 use zsg_serve::config::{ModelArgs, ServeArgs};
-use zsg_serve::input::{self, Limits};
-use zsg_serve::model::{self, session::BatchInputs, Bundle};
+use zsg_serve::geometry::ply;
+use zsg_serve::grounding::{Grounder, LoadedModel, ModelHandle, Options, Request};
+use zsg_serve::input::{self, options as check, Limits};
+use zsg_serve::metrics::Metrics;
 use zsg_serve::progress;
 use zsg_serve::synth::{self, scene::Style, SynthConfig};
 
@@ -50,30 +55,35 @@ struct GroundArgs {
     /// The phrase.
     #[arg(long)]
     query: String,
-    /// Number of distinct boxes.
-    #[arg(long, default_value = "1")]
-    top_k: String,
-    /// Minimum score.
-    #[arg(long, default_value = "0")]
-    min_score: String,
+    /// Number of distinct boxes (1..=100).
+    #[arg(long, default_value_t = 1)]
+    top_k: usize,
+    /// Minimum score (0..=1).
+    #[arg(long, default_value_t = 0.0)]
+    min_score: f32,
     /// Minimum calibrated confidence (0..=1; default: the model's threshold, under which nothing is found).
     #[arg(long)]
-    min_confidence: Option<String>,
+    min_confidence: Option<f32>,
     /// Force CLAHE on or off (default: the model's setting).
     #[arg(long)]
-    clahe: Option<String>,
+    clahe: Option<bool>,
     /// Registered depth: 16-bit PNG (millimetres) or 32-bit float TIFF (metres).
     #[arg(long)]
     depth: Option<PathBuf>,
     /// Depth units per metre (default 1000 for PNG, 1 for TIFF).
     #[arg(long)]
-    depth_scale: Option<String>,
-    /// Depth-frame intrinsics as fx,fy,cx,cy (default: 570.3 scaled from 640×480).
-    #[arg(long, value_delimiter = ',', num_args = 4)]
-    intrinsics: Option<Vec<String>>,
+    depth_scale: Option<f32>,
+    /// The depth frame's pinhole intrinsics in pixels, as fx,fy,cx,cy (e.g. 525,525,319.5,239.5
+    /// from a ROS camera_info's K). Default: a Kinect-class camera (fx = fy = 570.3 at 640×480,
+    /// scaled to the frame, principal point at its centre).
+    #[arg(long, value_delimiter = ',', num_args = 4, value_names = ["FX", "FY", "CX", "CY"])]
+    intrinsics: Option<Vec<f32>>,
     /// Write the best box's point cloud here as binary PLY (needs --depth).
     #[arg(long)]
     ply: Option<PathBuf>,
+    /// Indent the JSON for reading (default: one line, byte for byte what POST /ground returns).
+    #[arg(long)]
+    pretty: bool,
     /// Model and runtime.
     #[command(flatten)]
     model: ModelArgs,
@@ -172,59 +182,49 @@ fn synth_cmd(a: SynthArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn read(path: &std::path::Path) -> anyhow::Result<Vec<u8>> {
+    std::fs::read(path).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))
+}
+
 fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
     let start = Instant::now();
     let limits = Limits::default();
-    let mut bundle = Bundle::load(&a.model.model, &a.model.ort_lib, a.model.threads()).map_err(|e| anyhow::anyhow!(zsg_serve::server::missing_model_help(&e, &a.model.model)))?;
-    let bytes = std::fs::read(&a.image).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", a.image.display()))?;
-    input::form::validate_query(&a.query, &limits)?;
-    let (top_k, min_score, clahe) = input::form::options(Some(&a.top_k), Some(&a.min_score), a.clahe.as_deref(), &limits)?;
-    let frame = input::image::decode_rgb(&bytes, limits.image_pixels)?;
-    let k = a.intrinsics.as_ref().map(|v| [Some(v[0].as_str()), Some(v[1].as_str()), Some(v[2].as_str()), Some(v[3].as_str())]).unwrap_or([None; 4]);
-    let (depth_scale, given) = input::form::depth_options(a.depth.is_some(), a.depth_scale.as_deref(), k, None)?;
-    anyhow::ensure!(a.ply.is_none() || a.depth.is_some(), "--ply needs --depth");
-    let depth = match &a.depth {
-        Some(p) => {
-            let d = input::depth::decode(&std::fs::read(p).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", p.display()))?, depth_scale, limits.image_pixels)?;
-            let k = input::depth::resolve(&d, frame.width, frame.height, given)?;
-            Some((d, k))
-        }
-        None => None,
+    check::query(&a.query, &limits)?;
+    let options = Options {
+        top_k: check::top_k(a.top_k, &limits)?,
+        min_score: check::unit_interval("min_score", a.min_score)?,
+        min_confidence: a.min_confidence.map(|v| check::unit_interval("min_confidence", v)).transpose()?,
+        clahe: a.clahe,
     };
-    let prepared = bundle.preprocessor.prepare(&frame.pixels, frame.width as usize, frame.height as usize, &a.query, clahe)?;
-    let t = Instant::now();
-    let out = bundle.model.run(&BatchInputs { images: vec![&prepared.image], queries: vec![&prepared.query.vectors] })?;
-    let inference = t.elapsed().as_secs_f64() * 1e3;
-    let boxes = bundle.decoder.boxes(&out[0], top_k, min_score, frame.width, frame.height);
-    let answer = bundle.decoder.threshold(boxes, input::form::min_confidence(a.min_confidence.as_deref())?)?;
-    let boxes = answer.boxes;
-    let clouds = depth.map(|(d, k)| zsg_serve::geometry::clouds(&d, &k, &frame.pixels, frame.width, frame.height, boxes.iter().map(|b| b.parts())));
+    let depth_scale = a.depth_scale.map(check::depth_scale).transpose()?;
+    let intrinsics = a.intrinsics.as_deref().map(|v| input::depth::check(Intrinsics { fx: v[0], fy: v[1], cx: v[2], cy: v[3] }, "intrinsics")).transpose()?;
+    anyhow::ensure!(a.depth.is_some() || (a.ply.is_none() && depth_scale.is_none() && intrinsics.is_none()), "--ply, --depth-scale and --intrinsics need --depth");
+    let bundle = Bundle::load(&a.model.model, &a.model.ort_lib, a.model.threads()).map_err(|e| anyhow::anyhow!(zsg_serve::server::missing_model_help(&e, &a.model.model)))?;
+    let (image, depth) = (read(&a.image)?, a.depth.as_deref().map(read).transpose()?);
+    let (frame, depth) = input::frames(&image, depth.as_deref(), depth_scale, intrinsics, &limits)?;
+    // The same core as the server, on a batcher of one.
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_time().build()?;
+    let grounding = runtime.block_on(async {
+        let metrics = Arc::new(Metrics::new());
+        let batcher = Batcher::spawn(bundle.model, BatchConfig { max_batch: 1, max_wait_us: 0, max_queue: 1 }, metrics.clone());
+        let model = LoadedModel { name: bundle.manifest.name.clone(), preprocessor: bundle.preprocessor, decoder: bundle.decoder, batcher };
+        let grounder = Grounder::new(ModelHandle::new(model), metrics, Duration::from_secs(3600));
+        grounder.ground(Request { frame, depth, query: a.query, options, start }).await
+    })?;
     if let Some(path) = &a.ply {
-        match clouds.as_ref().and_then(|c| c.first()) {
-            Some(Ok(cloud)) => std::fs::write(path, zsg_serve::geometry::ply::write(cloud, zsg_serve::geometry::ply::PlyFormat::Binary))?,
+        match grounding.clouds.as_ref().and_then(|c| c.first()) {
+            Some(Ok(cloud)) => std::fs::write(path, ply::write(cloud, ply::PlyFormat::Binary))?,
             Some(Err(why)) => anyhow::bail!("no point cloud for the best box: {why}"),
             None => anyhow::bail!("no box found, so no point cloud"),
         }
     }
-    let resp = GroundResponse {
-        query: a.query,
-        tokens: prepared.query.tokens,
-        unknown_words: prepared.query.unknown,
-        image: ImageSize { width: frame.width, height: frame.height },
-        boxes: boxes.iter().enumerate().map(|(i, b)| box_out(b, clouds.as_ref().map(|c| &c[i]))).collect(),
-        found: answer.found,
-        best_confidence: answer.best_confidence,
-        model: bundle.manifest.name.clone(),
-        batch_size: 1,
-        timing_ms: Timing { preprocess: round(prepared.millis), queue: 0.0, inference: round(inference), total: round(start.elapsed().as_secs_f64() * 1e3) },
-    };
-    println!("{}", serde_json::to_string_pretty(&resp)?);
+    let response = GroundResponse::from_grounding(&grounding);
+    println!("{}", if a.pretty { serde_json::to_string_pretty(&response)? } else { serde_json::to_string(&response)? });
     Ok(())
 }
 
 fn tokenize_cmd(dir: PathBuf, texts: Vec<String>) -> anyhow::Result<()> {
-    let manifest = model::read_manifest(&dir)?;
-    let pre = model::preprocessor(&dir, &manifest)?;
+    let (_, pre) = Bundle::preprocessor(&dir)?;
     for text in texts {
         let tokens = zsg_serve::preprocess::words::tokenize(&text);
         let indices: Vec<Option<usize>> = tokens.iter().map(|t| pre.words.lookup(t)).collect();

@@ -10,11 +10,13 @@ use anyhow::Context;
 
 use crate::api::{self, health::ModelInfo, AppState};
 use crate::batcher::{Backend, BatchConfig, Batcher, ModelInput};
+use crate::bundle::{Bundle, BundleError};
 use crate::config::ServeArgs;
+use crate::grounding::{Grounder, LoadedModel, ModelHandle};
 use crate::input::Limits;
 use crate::metrics::Metrics;
 use crate::model::session::{BatchInputs, OrtModel, RawOutput};
-use crate::model::{Bundle, ModelError};
+use crate::model::ModelError;
 
 /// A backend that sleeps before each batch (ZSG_TEST_INFERENCE_DELAY_MS).
 struct Delayed(OrtModel, Duration);
@@ -27,9 +29,9 @@ impl Backend for Delayed {
 }
 
 /// Explains how to get a model when the bundle is missing.
-pub fn missing_model_help(err: &ModelError, dir: &std::path::Path) -> String {
+pub fn missing_model_help(err: &BundleError, dir: &std::path::Path) -> String {
     match err {
-        ModelError::Missing { .. } => format!(
+        BundleError::Model(ModelError::Missing { .. }) => format!(
             "{err}\n\nThe default bundle lives in the repository at {default}; run zsg from the repository root, \
              pass --model DIR (or ZSG_MODEL), or train and export one (see training/README.md). \
              For a small test bundle: make fixture (writes target/fixture-bundle).",
@@ -65,15 +67,13 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
             anchors: manifest.anchor_count(),
             provenance: manifest.provenance.clone(),
         },
-        preprocessor,
-        decoder,
-        batcher: batcher.clone(),
+        grounder: Grounder::new(ModelHandle::new(LoadedModel { name: manifest.name.clone(), preprocessor, decoder, batcher }), metrics.clone(), Duration::from_millis(args.request_timeout_ms)),
         metrics,
         limits: Limits { body_bytes: args.body_limit, image_pixels: args.max_pixels, ..Limits::default() },
-        request_timeout_ms: args.request_timeout_ms,
         api_key: args.api_key.clone().filter(|k| !k.is_empty()),
         ws: crate::api::ws::WsConfig { max_connections: args.max_ws.max(1), max_message_bytes: args.ws_max_message, idle_timeout_s: args.ws_idle_s, ping_interval_s: args.ws_ping_s },
         ws_slots: Arc::new(tokio::sync::Semaphore::new(args.max_ws.max(1))),
+        shutdown: tokio::sync::broadcast::channel(1).0,
     });
     let listener = tokio::net::TcpListener::bind((args.host.as_str(), args.port)).await.with_context(|| format!("cannot bind {}:{}", args.host, args.port))?;
     let addr = listener.local_addr()?;
@@ -82,11 +82,12 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
     // Warm-up: one real inference through the batcher before reporting ready.
     let warm = state.clone();
     tokio::spawn(async move {
-        let p = &warm.preprocessor;
+        let model = warm.grounder.model().current();
+        let p = &model.preprocessor;
         let image = vec![0f32; 3 * p.width * p.height];
         let qvec = vec![0f32; p.words.dim];
         let started = Instant::now();
-        match warm.batcher.infer(ModelInput { image, qvec }, started + Duration::from_secs(120), 120_000).await {
+        match model.batcher.infer(ModelInput { image, qvec }, started + Duration::from_secs(120), 120_000).await {
             Ok(_) => {
                 warm.ready.store(true, Ordering::Release);
                 tracing::info!(ms = started.elapsed().as_millis() as u64, "model warmed up; ready");
@@ -96,13 +97,15 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
         }
     });
 
-    let app = api::router(state, &args.cors_origins);
+    let app = api::router(state.clone(), &args.cors_origins);
     let signalled = Arc::new(tokio::sync::Notify::new());
-    let (flag, note) = (ready.clone(), signalled.clone());
+    let (flag, note, streams) = (ready.clone(), signalled.clone(), state.shutdown.clone());
     let serve = axum::serve(listener, app).with_graceful_shutdown(async move {
         crate::shutdown::signal().await;
         flag.store(false, Ordering::Release);
-        println!("shutting down: readiness off, draining in-flight requests");
+        println!("shutting down: readiness off, draining in-flight requests and streams");
+        // Streams finish their grounding in flight, send it, and close with 1001.
+        let _ = streams.send(());
         note.notify_one();
     });
     let serve = std::future::IntoFuture::into_future(serve);
@@ -110,9 +113,17 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
     tokio::select! {
         r = &mut serve => r?,
         _ = signalled.notified() => {
-            match tokio::time::timeout(Duration::from_secs(args.shutdown_timeout_s), &mut serve).await {
+            let grace = Duration::from_secs(args.shutdown_timeout_s);
+            let drained = async {
+                (&mut serve).await?;
+                // Upgraded streams outlive their HTTP connection: wait until each has given back its slot.
+                let all = u32::try_from(state.ws.max_connections).unwrap_or(u32::MAX);
+                let _ = state.ws_slots.acquire_many(all).await;
+                Ok::<_, std::io::Error>(())
+            };
+            match tokio::time::timeout(grace, drained).await {
                 Ok(r) => r?,
-                Err(_) => eprintln!("in-flight requests did not finish within {} s; exiting", args.shutdown_timeout_s),
+                Err(_) => eprintln!("in-flight requests and streams did not finish within {} s; exiting", args.shutdown_timeout_s),
             }
         }
     }

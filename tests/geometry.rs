@@ -1,7 +1,8 @@
 //! Point-cloud extraction on rendered scenes with ground-truth masks, using the ground-truth box:
 //! precision and recall of the object's visible points and the centroid error, over 200 scenes.
 
-use zsg_serve::geometry::{clouds, extract, DepthFrame};
+use zsg_serve::frame::DepthFrame;
+use zsg_serve::geometry::{clouds, extract};
 use zsg_serve::synth::{generate_scene, SynthConfig};
 
 #[test]

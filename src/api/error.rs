@@ -6,7 +6,9 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::{Deserialize, Serialize};
 
+use super::ws::protocol::FrameError;
 use crate::batcher::BatchError;
+use crate::grounding::GroundError;
 use crate::input::InputError;
 use crate::preprocess::PreprocessError;
 
@@ -15,8 +17,73 @@ use crate::preprocess::PreprocessError;
 pub struct ErrorBody {
     /// What went wrong and what to do about it.
     pub error: String,
-    /// Machine-readable kind, snake_case.
-    pub error_type: String,
+    /// Machine-readable kind.
+    pub error_type: ErrorType,
+}
+
+/// Machine-readable kinds of error, the same on HTTP and on the WebSocket stream.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+#[allow(missing_docs)] // each variant is named after the error it stands for
+pub enum ErrorType {
+    InvalidMultipart,
+    PayloadTooLarge,
+    MissingField,
+    UnknownField,
+    InvalidUtf8,
+    InvalidField,
+    EmptyImage,
+    InvalidImage,
+    ImageTooLarge,
+    EmptyQuery,
+    QueryTooLong,
+    InvalidDepth,
+    DepthSizeMismatch,
+    NeedsDepth,
+    NoCloud,
+    TooManyStreams,
+    InvalidFrame,
+    InvalidMessage,
+    QueueFull,
+    Timeout,
+    NotReady,
+    InferenceFailed,
+    Unauthorized,
+    NotFound,
+    Internal,
+}
+
+impl ErrorType {
+    /// The snake_case name, as it appears in JSON and in the metrics' labels.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::InvalidMultipart => "invalid_multipart",
+            Self::PayloadTooLarge => "payload_too_large",
+            Self::MissingField => "missing_field",
+            Self::UnknownField => "unknown_field",
+            Self::InvalidUtf8 => "invalid_utf8",
+            Self::InvalidField => "invalid_field",
+            Self::EmptyImage => "empty_image",
+            Self::InvalidImage => "invalid_image",
+            Self::ImageTooLarge => "image_too_large",
+            Self::EmptyQuery => "empty_query",
+            Self::QueryTooLong => "query_too_long",
+            Self::InvalidDepth => "invalid_depth",
+            Self::DepthSizeMismatch => "depth_size_mismatch",
+            Self::NeedsDepth => "needs_depth",
+            Self::NoCloud => "no_cloud",
+            Self::TooManyStreams => "too_many_streams",
+            Self::InvalidFrame => "invalid_frame",
+            Self::InvalidMessage => "invalid_message",
+            Self::QueueFull => "queue_full",
+            Self::Timeout => "timeout",
+            Self::NotReady => "not_ready",
+            Self::InferenceFailed => "inference_failed",
+            Self::Unauthorized => "unauthorized",
+            Self::NotFound => "not_found",
+            Self::Internal => "internal",
+        }
+    }
 }
 
 /// Every error an API route can return.
@@ -37,6 +104,12 @@ pub enum ApiError {
     /// Every WebSocket slot is taken.
     #[error("all {0} stream slots are in use (ZSG_MAX_WS); retry later")]
     TooManyStreams(usize),
+    /// A WebSocket binary message that is not a frame.
+    #[error(transparent)]
+    InvalidFrame(#[from] FrameError),
+    /// A WebSocket text message that is not a control message.
+    #[error("{0}; see docs/websocket.md")]
+    InvalidMessage(String),
     /// Missing or wrong bearer token.
     #[error("missing or wrong API key: send the header `Authorization: Bearer <key>` (the server's ZSG_API_KEY)")]
     Unauthorized,
@@ -58,53 +131,56 @@ impl ApiError {
         match self {
             ApiError::Input(I::InvalidMultipart(_) | I::MissingField(_) | I::NotUtf8(_)) => StatusCode::BAD_REQUEST,
             ApiError::Input(I::PayloadTooLarge { .. } | I::ImageTooLarge { .. }) => StatusCode::PAYLOAD_TOO_LARGE,
-            ApiError::Input(_) | ApiError::Preprocess(_) | ApiError::NoCloud(_) => StatusCode::UNPROCESSABLE_ENTITY,
+            ApiError::Input(_) | ApiError::Preprocess(_) | ApiError::NoCloud(_) | ApiError::InvalidFrame(_) | ApiError::InvalidMessage(_) => StatusCode::UNPROCESSABLE_ENTITY,
             ApiError::Batch(BatchError::QueueFull { .. }) => StatusCode::TOO_MANY_REQUESTS,
             ApiError::Batch(BatchError::Timeout { .. }) => StatusCode::GATEWAY_TIMEOUT,
             ApiError::Batch(BatchError::Closed) | ApiError::NotReady | ApiError::TooManyStreams(_) => StatusCode::SERVICE_UNAVAILABLE,
-            ApiError::Batch(BatchError::Model(_)) | ApiError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
+            ApiError::Batch(BatchError::Model(_) | BatchError::Panicked(_)) | ApiError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
             ApiError::Unauthorized => StatusCode::UNAUTHORIZED,
             ApiError::NotFound => StatusCode::NOT_FOUND,
         }
     }
 
     /// Machine-readable kind.
-    pub fn error_type(&self) -> &'static str {
+    pub fn error_type(&self) -> ErrorType {
+        use ErrorType as T;
         use InputError as I;
         match self {
             ApiError::Input(e) => match e {
-                I::InvalidMultipart(_) => "invalid_multipart",
-                I::PayloadTooLarge { .. } => "payload_too_large",
-                I::MissingField(_) => "missing_field",
-                I::UnknownField { .. } => "unknown_field",
-                I::NotUtf8(_) => "invalid_utf8",
-                I::InvalidField { .. } => "invalid_field",
-                I::EmptyImage => "empty_image",
-                I::InvalidImage(_) => "invalid_image",
-                I::ImageTooLarge { .. } => "image_too_large",
-                I::EmptyQuery => "empty_query",
-                I::QueryTooLong { .. } => "query_too_long",
-                I::InvalidDepth(_) => "invalid_depth",
-                I::DepthSize { .. } => "depth_size_mismatch",
-                I::NeedsDepth(_) => "needs_depth",
+                I::InvalidMultipart(_) => T::InvalidMultipart,
+                I::PayloadTooLarge { .. } => T::PayloadTooLarge,
+                I::MissingField(_) => T::MissingField,
+                I::UnknownField { .. } => T::UnknownField,
+                I::NotUtf8(_) => T::InvalidUtf8,
+                I::InvalidField { .. } => T::InvalidField,
+                I::EmptyImage => T::EmptyImage,
+                I::InvalidImage(_) => T::InvalidImage,
+                I::ImageTooLarge { .. } => T::ImageTooLarge,
+                I::EmptyQuery => T::EmptyQuery,
+                I::QueryTooLong { .. } => T::QueryTooLong,
+                I::InvalidDepth(_) => T::InvalidDepth,
+                I::DepthSize { .. } => T::DepthSizeMismatch,
+                I::NeedsDepth(_) => T::NeedsDepth,
             },
-            ApiError::NoCloud(_) => "no_cloud",
-            ApiError::TooManyStreams(_) => "too_many_streams",
-            ApiError::Preprocess(PreprocessError::QueryTooLong { .. }) => "query_too_long",
-            ApiError::Preprocess(PreprocessError::NoWords) => "empty_query",
-            ApiError::Batch(BatchError::QueueFull { .. }) => "queue_full",
-            ApiError::Batch(BatchError::Timeout { .. }) => "timeout",
-            ApiError::Batch(BatchError::Closed) | ApiError::NotReady => "not_ready",
-            ApiError::Batch(BatchError::Model(_)) => "inference_failed",
-            ApiError::Unauthorized => "unauthorized",
-            ApiError::NotFound => "not_found",
-            ApiError::Internal(_) => "internal",
+            ApiError::NoCloud(_) => T::NoCloud,
+            ApiError::TooManyStreams(_) => T::TooManyStreams,
+            ApiError::InvalidFrame(_) => T::InvalidFrame,
+            ApiError::InvalidMessage(_) => T::InvalidMessage,
+            ApiError::Preprocess(PreprocessError::QueryTooLong { .. }) => T::QueryTooLong,
+            ApiError::Preprocess(PreprocessError::NoWords) => T::EmptyQuery,
+            ApiError::Batch(BatchError::QueueFull { .. }) => T::QueueFull,
+            ApiError::Batch(BatchError::Timeout { .. }) => T::Timeout,
+            ApiError::Batch(BatchError::Closed) | ApiError::NotReady => T::NotReady,
+            ApiError::Batch(BatchError::Model(_)) => T::InferenceFailed,
+            ApiError::Unauthorized => T::Unauthorized,
+            ApiError::NotFound => T::NotFound,
+            ApiError::Batch(BatchError::Panicked(_)) | ApiError::Internal(_) => T::Internal,
         }
     }
 
     /// The body this error serialises to.
     pub fn body(&self) -> ErrorBody {
-        ErrorBody { error: self.to_string(), error_type: self.error_type().to_string() }
+        ErrorBody { error: self.to_string(), error_type: self.error_type() }
     }
 
     /// Representative errors per status, serialised for the OpenAPI examples.
@@ -119,6 +195,17 @@ impl ApiError {
             ApiError::Batch(BatchError::Timeout { timeout_ms: 10_000 }),
             ApiError::Internal("…".into()),
         ]
+    }
+}
+
+impl From<GroundError> for ApiError {
+    fn from(e: GroundError) -> Self {
+        match e {
+            GroundError::Preprocess(e) => ApiError::Preprocess(e),
+            GroundError::Batch(e) => ApiError::Batch(e),
+            GroundError::Option { field, problem } => ApiError::Input(InputError::InvalidField { field, problem }),
+            GroundError::Internal(why) => ApiError::Internal(why),
+        }
     }
 }
 

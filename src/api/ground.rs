@@ -2,7 +2,6 @@
 //! orchestrates — input → preprocess (off the runtime) → batcher → decode → geometry — each
 //! stage owning its job.
 
-use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -13,11 +12,11 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 
 use super::error::{ApiError, ErrorBody};
-use super::schema::{BoxOut, CloudOut, GroundParams, GroundResponse, ObjectBox};
-use super::{pipeline, AppState};
-use crate::geometry::{self, ply::PlyFormat, Cloud, NoCloud};
+use super::schema::{GroundParams, GroundResponse};
+use super::AppState;
+use crate::geometry::ply::{self, PlyFormat};
+use crate::grounding::{Options, Request};
 use crate::input::{self, InputError};
-use crate::model::ScoredBox;
 
 /// Ground a phrase in an image.
 #[utoipa::path(
@@ -42,7 +41,7 @@ use crate::model::ScoredBox;
 pub async fn ground(State(app): State<Arc<AppState>>, Query(params): Query<GroundParams>, headers: HeaderMap, multipart: Result<Multipart, MultipartRejection>) -> Response {
     let start = Instant::now();
     let result = run(&app, params, &headers, multipart, start).await;
-    app.metrics.requests.with_label_values(&["ground", result.as_ref().map_or_else(|e| e.error_type(), |_| "ok")]).inc();
+    app.metrics.requests.with_label_values(&["ground", result.as_ref().map_or_else(|e| e.error_type().as_str(), |_| "ok")]).inc();
     app.metrics.total_seconds.observe(start.elapsed().as_secs_f64());
     match result {
         Ok(Reply::Json(r)) => Json(r).into_response(),
@@ -76,7 +75,7 @@ fn wanted(params: &GroundParams, headers: &HeaderMap) -> Result<Option<PlyFormat
 }
 
 async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, multipart: Result<Multipart, MultipartRejection>, start: Instant) -> Result<Reply, ApiError> {
-    if !app.ready.load(Ordering::Acquire) {
+    if !app.is_ready() {
         return Err(ApiError::NotReady);
     }
     let ply = wanted(&params, headers)?;
@@ -87,46 +86,19 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
     }
     let limits = app.limits;
     let (frame, depth, form) = tokio::task::spawn_blocking(move || {
-        let frame = input::image::decode_rgb(&form.image, limits.image_pixels)?;
-        let depth = match &form.depth {
-            Some(bytes) => {
-                let d = input::depth::decode(bytes, form.depth_scale, limits.image_pixels)?;
-                let k = input::depth::resolve(&d, frame.width, frame.height, form.intrinsics)?;
-                Some((d, k))
-            }
-            None => None,
-        };
-        Ok::<_, ApiError>((frame, depth, form))
+        let (frame, depth) = input::frames(&form.image, form.depth.as_deref(), form.depth_scale, form.intrinsics, &limits)?;
+        Ok::<_, InputError>((frame, depth, form))
     })
     .await
     .map_err(|e| ApiError::Internal(e.to_string()))??;
-    let opts = pipeline::Options { top_k: form.top_k, min_score: form.min_score, min_confidence: form.min_confidence, clahe: form.clahe };
-    let grounded = pipeline::ground(app, frame, depth, form.query, opts, start).await?;
+    let options = Options { top_k: form.top_k, min_score: form.min_score, min_confidence: form.min_confidence, clahe: form.clahe };
+    let grounded = app.grounder.ground(Request { frame, depth, query: form.query, options, start }).await?;
     if let Some(format) = ply {
         let i = params.box_index.unwrap_or(0);
-        let n = grounded.response.boxes.len();
+        let n = grounded.boxes.len();
         let cloud = grounded.clouds.as_ref().and_then(|c| c.get(i)).ok_or_else(|| ApiError::NoCloud(format!("{i}: only {n} boxes were found")))?;
         let cloud = cloud.as_ref().map_err(|why| ApiError::NoCloud(format!("{i}: {why}")))?;
-        return Ok(Reply::Ply(geometry::ply::write(cloud, format), cloud.points.len()));
+        return Ok(Reply::Ply(ply::write(cloud, format), cloud.points.len()));
     }
-    Ok(Reply::Json(grounded.response))
-}
-
-/// Rounds milliseconds to microseconds for readable JSON.
-pub fn round(ms: f64) -> f64 {
-    (ms * 1000.0).round() / 1000.0
-}
-
-/// Wire form of a scored box and, when depth was sent, its cloud.
-pub fn box_out(b: &ScoredBox, cloud: Option<&Result<Cloud, NoCloud>>) -> BoxOut {
-    let (cloud, cloud_error) = match cloud {
-        None => (None, None),
-        Some(Err(why)) => (None, Some(why.to_string())),
-        Some(Ok(c)) => {
-            let (centroid, min, max) = geometry::summary(c);
-            (Some(CloudOut { points: c.points.len(), centroid, min, max }), None)
-        }
-    };
-    let objects = b.objects.iter().map(|o| ObjectBox { x1: o.xyxy[0], y1: o.xyxy[1], x2: o.xyxy[2], y2: o.xyxy[3], score: o.score }).collect();
-    BoxOut { x1: b.xyxy[0], y1: b.xyxy[1], x2: b.xyxy[2], y2: b.xyxy[3], score: b.score, confidence: b.confidence, cloud, cloud_error, objects }
+    Ok(Reply::Json(GroundResponse::from_grounding(&grounded)))
 }

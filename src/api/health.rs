@@ -1,6 +1,5 @@
 //! Liveness, readiness, the `/info` echo of model and limits, and Prometheus `/metrics`.
 
-use std::sync::atomic::Ordering;
 use std::sync::Arc;
 
 use axum::extract::State;
@@ -25,7 +24,7 @@ pub async fn healthz() -> Json<Status> {
 /// The model is loaded and warmed, and the server is not shutting down.
 #[utoipa::path(get, path = "/readyz", tag = "operations", responses((status = 200, body = Status), (status = 503, body = ErrorBody)))]
 pub async fn readyz(State(app): State<Arc<AppState>>) -> impl IntoResponse {
-    if app.ready.load(Ordering::Acquire) {
+    if app.is_ready() {
         (StatusCode::OK, Json(Status { status: "ready".into() })).into_response()
     } else {
         super::error::ApiError::NotReady.into_response()
@@ -75,7 +74,14 @@ pub struct Info {
 /// Model and limits in force.
 #[utoipa::path(get, path = "/info", tag = "operations", responses((status = 200, body = Info)))]
 pub async fn info(State(app): State<Arc<AppState>>) -> Json<Info> {
-    Json(Info { version: env!("CARGO_PKG_VERSION").into(), model: app.info.clone(), limits: app.limits, batching: app.batcher.config(), websocket: app.ws, request_timeout_ms: app.request_timeout_ms })
+    Json(Info {
+        version: env!("CARGO_PKG_VERSION").into(),
+        model: app.info.clone(),
+        limits: app.limits,
+        batching: app.grounder.model().current().batcher.config(),
+        websocket: app.ws,
+        request_timeout_ms: app.grounder.timeout().as_millis() as u64,
+    })
 }
 
 /// Prometheus metrics.

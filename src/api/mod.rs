@@ -5,7 +5,6 @@ pub mod error;
 pub mod ground;
 pub mod health;
 pub mod openapi;
-pub mod pipeline;
 pub mod schema;
 pub mod ws;
 
@@ -22,29 +21,21 @@ use tower_http::cors::{AllowOrigin, CorsLayer};
 use utoipa::OpenApi;
 use utoipa_swagger_ui::SwaggerUi;
 
-use crate::batcher::Batcher;
+use crate::grounding::Grounder;
 use crate::input::Limits;
 use crate::metrics::Metrics;
-use crate::model::Decoder;
-use crate::preprocess::Preprocessor;
 use error::ApiError;
 
 /// Everything a request handler may use.
 pub struct AppState {
     /// False until warm-up has run a real inference, and again from shutdown on.
     pub ready: Arc<AtomicBool>,
-    /// Image and query preprocessing.
-    pub preprocessor: Preprocessor,
-    /// Output decoding.
-    pub decoder: Decoder,
-    /// The inference queue.
-    pub batcher: Batcher,
+    /// The grounding core every inference route calls.
+    pub grounder: Grounder,
     /// Metrics sink.
     pub metrics: Arc<Metrics>,
     /// Upload limits.
     pub limits: Limits,
-    /// Per-request deadline.
-    pub request_timeout_ms: u64,
     /// The model half of `/info`; its name goes into every response.
     pub info: health::ModelInfo,
     /// Bearer token required on inference routes, if set.
@@ -53,6 +44,15 @@ pub struct AppState {
     pub ws: ws::WsConfig,
     /// One permit per open stream.
     pub ws_slots: Arc<tokio::sync::Semaphore>,
+    /// Told when the server shuts down, so open streams can close cleanly.
+    pub shutdown: tokio::sync::broadcast::Sender<()>,
+}
+
+impl AppState {
+    /// Warmed up, not shutting down, and the inference worker healthy.
+    pub fn is_ready(&self) -> bool {
+        self.ready.load(std::sync::atomic::Ordering::Acquire) && self.grounder.model().current().batcher.healthy()
+    }
 }
 
 async fn require_key(State(app): State<Arc<AppState>>, req: Request, next: Next) -> Response {

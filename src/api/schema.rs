@@ -1,7 +1,12 @@
-//! Wire types of the HTTP API: what `POST /ground` returns, shared with `zsg ground`.
+//! Wire types of the HTTP API: what `POST /ground` returns, shared with the WebSocket stream and
+//! `zsg ground`, and built from the grounding core's answer in one place ([`GroundResponse::from_grounding`]).
 
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
+
+use crate::geometry::{self, Cloud, NoCloud};
+use crate::grounding::Grounding;
+use crate::model::ScoredBox;
 
 /// A box in the original image's pixel coordinates, best first.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -110,6 +115,46 @@ pub struct GroundResponse {
     pub timing_ms: Timing,
 }
 
+impl GroundResponse {
+    /// The wire form of the core's answer.
+    pub fn from_grounding(g: &Grounding) -> Self {
+        let t = g.timing;
+        Self {
+            query: g.query.clone(),
+            tokens: g.tokens.clone(),
+            unknown_words: g.unknown_words.clone(),
+            image: ImageSize { width: g.image.0, height: g.image.1 },
+            boxes: g.boxes.iter().enumerate().map(|(i, b)| BoxOut::new(b, g.clouds.as_ref().map(|c| &c[i]))).collect(),
+            found: g.found,
+            best_confidence: g.best_confidence,
+            model: g.model.clone(),
+            batch_size: g.batch_size,
+            timing_ms: Timing { preprocess: round_ms(t.preprocess), queue: round_ms(t.queue), inference: round_ms(t.inference), total: round_ms(t.total) },
+        }
+    }
+}
+
+impl BoxOut {
+    /// Wire form of a scored box and, when depth was sent, its cloud.
+    fn new(b: &ScoredBox, cloud: Option<&Result<Cloud, NoCloud>>) -> Self {
+        let (cloud, cloud_error) = match cloud {
+            None => (None, None),
+            Some(Err(why)) => (None, Some(why.to_string())),
+            Some(Ok(c)) => {
+                let (centroid, min, max) = geometry::summary(c);
+                (Some(CloudOut { points: c.points.len(), centroid, min, max }), None)
+            }
+        };
+        let objects = b.objects.iter().map(|o| ObjectBox { x1: o.xyxy[0], y1: o.xyxy[1], x2: o.xyxy[2], y2: o.xyxy[3], score: o.score }).collect();
+        Self { x1: b.xyxy[0], y1: b.xyxy[1], x2: b.xyxy[2], y2: b.xyxy[3], score: b.score, confidence: b.confidence, cloud, cloud_error, objects }
+    }
+}
+
+/// Rounds milliseconds to microseconds for readable JSON.
+pub fn round_ms(ms: f64) -> f64 {
+    (ms * 1000.0).round() / 1000.0
+}
+
 /// The `POST /ground` form (documentation only: the handler reads the multipart stream).
 #[derive(ToSchema)]
 #[allow(dead_code)]
@@ -132,7 +177,7 @@ pub struct GroundForm {
     pub depth: Option<Vec<u8>>,
     /// Depth units per metre (default 1000 for PNG, 1 for TIFF; e.g. 5000 for some sensors).
     pub depth_scale: Option<f32>,
-    /// Focal length x of the depth frame (give fx, fy, cx, cy together). Default: 570.3 scaled from 640×480.
+    /// Focal length x of the depth frame (give fx, fy, cx, cy together). Default: the Kinect-class camera's, scaled from 640×480 (see `zsg ground --help`).
     pub fx: Option<f32>,
     /// Focal length y.
     pub fy: Option<f32>,

@@ -2,7 +2,11 @@
 //! single task fed over a bounded channel. The worker takes the first waiting job, gathers more
 //! until `max_batch` or `max_wait`, drops jobs whose client has gone or whose deadline passed,
 //! runs the backend once for the batch off the runtime, and answers each job on its oneshot.
+//! A panicking backend answers its batch with an internal error and marks the batcher unhealthy
+//! (readiness off) until the backend has recovered; the worker then goes on with the next batch.
 
+use std::panic::AssertUnwindSafe;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -16,6 +20,12 @@ use crate::model::ModelError;
 pub trait Backend: Send + 'static {
     /// Runs one batch; one output per input, in order.
     fn run(&mut self, batch: &BatchInputs) -> Result<Vec<RawOutput>, ModelError>;
+
+    /// Makes the backend usable again after `run` panicked (default: nothing to repair). An
+    /// error leaves the batcher unhealthy for good: the orchestrator should restart the server.
+    fn recover(&mut self) -> Result<(), ModelError> {
+        Ok(())
+    }
 }
 
 impl Backend for OrtModel {
@@ -60,6 +70,9 @@ pub enum BatchError {
     /// The backend failed.
     #[error(transparent)]
     Model(#[from] ModelError),
+    /// The backend panicked on this request's batch (a bug: it is logged).
+    #[error("the inference backend crashed on this batch ({0}); the request can be retried")]
+    Panicked(String),
 }
 
 struct Job {
@@ -89,14 +102,22 @@ pub struct Batcher {
     config: BatchConfig,
     /// Where queue and batch metrics go.
     metrics: Arc<Metrics>,
+    /// False while the backend recovers from a panic, and for good once the worker has stopped.
+    healthy: Arc<AtomicBool>,
 }
 
 impl Batcher {
     /// Starts the worker task on the current runtime.
     pub fn spawn<B: Backend>(backend: B, config: BatchConfig, metrics: Arc<Metrics>) -> Self {
         let (tx, rx) = mpsc::channel(config.max_queue.max(1));
-        tokio::spawn(worker(backend, rx, config, metrics.clone()));
-        Self { tx, config, metrics }
+        let healthy = Arc::new(AtomicBool::new(true));
+        tokio::spawn(worker(backend, rx, config, metrics.clone(), healthy.clone()));
+        Self { tx, config, metrics, healthy }
+    }
+
+    /// Whether the worker can run batches (false after a backend panic until it has recovered).
+    pub fn healthy(&self) -> bool {
+        self.healthy.load(Ordering::Acquire)
     }
 
     /// Queues one request and waits for its result until `deadline`.
@@ -124,7 +145,7 @@ impl Batcher {
     }
 }
 
-async fn worker<B: Backend>(mut backend: B, mut rx: mpsc::Receiver<Job>, config: BatchConfig, metrics: Arc<Metrics>) {
+async fn worker<B: Backend>(mut backend: B, mut rx: mpsc::Receiver<Job>, config: BatchConfig, metrics: Arc<Metrics>, healthy: Arc<AtomicBool>) {
     let max_wait = Duration::from_micros(config.max_wait_us);
     while let Some(first) = rx.recv().await {
         let mut jobs = vec![first];
@@ -157,14 +178,45 @@ async fn worker<B: Backend>(mut backend: B, mut rx: mpsc::Receiver<Job>, config:
             continue;
         }
         let started = Instant::now();
-        let (back, result, jobs) = tokio::task::spawn_blocking(move || {
+        let ran = tokio::task::spawn_blocking(move || {
             let batch = BatchInputs { images: jobs.iter().map(|j| j.input.image.as_slice()).collect(), queries: jobs.iter().map(|j| j.input.qvec.as_slice()).collect() };
-            let result = backend.run(&batch);
+            let result = std::panic::catch_unwind(AssertUnwindSafe(|| backend.run(&batch)));
             (backend, result, jobs)
         })
-        .await
-        .expect("inference task panicked");
+        .await;
+        let Ok((back, result, jobs)) = ran else {
+            // Only a panic outside the backend lands here; the backend went with it.
+            tracing::error!("the inference worker failed; stopping it (restart the server)");
+            healthy.store(false, Ordering::Release);
+            return;
+        };
         backend = back;
+        let result = match result {
+            Ok(r) => r,
+            Err(panic) => {
+                let why = panic.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| panic.downcast_ref::<String>().cloned()).unwrap_or_else(|| "no message".into());
+                tracing::error!(panic = %why, batch = jobs.len(), "inference backend panicked; answering its batch with an error and recovering");
+                healthy.store(false, Ordering::Release);
+                for j in jobs {
+                    let _ = j.reply.send(Err(BatchError::Panicked(why.clone())));
+                }
+                let Ok((back, recovered)) = tokio::task::spawn_blocking(move || {
+                    let r = backend.recover();
+                    (backend, r)
+                })
+                .await
+                else {
+                    tracing::error!("the inference backend panicked while recovering; stopping the worker (restart the server)");
+                    return;
+                };
+                backend = back;
+                match recovered {
+                    Ok(()) => healthy.store(true, Ordering::Release),
+                    Err(e) => tracing::error!(error = %e, "inference backend did not recover; staying not ready (restart the server)"),
+                }
+                continue;
+            }
+        };
         let inference_ms = started.elapsed().as_secs_f64() * 1e3;
         metrics.batch_size.observe(jobs.len() as f64);
         metrics.inference_seconds.observe(inference_ms / 1e3);

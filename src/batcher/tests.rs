@@ -141,3 +141,53 @@ async fn a_deadline_gives_timeout_and_the_expired_job_is_skipped() {
     let seen: Vec<f32> = batches.lock().unwrap().iter().flatten().copied().collect();
     assert!(!seen.contains(&7.0), "an expired job was run: {seen:?}");
 }
+
+/// Panics on batches whose first image is tagged negative; counts recoveries.
+struct Fragile {
+    recoveries: Arc<Mutex<usize>>,
+}
+
+impl Backend for Fragile {
+    fn run(&mut self, batch: &BatchInputs) -> Result<Vec<RawOutput>, ModelError> {
+        assert!(batch.images[0][0] >= 0.0, "stand-in backend crash");
+        Ok(batch.images.iter().map(|i| RawOutput { logits: vec![i[0]], regression: vec![0.0; 4], plural_logit: None }).collect())
+    }
+
+    fn recover(&mut self) -> Result<(), ModelError> {
+        *self.recoveries.lock().unwrap() += 1;
+        Ok(())
+    }
+}
+
+#[tokio::test]
+async fn a_panicking_backend_fails_its_batch_recovers_and_serves_the_next() {
+    let recoveries = Arc::new(Mutex::new(0));
+    let b = Batcher::spawn(Fragile { recoveries: recoveries.clone() }, BatchConfig { max_batch: 1, max_wait_us: 0, max_queue: 8 }, Arc::new(Metrics::new()));
+    let err = b.infer(input(-1.0), later(5000), 5000).await.unwrap_err();
+    assert!(matches!(&err, BatchError::Panicked(why) if why.contains("stand-in backend crash")), "{err}");
+    let done = b.infer(input(2.0), later(5000), 5000).await.unwrap();
+    assert_eq!(done.output.logits, vec![2.0]);
+    assert_eq!(*recoveries.lock().unwrap(), 1);
+    assert!(b.healthy());
+}
+
+/// Panics, then cannot recover.
+struct Broken;
+
+impl Backend for Broken {
+    fn run(&mut self, _: &BatchInputs) -> Result<Vec<RawOutput>, ModelError> {
+        panic!("stand-in backend crash")
+    }
+
+    fn recover(&mut self) -> Result<(), ModelError> {
+        Err(ModelError::Inference("the stand-in cannot recover".into()))
+    }
+}
+
+#[tokio::test]
+async fn a_backend_that_cannot_recover_leaves_the_batcher_unhealthy() {
+    let b = Batcher::spawn(Broken, BatchConfig { max_batch: 1, max_wait_us: 0, max_queue: 8 }, Arc::new(Metrics::new()));
+    assert!(b.healthy());
+    assert!(matches!(b.infer(input(1.0), later(5000), 5000).await, Err(BatchError::Panicked(_))));
+    assert!(!b.healthy(), "readiness must turn off while the backend is broken");
+}

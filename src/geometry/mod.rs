@@ -6,18 +6,9 @@
 pub mod plane;
 pub mod ply;
 
-use crate::dataset::Intrinsics;
+use crate::camera::Intrinsics;
+use crate::frame::DepthFrame;
 use plane::Plane;
-
-/// A depth frame in metres; NaN marks invalid pixels.
-pub struct DepthFrame {
-    /// Width in pixels.
-    pub width: u32,
-    /// Height in pixels.
-    pub height: u32,
-    /// Row-major depth in metres (camera z), NaN = invalid.
-    pub metres: Vec<f32>,
-}
 
 /// The object's points in the camera optical frame (metres) with their colours.
 #[derive(Clone, Debug, Default)]
@@ -46,11 +37,6 @@ fn sigma(z: f32) -> f32 {
     0.0012 + 0.0019 * (z - 0.4).powi(2)
 }
 
-/// Back-projects pixel (u, v) at depth z.
-pub fn backproject(k: &Intrinsics, u: f32, v: f32, z: f32) -> [f32; 3] {
-    [(u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy, z]
-}
-
 /// Extracts the object's cloud inside `bbox` (x1, y1, x2, y2 in RGB pixels). `k` are the depth
 /// frame's intrinsics; `rgb` (row-major RGB8, `rgb_w`×`rgb_h`) supplies colours.
 pub fn extract(depth: &DepthFrame, k: &Intrinsics, rgb: &[u8], rgb_w: u32, rgb_h: u32, bbox: [f32; 4]) -> Result<Cloud, NoCloud> {
@@ -76,7 +62,7 @@ pub fn extract(depth: &DepthFrame, k: &Intrinsics, rgb: &[u8], rgb_w: u32, rgb_h
             let inside = u >= x0 && u < x1 && v >= y0 && v < y1;
             if !inside {
                 if let Some(z) = z_at(u, v) {
-                    ring.push(backproject(k, u as f32, v as f32, z));
+                    ring.push(k.backproject(u as f32, v as f32, z));
                 }
             }
         }
@@ -89,7 +75,7 @@ pub fn extract(depth: &DepthFrame, k: &Intrinsics, rgb: &[u8], rgb_w: u32, rgb_h
         for u in x0..x1 {
             let Some(z) = z_at(u, v) else { continue };
             any_valid = true;
-            let p = backproject(k, u as f32, v as f32, z);
+            let p = k.backproject(u as f32, v as f32, z);
             let above = support.as_ref().map_or(true, |pl: &Plane| pl.distance(p) > (2.5 * sigma(z)).max(0.004));
             if above {
                 kept[(v - y0) * bw + (u - x0)] = z;
@@ -104,7 +90,7 @@ pub fn extract(depth: &DepthFrame, k: &Intrinsics, rgb: &[u8], rgb_w: u32, rgb_h
     for i in component {
         let (u, v) = (x0 + i % bw, y0 + i / bw);
         let z = kept[i];
-        cloud.points.push(backproject(k, u as f32, v as f32, z));
+        cloud.points.push(k.backproject(u as f32, v as f32, z));
         let (ru, rv) = (((u as f32 + 0.5) / sx) as usize, ((v as f32 + 0.5) / sy) as usize);
         let o = (rv.min(rgb_h as usize - 1) * rgb_w as usize + ru.min(rgb_w as usize - 1)) * 3;
         cloud.colours.push([rgb[o], rgb[o + 1], rgb[o + 2]]);

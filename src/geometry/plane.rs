@@ -1,6 +1,6 @@
 //! Plane fitting by RANSAC with a deterministic sampler, so the same frame gives the same cloud.
 
-use crate::synth::math::hash32;
+use crate::hash::hash32;
 
 /// A plane n·x + d = 0 with unit normal n.
 #[derive(Clone, Copy, Debug)]

@@ -7,13 +7,8 @@ use std::io::Cursor;
 use image::{DynamicImage, ImageFormat, ImageReader};
 
 use super::InputError;
-use crate::dataset::Intrinsics;
-use crate::geometry::DepthFrame;
-
-/// The Kinect-like default intrinsics of DESIGN.md (RGB-D Scenes' camera), scaled to a frame.
-pub fn default_intrinsics(width: u32, height: u32) -> Intrinsics {
-    Intrinsics { fx: 570.3 * width as f32 / 640.0, fy: 570.3 * height as f32 / 480.0, cx: width as f32 / 2.0, cy: height as f32 / 2.0 }
-}
+use crate::camera::{CameraError, Intrinsics};
+use crate::frame::DepthFrame;
 
 fn invalid(msg: impl Into<String>) -> InputError {
     InputError::InvalidDepth(msg.into())
@@ -37,8 +32,22 @@ pub fn decode(bytes: &[u8], scale: Option<f32>, max_pixels: u64) -> Result<Depth
     let DynamicImage::ImageLuma16(g) = img else {
         return Err(invalid(format!("the depth PNG is {:?}; send single-channel 16-bit depth (16UC1), e.g. millimetres", img.color())));
     };
+    Ok(from_units(w, h, g.into_raw(), scale))
+}
+
+/// Raw little-endian u16 depth (a WebSocket frame's payload) of `width`×`height` pixels.
+pub fn decode_raw_u16(bytes: &[u8], width: u32, height: u32, scale: Option<f32>) -> Result<DepthFrame, InputError> {
+    let need = width as usize * height as usize * 2;
+    if bytes.len() != need {
+        return Err(invalid(format!("raw u16 depth of {width}×{height} needs {need} bytes, got {}", bytes.len())));
+    }
+    Ok(from_units(width, height, bytes.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]])).collect(), scale))
+}
+
+/// 16-bit depth units (0 = invalid) to metres; `scale` is units per metre (None: millimetres).
+fn from_units(width: u32, height: u32, units: Vec<u16>, scale: Option<f32>) -> DepthFrame {
     let per_unit = 1.0 / scale.unwrap_or(1000.0);
-    Ok(DepthFrame { width: w, height: h, metres: g.into_raw().into_iter().map(|v| if v == 0 { f32::NAN } else { v as f32 * per_unit }).collect() })
+    DepthFrame { width, height, metres: units.into_iter().map(|v| if v == 0 { f32::NAN } else { v as f32 * per_unit }).collect() }
 }
 
 fn check_pixels(w: u32, h: u32, max_pixels: u64) -> Result<(), InputError> {
@@ -69,36 +78,22 @@ fn decode_tiff(bytes: &[u8], scale: f32, max_pixels: u64) -> Result<DepthFrame, 
     }
 }
 
-/// Intrinsics from a ROS-style `camera_info` JSON: `K` or `k`, row-major 3×3.
+/// Intrinsics from a ROS-style `camera_info` JSON field.
 pub fn from_camera_info(text: &str) -> Result<Intrinsics, InputError> {
-    let bad = |p: String| InputError::InvalidField { field: "camera_info", problem: p };
-    let v: serde_json::Value = serde_json::from_str(text).map_err(|e| bad(format!("not JSON: {e}")))?;
-    let k = v.get("K").or_else(|| v.get("k")).ok_or_else(|| bad("needs a `K` (or `k`) array of 9 numbers, row-major".into()))?;
-    let k: Vec<f32> = k.as_array().ok_or_else(|| bad("`K` must be an array".into()))?.iter().filter_map(|x| x.as_f64().map(|f| f as f32)).collect();
-    if k.len() != 9 {
-        return Err(bad(format!("`K` must hold 9 numbers, found {}", k.len())));
-    }
-    check(Intrinsics { fx: k[0], fy: k[4], cx: k[2], cy: k[5] }, "camera_info")
+    Intrinsics::from_camera_info(text).map_err(|e| InputError::InvalidField { field: "camera_info", problem: e.to_string() })
 }
 
-/// Checks intrinsics for plausibility.
+/// Intrinsics given in `field`, if they can back-project.
 pub fn check(k: Intrinsics, field: &'static str) -> Result<Intrinsics, InputError> {
-    let ok = [k.fx, k.fy, k.cx, k.cy].iter().all(|v| v.is_finite()) && k.fx > 0.0 && k.fy > 0.0;
-    if ok {
-        Ok(k)
-    } else {
-        Err(InputError::InvalidField { field, problem: format!("focal lengths must be positive and finite, got fx {} fy {}", k.fx, k.fy) })
-    }
+    k.checked().map_err(|e| InputError::InvalidField { field, problem: e.to_string() })
 }
 
-/// Picks the intrinsics for the depth frame: given ones, or the defaults when depth and RGB
-/// share a size; a size mismatch without intrinsics is refused.
+/// The intrinsics to read `depth` with, registered to a `rgb_w`×`rgb_h` image (see [`Intrinsics::for_depth`]).
 pub fn resolve(depth: &DepthFrame, rgb_w: u32, rgb_h: u32, given: Option<Intrinsics>) -> Result<Intrinsics, InputError> {
-    match given {
-        Some(k) => Ok(k),
-        None if (depth.width, depth.height) == (rgb_w, rgb_h) => Ok(default_intrinsics(rgb_w, rgb_h)),
-        None => Err(InputError::DepthSize { depth: (depth.width, depth.height), image: (rgb_w, rgb_h) }),
-    }
+    Intrinsics::for_depth(given, (depth.width, depth.height), (rgb_w, rgb_h)).map_err(|e| match e {
+        CameraError::SizeMismatch { depth, image } => InputError::DepthSize { depth, image },
+        other => InputError::InvalidField { field: "intrinsics", problem: other.to_string() },
+    })
 }
 
 #[cfg(test)]
@@ -133,13 +128,17 @@ mod tests {
     }
 
     #[test]
-    fn camera_info_k_maps_onto_intrinsics_and_sizes_must_match_without_it() {
-        let k = from_camera_info(r#"{"k": [525.0, 0, 319.5, 0, 526.0, 239.5, 0, 0, 1], "width": 640}"#).unwrap();
-        assert_eq!(k, Intrinsics { fx: 525.0, fy: 526.0, cx: 319.5, cy: 239.5 });
-        assert!(from_camera_info(r#"{"K": [1, 2]}"#).is_err());
+    fn raw_u16_depth_must_fill_its_frame() {
+        let d = decode_raw_u16(&[0xe8, 0x03, 0, 0], 2, 1, None).unwrap();
+        assert!((d.metres[0] - 1.0).abs() < 1e-6 && d.metres[1].is_nan());
+        assert!(matches!(decode_raw_u16(&[0xe8, 0x03, 0], 2, 1, None), Err(InputError::InvalidDepth(m)) if m.contains("needs 4 bytes")));
+    }
+
+    #[test]
+    fn camera_problems_name_their_field_and_sizes_must_match_without_intrinsics() {
+        assert!(matches!(from_camera_info(r#"{"K": [1, 2]}"#), Err(InputError::InvalidField { field: "camera_info", .. })));
+        assert!(matches!(check(Intrinsics { fx: -1.0, fy: 1.0, cx: 0.0, cy: 0.0 }, "fx"), Err(InputError::InvalidField { field: "fx", .. })));
         let d = DepthFrame { width: 320, height: 240, metres: vec![1.0; 320 * 240] };
         assert!(matches!(resolve(&d, 640, 480, None), Err(InputError::DepthSize { depth: (320, 240), image: (640, 480) })));
-        assert_eq!(resolve(&d, 320, 240, None).unwrap(), default_intrinsics(320, 240));
-        assert_eq!(default_intrinsics(320, 240).fx, 285.15);
     }
 }

@@ -4,8 +4,9 @@
 use axum::body::Bytes;
 use axum::extract::multipart::{Multipart, MultipartError};
 
+use super::options as check;
 use super::{depth, InputError, Limits};
-use crate::dataset::Intrinsics;
+use crate::camera::Intrinsics;
 
 /// The fields of a grounding request, validated.
 #[derive(Debug)]
@@ -53,44 +54,20 @@ fn parse_bool(field: &'static str, s: &str) -> Result<bool, InputError> {
     }
 }
 
-/// Checks query text before tokenising.
-pub fn validate_query(query: &str, limits: &Limits) -> Result<(), InputError> {
-    if query.len() > limits.query_bytes {
-        return Err(InputError::QueryTooLong { bytes: query.len(), limit: limits.query_bytes });
-    }
-    if query.trim().is_empty() {
-        return Err(InputError::EmptyQuery);
-    }
-    Ok(())
-}
-
 /// Parses and validates the form's text options.
 pub fn options(top_k: Option<&str>, min_score: Option<&str>, clahe: Option<&str>, limits: &Limits) -> Result<(usize, f32, Option<bool>), InputError> {
     let top_k = match top_k {
         None => 1,
-        Some(s) => match s.trim().parse::<usize>() {
-            Ok(k) if (1..=limits.top_k).contains(&k) => k,
-            _ => return Err(InputError::InvalidField { field: "top_k", problem: format!("{s:?} is not an integer within 1..={}", limits.top_k) }),
-        },
+        Some(s) => check::top_k(s.trim().parse::<usize>().map_err(|_| InputError::InvalidField { field: "top_k", problem: format!("{s:?} is not an integer within 1..={}", limits.top_k) })?, limits)?,
     };
-    let min_score = match min_score {
-        None => 0.0,
-        Some(s) => match s.trim().parse::<f32>() {
-            Ok(v) if (0.0..=1.0).contains(&v) => v,
-            _ => return Err(InputError::InvalidField { field: "min_score", problem: format!("{s:?} is not a number within 0..=1") }),
-        },
-    };
+    let min_score = min_score.map(|s| check::unit_interval("min_score", number("min_score", s)?)).transpose()?.unwrap_or(0.0);
     let clahe = clahe.map(|s| parse_bool("clahe", s)).transpose()?;
     Ok((top_k, min_score, clahe))
 }
 
 /// Parses the optional confidence threshold (0..=1).
 pub fn min_confidence(s: Option<&str>) -> Result<Option<f32>, InputError> {
-    s.map(|s| match s.trim().parse::<f32>() {
-        Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
-        _ => Err(InputError::InvalidField { field: "min_confidence", problem: format!("{s:?} is not a number within 0..=1") }),
-    })
-    .transpose()
+    s.map(|s| check::unit_interval("min_confidence", number("min_confidence", s)?)).transpose()
 }
 
 fn number(field: &'static str, s: &str) -> Result<f32, InputError> {
@@ -99,10 +76,7 @@ fn number(field: &'static str, s: &str) -> Result<f32, InputError> {
 
 /// Depth options: scale and intrinsics (all four of fx, fy, cx, cy, or camera_info).
 pub fn depth_options(has_depth: bool, scale: Option<&str>, fxyz: [Option<&str>; 4], camera_info: Option<&str>) -> Result<(Option<f32>, Option<Intrinsics>), InputError> {
-    let scale = scale.map(|s| number("depth_scale", s)).transpose()?;
-    if scale.is_some_and(|v| v <= 0.0) {
-        return Err(InputError::InvalidField { field: "depth_scale", problem: "must be positive (units per metre, e.g. 1000 for millimetres)".into() });
-    }
+    let scale = scale.map(|s| check::depth_scale(number("depth_scale", s)?)).transpose()?;
     let names = ["fx", "fy", "cx", "cy"];
     let given: Vec<&str> = names.iter().zip(&fxyz).filter(|(_, v)| v.is_some()).map(|(n, _)| *n).collect();
     let mut k = match given.len() {
@@ -152,7 +126,7 @@ pub async fn read(mut mp: Multipart, limits: &Limits) -> Result<GroundForm, Inpu
     }
     let image = image.ok_or(InputError::MissingField("image"))?;
     let query = query.ok_or(InputError::MissingField("query"))?;
-    validate_query(&query, limits)?;
+    check::query(&query, limits)?;
     let (top_k, min_score, clahe) = options(top_k.as_deref(), min_score.as_deref(), clahe.as_deref(), limits)?;
     let (depth_scale, intrinsics) = depth_options(depth.is_some(), depth_scale.as_deref(), fxyz.each_ref().map(|v| v.as_deref()), camera_info.as_deref())?;
     let min_confidence = min_confidence(min_conf.as_deref())?;
@@ -171,12 +145,12 @@ mod tests {
         for (k, s, c) in [(Some("0"), None, None), (Some("x"), None, None), (None, Some("1.5"), None), (None, None, Some("maybe"))] {
             assert!(matches!(options(k, s, c, &l), Err(InputError::InvalidField { .. })));
         }
-        assert!(matches!(validate_query("   ", &l), Err(InputError::EmptyQuery)));
+        assert!(matches!(check::query("   ", &l), Err(InputError::EmptyQuery)));
         let (scale, k) = depth_options(true, Some("5000"), [Some("500"), Some("501"), Some("320"), Some("240")], None).unwrap();
         assert_eq!((scale, k.map(|k| k.fy)), (Some(5000.0), Some(501.0)));
         assert!(matches!(depth_options(true, None, [Some("500"), None, None, None], None), Err(InputError::InvalidField { field: "fx", .. })));
         assert!(matches!(depth_options(false, Some("1000"), [None; 4], None), Err(InputError::NeedsDepth(_))));
         assert!(matches!(depth_options(true, Some("-1"), [None; 4], None), Err(InputError::InvalidField { field: "depth_scale", .. })));
-        assert!(matches!(validate_query(&"a".repeat(1001), &l), Err(InputError::QueryTooLong { bytes: 1001, .. })));
+        assert!(matches!(check::query(&"a".repeat(1001), &l), Err(InputError::QueryTooLong { bytes: 1001, .. })));
     }
 }

@@ -7,16 +7,7 @@ use std::io::Cursor;
 use image::{ImageFormat, ImageReader};
 
 use super::InputError;
-
-/// A decoded RGB8 image.
-pub struct RgbFrame {
-    /// Width in pixels.
-    pub width: u32,
-    /// Height in pixels.
-    pub height: u32,
-    /// Interleaved RGB bytes.
-    pub pixels: Vec<u8>,
-}
+use crate::frame::RgbFrame;
 
 /// Decodes PNG or JPEG bytes into RGB8, refusing anything over `max_pixels`.
 pub fn decode_rgb(bytes: &[u8], max_pixels: u64) -> Result<RgbFrame, InputError> {

@@ -4,6 +4,10 @@
 pub mod depth;
 pub mod form;
 pub mod image;
+pub mod options;
+
+use crate::camera::Intrinsics;
+use crate::frame::{DepthFrame, RgbFrame};
 
 /// What is wrong with an upload.
 #[derive(Debug, thiserror::Error)]
@@ -63,6 +67,21 @@ pub struct Limits {
     pub query_bytes: usize,
     /// Maximum `top_k`.
     pub top_k: usize,
+}
+
+/// Decodes an upload's image and, when sent, its registered depth frame with the intrinsics to
+/// read it (given ones, or the defaults for a depth frame of the image's size).
+pub fn frames(image: &[u8], depth: Option<&[u8]>, depth_scale: Option<f32>, intrinsics: Option<Intrinsics>, limits: &Limits) -> Result<(RgbFrame, Option<(DepthFrame, Intrinsics)>), InputError> {
+    let frame = image::decode_rgb(image, limits.image_pixels)?;
+    let depth = match depth {
+        Some(bytes) => {
+            let d = depth::decode(bytes, depth_scale, limits.image_pixels)?;
+            let k = depth::resolve(&d, frame.width, frame.height, intrinsics)?;
+            Some((d, k))
+        }
+        None => None,
+    };
+    Ok((frame, depth))
 }
 
 impl Default for Limits {

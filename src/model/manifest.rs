@@ -4,8 +4,6 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::preprocess::words::VectorStorage;
-
 /// The bundle format this server reads.
 pub const BUNDLE_FORMAT_VERSION: u32 = 1;
 
@@ -268,6 +266,34 @@ impl Manifest {
     /// Total anchors the graph must output.
     pub fn anchor_count(&self) -> usize {
         self.anchors.feature_maps.iter().map(|[h, w]| h * w).sum::<usize>() * self.anchors.per_cell
+    }
+}
+
+/// How a bundle stores its word vectors (the manifest's `words.dtype`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum VectorStorage {
+    /// Little-endian float16, words × dim.
+    F16,
+    /// Per word: its scale as little-endian float16, then dim signed bytes; value = byte × scale.
+    I8,
+}
+
+impl VectorStorage {
+    /// The storage a manifest's `words.dtype` names, if supported.
+    pub fn parse(dtype: &str) -> Option<Self> {
+        match dtype {
+            "f16" => Some(Self::F16),
+            "i8" => Some(Self::I8),
+            _ => None,
+        }
+    }
+
+    /// The manifest's name for it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::F16 => "f16",
+            Self::I8 => "i8",
+        }
     }
 }
 

@@ -1,17 +1,13 @@
-//! The model bundle: manifest, word vectors, ONNX graph and the anchor decoder that turns raw
-//! outputs into scored boxes.
+//! The model: the bundle's manifest, the ONNX graph's session and the anchor decoder that turns
+//! raw outputs into scored boxes.
 
 pub mod anchors;
 pub mod manifest;
 pub mod session;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use manifest::Manifest;
-
-use crate::preprocess::resize::Normalise;
-use crate::preprocess::words::{VectorStorage, WordVectors, WordsError};
-use crate::preprocess::{ClaheParams, Preprocessor};
 
 /// Why a bundle could not be loaded or run.
 #[derive(Debug, thiserror::Error)]
@@ -25,12 +21,6 @@ pub enum ModelError {
     /// The manifest asks for something unsupported.
     #[error("{path}: {source}")]
     Manifest { path: String, source: manifest::ManifestError },
-    /// Word vectors are missing or inconsistent.
-    #[error(transparent)]
-    Words(#[from] WordsError),
-    /// The manifest's word count disagrees with the files.
-    #[error("manifest says {manifest} words but {file} holds {found}")]
-    WordCount { manifest: usize, found: usize, file: String },
     /// The ONNX Runtime library could not be loaded.
     #[error("cannot load the ONNX Runtime library {path}: {problem}. Install it with `make ort` (from the pinned onnxruntime wheel) or point ZSG_ORT_LIB at libonnxruntime.so")]
     OrtLibrary { path: String, problem: String },
@@ -160,20 +150,6 @@ impl Decoder {
     }
 }
 
-/// A loaded bundle, split into the parts each stage owns.
-pub struct Bundle {
-    /// Where it was loaded from.
-    pub dir: PathBuf,
-    /// Its manifest.
-    pub manifest: Manifest,
-    /// Image and query preprocessing.
-    pub preprocessor: Preprocessor,
-    /// Output decoding.
-    pub decoder: Decoder,
-    /// The graph.
-    pub model: session::OrtModel,
-}
-
 /// Reads and validates `DIR/manifest.json`.
 pub fn read_manifest(dir: &Path) -> Result<Manifest, ModelError> {
     let mpath = dir.join("manifest.json");
@@ -183,36 +159,10 @@ pub fn read_manifest(dir: &Path) -> Result<Manifest, ModelError> {
     Ok(manifest)
 }
 
-/// The preprocessing a bundle's manifest asks for, with its word vectors.
-pub fn preprocessor(dir: &Path, manifest: &Manifest) -> Result<Preprocessor, ModelError> {
-    let w = &manifest.words;
-    let storage = VectorStorage::parse(&w.dtype)
-        .ok_or_else(|| ModelError::ManifestParse { path: dir.join("manifest.json").display().to_string(), problem: format!("words.dtype {:?} is not supported; only \"f16\" or \"i8\"", w.dtype) })?;
-    let words = WordVectors::load(&dir.join(&w.vocab), &dir.join(&w.vectors), w.dim, storage)?;
-    if words.len() != w.count {
-        return Err(ModelError::WordCount { manifest: w.count, found: words.len(), file: dir.join(&w.vocab).display().to_string() });
-    }
-    let im = &manifest.image;
-    let c = &manifest.clahe;
-    Ok(Preprocessor {
-        width: im.width,
-        height: im.height,
-        normalise: Normalise { scale: im.scale, mean: im.mean, std: im.std },
-        clahe: c.enabled.then_some(ClaheParams { clip_limit: c.clip_limit, tiles_x: c.tile_grid[0], tiles_y: c.tile_grid[1] }),
-        words,
-        max_query_len: w.max_query_len,
-    })
-}
-
-impl Bundle {
-    /// Loads and checks a bundle directory.
-    pub fn load(dir: &Path, ort_library: &Path, threads: usize) -> Result<Self, ModelError> {
-        let manifest = read_manifest(dir)?;
-        let preprocessor = preprocessor(dir, &manifest)?;
-        let decoder = Decoder { anchors: anchors::generate(&manifest.anchors), voting: manifest.boxes.voting, plural: manifest.boxes.plural, confidence: manifest.boxes.confidence };
-        let env = session::environment(ort_library)?;
-        let model = session::OrtModel::load(env, &dir.join(&manifest.model), &manifest, threads)?;
-        Ok(Self { dir: dir.to_path_buf(), manifest, preprocessor, decoder, model })
+impl Decoder {
+    /// The decoder a bundle's manifest describes.
+    pub fn from_manifest(manifest: &Manifest) -> Self {
+        Self { anchors: anchors::generate(&manifest.anchors), voting: manifest.boxes.voting, plural: manifest.boxes.plural, confidence: manifest.boxes.confidence }
     }
 }
 

@@ -7,11 +7,14 @@ pub mod colour;
 pub mod resize;
 pub mod words;
 
+use std::path::Path;
 use std::time::Instant;
 
 pub use clahe::ClaheParams;
 use resize::Normalise;
-use words::WordVectors;
+use words::{VectorStorage, WordVectors, WordsError};
+
+use crate::model::manifest::Manifest;
 
 /// Why a request could not be preprocessed.
 #[derive(Debug, thiserror::Error)]
@@ -38,6 +41,29 @@ pub struct Preprocessor {
     pub words: WordVectors,
     /// Maximum number of tokens.
     pub max_query_len: usize,
+}
+
+impl Preprocessor {
+    /// The preprocessing a bundle's manifest asks for, with the bundle's word vectors from `dir`.
+    pub fn from_bundle(dir: &Path, manifest: &Manifest) -> Result<Self, WordsError> {
+        let w = &manifest.words;
+        // The manifest's validation has refused unknown storages already.
+        let storage = VectorStorage::parse(&w.dtype).unwrap_or(VectorStorage::F16);
+        let words = WordVectors::load(&dir.join(&w.vocab), &dir.join(&w.vectors), w.dim, storage)?;
+        if words.len() != w.count {
+            return Err(WordsError::CountMismatch { manifest: w.count, found: words.len(), file: dir.join(&w.vocab).display().to_string() });
+        }
+        let im = &manifest.image;
+        let c = &manifest.clahe;
+        Ok(Self {
+            width: im.width,
+            height: im.height,
+            normalise: Normalise { scale: im.scale, mean: im.mean, std: im.std },
+            clahe: c.enabled.then_some(ClaheParams { clip_limit: c.clip_limit, tiles_x: c.tile_grid[0], tiles_y: c.tile_grid[1] }),
+            words,
+            max_query_len: w.max_query_len,
+        })
+    }
 }
 
 /// A tokenised, embedded query.

@@ -6,6 +6,8 @@
 use std::collections::HashMap;
 use std::path::Path;
 
+pub use crate::model::manifest::VectorStorage;
+
 /// Splits a phrase into tokens.
 pub fn tokenize(text: &str) -> Vec<String> {
     text.to_lowercase().split(|c: char| !c.is_alphanumeric()).filter(|t| !t.is_empty()).map(str::to_string).collect()
@@ -30,34 +32,18 @@ pub enum WordsError {
     /// Word list and vector file disagree.
     #[error("{vectors} holds {bytes} bytes, but {words} words × {dim} dims stored as {dtype} need {need}: are vocab and vectors from the same bundle?")]
     SizeMismatch { vectors: String, bytes: usize, words: usize, dim: usize, dtype: &'static str, need: usize },
+    /// The manifest's word count disagrees with the files.
+    #[error("the manifest says {manifest} words but {file} holds {found}")]
+    CountMismatch { manifest: usize, found: usize, file: String },
 }
 
-/// How a bundle stores its word vectors (the manifest's `words.dtype`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum VectorStorage {
-    /// Little-endian float16, words × dim.
-    F16,
-    /// Per word: its scale as little-endian float16, then dim signed bytes; value = byte × scale.
-    I8,
+/// Storage layout of the word vectors, as the manifest's `words.dtype` names it.
+trait Layout {
+    fn bytes_per_word(self, dim: usize) -> usize;
+    fn decode(self, raw: &[u8], dim: usize) -> Vec<f32>;
 }
 
-impl VectorStorage {
-    /// The storage a manifest's `words.dtype` names, if supported.
-    pub fn parse(dtype: &str) -> Option<Self> {
-        match dtype {
-            "f16" => Some(Self::F16),
-            "i8" => Some(Self::I8),
-            _ => None,
-        }
-    }
-
-    fn name(self) -> &'static str {
-        match self {
-            Self::F16 => "f16",
-            Self::I8 => "i8",
-        }
-    }
-
+impl Layout for VectorStorage {
     fn bytes_per_word(self, dim: usize) -> usize {
         match self {
             Self::F16 => 2 * dim,

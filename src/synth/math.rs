@@ -3,6 +3,8 @@
 
 use std::ops::{Add, Mul, Neg, Sub};
 
+pub use crate::hash::hash32;
+
 /// A point or direction in metres.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct Vec3 {
@@ -122,17 +124,6 @@ impl Mat3 {
     pub fn scale(s: Vec3) -> Mat3 {
         Mat3::from_rows(Vec3::new(s.x, 0.0, 0.0), Vec3::new(0.0, s.y, 0.0), Vec3::new(0.0, 0.0, s.z))
     }
-}
-
-/// A fast, well-mixed 32-bit hash (lowbias32) used for per-pixel noise, so noise is a pure
-/// function of (seed, pixel) and rendering can be parallel yet deterministic.
-pub fn hash32(mut x: u32) -> u32 {
-    x ^= x >> 16;
-    x = x.wrapping_mul(0x7feb_352d);
-    x ^= x >> 15;
-    x = x.wrapping_mul(0x846c_a68b);
-    x ^= x >> 16;
-    x
 }
 
 /// Uniform value in [0, 1) from a seed and an index.

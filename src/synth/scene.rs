@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use super::catalog::{self, Category, Colour, Object, CATEGORIES};
 use super::math::{Mat3, Vec3};
 use super::primitives::{Primitive, Shape};
-use crate::dataset::Intrinsics;
+use crate::camera::Intrinsics;
 
 /// A scene style, like the scene types of RGB-D Scenes and OCID.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
@@ -165,8 +165,7 @@ pub fn pick_category(style: Style, rng: &mut impl Rng) -> &'static Category {
 
 /// Lays out a scene of `style` following `plan`, for an image of `width`×`height`.
 pub fn layout(style: Style, plan: &Plan, width: u32, height: u32, rng: &mut impl Rng) -> Scene {
-    let s = width as f32 / 640.0;
-    let intrinsics = Intrinsics { fx: 570.3 * s, fy: 570.3 * height as f32 / 480.0, cx: width as f32 / 2.0, cy: height as f32 / 2.0 };
+    let intrinsics = Intrinsics::default_for(width, height);
     let (table_w, table_d, elev, dist, surface): (f32, f32, (f32, f32), (f32, f32), Surface) = match style {
         Style::Desk => (1.4, 0.8, (28.0, 55.0), (0.8, 1.3), Surface::Wood(jitter(rng, Vec3::new(0.55, 0.36, 0.2), 0.12))),
         Style::Kitchen => (1.8, 0.65, (30.0, 60.0), (0.8, 1.3), Surface::Granite(jitter(rng, Vec3::new(0.62, 0.6, 0.56), 0.2))),

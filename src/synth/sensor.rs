@@ -48,7 +48,7 @@ pub fn rgb8(r: &Render, p: SensorParams) -> Vec<u8> {
 /// Depth in millimetres (0 = invalid), as a 16UC1 frame.
 pub fn depth_mm(r: &Render, p: SensorParams) -> Vec<u16> {
     let (w, h) = (r.width as usize, r.height as usize);
-    let baseline_fx = 0.075 * 570.3 * (r.width as f32 / 640.0);
+    let baseline_fx = 0.075 * crate::camera::DEFAULT_FOCAL_640 * (r.width as f32 / 640.0);
     let mut out = vec![0u16; w * h];
     for y in 0..h {
         for x in 0..w {

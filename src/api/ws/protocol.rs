@@ -3,8 +3,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::api::error::ErrorType;
 use crate::api::schema::GroundResponse;
-use crate::dataset::Intrinsics;
+use crate::camera::Intrinsics;
 
 /// First four bytes of every frame message.
 pub const MAGIC: &[u8; 4] = b"ZSGF";
@@ -263,8 +264,8 @@ pub enum Event {
     },
     /// Something was wrong; the connection stays open.
     Error {
-        /// Machine-readable kind.
-        error_type: String,
+        /// Machine-readable kind, as on HTTP.
+        error_type: ErrorType,
         /// What to do.
         error: String,
         /// The frame concerned, if any.

@@ -1,0 +1,29 @@
+//! A stream frame's payloads decoded with the stream's depth settings, through the same input
+//! decoders as the `POST /ground` form.
+
+use super::protocol::{DepthEncoding, Frame, RgbEncoding};
+use super::stream::Settings;
+use crate::camera::Intrinsics;
+use crate::frame::{DepthFrame, RgbFrame};
+use crate::input::{self, InputError};
+
+/// Decodes a frame's RGB and depth, and picks the intrinsics to read its depth with.
+pub(super) fn decode(f: &Frame, st: &Settings, max_pixels: u64) -> Result<(RgbFrame, Option<(DepthFrame, Intrinsics)>), InputError> {
+    let rgb = match f.rgb_encoding {
+        RgbEncoding::Raw => RgbFrame { width: f.width as u32, height: f.height as u32, pixels: f.rgb.clone() },
+        _ => input::image::decode_rgb(&f.rgb, max_pixels)?,
+    };
+    let depth = match f.depth_encoding {
+        DepthEncoding::None => None,
+        DepthEncoding::Png16 => Some(input::depth::decode(&f.depth, st.depth_scale, max_pixels)?),
+        DepthEncoding::RawU16 => Some(input::depth::decode_raw_u16(&f.depth, f.width as u32, f.height as u32, st.depth_scale)?),
+    };
+    let depth = match depth {
+        Some(d) => {
+            let k = input::depth::resolve(&d, rgb.width, rgb.height, st.intrinsics)?;
+            Some((d, k))
+        }
+        None => None,
+    };
+    Ok((rgb, depth))
+}

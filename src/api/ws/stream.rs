@@ -1,0 +1,246 @@
+//! One stream's state and its grounding worker: the settings its control messages set (checked
+//! by the same functions as the form's fields), a one-frame slot where the newest frame waits,
+//! and the worker that grounds it through the grounding core and queues the result.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use axum::extract::ws::Message;
+use tokio::sync::{mpsc, Mutex, Notify};
+
+use super::protocol::{Control, Event, Frame, Mode};
+use crate::api::error::ApiError;
+use crate::api::schema::{round_ms, GroundResponse};
+use crate::api::AppState;
+use crate::camera::Intrinsics;
+use crate::geometry::ply;
+use crate::grounding::{Options, Request};
+use crate::input::{self, options as check, InputError, Limits};
+
+/// Settings of one stream.
+#[derive(Clone, Debug)]
+pub(super) struct Settings {
+    /// The phrase to ground; nothing is grounded until there is one.
+    pub(super) query: Option<String>,
+    /// Every frame, or the newest frame once per query.
+    pub(super) mode: Mode,
+    /// Distinct boxes per result.
+    pub(super) top_k: usize,
+    /// Least score of a returned box.
+    pub(super) min_score: f32,
+    /// Least calibrated confidence (None: the model's threshold).
+    pub(super) min_confidence: Option<f32>,
+    /// CLAHE override.
+    pub(super) clahe: Option<bool>,
+    /// Intrinsics of the depth frames (None: the defaults, for registered frames of one size).
+    pub(super) intrinsics: Option<Intrinsics>,
+    /// Depth units per metre (None: millimetres).
+    pub(super) depth_scale: Option<f32>,
+    /// Whether the best box's PLY follows each result.
+    pub(super) clouds: bool,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Self { query: None, mode: Mode::Continuous, top_k: 1, min_score: 0.0, min_confidence: None, clahe: None, intrinsics: None, depth_scale: None, clouds: false }
+    }
+}
+
+/// The one-frame buffer and what the worker should do next.
+#[derive(Default)]
+pub(super) struct Slot {
+    /// Newest frame not yet grounded, with its arrival time.
+    pub(super) newest: Option<(Frame, Instant)>,
+    /// Frames replaced before being grounded since the last result.
+    pub(super) skipped: u64,
+    /// In on_query mode: a query asked for the newest frame to be grounded.
+    pub(super) triggered: bool,
+    /// In on_query mode: the newest frame, grounded when a query arrives.
+    pub(super) last: Option<(Frame, Instant)>,
+    /// The stream's settings.
+    pub(super) settings: Settings,
+    /// Set when the stream ends: the worker stops after the grounding in flight.
+    pub(super) closed: bool,
+}
+
+impl Slot {
+    /// Keeps `frame` as the one to ground next (continuous) or on the next query (on_query).
+    pub(super) fn offer(&mut self, frame: Frame) {
+        if self.newest.is_some() {
+            self.skipped += 1;
+        }
+        let now = Instant::now();
+        match self.settings.mode {
+            Mode::Continuous => self.newest = Some((frame, now)),
+            Mode::OnQuery => self.last = Some((frame, now)),
+        }
+    }
+}
+
+/// A server event as a text message.
+pub(super) fn event(e: &Event) -> Message {
+    // Events are plain data (strings, numbers, options): serialising them cannot fail.
+    Message::Text(serde_json::to_string(e).unwrap_or_default().into())
+}
+
+/// An error event; the stream stays open.
+pub(super) fn error_event(e: &ApiError, frame_id: Option<u64>) -> Message {
+    event(&Event::Error { error_type: e.error_type(), error: e.to_string(), frame_id })
+}
+
+fn invalid(field: &'static str, problem: impl Into<String>) -> ApiError {
+    InputError::InvalidField { field, problem: problem.into() }.into()
+}
+
+/// Applies a control message; `calibrated`: whether the model has a confidence a threshold can use.
+pub(super) async fn apply(slot: &Mutex<Slot>, c: Control, calibrated: bool, limits: &Limits) -> Message {
+    match update(&mut *slot.lock().await, c, calibrated, limits) {
+        Ok(st) => event(&Event::Config { query: st.query.clone(), mode: st.mode, top_k: st.top_k, clouds: st.clouds }),
+        Err(e) => error_event(&e, None),
+    }
+}
+
+/// Checks every field first, then applies them all: a refused message changes nothing.
+fn update(s: &mut Slot, c: Control, calibrated: bool, limits: &Limits) -> Result<Settings, ApiError> {
+    match c {
+        Control::Query { query } => {
+            check::query(&query, limits)?;
+            s.settings.query = Some(query);
+            if s.settings.mode == Mode::OnQuery {
+                s.triggered = true;
+            }
+        }
+        Control::Config { query, mode, top_k, min_score, min_confidence, clahe, intrinsics, depth_scale, clouds } => {
+            if let Some(q) = &query {
+                check::query(q, limits)?;
+            }
+            let top_k = top_k.map(|k| check::top_k(k, limits)).transpose()?;
+            let min_score = min_score.map(|m| check::unit_interval("min_score", m)).transpose()?;
+            let min_confidence = min_confidence.map(|m| check::unit_interval("min_confidence", m)).transpose()?;
+            if min_confidence.is_some() && !calibrated {
+                return Err(invalid("min_confidence", crate::model::NotCalibrated.to_string()));
+            }
+            let intrinsics = intrinsics.map(|k| input::depth::check(k, "intrinsics")).transpose()?;
+            let depth_scale = depth_scale.map(check::depth_scale).transpose()?;
+            let st = &mut s.settings;
+            st.query = query.or(st.query.take());
+            st.top_k = top_k.unwrap_or(st.top_k);
+            st.min_score = min_score.unwrap_or(st.min_score);
+            st.min_confidence = min_confidence.or(st.min_confidence);
+            st.intrinsics = intrinsics.or(st.intrinsics);
+            st.depth_scale = depth_scale.or(st.depth_scale);
+            st.clahe = clahe.or(st.clahe);
+            st.clouds = clouds.unwrap_or(st.clouds);
+            if let Some(m) = mode {
+                st.mode = m;
+                s.newest = None;
+            }
+        }
+    }
+    Ok(s.settings.clone())
+}
+
+/// The next frame to ground, if any, with its arrival, the frames skipped before it and the settings.
+fn next_job(s: &mut Slot) -> Option<(Frame, Instant, u64, Settings)> {
+    s.settings.query.as_ref()?;
+    let (frame, arrived) = match s.settings.mode {
+        Mode::Continuous => s.newest.take(),
+        Mode::OnQuery if s.triggered => {
+            s.triggered = false;
+            s.last.clone()
+        }
+        Mode::OnQuery => None,
+    }?;
+    Some((frame, arrived, std::mem::take(&mut s.skipped), s.settings.clone()))
+}
+
+/// Grounds the slot's frames until the stream closes; results go out on `out`.
+pub(super) async fn work(app: Arc<AppState>, slot: Arc<Mutex<Slot>>, wake: Arc<Notify>, out: mpsc::Sender<Message>) {
+    loop {
+        wake.notified().await;
+        loop {
+            let job = {
+                let mut s = slot.lock().await;
+                if s.closed {
+                    return;
+                }
+                next_job(&mut s)
+            };
+            let Some((frame, arrived, skipped, st)) = job else { break };
+            ground(&app, frame, arrived, skipped, st, &out).await;
+        }
+    }
+}
+
+/// Grounds one frame and queues its result (and PLY) or its error.
+async fn ground(app: &AppState, frame: Frame, arrived: Instant, skipped: u64, st: Settings, out: &mpsc::Sender<Message>) {
+    let (id, ts, max_pixels) = (frame.id, frame.timestamp_us, app.limits.image_pixels);
+    let settings = st.clone();
+    let decoded = tokio::task::spawn_blocking(move || super::frames::decode(&frame, &settings, max_pixels)).await;
+    let (rgb, depth) = match decoded {
+        Ok(Ok(d)) => d,
+        Ok(Err(e)) => {
+            let _ = out.try_send(error_event(&e.into(), Some(id)));
+            return;
+        }
+        Err(e) => {
+            let _ = out.try_send(error_event(&ApiError::Internal(e.to_string()), Some(id)));
+            return;
+        }
+    };
+    let options = Options { top_k: st.top_k, min_score: st.min_score, min_confidence: st.min_confidence, clahe: st.clahe };
+    let query = st.query.clone().unwrap_or_default();
+    match app.grounder.ground(Request { frame: rgb, depth, query, options, start: arrived }).await {
+        Ok(g) => {
+            let cloud = if st.clouds { g.clouds.as_ref().and_then(|c| c.first()).and_then(|c| c.as_ref().ok()).map(|c| ply::write(c, ply::PlyFormat::Binary)) } else { None };
+            let result = event(&Event::Result {
+                frame_id: id,
+                timestamp_us: ts,
+                latency_ms: round_ms(arrived.elapsed().as_secs_f64() * 1e3),
+                skipped,
+                ply: cloud.is_some(),
+                result: GroundResponse::from_grounding(&g),
+            });
+            // Result and PLY go together or not at all: a reader that keeps up gets both.
+            if out.capacity() >= 2 {
+                let _ = out.try_send(result);
+                if let Some(p) = cloud {
+                    let _ = out.try_send(Message::Binary(p.into()));
+                }
+            } else {
+                app.metrics.skipped.with_label_values(&["ws_slow_reader"]).inc();
+            }
+        }
+        Err(e) => {
+            let _ = out.try_send(error_event(&e.into(), Some(id)));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::api::error::ErrorType;
+
+    fn config(json: &str) -> Control {
+        serde_json::from_str(json).unwrap()
+    }
+
+    #[test]
+    fn control_fields_are_checked_like_the_form_and_a_refused_message_changes_nothing() {
+        let limits = Limits::default();
+        let mut s = Slot::default();
+        update(&mut s, config(r#"{"type":"config","query":"the mug","top_k":3}"#), false, &limits).unwrap();
+        assert_eq!((s.settings.query.as_deref(), s.settings.top_k), (Some("the mug"), 3));
+        for bad in [r#"{"type":"config","top_k":0,"query":"the bowl"}"#, r#"{"type":"config","min_score":2,"top_k":5}"#, r#"{"type":"config","query":"   "}"#, r#"{"type":"config","depth_scale":-1}"#]
+        {
+            let e = update(&mut s, config(bad), false, &limits).unwrap_err();
+            assert!(matches!(e.error_type(), ErrorType::InvalidField | ErrorType::EmptyQuery), "{bad}: {e}");
+            assert_eq!((s.settings.query.as_deref(), s.settings.top_k), (Some("the mug"), 3), "{bad} changed the settings");
+        }
+        let e = update(&mut s, config(r#"{"type":"config","min_confidence":0.5}"#), false, &limits).unwrap_err();
+        assert!(e.to_string().contains("min_confidence"), "{e}");
+        assert!(update(&mut s, config(r#"{"type":"config","min_confidence":0.5}"#), true, &limits).is_ok());
+        assert!(update(&mut s, Control::Query { query: "x".repeat(limits.query_bytes + 1) }, true, &limits).is_err());
+    }
+}

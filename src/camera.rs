@@ -1,0 +1,119 @@
+//! The camera model: pinhole intrinsics, the defaults used when a client sends none, their
+//! checks, ROS `camera_info` parsing, back-projection, and which intrinsics a depth frame is read
+//! with. Serving, the dataset format and the renderer all describe cameras with this one type.
+
+use serde::{Deserialize, Serialize};
+
+/// Focal length in pixels of the Kinect-class camera of the RGB-D Scenes data at 640×480, the
+/// default for clients that send depth without intrinsics (and the renderer's camera).
+pub const DEFAULT_FOCAL_640: f32 = 570.3;
+
+/// Pinhole intrinsics in pixels for the frame they belong to.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Intrinsics {
+    /// Focal length along x.
+    pub fx: f32,
+    /// Focal length along y.
+    pub fy: f32,
+    /// Principal point x.
+    pub cx: f32,
+    /// Principal point y.
+    pub cy: f32,
+}
+
+/// Why intrinsics cannot be used.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum CameraError {
+    /// Non-positive or non-finite focal lengths, or a non-finite principal point.
+    #[error("focal lengths must be positive and finite, got fx {fx} fy {fy}")]
+    Implausible {
+        /// The focal length along x that was given.
+        fx: f32,
+        /// The focal length along y that was given.
+        fy: f32,
+    },
+    /// A `camera_info` document that does not hold a 3×3 `K`.
+    #[error("{0}")]
+    CameraInfo(String),
+    /// Depth and RGB differ in size and no intrinsics say how to read the depth frame.
+    #[error("the depth frame is {}×{} but the image is {}×{}; send registered frames of one size, or give fx, fy, cx, cy (or camera_info) for the depth frame", depth.0, depth.1, image.0, image.1)]
+    SizeMismatch {
+        /// Depth frame width and height.
+        depth: (u32, u32),
+        /// RGB frame width and height.
+        image: (u32, u32),
+    },
+}
+
+impl Intrinsics {
+    /// The default camera scaled to a `width`×`height` frame, principal point at its centre.
+    pub fn default_for(width: u32, height: u32) -> Self {
+        Self { fx: DEFAULT_FOCAL_640 * width as f32 / 640.0, fy: DEFAULT_FOCAL_640 * height as f32 / 480.0, cx: width as f32 / 2.0, cy: height as f32 / 2.0 }
+    }
+
+    /// These intrinsics if they can back-project (positive, finite focal lengths).
+    pub fn checked(self) -> Result<Self, CameraError> {
+        let ok = [self.fx, self.fy, self.cx, self.cy].iter().all(|v| v.is_finite()) && self.fx > 0.0 && self.fy > 0.0;
+        if ok {
+            Ok(self)
+        } else {
+            Err(CameraError::Implausible { fx: self.fx, fy: self.fy })
+        }
+    }
+
+    /// Intrinsics from a ROS-style `camera_info` JSON: `K` or `k`, row-major 3×3.
+    pub fn from_camera_info(text: &str) -> Result<Self, CameraError> {
+        let bad = |p: String| CameraError::CameraInfo(p);
+        let v: serde_json::Value = serde_json::from_str(text).map_err(|e| bad(format!("not JSON: {e}")))?;
+        let k = v.get("K").or_else(|| v.get("k")).ok_or_else(|| bad("needs a `K` (or `k`) array of 9 numbers, row-major".into()))?;
+        let k: Vec<f32> = k.as_array().ok_or_else(|| bad("`K` must be an array".into()))?.iter().filter_map(|x| x.as_f64().map(|f| f as f32)).collect();
+        if k.len() != 9 {
+            return Err(bad(format!("`K` must hold 9 numbers, found {}", k.len())));
+        }
+        Self { fx: k[0], fy: k[4], cx: k[2], cy: k[5] }.checked()
+    }
+
+    /// Back-projects pixel (u, v) at depth z into the camera's optical frame.
+    pub fn backproject(&self, u: f32, v: f32, z: f32) -> [f32; 3] {
+        [(u - self.cx) * z / self.fx, (v - self.cy) * z / self.fy, z]
+    }
+
+    /// The intrinsics to read a `depth`-sized frame registered to an `image`-sized one with: the
+    /// given ones, or the defaults when both share a size; a size mismatch without intrinsics is refused.
+    pub fn for_depth(given: Option<Self>, depth: (u32, u32), image: (u32, u32)) -> Result<Self, CameraError> {
+        match given {
+            Some(k) => Ok(k),
+            None if depth == image => Ok(Self::default_for(image.0, image.1)),
+            None => Err(CameraError::SizeMismatch { depth, image }),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn camera_info_k_maps_onto_intrinsics() {
+        let k = Intrinsics::from_camera_info(r#"{"k": [525.0, 0, 319.5, 0, 526.0, 239.5, 0, 0, 1], "width": 640}"#).unwrap();
+        assert_eq!(k, Intrinsics { fx: 525.0, fy: 526.0, cx: 319.5, cy: 239.5 });
+        assert!(Intrinsics::from_camera_info(r#"{"K": [1, 2]}"#).is_err());
+        assert!(Intrinsics::from_camera_info(r#"{"K": [0, 0, 1, 0, 5, 1, 0, 0, 1]}"#).is_err());
+    }
+
+    #[test]
+    fn defaults_scale_with_the_frame_and_sizes_must_match_without_intrinsics() {
+        assert_eq!(Intrinsics::default_for(320, 240).fx, DEFAULT_FOCAL_640 / 2.0);
+        assert_eq!(Intrinsics::for_depth(None, (320, 240), (320, 240)).unwrap(), Intrinsics::default_for(320, 240));
+        assert_eq!(Intrinsics::for_depth(None, (320, 240), (640, 480)), Err(CameraError::SizeMismatch { depth: (320, 240), image: (640, 480) }));
+        let given = Intrinsics { fx: 1.0, fy: 1.0, cx: 0.0, cy: 0.0 };
+        assert_eq!(Intrinsics::for_depth(Some(given), (320, 240), (640, 480)).unwrap(), given);
+    }
+
+    #[test]
+    fn back_projection_inverts_the_pinhole() {
+        let k = Intrinsics { fx: 500.0, fy: 400.0, cx: 320.0, cy: 240.0 };
+        let p = k.backproject(420.0, 140.0, 2.0);
+        assert_eq!(p, [0.4, -0.5, 2.0]);
+    }
+}

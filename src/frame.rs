@@ -1,0 +1,23 @@
+//! Decoded frames as every stage after input sees them: an RGB8 image and a depth frame in
+//! metres. Input decodes uploads into these; preprocessing, the grounding core and geometry
+//! read them.
+
+/// A decoded RGB8 image.
+pub struct RgbFrame {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Interleaved RGB bytes, row-major.
+    pub pixels: Vec<u8>,
+}
+
+/// A depth frame in metres; NaN marks invalid pixels.
+pub struct DepthFrame {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Row-major depth in metres (camera z), NaN = invalid.
+    pub metres: Vec<f32>,
+}

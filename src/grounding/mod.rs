@@ -1,0 +1,180 @@
+//! The grounding core: from decoded frames, a phrase and options to the answer — preprocess (off
+//! the async runtime) → batcher → box decoding → geometry — with the request's deadline and
+//! metrics. It knows nothing of HTTP: `POST /ground`, the WebSocket stream and `zsg ground` all
+//! call [`Grounder::ground`] and turn its [`Grounding`] into their wire form.
+
+mod handle;
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+pub use handle::{LoadedModel, ModelHandle};
+
+use crate::batcher::{BatchError, ModelInput};
+use crate::camera::Intrinsics;
+use crate::frame::{DepthFrame, RgbFrame};
+use crate::geometry::{self, Cloud, NoCloud};
+use crate::metrics::Metrics;
+use crate::model::ScoredBox;
+use crate::preprocess::PreprocessError;
+
+/// What to ask besides the phrase.
+#[derive(Clone, Copy, Debug)]
+pub struct Options {
+    /// Distinct boxes wanted.
+    pub top_k: usize,
+    /// Minimum score.
+    pub min_score: f32,
+    /// Minimum calibrated confidence (None: the model's threshold).
+    pub min_confidence: Option<f32>,
+    /// CLAHE override (None: the model's default).
+    pub clahe: Option<bool>,
+}
+
+/// One grounding to do.
+pub struct Request {
+    /// The RGB frame.
+    pub frame: RgbFrame,
+    /// The registered depth frame and the intrinsics to read it with, when clouds are wanted.
+    pub depth: Option<(DepthFrame, Intrinsics)>,
+    /// The phrase.
+    pub query: String,
+    /// How to answer.
+    pub options: Options,
+    /// When the request arrived: its deadline and total time count from here.
+    pub start: Instant,
+}
+
+/// Milliseconds spent in each stage.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StageTimes {
+    /// Image and query preprocessing.
+    pub preprocess: f64,
+    /// Waiting in the batcher's queue.
+    pub queue: f64,
+    /// The batch's inference.
+    pub inference: f64,
+    /// From arrival to the answer.
+    pub total: f64,
+}
+
+/// The answer to a [`Request`].
+pub struct Grounding {
+    /// The phrase as asked.
+    pub query: String,
+    /// Its tokens as the model read them.
+    pub tokens: Vec<String>,
+    /// Tokens the model has no word vector for.
+    pub unknown_words: Vec<String>,
+    /// The RGB frame's width and height.
+    pub image: (u32, u32),
+    /// Boxes that passed the thresholds, best first.
+    pub boxes: Vec<ScoredBox>,
+    /// With depth: each box's cloud, or why it has none.
+    pub clouds: Option<Vec<Result<Cloud, NoCloud>>>,
+    /// Whether any box passed the confidence threshold.
+    pub found: bool,
+    /// The best box's confidence before the threshold (calibrated bundles only).
+    pub best_confidence: Option<f32>,
+    /// The model that answered.
+    pub model: String,
+    /// How many requests shared the inference batch.
+    pub batch_size: usize,
+    /// Where the time went.
+    pub timing: StageTimes,
+}
+
+/// Why a grounding produced no answer.
+#[derive(Debug, thiserror::Error)]
+pub enum GroundError {
+    /// The phrase could not be prepared.
+    #[error(transparent)]
+    Preprocess(#[from] PreprocessError),
+    /// Queue full, deadline passed, worker gone or inference failed.
+    #[error(transparent)]
+    Batch(#[from] BatchError),
+    /// An option this model cannot honour.
+    #[error("invalid `{field}`: {problem}")]
+    Option {
+        /// The option's name.
+        field: &'static str,
+        /// What is wrong with it.
+        problem: String,
+    },
+    /// A stage's task failed unexpectedly.
+    #[error("{0}")]
+    Internal(String),
+}
+
+/// The grounding core.
+pub struct Grounder {
+    /// The current model and its stages.
+    model: ModelHandle,
+    /// Where stage timings go.
+    metrics: Arc<Metrics>,
+    /// How long a request may take, from its arrival.
+    timeout: Duration,
+}
+
+impl Grounder {
+    /// A core answering with `model`, each request within `timeout`.
+    pub fn new(model: ModelHandle, metrics: Arc<Metrics>, timeout: Duration) -> Self {
+        Self { model, metrics, timeout }
+    }
+
+    /// The handle on the model, to read its settings or swap it.
+    pub fn model(&self) -> &ModelHandle {
+        &self.model
+    }
+
+    /// How long a request may take, from its arrival.
+    pub fn timeout(&self) -> Duration {
+        self.timeout
+    }
+
+    /// Grounds the request's phrase in its frame.
+    pub async fn ground(&self, req: Request) -> Result<Grounding, GroundError> {
+        let Request { frame, depth, query, options, start } = req;
+        let model = self.model.current();
+        let deadline = start + self.timeout;
+        let m = model.clone();
+        let (frame, prepared, query) = tokio::task::spawn_blocking(move || {
+            let p = m.preprocessor.prepare(&frame.pixels, frame.width as usize, frame.height as usize, &query, options.clahe);
+            (frame, p, query)
+        })
+        .await
+        .map_err(|e| GroundError::Internal(e.to_string()))?;
+        let prepared = prepared?;
+        self.metrics.preprocess_seconds.observe(prepared.millis / 1e3);
+        let timeout_ms = self.timeout.as_millis() as u64;
+        let done = model.batcher.infer(ModelInput { image: prepared.image, qvec: prepared.query.vectors }, deadline, timeout_ms).await?;
+        let boxes = model.decoder.boxes(&done.output, options.top_k, options.min_score, frame.width, frame.height);
+        let answer = model.decoder.threshold(boxes, options.min_confidence).map_err(|e| GroundError::Option { field: "min_confidence", problem: e.to_string() })?;
+        let image = (frame.width, frame.height);
+        let (boxes, clouds) = match depth {
+            Some((d, k)) => {
+                let boxes = answer.boxes;
+                tokio::task::spawn_blocking(move || {
+                    let clouds = geometry::clouds(&d, &k, &frame.pixels, frame.width, frame.height, boxes.iter().map(|b| b.parts()));
+                    (boxes, Some(clouds))
+                })
+                .await
+                .map_err(|e| GroundError::Internal(e.to_string()))?
+            }
+            None => (answer.boxes, None),
+        };
+        Ok(Grounding {
+            query,
+            tokens: prepared.query.tokens,
+            unknown_words: prepared.query.unknown,
+            image,
+            boxes,
+            clouds,
+            found: answer.found,
+            best_confidence: answer.best_confidence,
+            model: model.name.clone(),
+            batch_size: done.batch_size,
+            timing: StageTimes { preprocess: prepared.millis, queue: done.queue_ms, inference: done.inference_ms, total: start.elapsed().as_secs_f64() * 1e3 },
+        })
+    }
+}
