@@ -1,7 +1,15 @@
 //! zsg-serve: point at an object with words. A ZSGNet visual-grounding model behind a
 //! real-time server, plus the synthetic RGB-D data it is trained and tested on.
 //!
-//! Data flows one way: `api` → `input` → `preprocess` → `batcher` → `model` (→ `geometry`).
+//! Data flows one way: `api` → `input` → `grounding` (`preprocess` → `batcher` → `model` →
+//! `geometry`). `api` decodes a request's uploads with `input` and hands the frames to the
+//! grounding core, which knows nothing of HTTP; `zsg ground` calls the same core.
+//!
+//! The rule, kept by `tests/layering.rs`: a module uses only modules below it, never one beside
+//! or above it. From the top: `server` (assembles and runs everything) → `api` → `bundle` (loads
+//! a model directory) → `grounding`, `synth` (the renderer, a tool beside the core) → `input` →
+//! `preprocess` → `batcher` → `model` → `dataset`, `geometry` → the leaves every layer may use:
+//! `camera`, `frame`, `hash`, `metrics`, `progress`, `shutdown`, `config`.
 
 pub mod api;
 pub mod batcher;

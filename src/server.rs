@@ -110,22 +110,18 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
     });
     let serve = std::future::IntoFuture::into_future(serve);
     tokio::pin!(serve);
+    let grace = Duration::from_secs(args.shutdown_timeout_s);
     tokio::select! {
         r = &mut serve => r?,
-        _ = signalled.notified() => {
-            let grace = Duration::from_secs(args.shutdown_timeout_s);
-            let drained = async {
-                (&mut serve).await?;
-                // Upgraded streams outlive their HTTP connection: wait until each has given back its slot.
-                let all = u32::try_from(state.ws.max_connections).unwrap_or(u32::MAX);
-                let _ = state.ws_slots.acquire_many(all).await;
-                Ok::<_, std::io::Error>(())
-            };
-            match tokio::time::timeout(grace, drained).await {
-                Ok(r) => r?,
-                Err(_) => eprintln!("in-flight requests and streams did not finish within {} s; exiting", args.shutdown_timeout_s),
-            }
-        }
+        _ = signalled.notified() => match tokio::time::timeout(grace, &mut serve).await {
+            Ok(r) => r?,
+            Err(_) => eprintln!("in-flight requests did not finish within {} s; exiting", args.shutdown_timeout_s),
+        },
+    }
+    // Upgraded streams outlive their HTTP connections: wait until each has given back its slot.
+    let all = u32::try_from(state.ws.max_connections).unwrap_or(u32::MAX);
+    if tokio::time::timeout(grace, state.ws_slots.acquire_many(all)).await.is_err() {
+        eprintln!("streams did not close within {} s; exiting", args.shutdown_timeout_s);
     }
     Ok(())
 }

@@ -4,7 +4,7 @@ mod common;
 
 use std::time::{Duration, Instant};
 
-use common::{edited_fixture, form, jpeg_with_square, png_header_claiming, png_with_square, Server};
+use common::{edited_fixture, fixture_bundle, form, jpeg_with_square, png_header_claiming, png_with_square, Server};
 use reqwest::multipart::{Form, Part};
 use serde_json::Value;
 
@@ -63,6 +63,48 @@ async fn grounding_returns_the_documented_json_with_boxes_in_image_pixels() {
     // Moving the square moves the box: cell (column 0, row 1).
     let (_, body, _) = post(&s, form(png_with_square(640, 480, 0, 120, 160, 240), "mug").text("clahe", "false")).await;
     assert_box(&body["boxes"][0], [0.0, 120.0, 160.0, 240.0]);
+}
+
+/// The JSON with its `timing_ms` object cut out (the one part that differs run to run).
+fn without_timing(json: &str) -> String {
+    let start = json.find(r#","timing_ms":{"#).unwrap_or_else(|| panic!("no timing_ms in {json}"));
+    let end = start + json[start..].find('}').unwrap() + 1;
+    format!("{}{}", &json[..start], &json[end..])
+}
+
+#[tokio::test]
+async fn zsg_ground_prints_byte_for_byte_what_post_ground_returns() {
+    let s = Server::start(&[]);
+    let dir = tempfile::tempdir().unwrap();
+    let (image, depth) = (dir.path().join("frame.png"), dir.path().join("depth.png"));
+    std::fs::write(&image, square()).unwrap();
+    // A table at 1 m with a box standing out of it where the square is: a cloud for the best box.
+    let depth_png = image::ImageBuffer::from_fn(640, 480, |x, y| image::Luma([if (320..480).contains(&x) && (240..360).contains(&y) { 900u16 } else { 1000u16 }]));
+    depth_png.save(&depth).unwrap();
+    for (query, top_k, with_depth) in [("the mug zqxjkw", "3", false), ("mug", "2", true)] {
+        let mut f = form(square(), query).text("top_k", top_k);
+        let mut args = vec![
+            "ground".to_string(),
+            "--model".into(),
+            fixture_bundle().display().to_string(),
+            "--image".into(),
+            image.display().to_string(),
+            "--query".into(),
+            query.into(),
+            "--top-k".into(),
+            top_k.into(),
+        ];
+        if with_depth {
+            f = f.part("depth", Part::bytes(std::fs::read(&depth).unwrap()).file_name("depth.png"));
+            args.extend(["--depth".into(), depth.display().to_string()]);
+        }
+        let http = client().post(s.url("/ground")).multipart(f).send().await.unwrap().text().await.unwrap();
+        let cli = std::process::Command::new(env!("CARGO_BIN_EXE_zsg")).args(&args).output().unwrap();
+        assert!(cli.status.success(), "{}", String::from_utf8_lossy(&cli.stderr));
+        let cli = String::from_utf8(cli.stdout).unwrap();
+        assert!(!with_depth || http.contains(r#""cloud":{"#), "no cloud in {http}");
+        assert_eq!(without_timing(cli.trim_end()), without_timing(&http));
+    }
 }
 
 #[tokio::test]

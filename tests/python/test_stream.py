@@ -158,3 +158,30 @@ def test_connection_cap(zsg) -> None:
     finally:
         p.terminate()
         p.wait(timeout=10)
+
+
+def test_sigterm_lets_the_result_in_flight_out_then_closes_streams_with_1001(zsg) -> None:
+    """A robot mid-stream when the server is stopped: the frame being grounded is answered, then
+    the stream closes with 1001 (going away) and the server exits."""
+    p, addr = start(zsg, "--test-inference-delay-ms", "800", "--max-wait-us", "0")
+    try:
+        async def go() -> None:
+            async with websockets.connect(f"ws://{addr}/ws") as ws:
+                await ws.recv()
+                await ws.send(json.dumps({"type": "config", "query": "mug"}))
+                await ws.recv()
+                frame = (ROOT / "tests" / "data" / "clahe" / "scene_320x240_in.png").read_bytes()
+                await ws.send(stream_client.frame_message(7, frame, 1, b"", 0))
+                await asyncio.sleep(0.3)  # the grounding is in flight (inference takes 800 ms)
+                p.terminate()
+                r = json.loads(await asyncio.wait_for(ws.recv(), 5))
+                assert r["type"] == "result" and r["frame_id"] == 7, r
+                with pytest.raises(websockets.ConnectionClosed) as closed:
+                    await asyncio.wait_for(ws.recv(), 5)
+                assert closed.value.rcvd is not None and closed.value.rcvd.code == 1001, closed.value
+
+        asyncio.run(go())
+        assert p.wait(timeout=10) == 0
+    finally:
+        p.kill()
+        p.wait()
