@@ -1,7 +1,8 @@
 # zsg-serve
 #   make run    build the release binary, install ONNX Runtime, serve the bundled default model
 #               on 127.0.0.1:8080 (honours ZSG_PORT, ZSG_HOST and every other ZSG_ variable)
-#   make test   every test: rustfmt check, Rust unit + integration, Python (server side and training side)
+#   make test   every test: formatting and lints (rustfmt, clippy, ruff), Rust unit + integration,
+#               Python (server side and training side), the browser test
 # Python environments live outside the clone, keyed by their lock file's hash, so fresh clones
 # reuse them: ~/.cache/zsg-serve/venv-test-<hash> (small) and venv-train-<hash> (PyTorch, ~5 GB).
 
@@ -77,6 +78,9 @@ openapi: build
 
 test: build ort fixture venv-train chromium
 	cargo fmt --check
+	cargo clippy --release --locked --all-targets -- -D warnings
+	$(TEST_VENV)/bin/ruff check .
+	$(TEST_VENV)/bin/ruff format --check .
 	cargo test --release --locked
 	$(TEST_VENV)/bin/python -m pytest -q tests/python
 	cd training && $(TRAIN_VENV)/bin/python -m pytest -q tests

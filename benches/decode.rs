@@ -1,6 +1,7 @@
 //! Cost of box decoding on the default bundle's 17,370 anchors: top-k selection, NMS, box voting
 //! on or off, and a plural answer's union (the ratios matter: decoding must stay small beside
 //! inference).
+#![allow(clippy::unwrap_used, missing_docs)] // a failed unwrap in a benchmark is a failure; criterion generates its entry points
 
 use std::path::Path;
 
@@ -19,11 +20,11 @@ fn bench(c: &mut Criterion) {
         (state >> 40) as f32 / (1u64 << 24) as f32
     };
     let out = RawOutput { logits: (0..anchors.len()).map(|_| -8.0 * next()).collect(), regression: (0..anchors.len() * 4).map(|_| 0.2 * next() - 0.1).collect(), plural_logit: None };
-    let plain = Decoder { anchors: anchors.clone(), voting: None, plural: None };
-    let voted = Decoder { anchors: anchors.clone(), voting: manifest.boxes.voting, plural: None };
+    let plain = Decoder { anchors: anchors.clone(), voting: None, plural: None, confidence: None };
+    let voted = Decoder { anchors: anchors.clone(), voting: manifest.boxes.voting, plural: None, confidence: None };
     assert!(voted.voting.is_some(), "the default bundle asks for box voting");
     // A plural answer: up to 10 objects from 500 candidates, each voted, then their union.
-    let plural = Decoder { anchors, voting: manifest.boxes.voting, plural: manifest.boxes.plural };
+    let plural = Decoder { anchors, voting: manifest.boxes.voting, plural: manifest.boxes.plural, confidence: None };
     assert!(plural.plural.is_some(), "the default bundle answers plural queries object by object");
     let plural_out = RawOutput { plural_logit: Some(1.0), ..out.clone() };
     let mut g = c.benchmark_group("decode_17370_anchors");

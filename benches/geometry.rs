@@ -1,4 +1,5 @@
 //! Cost of the geometry step at 640×480: plane removal, clustering and colouring inside one box.
+#![allow(clippy::unwrap_used, missing_docs)] // a failed unwrap in a benchmark is a failure; criterion generates its entry points
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use zsg_serve::frame::DepthFrame;

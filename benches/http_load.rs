@@ -4,6 +4,7 @@
 //! prints requests/s and p50/p99 latency.
 //!
 //! `cargo bench --bench http_load` (env: ZSG_BENCH_BUNDLE, ZSG_BENCH_SECONDS, ZSG_BENCH_BATCHES).
+#![allow(clippy::unwrap_used, missing_docs)] // a failed unwrap in a benchmark is a failure; criterion generates its entry points
 
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};

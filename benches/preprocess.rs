@@ -1,5 +1,6 @@
 //! Preprocessing cost per request at 640×480: PNG decode, CLAHE on Y, YUV round trip + resize +
 //! normalise to 300×300, and the query's tokens → word vectors.
+#![allow(clippy::unwrap_used, missing_docs)] // a failed unwrap in a benchmark is a failure; criterion generates its entry points
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use zsg_serve::input::image::decode_rgb;

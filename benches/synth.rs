@@ -1,5 +1,6 @@
 //! Scenes per second of the synthetic renderer at 640×480 (render + sensor model + PNG
 //! encoding of RGB, depth and mask), one scene at a time and as a parallel batch.
+#![allow(clippy::unwrap_used, missing_docs)] // a failed unwrap in a benchmark is a failure; criterion generates its entry points
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use rayon::prelude::*;

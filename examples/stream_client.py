@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import statistics
 import struct
 import time
 from pathlib import Path
@@ -77,7 +76,7 @@ async def stream(args: argparse.Namespace) -> dict:
             while True:
                 try:
                     msg = await asyncio.wait_for(ws.recv(), timeout=args.drain if done_sending.is_set() else 30)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     return
                 if isinstance(msg, bytes):
                     plys += 1
@@ -128,9 +127,11 @@ def main() -> None:
     ap.add_argument("--drain", type=float, default=1.5, help="seconds to wait for late results after the last frame")
     ap.add_argument("--json-out", type=Path)
     s = asyncio.run(stream(ap.parse_args()))
-    print(f"{s['results']} results from {s['frames_sent']} frames at {s['input_fps']:g} fps: {s['result_rate_hz']:.1f} results/s, "
-          f"latency p50 {s['latency_ms_p50']:.1f} ms p99 {s['latency_ms_p99']:.1f} ms, {s['skipped_frames']} frames skipped, "
-          f"{s['ply_messages']} PLY messages, {len(s['errors'])} errors")
+    print(
+        f"{s['results']} results from {s['frames_sent']} frames at {s['input_fps']:g} fps: {s['result_rate_hz']:.1f} results/s, "
+        f"latency p50 {s['latency_ms_p50']:.1f} ms p99 {s['latency_ms_p99']:.1f} ms, {s['skipped_frames']} frames skipped, "
+        f"{s['ply_messages']} PLY messages, {len(s['errors'])} errors"
+    )
 
 
 if __name__ == "__main__":

@@ -191,6 +191,7 @@ pub struct SceneRecord {
 
 /// Errors reading a dataset.
 #[derive(Debug, thiserror::Error)]
+#[allow(missing_docs)] // each variant's message names its fields
 pub enum DatasetError {
     /// The file could not be read.
     #[error("cannot read {path}: {source}")]

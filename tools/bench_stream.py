@@ -28,8 +28,22 @@ def rss_kib(pid: int) -> int:
 
 async def streams(url: str, data: Path, n: int, seconds: float, clouds: bool) -> list[dict]:
     def args() -> argparse.Namespace:
-        return argparse.Namespace(url=url, data=data, query="the red mug", fps=30.0, frames=int(30 * seconds), mode="continuous", query_every=30,
-                                  encoding="jpeg", depth=True, clouds=clouds, top_k=1, drain=1.0, json_out=None)
+        return argparse.Namespace(
+            url=url,
+            data=data,
+            query="the red mug",
+            fps=30.0,
+            frames=int(30 * seconds),
+            mode="continuous",
+            query_every=30,
+            encoding="jpeg",
+            depth=True,
+            clouds=clouds,
+            top_k=1,
+            drain=1.0,
+            json_out=None,
+        )
+
     return await asyncio.gather(*(stream_client.stream(args()) for _ in range(n)))
 
 

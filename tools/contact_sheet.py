@@ -31,9 +31,9 @@ def tile(ds: Path, scene: dict, samples: list[dict], width: int, show_depth: boo
         for b in s["boxes"]:
             x1, y1, x2, y2 = (int(round(v * scale)) for v in b)
             cv2.rectangle(img, (x1, y1), (x2 - 1, y2 - 1), col, 2)
-        lines.append((f'{s["query"]}  [{s["target_kind"]}/{s["needs"]}]', col))
+        lines.append((f"{s['query']}  [{s['target_kind']}/{s['needs']}]", col))
     band = np.full((18 * len(lines) + 24, img.shape[1], 3), 30, np.uint8)
-    cv2.putText(band, f'{scene["scene"]} {scene["style"]}', (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (200, 200, 200), 1, cv2.LINE_AA)
+    cv2.putText(band, f"{scene['scene']} {scene['style']}", (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (200, 200, 200), 1, cv2.LINE_AA)
     for i, (text, col) in enumerate(lines):
         cv2.putText(band, text, (6, 36 + 18 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.45, col, 1, cv2.LINE_AA)
     return np.concatenate([img, band], axis=0)
@@ -48,7 +48,7 @@ def main() -> None:
     ap.add_argument("--width", type=int, default=420)
     ap.add_argument("--depth", action="store_true", help="show the depth frame beside each RGB frame")
     a = ap.parse_args()
-    scenes = [json.loads(l) for l in (a.dataset / "scenes.jsonl").read_text().splitlines() if l.strip()][: a.scenes]
+    scenes = [json.loads(line) for line in (a.dataset / "scenes.jsonl").read_text().splitlines() if line.strip()][: a.scenes]
     by_scene: dict[str, list[dict]] = defaultdict(list)
     for line in (a.dataset / "samples.jsonl").read_text().splitlines():
         if line.strip():

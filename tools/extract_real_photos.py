@@ -39,8 +39,7 @@ def fetch_packages(packages: dict, work: Path) -> dict[str, Path]:
                 deb = next(dl.glob(f"{name}_*.deb"))
                 subprocess.run(["dpkg-deb", "-x", str(deb), str(dest)], check=True)
             elif p["registry"] == "PyPI":
-                subprocess.run([sys.executable, "-m", "pip", "download", "--no-deps", "-q", "-d", str(dl),
-                                f"{name}=={p['version']}"], check=True)
+                subprocess.run([sys.executable, "-m", "pip", "download", "--no-deps", "-q", "-d", str(dl), f"{name}=={p['version']}"], check=True)
                 wheel = next(dl.glob(f"{name.replace('-', '_')}-{p['version']}-*.whl"))
                 with zipfile.ZipFile(wheel) as z:
                     z.extractall(dest)

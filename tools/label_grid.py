@@ -51,8 +51,7 @@ def draw_samples(out: np.ndarray, samples: list[dict], zoom: float) -> np.ndarra
             cv2.putText(out, str(k), (x1 + 3, y1 + 14), cv2.FONT_HERSHEY_SIMPLEX, 0.5, col, 2)
     band = np.full((20 * len(samples) + 8, out.shape[1], 3), 30, np.uint8)
     for k, s in enumerate(samples):
-        cv2.putText(band, f"{k}: {s['query']}  [{s.get('target_kind', 'category')}]", (6, 18 + 20 * k),
-                    cv2.FONT_HERSHEY_SIMPLEX, 0.5, COLOURS[k % len(COLOURS)], 1, cv2.LINE_AA)
+        cv2.putText(band, f"{k}: {s['query']}  [{s.get('target_kind', 'category')}]", (6, 18 + 20 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.5, COLOURS[k % len(COLOURS)], 1, cv2.LINE_AA)
     return np.concatenate([out, band], axis=0) if samples else out
 
 

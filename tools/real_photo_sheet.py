@@ -73,7 +73,7 @@ def main() -> None:
     ap.add_argument("--width", type=int, default=260)
     a = ap.parse_args()
     d = SET / a.half
-    samples = [json.loads(l) for l in (d / "samples.jsonl").read_text().splitlines() if l.strip()]
+    samples = [json.loads(line) for line in (d / "samples.jsonl").read_text().splitlines() if line.strip()]
     tiles, hits = [], 0
     for s in samples:
         t, hit = tile(cv2.imread(str(d / s["image"])), s, answer(a.zsg, a.model, d / s["image"], s["query"]), a.width)

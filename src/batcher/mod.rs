@@ -57,6 +57,7 @@ pub struct Done {
 
 /// Why a job produced no result.
 #[derive(Debug, thiserror::Error)]
+#[allow(missing_docs)] // each variant's message names its fields
 pub enum BatchError {
     /// The queue is full.
     #[error("the server is at capacity ({capacity} requests queued); retry after {retry_after_s} s")]

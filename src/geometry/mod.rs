@@ -76,7 +76,7 @@ pub fn extract(depth: &DepthFrame, k: &Intrinsics, rgb: &[u8], rgb_w: u32, rgb_h
             let Some(z) = z_at(u, v) else { continue };
             any_valid = true;
             let p = k.backproject(u as f32, v as f32, z);
-            let above = support.as_ref().map_or(true, |pl: &Plane| pl.distance(p) > (2.5 * sigma(z)).max(0.004));
+            let above = support.as_ref().is_none_or(|pl: &Plane| pl.distance(p) > (2.5 * sigma(z)).max(0.004));
             if above {
                 kept[(v - y0) * bw + (u - x0)] = z;
             }
@@ -139,7 +139,7 @@ fn central_cluster(z: &[f32], w: usize, h: usize) -> Option<Vec<usize>> {
         }
         next += 1;
         let central = members.iter().filter(|&&i| (cx0..cx1.max(cx0 + 1)).contains(&(i % w)) && (cy0..cy1.max(cy0 + 1)).contains(&(i / w))).count();
-        if best.as_ref().map_or(true, |(c, n, _)| (central, members.len()) > (*c, *n)) {
+        if best.as_ref().is_none_or(|(c, n, _)| (central, members.len()) > (*c, *n)) {
             best = Some((central, members.len(), members));
         }
     }

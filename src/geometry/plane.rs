@@ -97,7 +97,7 @@ pub fn ransac(points: &[[f32; 3]], threshold: f32, iterations: u32, seed: u32) -
         let pick = |k: u32| points[(hash32(seed ^ hash32(it * 3 + k)) % n) as usize];
         let Some(pl) = Plane::through(pick(0), pick(1), pick(2)) else { continue };
         let inliers = points.iter().filter(|p| pl.distance(**p).abs() < threshold).count();
-        if best.map_or(true, |(_, b)| inliers > b) {
+        if best.is_none_or(|(_, b)| inliers > b) {
             best = Some((pl, inliers));
         }
     }

@@ -11,6 +11,7 @@ use crate::frame::{DepthFrame, RgbFrame};
 
 /// What is wrong with an upload.
 #[derive(Debug, thiserror::Error)]
+#[allow(missing_docs)] // each variant's message names its fields
 pub enum InputError {
     /// Not a multipart/form-data body, or a malformed one.
     #[error("the body is not valid multipart/form-data: {0}. Send fields with curl -F, e.g. -F image=@frame.png -F query=\"the red mug\"")]

@@ -139,6 +139,20 @@ mod tests {
     }
 
     #[test]
+    fn box_decoding_matches_the_shared_cases() {
+        // The same cases as training/tests/test_anchors_loss.py, extreme regressions among them.
+        let doc: serde_json::Value = serde_json::from_str(include_str!("../../tests/data/box_decode_cases.json")).unwrap();
+        let cases = doc["cases"].as_array().unwrap();
+        assert!(cases.len() >= 4);
+        let v4 = |v: &serde_json::Value| -> [f32; 4] { std::array::from_fn(|i| v[i].as_f64().unwrap() as f32) };
+        for c in cases {
+            let (got, want) = (decode(v4(&c["anchor"]), v4(&c["regression"])), v4(&c["expected"]));
+            let ok = got.iter().zip(want).all(|(g, w)| g.is_finite() && (g - w).abs() <= 1e-5 * w.abs().max(1.0));
+            assert!(ok, "{}: {got:?} vs {want:?}", c["why"]);
+        }
+    }
+
+    #[test]
     fn box_voting_matches_the_shared_cases() {
         // The same cases as training/tests/test_anchors_loss.py.
         let doc: serde_json::Value = serde_json::from_str(include_str!("../../tests/data/box_vote_cases.json")).unwrap();

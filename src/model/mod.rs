@@ -11,6 +11,7 @@ use manifest::Manifest;
 
 /// Why a bundle could not be loaded or run.
 #[derive(Debug, thiserror::Error)]
+#[allow(missing_docs)] // each variant's message names its fields
 pub enum ModelError {
     /// The bundle directory or its manifest is missing.
     #[error("no model bundle at {path}: {problem}")]

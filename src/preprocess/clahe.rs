@@ -35,7 +35,7 @@ pub fn apply(plane: &mut [u8], width: usize, height: usize, p: ClaheParams) {
         return;
     }
     // OpenCV pads on the bottom/right to a multiple of the grid unless both sides divide evenly.
-    let (ext_w, ext_h) = if width % tx == 0 && height % ty == 0 { (width, height) } else { (width + tx - width % tx, height + ty - height % ty) };
+    let (ext_w, ext_h) = if width.is_multiple_of(tx) && height.is_multiple_of(ty) { (width, height) } else { (width + tx - width % tx, height + ty - height % ty) };
     let (tile_w, tile_h) = (ext_w / tx, ext_h / ty);
     let tile_area = (tile_w * tile_h) as f32;
     let clip = if p.clip_limit > 0.0 { ((p.clip_limit * tile_area / HIST as f32) as i64).max(1) } else { 0 };

@@ -18,6 +18,7 @@ use crate::model::manifest::Manifest;
 
 /// Why a request could not be preprocessed.
 #[derive(Debug, thiserror::Error)]
+#[allow(missing_docs)] // each variant's message names its fields
 pub enum PreprocessError {
     /// More tokens than the model's maximum query length.
     #[error("the query has {tokens} words; this model reads at most {max}. Shorten the phrase")]

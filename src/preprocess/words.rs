@@ -25,6 +25,7 @@ pub struct WordVectors {
 
 /// Why word vectors could not be loaded.
 #[derive(Debug, thiserror::Error)]
+#[allow(missing_docs)] // each variant's message names its fields
 pub enum WordsError {
     /// A file is missing or unreadable.
     #[error("cannot read {path}: {source}")]

@@ -138,7 +138,7 @@ pub fn build(cat: &'static Category, colour: Colour, x: f32, y: f32, yaw: f32, r
         parts.push(Part { prim: Primitive::new(shape, center, half, r), body: b, top: t });
     };
     // Lying objects point along local x; rot_y(π/2) turns a z-axis cylinder onto x.
-    let lying = rot.mul(Mat3::rot_y(std::f32::consts::FRAC_PI_2));
+    let lying = rot.matmul(Mat3::rot_y(std::f32::consts::FRAC_PI_2));
     match cat.name {
         "bowl" => {
             let r = j(rng, 0.065, 0.09);
@@ -207,7 +207,7 @@ pub fn build(cat: &'static Category, colour: Colour, x: f32, y: f32, yaw: f32, r
             for k in 0..4 {
                 let a = -0.6 + 0.4 * k as f32;
                 let (dx, dy) = (0.07 * a.sin(), 0.07 * (1.0 - a.cos()) - 0.02);
-                let seg_rot = rot.mul(Mat3::rot_z(a));
+                let seg_rot = rot.matmul(Mat3::rot_z(a));
                 part(Shape::Sphere, at(dx, dy, 0.018), Vec3::new(0.028, 0.017, 0.017), seg_rot, body, body);
             }
         }

@@ -38,7 +38,7 @@ fn dist(a: &ObjectRecord, b: &ObjectRecord) -> f32 {
 /// The ids a reference picks out among the visible objects, or None when it is ambiguous or empty.
 pub fn resolve(r: &Reference, objects: &[ObjectRecord], width: u32, height: u32) -> Option<Vec<u16>> {
     let seen = present(objects, width, height);
-    let cands: Vec<&ObjectRecord> = seen.iter().copied().filter(|o| o.category == r.category && r.colour.as_ref().map_or(true, |c| &o.colour == c)).collect();
+    let cands: Vec<&ObjectRecord> = seen.iter().copied().filter(|o| o.category == r.category && r.colour.as_ref().is_none_or(|c| &o.colour == c)).collect();
     if cands.is_empty() {
         return None;
     }
@@ -77,7 +77,7 @@ pub fn resolve(r: &Reference, objects: &[ObjectRecord], width: u32, height: u32)
             if rel == "next_to" {
                 let mut d: Vec<(f32, &ObjectRecord)> = cands.iter().map(|o| (dist(o, l), *o)).collect();
                 d.sort_by(|a, b| a.0.total_cmp(&b.0));
-                let ok = d[0].0 <= NEXT_TO_MAX && d.get(1).map_or(true, |s| d[0].0 <= NEXT_TO_RATIO * s.0);
+                let ok = d[0].0 <= NEXT_TO_MAX && d.get(1).is_none_or(|s| d[0].0 <= NEXT_TO_RATIO * s.0);
                 return ok.then(|| vec![d[0].1.id]);
             }
             let sign = if rel == "left_of" { 1.0 } else { -1.0 };
@@ -182,11 +182,11 @@ pub fn phrase(r: &Reference, template: usize, synonym: bool) -> Option<String> {
         (None, Some(c)) => format!("the {c} {n}"),
         (Some("leftmost"), _) => format!("the leftmost {n}"),
         (Some("rightmost"), _) => format!("the rightmost {n}"),
-        (Some("closest"), _) => format!("the {} {n}", if template % 2 == 0 { "closest" } else { "nearest" }),
+        (Some("closest"), _) => format!("the {} {n}", if template.is_multiple_of(2) { "closest" } else { "nearest" }),
         (Some("farthest"), _) => format!("the farthest {n}"),
         (Some("left_of"), _) => format!("the {n} left of the {}", lm(r.landmark.as_deref()?)),
         (Some("right_of"), _) => format!("the {n} right of the {}", lm(r.landmark.as_deref()?)),
-        (Some("next_to"), _) => format!("the {n} {} the {}", if template % 2 == 0 { "next to" } else { "beside" }, lm(r.landmark.as_deref()?)),
+        (Some("next_to"), _) => format!("the {n} {} the {}", if template.is_multiple_of(2) { "next to" } else { "beside" }, lm(r.landmark.as_deref()?)),
         _ => return None,
     };
     const TEMPLATES: [&str; 12] = ["{}", "{}", "{}", "grab {}", "pick up {}", "{} please", "find {}", "point at {}", "where is {}", "give me {}", "show me {}", "look at {}"];

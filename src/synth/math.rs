@@ -105,7 +105,7 @@ impl Mat3 {
         Vec3::new(self.rows[0].dot(v), self.rows[1].dot(v), self.rows[2].dot(v))
     }
     /// Matrix × matrix.
-    pub fn mul(self, o: Mat3) -> Mat3 {
+    pub fn matmul(self, o: Mat3) -> Mat3 {
         let t = o.transpose();
         let r = |row: Vec3| Vec3::new(row.dot(t.rows[0]), row.dot(t.rows[1]), row.dot(t.rows[2]));
         Mat3::from_rows(r(self.rows[0]), r(self.rows[1]), r(self.rows[2]))
@@ -160,8 +160,8 @@ mod tests {
 
     #[test]
     fn rotations_are_orthonormal_and_compose() {
-        let r = Mat3::rot_z(0.3).mul(Mat3::rot_y(-0.7));
-        let i = r.mul(r.transpose());
+        let r = Mat3::rot_z(0.3).matmul(Mat3::rot_y(-0.7));
+        let i = r.matmul(r.transpose());
         for (k, row) in i.rows.iter().enumerate() {
             let e = Mat3::IDENTITY.rows[k];
             assert!((*row - e).length() < 1e-5);

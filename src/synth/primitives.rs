@@ -46,7 +46,7 @@ impl Primitive {
     /// Places `shape` with half-extents `half` (metres), rotated by `rotation`, centred at `center`.
     pub fn new(shape: Shape, center: Vec3, half: Vec3, rotation: Mat3) -> Self {
         let inv_scale = Mat3::scale(Vec3::new(1.0 / half.x, 1.0 / half.y, 1.0 / half.z));
-        let to_local = inv_scale.mul(rotation.transpose());
+        let to_local = inv_scale.matmul(rotation.transpose());
         let bound_radius = match shape {
             Shape::Sphere | Shape::Bowl => half.max_component(),
             Shape::Cylinder => (half.x.max(half.y).powi(2) + half.z * half.z).sqrt(),
@@ -111,7 +111,7 @@ fn pick(t0: f32, t1: f32, t_min: f32, t_max: f32) -> Option<f32> {
 fn cylinder_hit(o: Vec3, d: Vec3, t_min: f32, t_max: f32) -> Option<(f32, Vec3, bool)> {
     let mut best: Option<(f32, Vec3, bool)> = None;
     let mut consider = |t: f32, n: Vec3, top: bool| {
-        if t > t_min && t < t_max && best.map_or(true, |b| t < b.0) {
+        if t > t_min && t < t_max && best.is_none_or(|b| t < b.0) {
             best = Some((t, n, top));
         }
     };

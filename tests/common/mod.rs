@@ -10,14 +10,14 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 /// The fixture bundle directory.
-pub fn fixture_bundle() -> PathBuf {
+pub(crate) fn fixture_bundle() -> PathBuf {
     let p = std::env::var_os("ZSG_TEST_BUNDLE").map(PathBuf::from).unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/fixture-bundle"));
     assert!(p.join("manifest.json").exists(), "fixture bundle {} is missing: run `make fixture` (or `make test`)", p.display());
     p
 }
 
 /// A copy of the fixture bundle in a temporary directory, its manifest changed by `edit`.
-pub fn edited_fixture(edit: impl FnOnce(&mut serde_json::Value)) -> tempfile::TempDir {
+pub(crate) fn edited_fixture(edit: impl FnOnce(&mut serde_json::Value)) -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
     for entry in std::fs::read_dir(fixture_bundle()).unwrap() {
         let path = entry.unwrap().path();
@@ -33,23 +33,23 @@ pub fn edited_fixture(edit: impl FnOnce(&mut serde_json::Value)) -> tempfile::Te
 }
 
 /// A running server process, killed on drop.
-pub struct Server {
+pub(crate) struct Server {
     /// The child process.
-    pub child: Child,
+    pub(crate) child: Child,
     /// Base URL, e.g. http://127.0.0.1:40123.
-    pub base: String,
+    pub(crate) base: String,
     /// Lines the server printed after the address.
-    pub lines: mpsc::Receiver<String>,
+    pub(crate) lines: mpsc::Receiver<String>,
 }
 
 impl Server {
     /// Starts `zsg serve` with extra flags and waits for its address (and for "ready" if `wait_ready`).
-    pub fn start_with(extra: &[&str], wait_ready: bool) -> Server {
+    pub(crate) fn start_with(extra: &[&str], wait_ready: bool) -> Server {
         Self::start_bundle(&fixture_bundle(), extra, wait_ready)
     }
 
     /// As [`Server::start_with`], serving the bundle in `bundle`.
-    pub fn start_bundle(bundle: &std::path::Path, extra: &[&str], wait_ready: bool) -> Server {
+    pub(crate) fn start_bundle(bundle: &std::path::Path, extra: &[&str], wait_ready: bool) -> Server {
         let mut child = Command::new(env!("CARGO_BIN_EXE_zsg"))
             .args(["serve", "--host", "127.0.0.1", "--port", "0", "--model"])
             .arg(bundle)
@@ -82,12 +82,12 @@ impl Server {
     }
 
     /// Starts and waits until ready.
-    pub fn start(extra: &[&str]) -> Server {
+    pub(crate) fn start(extra: &[&str]) -> Server {
         Self::start_with(extra, true)
     }
 
     /// URL of a path.
-    pub fn url(&self, path: &str) -> String {
+    pub(crate) fn url(&self, path: &str) -> String {
         format!("{}{path}", self.base)
     }
 }
@@ -100,7 +100,7 @@ impl Drop for Server {
 }
 
 /// A black `w`×`h` PNG with a white rectangle.
-pub fn png_with_square(w: u32, h: u32, x0: u32, y0: u32, x1: u32, y1: u32) -> Vec<u8> {
+pub(crate) fn png_with_square(w: u32, h: u32, x0: u32, y0: u32, x1: u32, y1: u32) -> Vec<u8> {
     let img = image::RgbImage::from_fn(w, h, |x, y| if x >= x0 && x < x1 && y >= y0 && y < y1 { image::Rgb([255, 255, 255]) } else { image::Rgb([0, 0, 0]) });
     let mut out = Vec::new();
     img.write_to(&mut std::io::Cursor::new(&mut out), image::ImageFormat::Png).unwrap();
@@ -108,7 +108,7 @@ pub fn png_with_square(w: u32, h: u32, x0: u32, y0: u32, x1: u32, y1: u32) -> Ve
 }
 
 /// The same as JPEG.
-pub fn jpeg_with_square(w: u32, h: u32, x0: u32, y0: u32, x1: u32, y1: u32) -> Vec<u8> {
+pub(crate) fn jpeg_with_square(w: u32, h: u32, x0: u32, y0: u32, x1: u32, y1: u32) -> Vec<u8> {
     let img = image::load_from_memory(&png_with_square(w, h, x0, y0, x1, y1)).unwrap();
     let mut out = Vec::new();
     img.write_to(&mut std::io::Cursor::new(&mut out), image::ImageFormat::Jpeg).unwrap();
@@ -116,7 +116,7 @@ pub fn jpeg_with_square(w: u32, h: u32, x0: u32, y0: u32, x1: u32, y1: u32) -> V
 }
 
 /// A multipart form with an image and a query.
-pub fn form(image: Vec<u8>, query: &str) -> reqwest::multipart::Form {
+pub(crate) fn form(image: Vec<u8>, query: &str) -> reqwest::multipart::Form {
     reqwest::multipart::Form::new().part("image", reqwest::multipart::Part::bytes(image).file_name("frame.png")).text("query", query.to_string())
 }
 
@@ -132,7 +132,7 @@ fn crc32(data: &[u8]) -> u32 {
 }
 
 /// A PNG whose header claims `w`×`h` pixels (a decompression-bomb shape) with almost no data.
-pub fn png_header_claiming(w: u32, h: u32) -> Vec<u8> {
+pub(crate) fn png_header_claiming(w: u32, h: u32) -> Vec<u8> {
     let mut png = png_with_square(1, 1, 0, 0, 0, 0);
     // IHDR data starts after the 8-byte signature, 4-byte length and 4-byte type.
     png[16..20].copy_from_slice(&w.to_be_bytes());

@@ -12,7 +12,6 @@ import cv2
 import numpy as np
 import plyfile
 import pytest
-
 from conftest import ROOT, run
 
 FIXTURE = ROOT / "target" / "fixture-bundle"

@@ -11,7 +11,6 @@ import sys
 
 import pytest
 import websockets
-
 from conftest import ROOT, run
 
 FIXTURE = ROOT / "target" / "fixture-bundle"
@@ -148,12 +147,14 @@ def test_on_query_mode_grounds_the_newest_frame_once(server) -> None:
 def test_connection_cap(zsg) -> None:
     p, addr = start(zsg, "--max-ws", "1")
     try:
+
         async def go() -> None:
             async with websockets.connect(f"ws://{addr}/ws") as first:
                 await first.recv()
                 with pytest.raises(websockets.InvalidStatus) as e:
                     await websockets.connect(f"ws://{addr}/ws")
                 assert e.value.response.status_code == 503
+
         asyncio.run(go())
     finally:
         p.terminate()
@@ -165,6 +166,7 @@ def test_sigterm_lets_the_result_in_flight_out_then_closes_streams_with_1001(zsg
     the stream closes with 1001 (going away) and the server exits."""
     p, addr = start(zsg, "--test-inference-delay-ms", "800", "--max-wait-us", "0")
     try:
+
         async def go() -> None:
             async with websockets.connect(f"ws://{addr}/ws") as ws:
                 await ws.recv()

@@ -17,7 +17,7 @@ def test_generator_vocabulary_is_in_glove(zsg) -> None:
 def test_generated_queries_use_only_glove_words(zsg, tmp_path) -> None:
     out = tmp_path / "ds"
     run(zsg, "synth", "--out", out, "--scenes", "30", "--seed", "2", "--size", "160x120", "--split", "test", "--synonym-twins", "1")
-    samples = [json.loads(l) for l in (out / "samples.jsonl").read_text().splitlines()]
+    samples = [json.loads(line) for line in (out / "samples.jsonl").read_text().splitlines()]
     assert any(s["heldout_words"] for s in samples)
     words = {w for s in samples for w in s["query"].split()}
     assert words <= glove_words(), words - glove_words()

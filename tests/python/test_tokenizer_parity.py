@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import sys
-from pathlib import Path
 
 from conftest import ROOT, run
 
@@ -32,4 +31,4 @@ def test_rust_and_python_agree_on_tokens_and_word_rows(zsg) -> None:
         assert got["text"] == text
         assert got["tokens"] == tokenize(text), text
         assert got["indices"] == [idx.get(t) for t in got["tokens"]], text
-    assert any(i is None for l in lines for i in json.loads(l)["indices"]), "cases should include unknown words"
+    assert any(i is None for line in lines for i in json.loads(line)["indices"]), "cases should include unknown words"

@@ -7,7 +7,6 @@ import math
 from pathlib import Path
 
 import torch
-
 from zsg_train.anchors import BoxVoting, PluralUnion, assign, create_anchors, decode, encode, iou, match, plural_union, vote
 from zsg_train.data import NO_BOX, Batch, concat
 from zsg_train.loss import focal_loss, zsg_loss
@@ -103,6 +102,17 @@ def test_concat_keeps_each_query_with_its_own_image() -> None:
     assert c.plural.tolist() == [False, False, True, True, False]
     assert c.owner.tolist() == [0, 0, 1, 2, 2] and c.qlens.tolist() == [2, 1, 2, 4, 3]
     assert c.qvec[0, 2:].abs().sum() == 0 and c.qvec[3].eq(2).all() and c.sample_ids == [0, 1, 2, 7, 8]
+
+
+def test_box_decoding_matches_the_shared_cases() -> None:
+    """The same cases as the server's decoder (tests/data/box_decode_cases.json): non-zero and
+    extreme regression values, size logits clamped as the server clamps them."""
+    cases = json.loads((Path(__file__).resolve().parents[2] / "tests" / "data" / "box_decode_cases.json").read_text())["cases"]
+    assert len(cases) >= 4 and any(max(abs(v) for v in c["regression"]) > 10 for c in cases)
+    for c in cases:
+        got = decode(torch.tensor([c["anchor"]], dtype=torch.float64), torch.tensor([c["regression"]], dtype=torch.float64))[0]
+        want = torch.tensor(c["expected"], dtype=torch.float64)
+        assert torch.isfinite(got).all() and torch.allclose(got, want, rtol=1e-5, atol=1e-5), (c["why"], got, want)
 
 
 def test_box_voting_matches_the_shared_cases() -> None:

@@ -8,7 +8,6 @@ import subprocess
 
 import pytest
 import torch
-
 from conftest import ROOT, ZSG
 from zsg_train import checkpoint
 from zsg_train.anchors import iou as box_iou
@@ -79,7 +78,9 @@ def test_the_server_answers_plural_queries_as_the_evaluation_does(tmp_path) -> N
     for i in plural:
         s = dataset.samples[i]
         # Every answer, whatever its confidence: this compares decoding, not the threshold.
-        out = subprocess.run([str(ZSG), "ground", "--model", str(BUNDLE), "--min-confidence", "0", "--image", str(data / s["image"]), "--query", s["query"]], check=True, capture_output=True, text=True).stdout
+        out = subprocess.run(
+            [str(ZSG), "ground", "--model", str(BUNDLE), "--min-confidence", "0", "--image", str(data / s["image"]), "--query", s["query"]], check=True, capture_output=True, text=True
+        ).stdout
         answer = json.loads(out)["boxes"][0]
         assert len(answer["objects"]) >= 1, f"{s['query']!r} not read as plural"
         for edge, pick in (("x1", min), ("y1", min), ("x2", max), ("y2", max)):

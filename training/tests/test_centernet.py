@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
-
 from conftest import ROOT
 from zsg_train.centernet import CenterNetBackbone, TfjsGraph, _resize_asymmetric, package_dir
 from zsg_train.data import is_absent, read_samples

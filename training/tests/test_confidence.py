@@ -6,7 +6,6 @@ import math
 import random
 
 import pytest
-
 from zsg_train.confidence import Confidence, calibrate, choose_threshold, fit_platt, precision_recall
 
 

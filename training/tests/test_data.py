@@ -5,7 +5,6 @@ import random
 from pathlib import Path
 
 import torch
-
 from zsg_train.data import GroundingData, Preprocess, batches, is_plural, pick_queries
 
 
@@ -36,9 +35,11 @@ def test_a_query_with_several_boxes_is_plural() -> None:
 
 def test_plural_weight_raises_the_share_of_plural_queries_in_batches(tiny_data: Path, words) -> None:
     data = GroundingData(tiny_data, Preprocess(), words)
+
     def share(weight: float) -> float:
         ids = [i for b in itertools.islice(batches(data, 4, random.Random(5), True, 3, weight), 150) for i in b.sample_ids]
         return sum(is_plural(data.samples[i]) for i in ids) / len(ids)
+
     base = sum(map(is_plural, data.samples)) / len(data.samples)
     assert 0 < base < 0.5, "the tiny set must hold some plural queries for this test"
     assert abs(share(1.0) - base) < 0.02

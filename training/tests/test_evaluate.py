@@ -1,7 +1,6 @@
 """Paired comparison of two models on the same queries, against hand-computed values."""
 
 import pytest
-
 from zsg_train.evaluate import breakdown, paired_change
 
 

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import pytest
 import torch
-
 from zsg_train.anchors import create_anchors
 from zsg_train.model import ModelConfig, Relations, ZSGNet, grow
 from zsg_train.words import tokenize

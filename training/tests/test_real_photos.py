@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 
 import cv2
-
 from conftest import ROOT
 from zsg_train.data import read_samples
 

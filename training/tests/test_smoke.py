@@ -8,7 +8,6 @@ import subprocess
 
 import numpy as np
 import torch
-
 from conftest import ZSG
 from zsg_train import checkpoint
 from zsg_train.anchors import BoxVoting
@@ -24,7 +23,7 @@ def test_train_export_parity_eval(tiny_data, words, tmp_path) -> None:
     model = new_model("lite")
     run = tmp_path / "run"
     train(model, data, run, TrainConfig(steps=20, images_per_batch=4, warmup=5, checkpoint_every=10))
-    log = [l.split("\t") for l in (run / "log.tsv").read_text().splitlines()]
+    log = [line.split("\t") for line in (run / "log.tsv").read_text().splitlines()]
     assert len(log) == 20 and all(np.isfinite(float(r[1])) for r in log)
     # Resuming at the end is a no-op that keeps the step.
     resumed, ck = checkpoint.load_model(run / "checkpoint.pt")
@@ -60,7 +59,33 @@ def test_finetune_cli_writes_a_loadable_bundle(tiny_data, words, tmp_path) -> No
     out = tmp_path / "ft"
     import sys
 
-    subprocess.run([sys.executable, "-m", "zsg_train", "finetune", "--bundle", str(base), "--data", str(tiny_data), "--run", str(tmp_path / "ftrun"), "--steps", "3", "--batch", "8", "--replay", str(tiny_data), "--plural-weight", "2", "--out", str(out)], check=True, capture_output=True, cwd=ZSG.parents[2] / "training")
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "zsg_train",
+            "finetune",
+            "--bundle",
+            str(base),
+            "--data",
+            str(tiny_data),
+            "--run",
+            str(tmp_path / "ftrun"),
+            "--steps",
+            "3",
+            "--batch",
+            "8",
+            "--replay",
+            str(tiny_data),
+            "--plural-weight",
+            "2",
+            "--out",
+            str(out),
+        ],
+        check=True,
+        capture_output=True,
+        cwd=ZSG.parents[2] / "training",
+    )
     m = json.loads((out / "manifest.json").read_text())
     assert m["name"] == "base-ft" and m["provenance"]["finetune_steps"] == 3 and m["provenance"]["finetune_replay"] == [str(tiny_data)] and m["provenance"]["finetune_plural_weight"] == 2
     tuned, _ = checkpoint.load_model(out / "weights.pt")
@@ -91,9 +116,34 @@ def test_train_cli_grows_relations_and_a_level_into_a_bundle_and_keeps_a_frozen_
     write_bundle(old, base, "base", pre, words, 50, {})
     second = tmp_path / "second"
     subprocess.run([str(ZSG), "synth", "--out", str(second), "--scenes", "4", "--seed", "78", "--size", "320x240"], check=True, capture_output=True)
-    assert len(GroundingData([tiny_data, second], pre, words, workers=1).samples) == len(GroundingData(tiny_data, pre, words, workers=1).samples) + len(GroundingData(second, pre, words, workers=1).samples)
+    assert len(GroundingData([tiny_data, second], pre, words, workers=1).samples) == len(GroundingData(tiny_data, pre, words, workers=1).samples) + len(
+        GroundingData(second, pre, words, workers=1).samples
+    )
     run = tmp_path / "run"
-    cmd = [sys.executable, "-m", "zsg_train", "train", "--init", str(base), "--relations", "--levels", "3", "4", "5", "6", "--freeze-backbone", "--data", str(tiny_data), str(second), "--run", str(run), "--steps", "3", "--images-per-batch", "4"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "zsg_train",
+        "train",
+        "--init",
+        str(base),
+        "--relations",
+        "--levels",
+        "3",
+        "4",
+        "5",
+        "6",
+        "--freeze-backbone",
+        "--data",
+        str(tiny_data),
+        str(second),
+        "--run",
+        str(run),
+        "--steps",
+        "3",
+        "--images-per-batch",
+        "4",
+    ]
     subprocess.run(cmd, check=True, capture_output=True, cwd=ZSG.parents[2] / "training")
     trained, ck = checkpoint.load_model(run / "checkpoint.pt")
     assert ck["step"] == 3 and trained.cfg.relations and not old.cfg.relations and trained.cfg.levels == [3, 4, 5, 6]
@@ -114,7 +164,29 @@ def test_plural_instances_grow_export_and_load_in_the_server(tiny_data, words, t
     write_bundle(new_model("lite"), base, "base", pre, words, 50, {})
     run, bundle = tmp_path / "run", tmp_path / "bundle"
     cwd = ZSG.parents[2] / "training"
-    subprocess.run([sys.executable, "-m", "zsg_train", "train", "--init", str(base), "--plural-instances", "--freeze-backbone", "--data", str(tiny_data), "--run", str(run), "--steps", "3", "--images-per-batch", "4"], check=True, capture_output=True, cwd=cwd)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "zsg_train",
+            "train",
+            "--init",
+            str(base),
+            "--plural-instances",
+            "--freeze-backbone",
+            "--data",
+            str(tiny_data),
+            "--run",
+            str(run),
+            "--steps",
+            "3",
+            "--images-per-batch",
+            "4",
+        ],
+        check=True,
+        capture_output=True,
+        cwd=cwd,
+    )
     trained, _ = checkpoint.load_model(run / "checkpoint.pt")
     assert trained.cfg.plural_instances and trained.plurality is not None
     # Three steps teach it nothing: make it call every query plural, so the server must unite boxes.
@@ -122,7 +194,12 @@ def test_plural_instances_grow_export_and_load_in_the_server(tiny_data, words, t
         trained.plurality.weight.zero_()
         trained.plurality.bias.fill_(10.0)
     checkpoint.save(run / "plural.pt", trained)
-    subprocess.run([sys.executable, "-m", "zsg_train", "export", "--checkpoint", str(run / "plural.pt"), "--out", str(bundle), "--name", "plural", "--plural-min-score", "0"], check=True, capture_output=True, cwd=cwd)
+    subprocess.run(
+        [sys.executable, "-m", "zsg_train", "export", "--checkpoint", str(run / "plural.pt"), "--out", str(bundle), "--name", "plural", "--plural-min-score", "0"],
+        check=True,
+        capture_output=True,
+        cwd=cwd,
+    )
     m = json.loads((bundle / "manifest.json").read_text())
     assert m["outputs"]["plural"] == "plural_out" and m["boxes"]["plural"] == {"min_score": 0.0, "nms_iou": 0.4, "max_boxes": 10}
     assert onnx_parity(trained, bundle, batch=3, words=5) <= 1e-4

@@ -6,7 +6,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-
 from zsg_train.words import WordVectors, dequantise_i8, object_names, object_vocabulary, quantise_i8, tokenize
 
 

@@ -63,12 +63,27 @@ def main(argv: list[str] | None = None) -> None:
     t.add_argument("--lr", type=float, default=1e-3)
     t.add_argument("--eval-every", type=int, default=0)
     t.add_argument("--init", type=Path, help="start from a bundle's weights.pt (e.g. to continue the default model's training)")
-    t.add_argument("--relations", action=argparse.BooleanOptionalAction, help="relational context in the head (default: on for new lite models; with --init, as the bundle, and --relations grows it in)")
+    t.add_argument(
+        "--relations", action=argparse.BooleanOptionalAction, help="relational context in the head (default: on for new lite models; with --init, as the bundle, and --relations grows it in)"
+    )
     t.add_argument("--levels", type=int, nargs="+", help="pyramid levels (strides 2^k; default: 3 4 5 6 for new lite models; with --init, as the bundle, and other levels grow it)")
-    t.add_argument("--plural-instances", action=argparse.BooleanOptionalAction, help="answer plural queries object by object: each object's box is a positive, a plurality output picks the union of the boxes found (default: off for new models; with --init, as the bundle, and --plural-instances grows it in)")
-    t.add_argument("--backbone", choices=["efficientnet_lite0", "centernet_mnv3"], help="the visual backbone (default: efficientnet_lite0 for new models; with --init, as the bundle, and another one is put in its place, the rest of the bundle's weights kept)")
+    t.add_argument(
+        "--plural-instances",
+        action=argparse.BooleanOptionalAction,
+        help="answer plural queries object by object: each object's box is a positive, a plurality output picks the union of the boxes found (default: off for new models; with --init, as the bundle, and --plural-instances grows it in)",
+    )
+    t.add_argument(
+        "--backbone",
+        choices=["efficientnet_lite0", "centernet_mnv3"],
+        help="the visual backbone (default: efficientnet_lite0 for new models; with --init, as the bundle, and another one is put in its place, the rest of the bundle's weights kept)",
+    )
     t.add_argument("--freeze-backbone", action="store_true", help="train everything but the backbone (about 2x faster on a CPU)")
-    t.add_argument("--plural-weight", type=float, default=1.0, help="oversample plural queries (the hardest kind): an image holding one is drawn with these odds against one that does not, and the plural within its image likewise")
+    t.add_argument(
+        "--plural-weight",
+        type=float,
+        default=1.0,
+        help="oversample plural queries (the hardest kind): an image holding one is drawn with these odds against one that does not, and the plural within its image likewise",
+    )
     common(t)
 
     f = sub.add_parser("finetune", help="few-shot fine-tuning of a bundle on a small dataset (paper: batch 32)")
@@ -102,14 +117,22 @@ def main(argv: list[str] | None = None) -> None:
     x.add_argument("--out", type=Path, required=True)
     x.add_argument("--name", required=True)
     x.add_argument("--provenance", type=Path, help="JSON file merged into the manifest's provenance")
-    x.add_argument("--plural-min-score", type=float, default=PluralUnion.min_score, help="for a model with a plurality output: least score of a box joining a plural answer's union (choose it on validation data)")
+    x.add_argument(
+        "--plural-min-score", type=float, default=PluralUnion.min_score, help="for a model with a plurality output: least score of a box joining a plural answer's union (choose it on validation data)"
+    )
     common(x)
 
-    w = sub.add_parser("vocabulary", help="write the object vocabulary (GloVe's most frequent words and every COCO/LVIS name, 8-bit) into a directory: a run's words/ before export, or a bundle (its manifest follows)")
+    w = sub.add_parser(
+        "vocabulary",
+        help="write the object vocabulary (GloVe's most frequent words and every COCO/LVIS name, 8-bit) into a directory: a run's words/ before export, or a bundle (its manifest follows)",
+    )
     w.add_argument("--out", type=Path, required=True)
     w.add_argument("--top", type=int, default=95000, help="most frequent GloVe words kept besides the object names and the synth vocabulary")
 
-    k = sub.add_parser("calibrate", help="fit a bundle's confidence (Platt scaling of the answer's logit) and its \"not found\" threshold on validation sets holding absent-object queries, and record both in its manifest")
+    k = sub.add_parser(
+        "calibrate",
+        help="fit a bundle's confidence (Platt scaling of the answer's logit) and its \"not found\" threshold on validation sets holding absent-object queries, and record both in its manifest",
+    )
     k.add_argument("--bundle", type=Path, required=True)
     k.add_argument("--data", type=Path, nargs="+", required=True, help="validation datasets (absent-object queries among them: `zsg synth --absent`)")
     k.add_argument("--keep", type=float, default=0.97, help="share of the right answers on validation that must pass the threshold")
@@ -127,7 +150,9 @@ def main(argv: list[str] | None = None) -> None:
         return
     if a.cmd == "compare":
         r = paired_change(json.loads(a.before.read_text()), json.loads(a.after.read_text()))
-        print(f"{a.label}{' ' if a.label else ''}{r['before'] * 100:.1f}% -> {r['after'] * 100:.1f}% ({(r['after'] - r['before']) * 100:+.1f} points, n {r['n']}): {r['gained']} queries gained, {r['lost']} lost, McNemar exact p = {r['p_value']:.2g}")
+        print(
+            f"{a.label}{' ' if a.label else ''}{r['before'] * 100:.1f}% -> {r['after'] * 100:.1f}% ({(r['after'] - r['before']) * 100:+.1f} points, n {r['n']}): {r['gained']} queries gained, {r['lost']} lost, McNemar exact p = {r['p_value']:.2g}"
+        )
         return
     torch.set_num_threads(a.threads)
     pre = Preprocess()
@@ -156,12 +181,28 @@ def main(argv: list[str] | None = None) -> None:
         model, _ = checkpoint.load_model(a.bundle / "weights.pt")
         data = GroundingData(a.data, pre, words)
         per_image = max(1, round(len(data.samples) / max(1, data.image_count)))
-        cfg = TrainConfig(steps=a.steps, images_per_batch=max(1, a.batch // per_image), queries_per_image=per_image, lr=a.lr, backbone_lr=a.backbone_lr if a.backbone_lr is not None else a.lr / 10, warmup=10, checkpoint_every=max(10, a.steps // 4), plural_weight=a.plural_weight)
+        cfg = TrainConfig(
+            steps=a.steps,
+            images_per_batch=max(1, a.batch // per_image),
+            queries_per_image=per_image,
+            lr=a.lr,
+            backbone_lr=a.backbone_lr if a.backbone_lr is not None else a.lr / 10,
+            warmup=10,
+            checkpoint_every=max(10, a.steps // 4),
+            plural_weight=a.plural_weight,
+        )
         replay = GroundingData(a.replay, pre, words) if a.replay else None
         train(model, data, a.run, cfg, None, device(), replay)
         if a.out:
             m = json.loads((a.bundle / "manifest.json").read_text())
-            prov = dict(m.get("provenance", {}), finetuned_on=str(a.data), finetune_steps=a.steps, finetune_samples=len(data.samples), finetune_replay=[str(r) for r in a.replay or []], finetune_plural_weight=a.plural_weight)
+            prov = dict(
+                m.get("provenance", {}),
+                finetuned_on=str(a.data),
+                finetune_steps=a.steps,
+                finetune_samples=len(data.samples),
+                finetune_replay=[str(r) for r in a.replay or []],
+                finetune_plural_weight=a.plural_weight,
+            )
             write_bundle(model.cpu(), a.out, m["name"] + "-ft", pre, words, m["words"]["max_query_len"], prov, decoding(m)[1])
     elif a.cmd == "eval":
         voting: BoxVoting | None = BoxVoting()  # as `export` will write it
@@ -193,7 +234,9 @@ def main(argv: list[str] | None = None) -> None:
             scored += [(h, z, is_absent(data.samples[i])) for i, (h, z) in predict_scored(model, data, voting, plural=plural).items()]
         rule = calibrate(scored, a.keep)
         m["boxes"]["confidence"] = rule.to_manifest()
-        m.setdefault("provenance", {})["confidence_chosen_on"] = f"{', '.join(str(d) for d in a.data)}: {len(scored)} queries, {sum(ab for *_, ab in scored)} absent; threshold keeps {a.keep:.0%} of the right answers"
+        m.setdefault("provenance", {})["confidence_chosen_on"] = (
+            f"{', '.join(str(d) for d in a.data)}: {len(scored)} queries, {sum(ab for *_, ab in scored)} absent; threshold keeps {a.keep:.0%} of the right answers"
+        )
         manifest_path.write_text(json.dumps(m, indent=2) + "\n")
         print(f"confidence = sigmoid({rule.a:.4f} * logit + {rule.b:.4f}), not found below {rule.min_confidence:.4f}")
         print("| threshold | precision | recall (right answers passing) | absent answered not found |\n|---|---|---|---|")

@@ -53,10 +53,15 @@ def encode(anchors: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
     return torch.cat([(b[..., :2] - a[..., :2]) / a[..., 2:], torch.log(b[..., 2:] / a[..., 2:])], -1)
 
 
+# Size logits are clamped before exp, as the server clamps them: an extreme output stays finite.
+MAX_SIZE_LOGIT = 10.0
+
+
 def decode(anchors: torch.Tensor, reg: torch.Tensor) -> torch.Tensor:
     """Boxes (tlbr) from anchors and regression values."""
     a = tlbr2cthw(anchors)
-    return cthw2tlbr(torch.cat([a[..., :2] + a[..., 2:] * reg[..., :2], a[..., 2:] * torch.exp(reg[..., 2:])], -1))
+    size = a[..., 2:] * torch.exp(reg[..., 2:].clamp(-MAX_SIZE_LOGIT, MAX_SIZE_LOGIT))
+    return cthw2tlbr(torch.cat([a[..., :2] + a[..., 2:] * reg[..., :2], size], -1))
 
 
 def iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

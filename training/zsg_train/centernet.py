@@ -129,7 +129,23 @@ class TfjsGraph(nn.Module):
         if unknown:
             raise ValueError(f"TFJS ops not implemented: {sorted(unknown)}")
 
-    _OPS = ("Placeholder", "_FusedConv2D", "Conv2D", "FusedDepthwiseConv2dNative", "DepthwiseConv2dNative", "Mul", "Add", "Sub", "Relu", "Relu6", "Sigmoid", "Mean", "ResizeBilinear", "ConcatV2", "Identity")
+    _OPS = (
+        "Placeholder",
+        "_FusedConv2D",
+        "Conv2D",
+        "FusedDepthwiseConv2dNative",
+        "DepthwiseConv2dNative",
+        "Mul",
+        "Add",
+        "Sub",
+        "Relu",
+        "Relu6",
+        "Sigmoid",
+        "Mean",
+        "ResizeBilinear",
+        "ConcatV2",
+        "Identity",
+    )
 
     def _const(self, name: str) -> torch.Tensor:
         return getattr(self, self.consts[name])

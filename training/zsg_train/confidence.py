@@ -89,10 +89,12 @@ def precision_recall(scored: list[tuple[bool, float, bool]], confidence: Confide
         passing = [(h and not ab) for h, z, ab in scored if confidence.of(z) >= t]
         right = [confidence.of(z) >= t for h, z, ab in scored if h and not ab]
         absent = [confidence.of(z) < t for h, z, ab in scored if ab]
-        rows.append({
-            "threshold": t,
-            "precision": sum(passing) / len(passing) if passing else 1.0,
-            "recall": sum(right) / len(right) if right else 0.0,
-            "absent_not_found": sum(absent) / len(absent) if absent else None,
-        })
+        rows.append(
+            {
+                "threshold": t,
+                "precision": sum(passing) / len(passing) if passing else 1.0,
+                "recall": sum(right) / len(right) if right else 0.0,
+                "absent_not_found": sum(absent) / len(absent) if absent else None,
+            }
+        )
     return rows

@@ -48,13 +48,13 @@ class ModelConfig:
         return [(math.ceil(s / 2**k), math.ceil(s / 2**k)) for k in self.levels]
 
     @staticmethod
-    def lite() -> "ModelConfig":
+    def lite() -> ModelConfig:
         # P6 (5x5 at 300 px) carries the anchors for large boxes: with P3-P5 only, half of the
         # plural queries' union boxes had no anchor at IoU >= 0.5 (3 % of the other targets).
         return ModelConfig(relations=True, levels=[3, 4, 5, 6])
 
     @staticmethod
-    def paper() -> "ModelConfig":
+    def paper() -> ModelConfig:
         return ModelConfig(backbone="resnet50", fpn_channels=256, levels=[3, 4, 5, 6, 7], head="paper", colour_input=False, language_gate=False, anchor_scale=1.0)
 
     def to_dict(self) -> dict:
@@ -212,8 +212,8 @@ class BiLSTM(nn.Module):
 
     def forward(self, q: torch.Tensor, lens: torch.Tensor) -> torch.Tensor:
         t = torch.arange(q.shape[1], device=q.device).view(1, -1)
-        l = lens.view(-1, 1)
-        rev = torch.where(t < l, l - 1 - t, t)
+        n = lens.view(-1, 1)
+        rev = torch.where(t < n, n - 1 - t, t)
         q_rev = q.gather(1, rev.unsqueeze(-1).expand(-1, -1, q.shape[2]))
         hf, _ = self.fwd(q)
         hb, _ = self.bwd(q_rev)

@@ -123,7 +123,12 @@ def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: 
                 shutil.copyfile(ck_path, run / f"checkpoint_step{step}.pt")
                 for name, vset in val.items():
                     r = evaluate(model, vset, run / f"eval_{name}_step{step}")
-                    print(f"\nstep {step} {name}: " + ", ".join(f"{k} {v['accuracy']:.3f}" for k, v in r.items() if k in ("overall", "disambiguation", "disambiguation/needs_colour", "disambiguation/needs_position", "words/zero_shot")))
+                    print(
+                        f"\nstep {step} {name}: "
+                        + ", ".join(
+                            f"{k} {v['accuracy']:.3f}" for k, v in r.items() if k in ("overall", "disambiguation", "disambiguation/needs_colour", "disambiguation/needs_position", "words/zero_shot")
+                        )
+                    )
                 model.train()
                 freeze_backbone_bn(model)
     bar.close()

@@ -79,7 +79,7 @@ class WordVectors:
             rows.tofile(directory / self.vectors_file)
 
     @staticmethod
-    def load(directory: Path, dim: int) -> "WordVectors":
+    def load(directory: Path, dim: int) -> WordVectors:
         words = (directory / WORDS_FILE).read_text(encoding="utf-8").splitlines()
         if (directory / VECTOR_FILES["i8"]).exists():
             rows = np.fromfile(directory / VECTOR_FILES["i8"], dtype=np.uint8).reshape(len(words), 2 + dim)
@@ -144,7 +144,7 @@ def object_vocabulary(top: int, extra: list[str]) -> WordVectors:
     compounds = json.loads(OBJECT_NAMES.read_text(encoding="utf-8"))["compounds"]
     for word in sorted(named - set(words)):
         if word not in compounds:
-            raise ValueError(f"{word!r} (an object name) is not in GloVe: give its parts under \"compounds\" in {OBJECT_NAMES.name}")
+            raise ValueError(f'{word!r} (an object name) is not in GloVe: give its parts under "compounds" in {OBJECT_NAMES.name}')
         parts = np.asarray([emb[row[p]] for p in compounds[word]], dtype=np.float32)
         mean = parts.mean(axis=0)
         words.append(word)

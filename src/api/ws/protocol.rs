@@ -59,6 +59,7 @@ pub struct Frame {
 
 /// Why a binary message is not a frame.
 #[derive(Debug, PartialEq, Eq, thiserror::Error)]
+#[allow(missing_docs)] // each variant's message names its fields
 pub enum FrameError {
     /// Shorter than the header.
     #[error("a frame message needs a {HEADER_LEN}-byte header; got {0} bytes")]
