@@ -20,12 +20,12 @@ const THREE_CORE: &str = include_str!(concat!(env!("OUT_DIR"), "/three.core.js")
 const ORBIT: &str = include_str!(concat!(env!("OUT_DIR"), "/OrbitControls.js"));
 
 /// `GET /`: the demo page.
-pub async fn index() -> impl IntoResponse {
+pub(crate) async fn index() -> impl IntoResponse {
     ([(header::CONTENT_TYPE, "text/html; charset=utf-8")], INDEX)
 }
 
 /// `GET /static/{file}`: the page's scripts and styles.
-pub async fn asset(Path(file): Path<String>) -> Response {
+pub(crate) async fn asset(Path(file): Path<String>) -> Response {
     let (body, ty) = match file.as_str() {
         "app.js" => (APP_JS, "text/javascript"),
         "style.css" => (STYLE, "text/css"),
@@ -59,7 +59,7 @@ fn sample(i: usize) -> &'static Sample {
 
 /// One sample scene in the list.
 #[derive(Serialize)]
-pub struct SampleInfo {
+pub(crate) struct SampleInfo {
     /// Index for the image URLs.
     id: usize,
     /// Short name.
@@ -71,7 +71,7 @@ pub struct SampleInfo {
 }
 
 /// `GET /samples`: the sample scenes.
-pub async fn samples() -> Result<Json<Vec<SampleInfo>>, ApiError> {
+pub(crate) async fn samples() -> Result<Json<Vec<SampleInfo>>, ApiError> {
     let list = tokio::task::spawn_blocking(|| {
         (0..SAMPLES.len())
             .map(|i| {
@@ -86,7 +86,7 @@ pub async fn samples() -> Result<Json<Vec<SampleInfo>>, ApiError> {
 }
 
 /// `GET /samples/{id}/{rgb.png|depth.png}`.
-pub async fn sample_file(Path((id, file)): Path<(usize, String)>) -> Response {
+pub(crate) async fn sample_file(Path((id, file)): Path<(usize, String)>) -> Response {
     if id >= SAMPLES.len() || !(file == "rgb.png" || file == "depth.png") {
         return ApiError::NotFound.into_response();
     }

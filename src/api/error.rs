@@ -14,7 +14,7 @@ use crate::preprocess::PreprocessError;
 
 /// The JSON body of every error response.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
-pub struct ErrorBody {
+pub(crate) struct ErrorBody {
     /// What went wrong and what to do about it.
     pub error: String,
     /// Machine-readable kind.
@@ -25,7 +25,7 @@ pub struct ErrorBody {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 #[allow(missing_docs)] // each variant is named after the error it stands for
-pub enum ErrorType {
+pub(crate) enum ErrorType {
     InvalidMultipart,
     PayloadTooLarge,
     MissingField,
@@ -55,7 +55,7 @@ pub enum ErrorType {
 
 impl ErrorType {
     /// The snake_case name, as it appears in JSON and in the metrics' labels.
-    pub fn as_str(self) -> &'static str {
+    pub(crate) fn as_str(self) -> &'static str {
         match self {
             Self::InvalidMultipart => "invalid_multipart",
             Self::PayloadTooLarge => "payload_too_large",
@@ -88,7 +88,7 @@ impl ErrorType {
 
 /// Every error an API route can return.
 #[derive(Debug, thiserror::Error)]
-pub enum ApiError {
+pub(crate) enum ApiError {
     /// Bad upload.
     #[error(transparent)]
     Input(#[from] InputError),
@@ -126,7 +126,7 @@ pub enum ApiError {
 
 impl ApiError {
     /// HTTP status.
-    pub fn status(&self) -> StatusCode {
+    pub(crate) fn status(&self) -> StatusCode {
         use InputError as I;
         match self {
             ApiError::Input(I::InvalidMultipart(_) | I::MissingField(_) | I::NotUtf8(_)) => StatusCode::BAD_REQUEST,
@@ -142,7 +142,7 @@ impl ApiError {
     }
 
     /// Machine-readable kind.
-    pub fn error_type(&self) -> ErrorType {
+    pub(crate) fn error_type(&self) -> ErrorType {
         use ErrorType as T;
         use InputError as I;
         match self {
@@ -179,12 +179,12 @@ impl ApiError {
     }
 
     /// The body this error serialises to.
-    pub fn body(&self) -> ErrorBody {
+    pub(crate) fn body(&self) -> ErrorBody {
         ErrorBody { error: self.to_string(), error_type: self.error_type() }
     }
 
     /// Representative errors per status, serialised for the OpenAPI examples.
-    pub fn examples() -> Vec<ApiError> {
+    pub(crate) fn examples() -> Vec<ApiError> {
         vec![
             ApiError::Input(InputError::MissingField("query")),
             ApiError::Input(InputError::PayloadTooLarge { limit: 32 * 1024 * 1024 }),
@@ -220,5 +220,21 @@ impl IntoResponse for ApiError {
             resp.headers_mut().insert(header::RETRY_AFTER, (*retry_after_s).into());
         }
         resp
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_backend_crash_is_a_retryable_internal_error_and_a_stopped_worker_is_not_ready() {
+        let crash = ApiError::Batch(BatchError::Panicked("index out of bounds".into()));
+        assert_eq!((crash.status(), crash.error_type()), (StatusCode::INTERNAL_SERVER_ERROR, ErrorType::Internal));
+        assert!(crash.to_string().contains("retried"), "{crash}");
+        let gone = ApiError::Batch(BatchError::Closed);
+        assert_eq!((gone.status(), gone.error_type()), (StatusCode::SERVICE_UNAVAILABLE, ErrorType::NotReady));
+        // The JSON names the kind as the WebSocket stream does.
+        assert_eq!(serde_json::to_value(crash.body()).unwrap()["error_type"], "internal");
     }
 }

@@ -38,7 +38,7 @@ use crate::input::{self, InputError};
     ),
     security((), ("bearer" = []))
 )]
-pub async fn ground(State(app): State<Arc<AppState>>, Query(params): Query<GroundParams>, headers: HeaderMap, multipart: Result<Multipart, MultipartRejection>) -> Response {
+pub(crate) async fn ground(State(app): State<Arc<AppState>>, Query(params): Query<GroundParams>, headers: HeaderMap, multipart: Result<Multipart, MultipartRejection>) -> Response {
     let start = Instant::now();
     let result = run(&app, params, &headers, multipart, start).await;
     app.metrics.requests.with_label_values(&["ground", result.as_ref().map_or_else(|e| e.error_type().as_str(), |_| "ok")]).inc();

@@ -17,13 +17,13 @@ use crate::input::Limits;
 
 /// The process is alive.
 #[utoipa::path(get, path = "/healthz", tag = "operations", responses((status = 200, body = Status)))]
-pub async fn healthz() -> Json<Status> {
+pub(crate) async fn healthz() -> Json<Status> {
     Json(Status { status: "ok".into() })
 }
 
 /// The model is loaded and warmed, and the server is not shutting down.
 #[utoipa::path(get, path = "/readyz", tag = "operations", responses((status = 200, body = Status), (status = 503, body = ErrorBody)))]
-pub async fn readyz(State(app): State<Arc<AppState>>) -> impl IntoResponse {
+pub(crate) async fn readyz(State(app): State<Arc<AppState>>) -> impl IntoResponse {
     if app.is_ready() {
         (StatusCode::OK, Json(Status { status: "ready".into() })).into_response()
     } else {
@@ -55,7 +55,7 @@ pub struct ModelInfo {
 
 /// What `/info` reports.
 #[derive(Serialize, ToSchema)]
-pub struct Info {
+pub(crate) struct Info {
     /// Server version.
     pub version: String,
     /// The model.
@@ -73,7 +73,7 @@ pub struct Info {
 
 /// Model and limits in force.
 #[utoipa::path(get, path = "/info", tag = "operations", responses((status = 200, body = Info)))]
-pub async fn info(State(app): State<Arc<AppState>>) -> Json<Info> {
+pub(crate) async fn info(State(app): State<Arc<AppState>>) -> Json<Info> {
     Json(Info {
         version: env!("CARGO_PKG_VERSION").into(),
         model: app.info.clone(),
@@ -86,6 +86,6 @@ pub async fn info(State(app): State<Arc<AppState>>) -> Json<Info> {
 
 /// Prometheus metrics.
 #[utoipa::path(get, path = "/metrics", tag = "operations", responses((status = 200, description = "Prometheus text format", content_type = "text/plain")))]
-pub async fn metrics(State(app): State<Arc<AppState>>) -> impl IntoResponse {
+pub(crate) async fn metrics(State(app): State<Arc<AppState>>) -> impl IntoResponse {
     ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], app.metrics.render())
 }

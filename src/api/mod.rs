@@ -1,12 +1,12 @@
 //! The HTTP API: routes, shared state, authentication, CORS, and the docs.
 
-pub mod demo;
-pub mod error;
-pub mod ground;
-pub mod health;
+pub(crate) mod demo;
+pub(crate) mod error;
+pub(crate) mod ground;
+pub(crate) mod health;
 pub mod openapi;
 pub mod schema;
-pub mod ws;
+pub(crate) mod ws;
 
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;

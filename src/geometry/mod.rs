@@ -3,7 +3,7 @@
 //! of pixels around the box, which is mostly table), and keep the connected depth cluster at the
 //! box's centre, rejecting background behind and clutter beside it. Clouds are written as PLY.
 
-pub mod plane;
+pub(crate) mod plane;
 pub mod ply;
 
 use crate::camera::Intrinsics;

@@ -4,7 +4,7 @@ use crate::hash::hash32;
 
 /// A plane n·x + d = 0 with unit normal n.
 #[derive(Clone, Copy, Debug)]
-pub struct Plane {
+pub(crate) struct Plane {
     /// Unit normal.
     pub n: [f32; 3],
     /// Offset.
@@ -23,7 +23,7 @@ fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
 
 impl Plane {
     /// Through three points, if they are not collinear.
-    pub fn through(a: [f32; 3], b: [f32; 3], c: [f32; 3]) -> Option<Plane> {
+    pub(crate) fn through(a: [f32; 3], b: [f32; 3], c: [f32; 3]) -> Option<Plane> {
         let n = cross(sub(b, a), sub(c, a));
         let len = dot(n, n).sqrt();
         (len > 1e-9).then(|| {
@@ -32,11 +32,11 @@ impl Plane {
         })
     }
     /// Signed distance.
-    pub fn distance(&self, p: [f32; 3]) -> f32 {
+    pub(crate) fn distance(&self, p: [f32; 3]) -> f32 {
         dot(self.n, p) + self.d
     }
     /// The same plane oriented so the camera (origin) has positive distance.
-    pub fn facing_origin(self) -> Plane {
+    pub(crate) fn facing_origin(self) -> Plane {
         if self.d < 0.0 {
             Plane { n: [-self.n[0], -self.n[1], -self.n[2]], d: -self.d }
         } else {
@@ -47,7 +47,7 @@ impl Plane {
 
 /// Least-squares refinement: the plane through the inliers' centroid whose normal is the
 /// direction of least variance (power iteration on tr(C)·I − C, started from the RANSAC normal).
-pub fn refine(points: &[[f32; 3]], start: Plane, threshold: f32) -> Plane {
+pub(crate) fn refine(points: &[[f32; 3]], start: Plane, threshold: f32) -> Plane {
     let inl: Vec<[f32; 3]> = points.iter().copied().filter(|p| start.distance(*p).abs() < threshold).collect();
     if inl.len() < 3 {
         return start;
@@ -87,7 +87,7 @@ pub fn refine(points: &[[f32; 3]], start: Plane, threshold: f32) -> Plane {
 }
 
 /// The plane with most inliers within `threshold` over `iterations` samples, and its inlier count.
-pub fn ransac(points: &[[f32; 3]], threshold: f32, iterations: u32, seed: u32) -> Option<(Plane, usize)> {
+pub(crate) fn ransac(points: &[[f32; 3]], threshold: f32, iterations: u32, seed: u32) -> Option<(Plane, usize)> {
     if points.len() < 3 {
         return None;
     }

@@ -10,7 +10,7 @@ use crate::camera::Intrinsics;
 
 /// The fields of a grounding request, validated.
 #[derive(Debug)]
-pub struct GroundForm {
+pub(crate) struct GroundForm {
     /// Encoded image bytes (PNG or JPEG).
     pub image: Bytes,
     /// The phrase.
@@ -55,7 +55,7 @@ fn parse_bool(field: &'static str, s: &str) -> Result<bool, InputError> {
 }
 
 /// Parses and validates the form's text options.
-pub fn options(top_k: Option<&str>, min_score: Option<&str>, clahe: Option<&str>, limits: &Limits) -> Result<(usize, f32, Option<bool>), InputError> {
+pub(crate) fn options(top_k: Option<&str>, min_score: Option<&str>, clahe: Option<&str>, limits: &Limits) -> Result<(usize, f32, Option<bool>), InputError> {
     let top_k = match top_k {
         None => 1,
         Some(s) => check::top_k(s.trim().parse::<usize>().map_err(|_| InputError::InvalidField { field: "top_k", problem: format!("{s:?} is not an integer within 1..={}", limits.top_k) })?, limits)?,
@@ -66,7 +66,7 @@ pub fn options(top_k: Option<&str>, min_score: Option<&str>, clahe: Option<&str>
 }
 
 /// Parses the optional confidence threshold (0..=1).
-pub fn min_confidence(s: Option<&str>) -> Result<Option<f32>, InputError> {
+pub(crate) fn min_confidence(s: Option<&str>) -> Result<Option<f32>, InputError> {
     s.map(|s| check::unit_interval("min_confidence", number("min_confidence", s)?)).transpose()
 }
 
@@ -75,7 +75,7 @@ fn number(field: &'static str, s: &str) -> Result<f32, InputError> {
 }
 
 /// Depth options: scale and intrinsics (all four of fx, fy, cx, cy, or camera_info).
-pub fn depth_options(has_depth: bool, scale: Option<&str>, fxyz: [Option<&str>; 4], camera_info: Option<&str>) -> Result<(Option<f32>, Option<Intrinsics>), InputError> {
+pub(crate) fn depth_options(has_depth: bool, scale: Option<&str>, fxyz: [Option<&str>; 4], camera_info: Option<&str>) -> Result<(Option<f32>, Option<Intrinsics>), InputError> {
     let scale = scale.map(|s| check::depth_scale(number("depth_scale", s)?)).transpose()?;
     let names = ["fx", "fy", "cx", "cy"];
     let given: Vec<&str> = names.iter().zip(&fxyz).filter(|(_, v)| v.is_some()).map(|(n, _)| *n).collect();
@@ -100,7 +100,7 @@ pub fn depth_options(has_depth: bool, scale: Option<&str>, fxyz: [Option<&str>; 
 }
 
 /// Reads the whole form.
-pub async fn read(mut mp: Multipart, limits: &Limits) -> Result<GroundForm, InputError> {
+pub(crate) async fn read(mut mp: Multipart, limits: &Limits) -> Result<GroundForm, InputError> {
     let (mut image, mut query, mut top_k, mut min_score, mut clahe, mut min_conf) = (None, None, None, None, None, None);
     let (mut depth, mut depth_scale, mut camera_info) = (None, None, None);
     let mut fxyz: [Option<String>; 4] = Default::default();

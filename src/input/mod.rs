@@ -2,7 +2,7 @@
 //! every way an upload can be wrong is an [`InputError`] that names the problem.
 
 pub mod depth;
-pub mod form;
+pub(crate) mod form;
 pub mod image;
 pub mod options;
 

@@ -3,7 +3,7 @@
 
 use std::ops::{Add, Mul, Neg, Sub};
 
-pub use crate::hash::hash32;
+pub(crate) use crate::hash::hash32;
 
 /// A point or direction in metres.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
@@ -127,12 +127,12 @@ impl Mat3 {
 }
 
 /// Uniform value in [0, 1) from a seed and an index.
-pub fn hash_unit(seed: u32, i: u32) -> f32 {
+pub(crate) fn hash_unit(seed: u32, i: u32) -> f32 {
     (hash32(seed ^ hash32(i)) >> 8) as f32 * (1.0 / 16_777_216.0)
 }
 
 /// Approximately standard-normal value (Irwin–Hall with 4 terms) from a seed and an index.
-pub fn hash_normal(seed: u32, i: u32) -> f32 {
+pub(crate) fn hash_normal(seed: u32, i: u32) -> f32 {
     let h = hash32(seed ^ hash32(i));
     let h2 = hash32(h);
     let s = (h & 0xffff) as f32 + (h >> 16) as f32 + (h2 & 0xffff) as f32 + (h2 >> 16) as f32;
@@ -141,7 +141,7 @@ pub fn hash_normal(seed: u32, i: u32) -> f32 {
 }
 
 /// Smooth value noise in 2-D, in [0, 1): bilinear interpolation of hashed lattice values.
-pub fn value_noise(seed: u32, x: f32, y: f32) -> f32 {
+pub(crate) fn value_noise(seed: u32, x: f32, y: f32) -> f32 {
     let (xi, yi) = (x.floor(), y.floor());
     let (fx, fy) = (x - xi, y - yi);
     let (sx, sy) = (fx * fx * (3.0 - 2.0 * fx), fy * fy * (3.0 - 2.0 * fy));

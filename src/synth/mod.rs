@@ -4,11 +4,11 @@
 
 pub mod catalog;
 pub mod expressions;
-pub mod math;
-pub mod primitives;
-pub mod render;
+pub(crate) mod math;
+pub(crate) mod primitives;
+pub(crate) mod render;
 pub mod scene;
-pub mod sensor;
+pub(crate) mod sensor;
 
 use std::io::Write;
 use std::path::Path;

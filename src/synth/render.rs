@@ -9,7 +9,7 @@ use super::math::{value_noise, Vec3};
 use super::scene::{Scene, Surface};
 
 /// The clean render of a scene with per-pixel ground truth.
-pub struct Render {
+pub(crate) struct Render {
     /// Image width in pixels.
     pub width: u32,
     /// Image height in pixels.
@@ -154,7 +154,7 @@ fn in_shadow(scene: &Scene, point: Vec3, to_light: Vec3, dist: f32) -> bool {
 }
 
 /// Renders `scene` at `width`×`height`: the clean frame plus ground truth.
-pub fn render(scene: &Scene, width: u32, height: u32) -> Render {
+pub(crate) fn render(scene: &Scene, width: u32, height: u32) -> Render {
     let rects = screen_rects(scene, width, height);
     let cam = &scene.camera;
     let k = cam.intrinsics;

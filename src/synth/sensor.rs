@@ -7,7 +7,7 @@ use super::render::Render;
 
 /// Knobs of the sensor model, drawn per scene.
 #[derive(Clone, Copy, Debug)]
-pub struct SensorParams {
+pub(crate) struct SensorParams {
     /// Seed for the per-pixel noise.
     pub seed: u32,
     /// Standard deviation of RGB noise in grey levels.
@@ -19,7 +19,7 @@ pub struct SensorParams {
 }
 
 /// RGB8 bytes of the frame.
-pub fn rgb8(r: &Render, p: SensorParams) -> Vec<u8> {
+pub(crate) fn rgb8(r: &Render, p: SensorParams) -> Vec<u8> {
     let (w, h) = (r.width as usize, r.height as usize);
     let mut out = vec![0u8; w * h * 3];
     for y in 0..h {
@@ -46,7 +46,7 @@ pub fn rgb8(r: &Render, p: SensorParams) -> Vec<u8> {
 }
 
 /// Depth in millimetres (0 = invalid), as a 16UC1 frame.
-pub fn depth_mm(r: &Render, p: SensorParams) -> Vec<u16> {
+pub(crate) fn depth_mm(r: &Render, p: SensorParams) -> Vec<u16> {
     let (w, h) = (r.width as usize, r.height as usize);
     let baseline_fx = 0.075 * crate::camera::DEFAULT_FOCAL_640 * (r.width as f32 / 640.0);
     let mut out = vec![0u16; w * h];

@@ -8,7 +8,7 @@
 //! `frames` the decoding of a frame's payloads, `protocol` the wire format.
 
 mod frames;
-pub mod protocol;
+pub(crate) mod protocol;
 mod session;
 mod stream;
 
@@ -40,7 +40,7 @@ pub struct WsConfig {
     (status = 401, description = "Missing or wrong bearer token", body = super::error::ErrorBody),
     (status = 503, description = "ZSG_MAX_WS streams already open, or the model is not ready", body = super::error::ErrorBody),
 ))]
-pub async fn upgrade(State(app): State<Arc<AppState>>, ws: WebSocketUpgrade) -> Response {
+pub(crate) async fn upgrade(State(app): State<Arc<AppState>>, ws: WebSocketUpgrade) -> Response {
     if !app.is_ready() {
         return ApiError::NotReady.into_response();
     }

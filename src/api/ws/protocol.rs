@@ -8,15 +8,15 @@ use crate::api::schema::GroundResponse;
 use crate::camera::Intrinsics;
 
 /// First four bytes of every frame message.
-pub const MAGIC: &[u8; 4] = b"ZSGF";
+pub(crate) const MAGIC: &[u8; 4] = b"ZSGF";
 /// Header version this server reads.
-pub const VERSION: u8 = 1;
+pub(crate) const VERSION: u8 = 1;
 /// Header length in bytes.
-pub const HEADER_LEN: usize = 36;
+pub(crate) const HEADER_LEN: usize = 36;
 
 /// How the RGB part is encoded.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum RgbEncoding {
+pub(crate) enum RgbEncoding {
     /// JPEG.
     Jpeg,
     /// PNG.
@@ -27,7 +27,7 @@ pub enum RgbEncoding {
 
 /// How the depth part is encoded.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum DepthEncoding {
+pub(crate) enum DepthEncoding {
     /// No depth.
     None,
     /// 16-bit PNG.
@@ -38,7 +38,7 @@ pub enum DepthEncoding {
 
 /// A frame as received: header fields and the still-encoded payloads.
 #[derive(Clone, Debug)]
-pub struct Frame {
+pub(crate) struct Frame {
     /// Client's frame id.
     pub id: u64,
     /// Client's timestamp, microseconds.
@@ -60,7 +60,7 @@ pub struct Frame {
 /// Why a binary message is not a frame.
 #[derive(Debug, PartialEq, Eq, thiserror::Error)]
 #[allow(missing_docs)] // each variant's message names its fields
-pub enum FrameError {
+pub(crate) enum FrameError {
     /// Shorter than the header.
     #[error("a frame message needs a {HEADER_LEN}-byte header; got {0} bytes")]
     Short(usize),
@@ -98,7 +98,7 @@ fn u64_at(b: &[u8], o: usize) -> u64 {
 }
 
 /// Parses and checks a binary frame message.
-pub fn parse_frame(b: &[u8]) -> Result<Frame, FrameError> {
+pub(crate) fn parse_frame(b: &[u8]) -> Result<Frame, FrameError> {
     if b.len() < HEADER_LEN {
         return Err(FrameError::Short(b.len()));
     }
@@ -144,8 +144,9 @@ pub fn parse_frame(b: &[u8]) -> Result<Frame, FrameError> {
     Ok(Frame { id, timestamp_us, width, height, rgb_encoding, depth_encoding, rgb, depth })
 }
 
-/// Builds a frame message (for clients and tests).
-pub fn encode_frame(f: &Frame) -> Vec<u8> {
+/// Builds a frame message (the tests; clients build their own, see examples/stream_client.py).
+#[cfg(test)]
+pub(crate) fn encode_frame(f: &Frame) -> Vec<u8> {
     let mut b = Vec::with_capacity(HEADER_LEN + f.rgb.len() + f.depth.len());
     b.extend_from_slice(MAGIC);
     b.push(VERSION);
@@ -174,7 +175,7 @@ pub fn encode_frame(f: &Frame) -> Vec<u8> {
 /// Grounding mode of a stream.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum Mode {
+pub(crate) enum Mode {
     /// Every frame is grounded with the current query (latest frame wins).
     Continuous,
     /// Each query grounds the newest frame once, as in the paper.
@@ -185,7 +186,7 @@ pub enum Mode {
 /// their value.
 #[derive(Clone, Debug, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
-pub enum Control {
+pub(crate) enum Control {
     /// Change settings.
     Config {
         /// New query.
@@ -226,7 +227,7 @@ pub enum Control {
 /// A server message.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
-pub enum Event {
+pub(crate) enum Event {
     /// Sent on connect.
     Hello {
         /// Protocol version.
