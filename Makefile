@@ -21,7 +21,7 @@ export ZSG_ORT_LIB ?= $(ORT_LIB)
 
 CHROMIUM ?= /usr/bin/chromium
 
-.PHONY: run test build ort fixture openapi bench venv-test venv-train chromium
+.PHONY: run test lint build ort fixture openapi bench venv-test venv-train chromium
 
 run: build ort
 	$(BIN) serve
@@ -76,11 +76,14 @@ fixture: $(FIXTURE)/manifest.json
 openapi: build
 	$(BIN) openapi > openapi/openapi.json
 
-test: build ort fixture venv-train chromium
+# Formatting and lints (also the pre-commit hook: .pre-commit-config.yaml).
+lint: venv-test node_modules/.package-lock.json
 	cargo fmt --check
 	cargo clippy --release --locked --all-targets -- -D warnings
 	$(TEST_VENV)/bin/ruff check .
 	$(TEST_VENV)/bin/ruff format --check .
+
+test: lint build ort fixture venv-train chromium
 	cargo test --release --locked
 	$(TEST_VENV)/bin/python -m pytest -q tests/python
 	cd training && $(TRAIN_VENV)/bin/python -m pytest -q tests

@@ -4,6 +4,8 @@
 //! prints requests/s and p50/p99 latency.
 //!
 //! `cargo bench --bench http_load` (env: ZSG_BENCH_BUNDLE, ZSG_BENCH_SECONDS, ZSG_BENCH_BATCHES).
+//! With ZSG_BENCH_BASELINE=path/to/another/zsg it also compares that binary with this one: both
+//! serve at once, and alternating rounds drive one then the other (medians and their ratio).
 #![allow(clippy::unwrap_used, missing_docs)] // a failed unwrap in a benchmark is a failure; criterion generates its entry points
 
 use std::io::{BufRead, BufReader};
@@ -83,6 +85,51 @@ async fn load(url: String, png: Vec<u8>, concurrency: usize, secs: f64) -> Run {
     Run { rps: lat.len() as f64 / elapsed, p50: percentile(&lat, 0.5), p99: percentile(&lat, 0.99), errors, mean_batch: batches.iter().sum::<f64>() / batches.len().max(1) as f64 }
 }
 
+/// Starts `bin serve` on a free port and waits until it is ready; returns it and its /ground URL.
+fn serve(bin: &std::path::Path, bundle: &std::path::Path, ort: &std::path::Path, max_batch: usize) -> (std::process::Child, String) {
+    let mut child = Command::new(bin)
+        .args(["serve", "--port", "0", "--max-batch", &max_batch.to_string(), "--max-queue", "256", "--model"])
+        .arg(bundle)
+        .env("ZSG_ORT_LIB", ort)
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    let first = lines.next().unwrap().unwrap();
+    let addr = first.split("http://").nth(1).unwrap().split_whitespace().next().unwrap().to_string();
+    while lines.next().unwrap().unwrap() != "ready" {}
+    (child, format!("http://{addr}/ground"))
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    percentile(&v, 0.5)
+}
+
+/// This binary against `baseline` in alternating rounds, at max batch 4.
+fn compare(rt: &tokio::runtime::Runtime, bin: &std::path::Path, baseline: &std::path::Path, bundle: &std::path::Path, ort: &std::path::Path, png: &[u8], secs: f64) {
+    let (mut new, new_url) = serve(bin, bundle, ort, 4);
+    let (mut old, old_url) = serve(baseline, bundle, ort, 4);
+    println!("\nthis binary against {} (max batch 4, 5 alternating rounds of {:.1} s each):\n\n| concurrency | this req/s | baseline req/s | ratio | this p50 ms | baseline p50 ms |\n|---|---|---|---|---|---|", baseline.display(), secs / 2.0);
+    for c in [1usize, 4, 16] {
+        let (mut a, mut b, mut pa, mut pb) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..5 {
+            let r = rt.block_on(load(new_url.clone(), png.to_vec(), c, secs / 2.0));
+            a.push(r.rps);
+            pa.push(r.p50);
+            let r = rt.block_on(load(old_url.clone(), png.to_vec(), c, secs / 2.0));
+            b.push(r.rps);
+            pb.push(r.p50);
+        }
+        let ratios: Vec<f64> = a.iter().zip(&b).map(|(x, y)| x / y).collect();
+        println!("| {c} | {:.1} | {:.1} | {:.3} | {:.1} | {:.1} |", median(a), median(b), median(ratios), median(pa), median(pb));
+    }
+    for child in [&mut new, &mut old] {
+        let _ = child.kill();
+        let _ = child.wait();
+    }
+}
+
 fn main() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let bundle = std::env::var("ZSG_BENCH_BUNDLE").map(std::path::PathBuf::from).unwrap_or_else(|_| root.join(zsg_serve::config::DEFAULT_MODEL));
@@ -100,23 +147,15 @@ fn main() {
     println!("\n| max batch | concurrency | requests/s | p50 ms | p99 ms | mean batch | errors | vs raw ORT b1 |\n|---|---|---|---|---|---|---|---|");
     let rt = tokio::runtime::Runtime::new().unwrap();
     for &mb in &batches {
-        let mut child = Command::new(&bin)
-            .args(["serve", "--port", "0", "--max-batch", &mb.to_string(), "--max-queue", "256", "--model"])
-            .arg(&bundle)
-            .env("ZSG_ORT_LIB", &ort)
-            .stdout(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
-        let first = lines.next().unwrap().unwrap();
-        let addr = first.split("http://").nth(1).unwrap().split_whitespace().next().unwrap().to_string();
-        while lines.next().unwrap().unwrap() != "ready" {}
-        let url = format!("http://{addr}/ground");
+        let (mut child, url) = serve(&bin, &bundle, &ort, mb);
         for c in [1usize, 4, 16] {
             let r = rt.block_on(load(url.clone(), png.clone(), c, secs));
             println!("| {mb} | {c} | {:.1} | {:.1} | {:.1} | {:.2} | {} | {:.2} |", r.rps, r.p50, r.p99, r.mean_batch, r.errors, r.rps / ort1);
         }
         let _ = child.kill();
         let _ = child.wait();
+    }
+    if let Ok(baseline) = std::env::var("ZSG_BENCH_BASELINE") {
+        compare(&rt, &bin, std::path::Path::new(&baseline), &bundle, &ort, &png, secs);
     }
 }

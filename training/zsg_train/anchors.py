@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import torch
 
+from .formats import AnchorSpec
+
 RATIOS = (0.5, 1.0, 2.0)
 SCALES = (1.0, 2 ** (1 / 3), 2 ** (2 / 3))
 
@@ -27,15 +29,21 @@ def grid_centres(h: int, w: int) -> torch.Tensor:
 
 
 def create_anchors(sizes: list[tuple[int, int]], anchor_scale: float = 1.0) -> torch.Tensor:
-    """All anchors as (y1, x1, y2, x2), [A, 4]."""
-    aspects = torch.tensor([[s * math.sqrt(r), s / math.sqrt(r)] for r in RATIOS for s in SCALES])
+    """All anchors as (y1, x1, y2, x2), [A, 4], for feature maps of `sizes`."""
+    spec = AnchorSpec(ratios=list(RATIOS), scales=list(SCALES), anchor_scale=anchor_scale, feature_maps=[list(x) for x in sizes], per_cell=len(RATIOS) * len(SCALES))
+    return anchors_from_spec(spec)
+
+
+def anchors_from_spec(spec: AnchorSpec) -> torch.Tensor:
+    """All anchors of a manifest's layout, generated as the server generates them from it."""
+    aspects = torch.tensor([[s * math.sqrt(r), s / math.sqrt(r)] for r in spec.ratios for s in spec.scales])
+    assert aspects.shape[0] == spec.per_cell, "per_cell must be len(ratios) * len(scales)"
     out = []
-    for h, w in sizes:
-        hw = anchor_scale * aspects * torch.tensor([2 / h, 2 / w])
+    for h, w in spec.feature_maps:
+        hw = spec.anchor_scale * aspects * torch.tensor([2 / h, 2 / w])
         c = grid_centres(h, w)
         n, a = c.shape[0], hw.shape[0]
-        cthw = torch.cat([c[:, None, :].expand(n, a, 2), hw[None].expand(n, a, 2)], 2).reshape(-1, 4)
-        out.append(cthw2tlbr(cthw))
+        out.append(cthw2tlbr(torch.cat([c[:, None, :].expand(n, a, 2), hw[None].expand(n, a, 2)], 2).reshape(-1, 4)))
     return torch.cat(out, 0)
 
 

@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 import torch
 
+from .formats import Sample
 from .words import WordVectors, tokenize
 
 MEAN = (0.485, 0.456, 0.406)
@@ -46,13 +47,13 @@ class Preprocess:
 
 
 def read_samples(directory: Path) -> list[dict]:
-    lines = (directory / "samples.jsonl").read_text(encoding="utf-8").splitlines()
+    """The samples of a dataset directory, each checked against the format (`formats.Sample`)."""
+    path = directory / "samples.jsonl"
     out = []
-    for n, line in enumerate(lines, 1):
+    for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
         if line.strip():
             s = json.loads(line)
-            if s.get("version", 1) > 1:
-                raise ValueError(f"{directory}/samples.jsonl:{n}: format version {s['version']} is newer than 1")
+            Sample.from_json(s, f"{path}:{n}")
             out.append(s)
     return out
 

@@ -1,4 +1,4 @@
-"""Export a trained network as a complete model bundle the server loads (see DESIGN.md):
+"""Export a trained network as a complete model bundle the server loads (format in the README, "The model bundle"):
 model.onnx (dynamic batch and query length), manifest.json, word vectors, fp16 weights for
 fine-tuning, and a README with provenance and accuracy."""
 
@@ -15,10 +15,9 @@ import torch
 from .anchors import RATIOS, SCALES, BoxVoting, PluralUnion
 from .confidence import Confidence
 from .data import MEAN, STD, Preprocess
+from .formats import BUNDLE_FORMAT_VERSION
 from .model import ZSGNet
 from .words import WORDS_FILE, WordVectors
-
-BUNDLE_FORMAT = 1
 
 
 def output_names(model: ZSGNet) -> list[str]:
@@ -54,7 +53,7 @@ def manifest(model: ZSGNet, name: str, pre: Preprocess, words: WordVectors, max_
     has_plural = model.plurality is not None
     return {
         "format": "zsg-bundle",
-        "format_version": BUNDLE_FORMAT,
+        "format_version": BUNDLE_FORMAT_VERSION,
         "name": name,
         "model": "model.onnx",
         "inputs": {"image": "image", "qvec": "qvec", "qlens": "qlens"},
