@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     t.add_argument(
         "--backbone",
-        choices=["efficientnet_lite0", "centernet_mnv3"],
+        choices=["efficientnet_lite0", "centernet_mnv3", "centernet_mnv3_cues"],
         help="the visual backbone (default: efficientnet_lite0 for new models; with --init, as the bundle, and another one is put in its place, the rest of the bundle's weights kept)",
     )
     t.add_argument("--freeze-backbone", action="store_true", help="train everything but the backbone (about 2x faster on a CPU)")

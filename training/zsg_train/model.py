@@ -24,7 +24,7 @@ import torch.nn.functional as F
 class ModelConfig:
     """Everything that defines the network's shape; saved with checkpoints and bundles."""
 
-    backbone: str = "efficientnet_lite0"  # or "centernet_mnv3" (COCO-trained, frozen: centernet.py), "resnet50"
+    backbone: str = "efficientnet_lite0"  # or "centernet_mnv3" (COCO-trained, frozen: centernet.py; "_cues": with its class heat-maps), "resnet50"
     image_size: int = 300
     fpn_channels: int = 128
     levels: list[int] = field(default_factory=lambda: [3, 4, 5])  # strides 2^k
@@ -289,13 +289,13 @@ def make_backbone(name: str) -> nn.Module:
     """The backbone a config names (its `out_channels` maps stride exponents to channels)."""
     if name == "efficientnet_lite0":
         return EfficientNetLite0()
-    if name == "centernet_mnv3":
+    if name in ("centernet_mnv3", "centernet_mnv3_cues"):
         from .centernet import CenterNetBackbone  # reads the detector from its npm package
 
-        return CenterNetBackbone()
+        return CenterNetBackbone(cues=name.endswith("_cues"))
     if name == "resnet50":
         return ResNet50()
-    raise ValueError(f"unknown backbone {name!r}: efficientnet_lite0, centernet_mnv3 or resnet50")
+    raise ValueError(f"unknown backbone {name!r}: efficientnet_lite0, centernet_mnv3, centernet_mnv3_cues or resnet50")
 
 
 # ---------------------------------------------------------------- the network
@@ -410,12 +410,22 @@ def grow(old: ZSGNet, cfg: ModelConfig) -> ZSGNet:
 def transplant(old: ZSGNet, cfg: ModelConfig) -> ZSGNet:
     """A model of config `cfg` (e.g. another backbone) that starts from every weight of `old` whose
     name and shape it shares: the language side, the head and the pyramid's smoothing layers carry
-    over; the backbone and the layers reading it start afresh."""
+    over; the backbone and the layers reading it start afresh, unless the new backbone only adds
+    channels after the old one's (then those layers are widened with zero weights)."""
     new = ZSGNet(cfg, pretrained=True)
     sd_old, sd_new = old.state_dict(), new.state_dict()
     for k, v in sd_new.items():
-        if not k.startswith("backbone.") and k in sd_old and sd_old[k].shape == v.shape:
-            sd_new[k] = sd_old[k]
+        if k.startswith("backbone.") or k not in sd_old:
+            continue
+        o = sd_old[k]
+        if o.shape == v.shape:
+            sd_new[k] = o
+        elif k.startswith("fpn.") and o.dim() == 4 and o.shape[0] == v.shape[0] and o.shape[1] < v.shape[1] and o.shape[2:] == v.shape[2:]:
+            # A backbone that adds channels after the old ones (e.g. the detector's cues): the
+            # layers reading it start as before, the new inputs at zero weight.
+            w = torch.zeros_like(v)
+            w[:, : o.shape[1]] = o
+            sd_new[k] = w
     new.load_state_dict(sd_new)
     return new
 
