@@ -21,7 +21,7 @@ export ZSG_ORT_LIB ?= $(ORT_LIB)
 
 CHROMIUM ?= /usr/bin/chromium
 
-.PHONY: run test lint build ort fixture openapi bench venv-test venv-train chromium
+.PHONY: run test lint build ort fixture openapi bench venv-test venv-train test-python train-python chromium
 
 run: build ort
 	$(BIN) serve
@@ -35,7 +35,9 @@ build: node_modules/.package-lock.json
 
 # Debian's Chromium for the browser test (no browser download: Playwright drives this one).
 chromium:
-	@command -v $(CHROMIUM) >/dev/null || (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium)
+	@command -v $(CHROMIUM) >/dev/null || { SUDO=$$([ "$$(id -u)" = 0 ] || echo sudo); \
+		$$SUDO apt-get update -qq && $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium \
+		|| { echo "install Chromium for the browser test: sudo apt-get install chromium (or set CHROMIUM=/path/to/chromium)"; exit 1; }; }
 
 $(TEST_VENV)/.ok: $(TEST_LOCK)
 	@mkdir -p $(CACHE)
@@ -59,6 +61,12 @@ $(CENTERNET)/.ok:
 	touch $@
 
 venv-test: $(TEST_VENV)/.ok
+
+# The venvs' Pythons, for commands in the READMEs: $(make -s test-python) ...
+test-python: venv-test
+	@echo $(TEST_VENV)/bin/python
+train-python: venv-train
+	@echo $(TRAIN_VENV)/bin/python
 venv-train: $(TRAIN_VENV)/.ok $(CENTERNET)/.ok
 
 # ONNX Runtime's shared library, from the pinned onnxruntime wheel (no download at run time).
@@ -82,6 +90,7 @@ lint: venv-test node_modules/.package-lock.json
 	cargo clippy --release --locked --all-targets -- -D warnings
 	$(TEST_VENV)/bin/ruff check .
 	$(TEST_VENV)/bin/ruff format --check .
+	$(TEST_VENV)/bin/python tools/check_licences.py
 
 test: lint build ort fixture venv-train chromium
 	cargo test --release --locked

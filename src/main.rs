@@ -76,8 +76,8 @@ struct GroundArgs {
     /// The depth frame's pinhole intrinsics in pixels, as fx,fy,cx,cy (e.g. 525,525,319.5,239.5
     /// from a ROS camera_info's K). Default: a Kinect-class camera (fx = fy = 570.3 at 640×480,
     /// scaled to the frame, principal point at its centre).
-    #[arg(long, value_delimiter = ',', num_args = 4, value_names = ["FX", "FY", "CX", "CY"])]
-    intrinsics: Option<Vec<f32>>,
+    #[arg(long, value_name = "FX,FY,CX,CY", value_parser = parse_intrinsics, allow_hyphen_values = true)]
+    intrinsics: Option<Intrinsics>,
     /// Write the best box's point cloud here as binary PLY (needs --depth).
     #[arg(long)]
     ply: Option<PathBuf>,
@@ -182,6 +182,15 @@ fn synth_cmd(a: SynthArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `--intrinsics 525,525,319.5,239.5` (spaces after the commas allowed).
+fn parse_intrinsics(s: &str) -> Result<Intrinsics, String> {
+    let v: Vec<f32> = s.split(',').map(|x| x.trim().parse::<f32>().map_err(|_| format!("{x:?} is not a number"))).collect::<Result<_, _>>()?;
+    match v[..] {
+        [fx, fy, cx, cy] => Ok(Intrinsics { fx, fy, cx, cy }),
+        _ => Err(format!("give four numbers fx,fy,cx,cy (got {}), e.g. --intrinsics 525,525,319.5,239.5", v.len())),
+    }
+}
+
 fn read(path: &std::path::Path) -> anyhow::Result<Vec<u8>> {
     std::fs::read(path).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))
 }
@@ -197,7 +206,7 @@ fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
         clahe: a.clahe,
     };
     let depth_scale = a.depth_scale.map(check::depth_scale).transpose()?;
-    let intrinsics = a.intrinsics.as_deref().map(|v| input::depth::check(Intrinsics { fx: v[0], fy: v[1], cx: v[2], cy: v[3] }, "intrinsics")).transpose()?;
+    let intrinsics = a.intrinsics.map(|k| input::depth::check(k, "intrinsics")).transpose()?;
     anyhow::ensure!(a.depth.is_some() || (a.ply.is_none() && depth_scale.is_none() && intrinsics.is_none()), "--ply, --depth-scale and --intrinsics need --depth");
     let bundle = Bundle::load(&a.model.model, &a.model.ort_lib, a.model.threads()).map_err(|e| anyhow::anyhow!(zsg_serve::server::missing_model_help(&e, &a.model.model)))?;
     let (image, depth) = (read(&a.image)?, a.depth.as_deref().map(read).transpose()?);
@@ -244,5 +253,28 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
         Command::Tokenize { model, texts } => tokenize_cmd(model, texts),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn intrinsics_parse_as_the_help_says() {
+        assert_eq!(parse_intrinsics("525,526,319.5,239.5").unwrap(), Intrinsics { fx: 525.0, fy: 526.0, cx: 319.5, cy: 239.5 });
+        assert_eq!(parse_intrinsics("525, 526, 319.5, 239.5").unwrap().fy, 526.0);
+        assert!(parse_intrinsics("525,526,319.5").unwrap_err().contains("four numbers"));
+        assert!(parse_intrinsics("525,x,319.5,239.5").unwrap_err().contains("\"x\""));
+        let cli = Cli::try_parse_from(["zsg", "ground", "--image", "a.png", "--query", "q", "--intrinsics", "570.3,570.3,320,240"]).unwrap();
+        assert!(matches!(cli.command, Command::Ground(GroundArgs { intrinsics: Some(Intrinsics { cx: 320.0, .. }), .. })));
+    }
+
+    #[test]
+    fn style_names_are_accepted_as_the_records_spell_them_too() {
+        for name in ["meeting-room", "meeting_room"] {
+            let cli = Cli::try_parse_from(["zsg", "synth", "--out", "x", "--styles", name]).unwrap();
+            assert!(matches!(cli.command, Command::Synth(SynthArgs { ref styles, .. }) if styles == &[Style::MeetingRoom]), "{name}");
+        }
     }
 }

@@ -37,8 +37,8 @@ pub(crate) async fn asset(Path(file): Path<String>) -> Response {
     ([(header::CONTENT_TYPE, ty), (header::CACHE_CONTROL, "public, max-age=3600")], body).into_response()
 }
 
-/// Sample scenes: (seed, index, title).
-const SAMPLES: [(u64, usize, &str); 4] = [(7, 0, "desk"), (7, 3, "kitchen"), (11, 2, "meeting room"), (5, 4, "small table")];
+/// Sample scenes: (seed, index), titled by the style each one renders.
+const SAMPLES: [(u64, usize); 4] = [(7, 0), (7, 3), (11, 2), (5, 4)];
 
 struct Sample {
     rgb: Vec<u8>,
@@ -50,7 +50,7 @@ struct Sample {
 fn sample(i: usize) -> &'static Sample {
     static CACHE: [OnceLock<Sample>; 4] = [OnceLock::new(), OnceLock::new(), OnceLock::new(), OnceLock::new()];
     CACHE[i].get_or_init(|| {
-        let (seed, index, _) = SAMPLES[i];
+        let (seed, index) = SAMPLES[i];
         let cfg = SynthConfig { seed, disambiguation: 0.5, ..SynthConfig::default() };
         let s = generate_scene(&cfg, index);
         Sample { rgb: png_rgb(&s.rgb, cfg.width, cfg.height), depth: png16(&s.depth, cfg.width, cfg.height), queries: s.samples.iter().map(|q| q.query.clone()).collect(), style: s.record.style }
@@ -76,7 +76,7 @@ pub(crate) async fn samples() -> Result<Json<Vec<SampleInfo>>, ApiError> {
         (0..SAMPLES.len())
             .map(|i| {
                 let s = sample(i);
-                SampleInfo { id: i, title: SAMPLES[i].2.to_string(), style: s.style.clone(), queries: s.queries.clone() }
+                SampleInfo { id: i, title: s.style.replace('_', " "), style: s.style.clone(), queries: s.queries.clone() }
             })
             .collect::<Vec<_>>()
     })
@@ -96,4 +96,15 @@ pub(crate) async fn sample_file(Path((id, file)): Path<(usize, String)>) -> Resp
     };
     let body = if file == "rgb.png" { s.rgb.clone() } else { s.depth.clone() };
     (StatusCode::OK, [(header::CONTENT_TYPE, "image/png")], body).into_response()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_sample_scenes_show_four_different_styles() {
+        let styles: std::collections::HashSet<String> = (0..SAMPLES.len()).map(|i| sample(i).style.clone()).collect();
+        assert_eq!(styles.len(), SAMPLES.len(), "{styles:?}");
+    }
 }

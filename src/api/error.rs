@@ -44,6 +44,7 @@ pub(crate) enum ErrorType {
     TooManyStreams,
     InvalidFrame,
     InvalidMessage,
+    NeedsQuery,
     QueueFull,
     Timeout,
     NotReady,
@@ -75,6 +76,7 @@ impl ErrorType {
             Self::TooManyStreams => "too_many_streams",
             Self::InvalidFrame => "invalid_frame",
             Self::InvalidMessage => "invalid_message",
+            Self::NeedsQuery => "needs_query",
             Self::QueueFull => "queue_full",
             Self::Timeout => "timeout",
             Self::NotReady => "not_ready",
@@ -108,8 +110,14 @@ pub(crate) enum ApiError {
     #[error(transparent)]
     InvalidFrame(#[from] FrameError),
     /// A WebSocket text message that is not a control message.
-    #[error("{0}; see docs/websocket.md")]
+    #[error("not a control message ({0}): send JSON such as {{\"type\":\"config\",\"query\":\"the red mug\"}}; see docs/websocket.md")]
     InvalidMessage(String),
+    /// Stream frames arrive before any query.
+    #[error("frames are arriving but no query is set: send {{\"type\":\"config\",\"query\":\"the red mug\"}} (the newest frame waits for it)")]
+    NeedsQuery,
+    /// A stream asked for clouds but its frames carry no depth.
+    #[error("clouds are on but frame {0} has no depth: send depth in the frame (depth encoding 1 or 2) to get each result's PLY")]
+    CloudsNeedDepth(u64),
     /// Missing or wrong bearer token.
     #[error("missing or wrong API key: send the header `Authorization: Bearer <key>` (the server's ZSG_API_KEY)")]
     Unauthorized,
@@ -131,7 +139,9 @@ impl ApiError {
         match self {
             ApiError::Input(I::InvalidMultipart(_) | I::MissingField(_) | I::NotUtf8(_)) => StatusCode::BAD_REQUEST,
             ApiError::Input(I::PayloadTooLarge { .. } | I::ImageTooLarge { .. }) => StatusCode::PAYLOAD_TOO_LARGE,
-            ApiError::Input(_) | ApiError::Preprocess(_) | ApiError::NoCloud(_) | ApiError::InvalidFrame(_) | ApiError::InvalidMessage(_) => StatusCode::UNPROCESSABLE_ENTITY,
+            ApiError::Input(_) | ApiError::Preprocess(_) | ApiError::NoCloud(_) | ApiError::InvalidFrame(_) | ApiError::InvalidMessage(_) | ApiError::NeedsQuery | ApiError::CloudsNeedDepth(_) => {
+                StatusCode::UNPROCESSABLE_ENTITY
+            }
             ApiError::Batch(BatchError::QueueFull { .. }) => StatusCode::TOO_MANY_REQUESTS,
             ApiError::Batch(BatchError::Timeout { .. }) => StatusCode::GATEWAY_TIMEOUT,
             ApiError::Batch(BatchError::Closed) | ApiError::NotReady | ApiError::TooManyStreams(_) => StatusCode::SERVICE_UNAVAILABLE,
@@ -166,6 +176,8 @@ impl ApiError {
             ApiError::TooManyStreams(_) => T::TooManyStreams,
             ApiError::InvalidFrame(_) => T::InvalidFrame,
             ApiError::InvalidMessage(_) => T::InvalidMessage,
+            ApiError::NeedsQuery => T::NeedsQuery,
+            ApiError::CloudsNeedDepth(_) => T::NeedsDepth,
             ApiError::Preprocess(PreprocessError::QueryTooLong { .. }) => T::QueryTooLong,
             ApiError::Preprocess(PreprocessError::NoWords) => T::EmptyQuery,
             ApiError::Batch(BatchError::QueueFull { .. }) => T::QueueFull,

@@ -96,7 +96,11 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
     if let Some(format) = ply {
         let i = params.box_index.unwrap_or(0);
         let n = grounded.boxes.len();
-        let cloud = grounded.clouds.as_ref().and_then(|c| c.get(i)).ok_or_else(|| ApiError::NoCloud(format!("{i}: only {n} boxes were found")))?;
+        let cloud = grounded
+            .clouds
+            .as_ref()
+            .and_then(|c| c.get(i))
+            .ok_or_else(|| ApiError::NoCloud(format!("{i}: only {n} box(es) were found (boxes count from 0); ask for more with top_k, or pick one of those")))?;
         let cloud = cloud.as_ref().map_err(|why| ApiError::NoCloud(format!("{i}: {why}")))?;
         return Ok(Reply::Ply(ply::write(cloud, format), cloud.points.len()));
     }

@@ -62,6 +62,19 @@ mod tests {
     }
 
     #[test]
+    fn documented_ranges_are_the_ones_the_server_checks() {
+        let doc: serde_json::Value = serde_json::from_str(&super::json()).unwrap();
+        let form = &doc["components"]["schemas"]["GroundForm"]["properties"];
+        let limits = crate::input::Limits::default();
+        assert_eq!((form["top_k"]["minimum"].as_f64(), form["top_k"]["maximum"].as_f64()), (Some(1.0), Some(limits.top_k as f64)), "{}", form["top_k"]);
+        for unit in ["min_score", "min_confidence"] {
+            assert_eq!((form[unit]["minimum"].as_f64(), form[unit]["maximum"].as_f64()), (Some(0.0), Some(1.0)), "{unit}: {}", form[unit]);
+            assert!(crate::input::options::unit_interval("x", 1.01).is_err() && crate::input::options::unit_interval("x", 1.0).is_ok());
+        }
+        assert!(crate::input::options::top_k(limits.top_k + 1, &limits).is_err());
+    }
+
+    #[test]
     fn every_error_response_has_a_real_example() {
         let doc: serde_json::Value = serde_json::from_str(&super::json()).unwrap();
         let ground = &doc["paths"]["/ground"]["post"]["responses"];

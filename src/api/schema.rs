@@ -165,10 +165,13 @@ pub struct GroundForm {
     /// The phrase, e.g. "the red mug next to the bowl".
     pub query: String,
     /// Number of distinct boxes to return (1..=100), default 1.
+    #[schema(minimum = 1, maximum = 100, default = 1)]
     pub top_k: Option<u32>,
     /// Minimum score of a returned box (0..=1), default 0.
+    #[schema(minimum = 0.0, maximum = 1.0, default = 0.0)]
     pub min_score: Option<f32>,
     /// Minimum calibrated confidence of a returned box (0..=1); default: the model's threshold. Under it the answer is `found: false`.
+    #[schema(minimum = 0.0, maximum = 1.0)]
     pub min_confidence: Option<f32>,
     /// Apply CLAHE before inference; default: the model's setting.
     pub clahe: Option<bool>,
@@ -176,6 +179,7 @@ pub struct GroundForm {
     #[schema(value_type = Option<String>, format = Binary)]
     pub depth: Option<Vec<u8>>,
     /// Depth units per metre (default 1000 for PNG, 1 for TIFF; e.g. 5000 for some sensors).
+    #[schema(exclusive_minimum = 0.0)]
     pub depth_scale: Option<f32>,
     /// Focal length x of the depth frame (give fx, fy, cx, cy together). Default: the Kinect-class camera's, scaled from 640×480 (see `zsg ground --help`).
     pub fx: Option<f32>,

@@ -93,8 +93,13 @@ pub(crate) fn depth_options(has_depth: bool, scale: Option<&str>, fxyz: [Option<
         }
         k = Some(depth::from_camera_info(ci)?);
     }
-    if !has_depth && (scale.is_some() || k.is_some()) {
-        return Err(InputError::NeedsDepth("depth_scale and intrinsics"));
+    if !has_depth {
+        match (scale.is_some(), k.is_some()) {
+            (true, true) => return Err(InputError::NeedsDepth("`depth_scale` and the intrinsics")),
+            (true, false) => return Err(InputError::NeedsDepth("`depth_scale`")),
+            (false, true) => return Err(InputError::NeedsDepth("the intrinsics (fx, fy, cx, cy or camera_info)")),
+            (false, false) => {}
+        }
     }
     Ok((scale, k))
 }
@@ -149,7 +154,8 @@ mod tests {
         let (scale, k) = depth_options(true, Some("5000"), [Some("500"), Some("501"), Some("320"), Some("240")], None).unwrap();
         assert_eq!((scale, k.map(|k| k.fy)), (Some(5000.0), Some(501.0)));
         assert!(matches!(depth_options(true, None, [Some("500"), None, None, None], None), Err(InputError::InvalidField { field: "fx", .. })));
-        assert!(matches!(depth_options(false, Some("1000"), [None; 4], None), Err(InputError::NeedsDepth(_))));
+        assert!(matches!(depth_options(false, Some("1000"), [None; 4], None), Err(InputError::NeedsDepth("`depth_scale`"))));
+        assert!(matches!(depth_options(false, None, [Some("1"), Some("1"), Some("0"), Some("0")], None), Err(InputError::NeedsDepth(m)) if m.starts_with("the intrinsics")));
         assert!(matches!(depth_options(true, Some("-1"), [None; 4], None), Err(InputError::InvalidField { field: "depth_scale", .. })));
         assert!(matches!(check::query(&"a".repeat(1001), &l), Err(InputError::QueryTooLong { bytes: 1001, .. })));
     }

@@ -20,13 +20,13 @@ pub enum InputError {
     #[error("the request body is larger than the limit of {limit} bytes (ZSG_BODY_LIMIT)")]
     PayloadTooLarge { limit: usize },
     /// A required field is absent.
-    #[error("the `{0}` field is missing")]
+    #[error("the `{0}` field is missing: add it to the form (with curl, -F {0}=...; the fields are listed at /docs)")]
     MissingField(&'static str),
     /// A field that this endpoint does not know.
     #[error("unknown field `{field}`; accepted fields are: {accepted}")]
     UnknownField { field: String, accepted: &'static str },
     /// A text field that is not UTF-8.
-    #[error("the `{0}` field is not valid UTF-8 text")]
+    #[error("the `{0}` field is not valid UTF-8 text: send text fields as UTF-8 (images go in the `image` and `depth` fields)")]
     NotUtf8(&'static str),
     /// A field with a value of the wrong type or out of range.
     #[error("invalid `{field}`: {problem}")]
@@ -50,7 +50,7 @@ pub enum InputError {
     #[error("the depth frame is {}×{} but the image is {}×{}; send registered frames of one size, or give fx, fy, cx, cy (or camera_info) for the depth frame", depth.0, depth.1, image.0, image.1)]
     DepthSize { depth: (u32, u32), image: (u32, u32) },
     /// A depth-only option without depth.
-    #[error("{0} needs a `depth` field")]
+    #[error("{0} needs a `depth` field: send the registered depth frame too (with curl, -F depth=@depth.png), or leave {0} out")]
     NeedsDepth(&'static str),
     /// Query text longer than allowed.
     #[error("the query is {bytes} bytes; the limit is {limit} bytes")]

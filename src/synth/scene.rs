@@ -20,8 +20,10 @@ pub enum Style {
     /// A speckled kitchen counter with food and dishes.
     Kitchen,
     /// A large laminate meeting-room table under bright, even light.
+    #[value(alias = "meeting_room")] // as the dataset records spell it
     MeetingRoom,
     /// A small light-wood side table seen more from above.
+    #[value(alias = "small_table")]
     SmallTable,
     /// Objects on a tiled or carpeted floor seen nearly top-down, like OCID.
     Floor,

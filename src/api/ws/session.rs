@@ -90,7 +90,9 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSem
             }
             Some(Ok(Message::Binary(b))) => match protocol::parse_frame(&b) {
                 Ok(frame) => {
-                    slot.lock().await.offer(frame);
+                    if let Some(hint) = slot.lock().await.offer(frame) {
+                        let _ = out.try_send(error_event(&hint, None));
+                    }
                     wake.notify_one();
                 }
                 Err(e) => {

@@ -8,7 +8,7 @@ use std::time::Instant;
 use axum::extract::ws::Message;
 use tokio::sync::{mpsc, Mutex, Notify};
 
-use super::protocol::{Control, Event, Frame, Mode};
+use super::protocol::{Control, DepthEncoding, Event, Frame, Mode};
 use crate::api::error::ApiError;
 use crate::api::schema::{round_ms, GroundResponse};
 use crate::api::AppState;
@@ -61,11 +61,26 @@ pub(super) struct Slot {
     pub(super) settings: Settings,
     /// Set when the stream ends: the worker stops after the grounding in flight.
     pub(super) closed: bool,
+    /// Whether the client was told that frames wait for a query (once per stream).
+    told_no_query: bool,
+    /// Whether the client was told that clouds need depth in the frames (once per stream).
+    told_no_depth: bool,
 }
 
 impl Slot {
-    /// Keeps `frame` as the one to ground next (continuous) or on the next query (on_query).
-    pub(super) fn offer(&mut self, frame: Frame) {
+    /// Keeps `frame` as the one to ground next (continuous) or on the next query (on_query);
+    /// returns what the client should be told first, once: that frames wait for a query, or that
+    /// clouds need depth.
+    pub(super) fn offer(&mut self, frame: Frame) -> Option<ApiError> {
+        let hint = if self.settings.query.is_none() && self.settings.mode == Mode::Continuous && !self.told_no_query {
+            self.told_no_query = true;
+            Some(ApiError::NeedsQuery)
+        } else if self.settings.clouds && frame.depth_encoding == DepthEncoding::None && !self.told_no_depth {
+            self.told_no_depth = true;
+            Some(ApiError::CloudsNeedDepth(frame.id))
+        } else {
+            None
+        };
         if self.newest.is_some() {
             self.skipped += 1;
         }
@@ -74,6 +89,7 @@ impl Slot {
             Mode::Continuous => self.newest = Some((frame, now)),
             Mode::OnQuery => self.last = Some((frame, now)),
         }
+        hint
     }
 }
 
@@ -224,6 +240,22 @@ mod tests {
 
     fn config(json: &str) -> Control {
         serde_json::from_str(json).unwrap()
+    }
+
+    fn frame(id: u64, depth: DepthEncoding) -> Frame {
+        Frame { id, timestamp_us: 0, width: 1, height: 1, rgb_encoding: super::super::protocol::RgbEncoding::Raw, depth_encoding: depth, rgb: vec![0; 3], depth: vec![] }
+    }
+
+    #[test]
+    fn a_stream_is_told_once_that_frames_wait_for_a_query_and_that_clouds_need_depth() {
+        let mut s = Slot::default();
+        assert!(matches!(s.offer(frame(1, DepthEncoding::None)), Some(ApiError::NeedsQuery)));
+        assert!(s.offer(frame(2, DepthEncoding::None)).is_none(), "told once");
+        s.settings.query = Some("the mug".into());
+        s.settings.clouds = true;
+        assert!(matches!(s.offer(frame(3, DepthEncoding::None)), Some(ApiError::CloudsNeedDepth(3))));
+        assert!(s.offer(frame(4, DepthEncoding::None)).is_none());
+        assert_eq!(s.skipped, 3, "frames replaced before being grounded are counted");
     }
 
     #[test]
