@@ -9,14 +9,28 @@ pub fn default_ort_library() -> PathBuf {
     home.join(".cache/zsg-serve/onnxruntime-1.32.0/libonnxruntime.so.1.32.0")
 }
 
-/// The bundled default model.
+/// The bundled default model, relative to the repository root.
 pub const DEFAULT_MODEL: &str = "models/zsg-lite-synth";
+
+/// Where the default model is found: under the current directory when run from the repository
+/// root, else the repository the binary was built in (`target/release/zsg` → `../../models/...`),
+/// else an installed layout (`bin/zsg` → `../share/zsg-serve/models/...`). When none exists,
+/// the repository-relative path, so the error names where it was expected.
+pub fn default_model() -> PathBuf {
+    let here = PathBuf::from(DEFAULT_MODEL);
+    if here.join("manifest.json").exists() {
+        return here;
+    }
+    let exe = std::env::current_exe().ok().and_then(|e| e.canonicalize().ok());
+    let near: Vec<PathBuf> = exe.iter().filter_map(|e| e.parent()).flat_map(|bin| [bin.join("../..").join(DEFAULT_MODEL), bin.join("../share/zsg-serve").join(DEFAULT_MODEL)]).collect();
+    near.into_iter().find(|p| p.join("manifest.json").exists()).unwrap_or(here)
+}
 
 /// Model and runtime options shared by `serve` and `ground`.
 #[derive(clap::Args, Clone, Debug)]
 pub struct ModelArgs {
     /// Model bundle directory (manifest.json, model.onnx, word vectors).
-    #[arg(long, env = "ZSG_MODEL", default_value = DEFAULT_MODEL)]
+    #[arg(long, env = "ZSG_MODEL", default_value_os_t = default_model())]
     pub model: PathBuf,
     /// ONNX Runtime shared library (from the pinned onnxruntime wheel; `make ort` installs it).
     #[arg(long, env = "ZSG_ORT_LIB", default_value_os_t = default_ort_library())]

@@ -40,7 +40,7 @@ enum Command {
     #[command(hide = true)]
     Tokenize {
         /// Bundle directory.
-        #[arg(long, env = "ZSG_MODEL", default_value = zsg_serve::config::DEFAULT_MODEL)]
+        #[arg(long, env = "ZSG_MODEL", default_value_os_t = zsg_serve::config::default_model())]
         model: PathBuf,
         /// Phrases.
         texts: Vec<String>,

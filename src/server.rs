@@ -32,8 +32,9 @@ impl Backend for Delayed {
 pub fn missing_model_help(err: &BundleError, dir: &std::path::Path) -> String {
     match err {
         BundleError::Model(ModelError::Missing { .. }) => format!(
-            "{err}\n\nThe default bundle lives in the repository at {default}; run zsg from the repository root, \
-             pass --model DIR (or ZSG_MODEL), or train and export one (see training/README.md). \
+            "{err}\n\nThe default bundle lives in the repository at {default}; zsg finds it from the repository root or \
+             next to a binary built in the repository (target/release/zsg) or installed beside share/zsg-serve/{default}; \
+             else pass --model DIR (or ZSG_MODEL), or train and export one (see training/README.md). \
              For a small test bundle: make fixture (writes target/fixture-bundle).",
             default = crate::config::DEFAULT_MODEL
         ),
