@@ -73,6 +73,13 @@ impl Intrinsics {
         Self { fx: k[0], fy: k[4], cx: k[2], cy: k[5] }.checked()
     }
 
+    /// Whether a `camera_info` document gives a non-zero distortion (`D` or `d`), which
+    /// back-projection with K alone does not apply.
+    pub fn camera_info_distorts(text: &str) -> bool {
+        let v: serde_json::Value = serde_json::from_str(text).unwrap_or_default();
+        v.get("D").or_else(|| v.get("d")).and_then(|d| d.as_array()).is_some_and(|d| d.iter().any(|x| x.as_f64().is_some_and(|c| c != 0.0)))
+    }
+
     /// Back-projects pixel (u, v) at depth z into the camera's optical frame.
     pub fn backproject(&self, u: f32, v: f32, z: f32) -> [f32; 3] {
         [(u - self.cx) * z / self.fx, (v - self.cy) * z / self.fy, z]
@@ -99,6 +106,8 @@ mod tests {
         assert_eq!(k, Intrinsics { fx: 525.0, fy: 526.0, cx: 319.5, cy: 239.5 });
         assert!(Intrinsics::from_camera_info(r#"{"K": [1, 2]}"#).is_err());
         assert!(Intrinsics::from_camera_info(r#"{"K": [0, 0, 1, 0, 5, 1, 0, 0, 1]}"#).is_err());
+        assert!(Intrinsics::camera_info_distorts(r#"{"K": [1, 0, 0, 0, 1, 0, 0, 0, 1], "D": [0.1, 0, 0, 0, 0]}"#));
+        assert!(!Intrinsics::camera_info_distorts(r#"{"K": [1, 0, 0, 0, 1, 0, 0, 0, 1], "d": [0, 0, 0, 0, 0]}"#));
     }
 
     #[test]

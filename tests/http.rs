@@ -109,6 +109,35 @@ async fn zsg_ground_prints_byte_for_byte_what_post_ground_returns() {
 }
 
 #[tokio::test]
+async fn suspicious_input_is_flagged_or_refused_with_the_reason() {
+    let s = Server::start(&[]);
+    let png = |img: image::DynamicImage| {
+        let mut out = std::io::Cursor::new(Vec::new());
+        img.write_to(&mut out, image::ImageFormat::Png).unwrap();
+        out.into_inner()
+    };
+    // A depth frame where the colour frame belongs: refused, saying which field it belongs in.
+    let depth = png(image::DynamicImage::ImageLuma16(image::ImageBuffer::from_pixel(64, 48, image::Luma([1000u16]))));
+    let (st, body, _) = post(&s, form(depth.clone(), "mug")).await;
+    assert_eq!((st, body["error_type"].as_str()), (422, Some("invalid_image")), "{body}");
+    assert!(body["error"].as_str().unwrap().contains("as `depth`"), "{body}");
+    // A grey image is grounded, with a warning; a colour one has none.
+    let grey = png(image::DynamicImage::ImageLuma8(image::ImageBuffer::from_pixel(64, 48, image::Luma([128u8]))));
+    let (st, body, _) = post(&s, form(grey, "mug")).await;
+    assert_eq!(st, 200, "{body}");
+    assert!(body["warnings"][0].as_str().unwrap().contains("one channel"), "{body}");
+    let (_, body, _) = post(&s, form(square(), "mug")).await;
+    assert!(body.get("warnings").is_none(), "{body}");
+    // A camera_info distortion that back-projection does not apply is reported.
+    let depth_frame = png(image::DynamicImage::ImageLuma16(image::ImageBuffer::from_pixel(640, 480, image::Luma([1000u16]))));
+    let info = r#"{"K": [570, 0, 320, 0, 570, 240, 0, 0, 1], "D": [0.12, -0.3, 0, 0, 0]}"#;
+    let f = form(square(), "mug").part("depth", Part::bytes(depth_frame).file_name("d.png")).text("camera_info", info);
+    let (st, body, _) = post(&s, f).await;
+    assert_eq!(st, 200, "{body}");
+    assert!(body["warnings"].as_array().unwrap().iter().any(|w| w.as_str().unwrap().contains("distortion")), "{body}");
+}
+
+#[tokio::test]
 async fn a_calibrated_bundle_answers_not_found_under_its_threshold_and_a_request_can_move_it() {
     // Calibration as Platt scaling: confidence = sigmoid(a·logit + b). With b = -20 the fixture's
     // confident box (score 0.99995, a logit of about 10) falls short of the bundle's threshold 0.5.

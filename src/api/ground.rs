@@ -93,6 +93,7 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
     .map_err(|e| ApiError::Internal(e.to_string()))??;
     let options = Options { top_k: form.top_k, min_score: form.min_score, min_confidence: form.min_confidence, clahe: form.clahe };
     let grounded = app.grounder.ground(Request { frame, depth, query: form.query, options, start }).await?;
+    let warnings = form.warnings;
     if let Some(format) = ply {
         let i = params.box_index.unwrap_or(0);
         let n = grounded.boxes.len();
@@ -104,5 +105,5 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
         let cloud = cloud.as_ref().map_err(|why| ApiError::NoCloud(format!("{i}: {why}")))?;
         return Ok(Reply::Ply(ply::write(cloud, format), cloud.points.len()));
     }
-    Ok(Reply::Json(GroundResponse::from_grounding(&grounded)))
+    Ok(Reply::Json(GroundResponse { warnings, ..GroundResponse::from_grounding(&grounded) }))
 }

@@ -113,6 +113,10 @@ pub struct GroundResponse {
     pub batch_size: usize,
     /// Time breakdown.
     pub timing_ms: Timing,
+    /// What in the request was probably not meant (a grey image where a colour frame belongs, a
+    /// camera_info distortion that is not applied); left out when there is nothing to say.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
 }
 
 impl GroundResponse {
@@ -130,6 +134,7 @@ impl GroundResponse {
             model: g.model.clone(),
             batch_size: g.batch_size,
             timing_ms: Timing { preprocess: round_ms(t.preprocess), queue: round_ms(t.queue), inference: round_ms(t.inference), total: round_ms(t.total) },
+            warnings: Vec::new(),
         }
     }
 }

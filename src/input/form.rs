@@ -29,6 +29,8 @@ pub(crate) struct GroundForm {
     pub depth_scale: Option<f32>,
     /// Intrinsics of the depth frame, if given.
     pub intrinsics: Option<Intrinsics>,
+    /// What the request got that it probably did not mean (a grey image, an ignored distortion).
+    pub warnings: Vec<String>,
 }
 
 const ACCEPTED: &str = "image, query, top_k, min_score, min_confidence, clahe, depth, depth_scale, fx, fy, cx, cy, camera_info";
@@ -135,7 +137,11 @@ pub(crate) async fn read(mut mp: Multipart, limits: &Limits) -> Result<GroundFor
     let (top_k, min_score, clahe) = options(top_k.as_deref(), min_score.as_deref(), clahe.as_deref(), limits)?;
     let (depth_scale, intrinsics) = depth_options(depth.is_some(), depth_scale.as_deref(), fxyz.each_ref().map(|v| v.as_deref()), camera_info.as_deref())?;
     let min_confidence = min_confidence(min_conf.as_deref())?;
-    Ok(GroundForm { image, query, top_k, min_score, min_confidence, clahe, depth, depth_scale, intrinsics })
+    let mut warnings: Vec<String> = super::image::colour_warning(&image).into_iter().collect();
+    if camera_info.as_deref().is_some_and(Intrinsics::camera_info_distorts) {
+        warnings.push("camera_info's distortion (D) is not applied: the cloud is back-projected with K alone; rectify the depth frame first for exact points".into());
+    }
+    Ok(GroundForm { image, query, top_k, min_score, min_confidence, clahe, depth, depth_scale, intrinsics, warnings })
 }
 
 #[cfg(test)]

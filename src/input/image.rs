@@ -35,8 +35,20 @@ pub fn decode_rgb(bytes: &[u8], max_pixels: u64) -> Result<RgbFrame, InputError>
     if img.width() == 0 || img.height() == 0 {
         return Err(InputError::InvalidImage("the image has no pixels".into()));
     }
+    if matches!(img.color(), image::ColorType::L16 | image::ColorType::La16) {
+        return Err(InputError::InvalidImage("it is a 16-bit single-channel image, as depth frames are: send the colour frame as `image` and this one as `depth`".into()));
+    }
     let rgb = img.into_rgb8();
     Ok(RgbFrame { width: rgb.width(), height: rgb.height(), pixels: rgb.into_raw() })
+}
+
+/// A warning for an image the model will read but probably should not: a single-channel (grey)
+/// image, which is what masks and some depth exports look like. None for colour images.
+pub fn colour_warning(bytes: &[u8]) -> Option<String> {
+    let reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().ok()?;
+    let colour = image::ImageDecoder::color_type(&reader.into_decoder().ok()?);
+    matches!(colour, image::ColorType::L8 | image::ColorType::La8)
+        .then(|| "the image has one channel (grey): the model was trained on colour frames; if this is a mask or a depth map, send the colour frame as `image`".to_string())
 }
 
 #[cfg(test)]
@@ -58,5 +70,17 @@ mod tests {
         let full = png(64, 64);
         assert!(matches!(decode_rgb(&full[..full.len() / 2], 1 << 20), Err(InputError::InvalidImage(_))));
         assert!(matches!(decode_rgb(&png(20, 20), 100), Err(InputError::ImageTooLarge { pixels: 400, .. })));
+    }
+
+    #[test]
+    fn a_depth_frame_sent_as_the_image_is_refused_and_a_grey_one_is_flagged() {
+        let mut depth = Vec::new();
+        image::ImageBuffer::<image::Luma<u16>, _>::from_pixel(4, 4, image::Luma([1000])).write_to(&mut Cursor::new(&mut depth), ImageFormat::Png).unwrap();
+        assert!(matches!(decode_rgb(&depth, 100), Err(InputError::InvalidImage(m)) if m.contains("as `depth`")));
+        let mut grey = Vec::new();
+        image::GrayImage::from_pixel(4, 4, image::Luma([200])).write_to(&mut Cursor::new(&mut grey), ImageFormat::Png).unwrap();
+        assert!(decode_rgb(&grey, 100).is_ok());
+        assert!(colour_warning(&grey).is_some_and(|w| w.contains("one channel")));
+        assert!(colour_warning(&png(4, 4)).is_none());
     }
 }
