@@ -100,6 +100,13 @@ function form() {
   return f;
 }
 
+// The API key, when the server asks for one: kept for this tab only, sent as a bearer token
+// (and, for the stream, as a WebSocket subprotocol: browsers cannot set headers there).
+$("api-key").value = sessionStorage.getItem("zsg-api-key") || "";
+$("api-key").addEventListener("change", () => sessionStorage.setItem("zsg-api-key", $("api-key").value.trim()));
+const apiKey = () => $("api-key").value.trim();
+const auth = () => (apiKey() ? { Authorization: `Bearer ${apiKey()}` } : {});
+
 $("query-form").addEventListener("submit", async (e) => {
   e.preventDefault();
   showError("");
@@ -108,14 +115,14 @@ $("query-form").addEventListener("submit", async (e) => {
   remember(query);
   $("go").disabled = true;
   try {
-    const resp = await fetch("/ground", { method: "POST", body: form() });
+    const resp = await fetch("/ground", { method: "POST", body: form(), headers: auth() });
     if (!resp.ok) return showError(await errorText(resp));
     const answer = await resp.json();
     window.zsgDemo.answer = answer;
     draw(answer.boxes, answer.query);
     summarise(answer);
     if (state.depth && answer.boxes[0]?.cloud) {
-      const plyResp = await fetch("/ground?format=ply", { method: "POST", body: form() });
+      const plyResp = await fetch("/ground?format=ply", { method: "POST", body: form(), headers: auth() });
       if (plyResp.ok) showCloud(await plyResp.arrayBuffer());
       else showError(await errorText(plyResp));
     } else {
@@ -271,7 +278,7 @@ async function startLive() {
   }
   video.srcObject = stream;
   await video.play();
-  const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`);
+  const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`, apiKey() ? ["zsg", `bearer.${apiKey()}`] : []);
   ws.binaryType = "arraybuffer";
   const grab = document.createElement("canvas");
   grab.width = video.videoWidth || 640;

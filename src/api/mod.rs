@@ -57,7 +57,11 @@ impl AppState {
 
 async fn require_key(State(app): State<Arc<AppState>>, req: Request, next: Next) -> Response {
     if let Some(key) = &app.api_key {
-        let ok = req.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer ")).is_some_and(|t| constant_time_eq(t.as_bytes(), key.as_bytes()));
+        let bearer = req.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer ")).map(str::to_string);
+        // Browsers cannot set headers on a WebSocket: the demo page offers the key as a subprotocol.
+        let offered =
+            req.headers().get(header::SEC_WEBSOCKET_PROTOCOL).and_then(|v| v.to_str().ok()).and_then(|v| v.split(',').map(str::trim).find_map(|p| p.strip_prefix("bearer.")).map(str::to_string));
+        let ok = bearer.or(offered).is_some_and(|t| constant_time_eq(t.as_bytes(), key.as_bytes()));
         if !ok {
             // Counted under the route asked for: "ground", or "ws" for a refused stream upgrade.
             let route = req.uri().path().trim_start_matches('/');

@@ -131,3 +131,32 @@ test("keyboard: labelled controls, Tab reaches the phrase box, Enter submits", a
   await page.waitForFunction(() => window.zsgDemo.answer !== null, null, { timeout: 20000 });
   await page.close();
 });
+
+test("with ZSG_API_KEY set, the key typed into the page is what lets it ground", async () => {
+  const keyed = spawn(`${root}target/release/zsg`, ["serve", "--port", "0", "--model", bundle, "--api-key", "s3cret"], { stdio: ["ignore", "pipe", "inherit"] });
+  try {
+    const lines = createInterface({ input: keyed.stdout });
+    const url = await new Promise((resolve) => {
+      let addr = null;
+      lines.on("line", (l) => {
+        if (!addr && l.includes("http://")) addr = "http://" + l.split("http://")[1].split(/\s/)[0];
+        if (l === "ready") resolve(addr);
+      });
+    });
+    const page = await browser.newPage();
+    await page.goto(url + "/");
+    await page.getByRole("button", { name: /^1\./ }).click();
+    await page.getByLabel("Phrase").fill("mug");
+    await page.getByLabel("Phrase").press("Enter");
+    await page.waitForFunction(() => document.getElementById("error").textContent.length > 0);
+    assert.match(await page.locator("#error").textContent(), /401 unauthorized/);
+    await page.getByLabel("API key").fill("s3cret");
+    await page.getByLabel("API key").dispatchEvent("change");
+    await page.getByLabel("Phrase").press("Enter");
+    await page.waitForFunction(() => window.zsgDemo.answer !== null, null, { timeout: 20000 });
+    assert.equal(await page.evaluate(() => sessionStorage.getItem("zsg-api-key")), "s3cret", "the key is kept for the tab");
+    await page.close();
+  } finally {
+    keyed.kill();
+  }
+});

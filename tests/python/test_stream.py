@@ -187,3 +187,24 @@ def test_sigterm_lets_the_result_in_flight_out_then_closes_streams_with_1001(zsg
     finally:
         p.kill()
         p.wait()
+
+
+def test_with_an_api_key_a_stream_needs_it_as_a_header_or_the_browsers_subprotocol(zsg) -> None:
+    p, addr = start(zsg, "--api-key", "s3cret")
+    try:
+
+        async def go() -> None:
+            with pytest.raises(websockets.InvalidStatus) as e:
+                await websockets.connect(f"ws://{addr}/ws")
+            assert e.value.response.status_code == 401
+            async with websockets.connect(f"ws://{addr}/ws", additional_headers={"Authorization": "Bearer s3cret"}) as ws:
+                assert json.loads(await ws.recv())["type"] == "hello"
+            async with websockets.connect(f"ws://{addr}/ws", subprotocols=["zsg", "bearer.s3cret"]) as ws:
+                assert ws.subprotocol == "zsg" and json.loads(await ws.recv())["type"] == "hello"
+            with pytest.raises(websockets.InvalidStatus):
+                await websockets.connect(f"ws://{addr}/ws", subprotocols=["zsg", "bearer.wrong"])
+
+        asyncio.run(go())
+    finally:
+        p.terminate()
+        p.wait(timeout=10)

@@ -48,5 +48,6 @@ pub(crate) async fn upgrade(State(app): State<Arc<AppState>>, ws: WebSocketUpgra
         return ApiError::TooManyStreams(app.ws.max_connections).into_response();
     };
     let max = app.ws.max_message_bytes;
-    ws.max_message_size(max).max_frame_size(max).on_upgrade(move |socket| session::run(app, socket, permit))
+    // "zsg" is selected when a browser offered it beside its key (see require_key in api/mod.rs).
+    ws.protocols(["zsg"]).max_message_size(max).max_frame_size(max).on_upgrade(move |socket| session::run(app, socket, permit))
 }
