@@ -62,7 +62,8 @@ pub struct ServeArgs {
     /// Most requests per inference batch.
     #[arg(long, env = "ZSG_MAX_BATCH", default_value_t = 4)]
     pub max_batch: usize,
-    /// Longest a batch waits to fill, in microseconds.
+    /// Longest a batch that already has company waits to fill, in microseconds (a lone request
+    /// starts at once; under load batches form from what arrived while the previous one ran).
     #[arg(long, env = "ZSG_MAX_WAIT_US", default_value_t = 2000)]
     pub max_wait_us: u64,
     /// Most requests waiting for inference; more get 429 with Retry-After.

@@ -217,7 +217,7 @@ fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
         let metrics = Arc::new(Metrics::new());
         let batcher = Batcher::spawn(bundle.model, BatchConfig { max_batch: 1, max_wait_us: 0, max_queue: 1 }, metrics.clone());
         let model = LoadedModel { name: bundle.manifest.name.clone(), preprocessor: bundle.preprocessor, decoder: bundle.decoder, batcher };
-        let grounder = Grounder::new(ModelHandle::new(model), metrics, Duration::from_secs(3600));
+        let grounder = Grounder::new(ModelHandle::new(model), metrics, Duration::from_secs(3600), 1);
         grounder.ground(Request { frame, depth, query: a.query, options, start }).await
     })?;
     if let Some(path) = &a.ply {

@@ -68,7 +68,13 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
             anchors: manifest.anchor_count(),
             provenance: manifest.provenance.clone(),
         },
-        grounder: Grounder::new(ModelHandle::new(LoadedModel { name: manifest.name.clone(), preprocessor, decoder, batcher }), metrics.clone(), Duration::from_millis(args.request_timeout_ms)),
+        // Requests in decode, preprocessing and the queue, plus the batch running.
+        grounder: Grounder::new(
+            ModelHandle::new(LoadedModel { name: manifest.name.clone(), preprocessor, decoder, batcher }),
+            metrics.clone(),
+            Duration::from_millis(args.request_timeout_ms),
+            batching.max_queue + batching.max_batch,
+        ),
         metrics,
         limits: Limits { body_bytes: args.body_limit, image_pixels: args.max_pixels, ..Limits::default() },
         api_key: args.api_key.clone().filter(|k| !k.is_empty()),

@@ -289,6 +289,29 @@ async fn a_full_queue_answers_429_with_retry_after_and_batches_form_under_load()
 }
 
 #[tokio::test]
+async fn a_request_the_server_cannot_take_is_refused_before_its_image_is_read() {
+    // Room for one running and one queued request; both taken by slow inferences.
+    let s = Server::start(&["--max-queue", "1", "--max-batch", "1", "--test-inference-delay-ms", "600"]);
+    let held: Vec<_> = (0..2)
+        .map(|_| {
+            let url = s.url("/ground");
+            tokio::spawn(async move { client().post(url).multipart(form(square(), "mug")).send().await.unwrap().status().as_u16() })
+        })
+        .collect();
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    // Not an image at all: a server that decoded it first would answer 422.
+    let (st, body, headers) = post(&s, form(b"not an image".to_vec(), "mug")).await;
+    assert_eq!((st, body["error_type"].as_str()), (429, Some("queue_full")), "{body}");
+    assert_eq!(headers.get("retry-after").map(|v| v.to_str().unwrap().to_string()), Some("1".into()));
+    for h in held {
+        assert_eq!(h.await.unwrap(), 200);
+    }
+    // And the server answers normally right after.
+    let (st, body, _) = post(&s, form(b"not an image".to_vec(), "mug")).await;
+    assert_eq!((st, body["error_type"].as_str()), (422, Some("invalid_image")), "{body}");
+}
+
+#[tokio::test]
 async fn not_ready_is_503_and_deadlines_are_504() {
     let s = Server::start_with(&["--test-inference-delay-ms", "3000"], false);
     let (st, body, _) = post(&s, form(square(), "mug")).await;

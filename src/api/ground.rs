@@ -74,10 +74,28 @@ fn wanted(params: &GroundParams, headers: &HeaderMap) -> Result<Option<PlyFormat
     }
 }
 
+/// Reads a refused request's body to its end without keeping it (within the body limit).
+async fn discard(mut mp: Multipart) {
+    while let Ok(Some(mut field)) = mp.next_field().await {
+        while let Ok(Some(_)) = field.chunk().await {}
+    }
+}
+
 async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, multipart: Result<Multipart, MultipartRejection>, start: Instant) -> Result<Reply, ApiError> {
     if !app.is_ready() {
         return Err(ApiError::NotReady);
     }
+    // Before anything is decoded: a request the server cannot take costs almost nothing. Its
+    // body is still read (and dropped), so a client mid-upload gets the 429 instead of a reset.
+    let _admitted = match app.grounder.admit() {
+        Ok(a) => a,
+        Err(full) => {
+            if let Ok(mp) = multipart {
+                discard(mp).await;
+            }
+            return Err(full.into());
+        }
+    };
     let ply = wanted(&params, headers)?;
     let mp = multipart.map_err(|e| InputError::InvalidMultipart(e.body_text()))?;
     let form = input::form::read(mp, &app.limits).await?;

@@ -1,6 +1,8 @@
 //! The queue and the one inference worker. [`Batcher`] is a cheap handle; the state lives in a
-//! single task fed over a bounded channel. The worker takes the first waiting job, gathers more
-//! until `max_batch` or `max_wait`, drops jobs whose client has gone or whose deadline passed,
+//! single task fed over a bounded channel. The worker takes the first waiting job and every job
+//! queued behind it, up to `max_batch` (continuous batching: a batch is what arrived while the
+//! previous one ran); a lone job starts at once, and only a batch that already has company waits
+//! up to `max_wait` to fill. It drops jobs whose client has gone or whose deadline passed,
 //! runs the backend once for the batch off the runtime, and answers each job on its oneshot.
 //! A panicking backend answers its batch with an internal error and marks the batcher unhealthy
 //! (readiness off) until the backend has recovered; the worker then goes on with the next batch.
@@ -88,7 +90,7 @@ struct Job {
 pub struct BatchConfig {
     /// Most requests per inference call.
     pub max_batch: usize,
-    /// Longest a batch waits to fill, in microseconds.
+    /// Longest a batch that already has company waits to fill, in microseconds.
     pub max_wait_us: u64,
     /// Most requests waiting; beyond it requests get 429.
     pub max_queue: usize,
@@ -150,15 +152,20 @@ async fn worker<B: Backend>(mut backend: B, mut rx: mpsc::Receiver<Job>, config:
     let max_wait = Duration::from_micros(config.max_wait_us);
     while let Some(first) = rx.recv().await {
         let mut jobs = vec![first];
-        let until = tokio::time::Instant::now() + max_wait;
         while jobs.len() < config.max_batch {
             match rx.try_recv() {
                 Ok(j) => jobs.push(j),
-                Err(_) if max_wait.is_zero() => break,
-                Err(_) => match tokio::time::timeout_at(until, rx.recv()).await {
+                Err(_) => break,
+            }
+        }
+        // Company means load: then a short wait may fill the batch. Alone, nothing waits.
+        if jobs.len() > 1 && !max_wait.is_zero() {
+            let until = tokio::time::Instant::now() + max_wait;
+            while jobs.len() < config.max_batch {
+                match tokio::time::timeout_at(until, rx.recv()).await {
                     Ok(Some(j)) => jobs.push(j),
                     _ => break,
-                },
+                }
             }
         }
         metrics.queue_depth.sub(jobs.len() as i64);

@@ -68,19 +68,33 @@ async fn max_batch_caps_the_batch() {
 }
 
 #[tokio::test]
-async fn a_lone_request_waits_at_most_max_wait() {
-    let (b, _) = setup(0, BatchConfig { max_batch: 8, max_wait_us: 30_000, max_queue: 64 });
+async fn a_lone_request_starts_at_once_whatever_max_wait() {
+    let (b, _) = setup(0, BatchConfig { max_batch: 8, max_wait_us: 300_000, max_queue: 64 });
     let t = Instant::now();
     let done = b.infer(input(1.0), later(5000), 5000).await.unwrap();
-    let waited = t.elapsed();
     assert_eq!(done.batch_size, 1);
-    assert!(waited >= Duration::from_millis(29), "returned after {waited:?}, before max_wait");
-    assert!(waited < Duration::from_millis(500), "waited {waited:?}, far beyond max_wait");
-    // With max_wait 0 nothing waits for company.
-    let (b, _) = setup(0, BatchConfig { max_batch: 8, max_wait_us: 0, max_queue: 64 });
-    let t = Instant::now();
-    b.infer(input(1.0), later(5000), 5000).await.unwrap();
-    assert!(t.elapsed() < Duration::from_millis(25));
+    assert!(t.elapsed() < Duration::from_millis(100), "a lone request waited {:?} for company", t.elapsed());
+}
+
+#[tokio::test]
+async fn requests_arriving_while_a_batch_runs_form_the_next_batch() {
+    let (b, batches) = setup(150, BatchConfig { max_batch: 8, max_wait_us: 0, max_queue: 64 });
+    let first = {
+        let b = b.clone();
+        tokio::spawn(async move { b.infer(input(0.0), later(5000), 5000).await.unwrap() })
+    };
+    tokio::time::sleep(Duration::from_millis(40)).await; // the first batch is running
+    let later_ones: Vec<_> = (1..4)
+        .map(|k| {
+            let b = b.clone();
+            tokio::spawn(async move { b.infer(input(k as f32), later(5000), 5000).await.unwrap() })
+        })
+        .collect();
+    assert_eq!(first.await.unwrap().batch_size, 1);
+    for f in later_ones {
+        assert_eq!(f.await.unwrap().batch_size, 3);
+    }
+    assert_eq!(*batches.lock().unwrap(), vec![vec![0.0], vec![1.0, 2.0, 3.0]]);
 }
 
 #[tokio::test]

@@ -114,12 +114,28 @@ pub struct Grounder {
     metrics: Arc<Metrics>,
     /// How long a request may take, from its arrival.
     timeout: Duration,
+    /// One permit per request between its arrival and its answer (decode, preprocessing, queue,
+    /// inference): a request that finds none is refused before any work is spent on it.
+    admission: Arc<tokio::sync::Semaphore>,
 }
 
+/// A request's place in the core, held until it is answered.
+pub type Admission = tokio::sync::OwnedSemaphorePermit;
+
 impl Grounder {
-    /// A core answering with `model`, each request within `timeout`.
-    pub fn new(model: ModelHandle, metrics: Arc<Metrics>, timeout: Duration) -> Self {
-        Self { model, metrics, timeout }
+    /// A core answering with `model`, each request within `timeout`, at most `capacity` at once
+    /// (those in the batcher's queue and batch included).
+    pub fn new(model: ModelHandle, metrics: Arc<Metrics>, timeout: Duration, capacity: usize) -> Self {
+        Self { model, metrics, timeout, admission: Arc::new(tokio::sync::Semaphore::new(capacity.max(1))) }
+    }
+
+    /// A place for one more request, or `QueueFull` at once when every place is taken: callers
+    /// ask before reading or decoding anything, so overload costs almost nothing.
+    pub fn admit(&self) -> Result<Admission, GroundError> {
+        self.admission.clone().try_acquire_owned().map_err(|_| {
+            let capacity = self.model.current().batcher.config().max_queue;
+            GroundError::Batch(BatchError::QueueFull { capacity, retry_after_s: 1 })
+        })
     }
 
     /// The handle on the model, to read its settings or swap it.
