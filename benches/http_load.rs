@@ -6,6 +6,8 @@
 //! `cargo bench --bench http_load` (env: ZSG_BENCH_BUNDLE, ZSG_BENCH_SECONDS, ZSG_BENCH_BATCHES).
 //! With ZSG_BENCH_BASELINE=path/to/another/zsg it also compares that binary with this one: both
 //! serve at once, and alternating rounds drive one then the other (medians and their ratio).
+//! ZSG_BENCH_ARGS and ZSG_BENCH_BASELINE_ARGS add `serve` flags to either side (the baseline may
+//! be this binary: e.g. `--instances 2 --threads 1` against the defaults).
 #![allow(clippy::unwrap_used, missing_docs)] // a failed unwrap in a benchmark is a failure; criterion generates its entry points
 
 use std::io::{BufRead, BufReader};
@@ -86,10 +88,11 @@ async fn load(url: String, png: Vec<u8>, concurrency: usize, secs: f64) -> Run {
 }
 
 /// Starts `bin serve` on a free port and waits until it is ready; returns it and its /ground URL.
-fn serve(bin: &std::path::Path, bundle: &std::path::Path, ort: &std::path::Path, max_batch: usize) -> (std::process::Child, String) {
+fn serve(bin: &std::path::Path, bundle: &std::path::Path, ort: &std::path::Path, max_batch: usize, extra: &str) -> (std::process::Child, String) {
     let mut child = Command::new(bin)
         .args(["serve", "--port", "0", "--max-batch", &max_batch.to_string(), "--max-queue", "256", "--model"])
         .arg(bundle)
+        .args(extra.split_whitespace())
         .env("ZSG_ORT_LIB", ort)
         .stdout(Stdio::piped())
         .spawn()
@@ -108,9 +111,10 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 /// This binary against `baseline` in alternating rounds, at max batch 4.
 fn compare(rt: &tokio::runtime::Runtime, bin: &std::path::Path, baseline: &std::path::Path, bundle: &std::path::Path, ort: &std::path::Path, png: &[u8], secs: f64) {
-    let (mut new, new_url) = serve(bin, bundle, ort, 4);
-    let (mut old, old_url) = serve(baseline, bundle, ort, 4);
-    println!("\nthis binary against {} (max batch 4, 5 alternating rounds of {:.1} s each):\n\n| concurrency | this req/s | baseline req/s | ratio | this p50 ms | baseline p50 ms |\n|---|---|---|---|---|---|", baseline.display(), secs / 2.0);
+    let (args, baseline_args) = (std::env::var("ZSG_BENCH_ARGS").unwrap_or_default(), std::env::var("ZSG_BENCH_BASELINE_ARGS").unwrap_or_default());
+    let (mut new, new_url) = serve(bin, bundle, ort, 4, &args);
+    let (mut old, old_url) = serve(baseline, bundle, ort, 4, &baseline_args);
+    println!("\nthis binary [{args}] against {} [{baseline_args}] (max batch 4, 5 alternating rounds of {:.1} s each):\n\n| concurrency | this req/s | baseline req/s | ratio | this p50 ms | baseline p50 ms |\n|---|---|---|---|---|---|", baseline.display(), secs / 2.0);
     for c in [1usize, 4, 16] {
         let (mut a, mut b, mut pa, mut pb) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for _ in 0..5 {
@@ -147,7 +151,7 @@ fn main() {
     println!("\n| max batch | concurrency | requests/s | p50 ms | p99 ms | mean batch | errors | vs raw ORT b1 |\n|---|---|---|---|---|---|---|---|");
     let rt = tokio::runtime::Runtime::new().unwrap();
     for &mb in &batches {
-        let (mut child, url) = serve(&bin, &bundle, &ort, mb);
+        let (mut child, url) = serve(&bin, &bundle, &ort, mb, "");
         for c in [1usize, 4, 16] {
             let r = rt.block_on(load(url.clone(), png.clone(), c, secs));
             println!("| {mb} | {c} | {:.1} | {:.1} | {:.1} | {:.2} | {} | {:.2} |", r.rps, r.p50, r.p99, r.mean_batch, r.errors, r.rps / ort1);

@@ -35,15 +35,19 @@ pub struct ModelArgs {
     /// ONNX Runtime shared library (from the pinned onnxruntime wheel; `make ort` installs it).
     #[arg(long, env = "ZSG_ORT_LIB", default_value_os_t = default_ort_library())]
     pub ort_lib: PathBuf,
-    /// ONNX Runtime intra-op threads (default: all cores).
+    /// ONNX Runtime intra-op threads per model instance (default: the cores shared out among the instances).
     #[arg(long, env = "ZSG_THREADS")]
     pub threads: Option<usize>,
+    /// Model instances: copies of the model, each running its own batch, all fed from one queue.
+    #[arg(long, env = "ZSG_INSTANCES", default_value_t = 1)]
+    pub instances: usize,
 }
 
 impl ModelArgs {
-    /// Threads to give ONNX Runtime.
+    /// Threads to give each instance's ONNX Runtime session.
     pub fn threads(&self) -> usize {
-        self.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()))
+        let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
+        self.threads.unwrap_or((cores / self.instances.max(1)).max(1))
     }
 }
 

@@ -51,9 +51,15 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
     let Bundle { manifest, preprocessor, decoder, model, dir: model_dir } = bundle;
     let metrics = Arc::new(Metrics::new());
     let batching = BatchConfig { max_batch: args.max_batch.max(1), max_wait_us: args.max_wait_us, max_queue: args.max_queue.max(1) };
+    // Instances beyond the first: more sessions of the same graph, each with its own threads.
+    let mut models = vec![model];
+    for _ in 1..args.model.instances.max(1) {
+        let (env, path) = (crate::model::session::environment(&args.model.ort_lib)?, model_dir.join(&manifest.model));
+        models.push(OrtModel::load(env, &path, &manifest, threads)?);
+    }
     let batcher = match args.test_inference_delay_ms {
-        0 => Batcher::spawn(model, batching, metrics.clone()),
-        ms => Batcher::spawn(Delayed(model, Duration::from_millis(ms)), batching, metrics.clone()),
+        0 => Batcher::spawn_instances(models, batching, metrics.clone()),
+        ms => Batcher::spawn_instances(models.into_iter().map(|m| Delayed(m, Duration::from_millis(ms))).collect(), batching, metrics.clone()),
     };
     let ready = Arc::new(AtomicBool::new(false));
     let state = Arc::new(AppState {

@@ -312,6 +312,15 @@ async fn a_request_the_server_cannot_take_is_refused_before_its_image_is_read() 
 }
 
 #[tokio::test]
+async fn two_model_instances_serve_the_same_answers() {
+    let one = Server::start(&[]);
+    let two = Server::start(&["--instances", "2", "--threads", "1"]);
+    let (a, b) = (post(&one, form(square(), "the red mug")).await, post(&two, form(square(), "the red mug")).await);
+    assert_eq!((a.0, b.0), (200, 200));
+    assert_eq!(a.1["boxes"], b.1["boxes"]);
+}
+
+#[tokio::test]
 async fn not_ready_is_503_and_deadlines_are_504() {
     let s = Server::start_with(&["--test-inference-delay-ms", "3000"], false);
     let (st, body, _) = post(&s, form(square(), "mug")).await;

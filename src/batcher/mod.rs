@@ -112,9 +112,18 @@ pub struct Batcher {
 impl Batcher {
     /// Starts the worker task on the current runtime.
     pub fn spawn<B: Backend>(backend: B, config: BatchConfig, metrics: Arc<Metrics>) -> Self {
+        Self::spawn_instances(vec![backend], config, metrics)
+    }
+
+    /// Starts one worker per backend (model instances), all fed from the one queue: under load
+    /// each runs its own batch, so every core works on its own inference.
+    pub fn spawn_instances<B: Backend>(backends: Vec<B>, config: BatchConfig, metrics: Arc<Metrics>) -> Self {
         let (tx, rx) = mpsc::channel(config.max_queue.max(1));
+        let rx = Arc::new(tokio::sync::Mutex::new(rx));
         let healthy = Arc::new(AtomicBool::new(true));
-        tokio::spawn(worker(backend, rx, config, metrics.clone(), healthy.clone()));
+        for backend in backends {
+            tokio::spawn(worker(backend, rx.clone(), config, metrics.clone(), healthy.clone()));
+        }
         Self { tx, config, metrics, healthy }
     }
 
@@ -148,26 +157,33 @@ impl Batcher {
     }
 }
 
-async fn worker<B: Backend>(mut backend: B, mut rx: mpsc::Receiver<Job>, config: BatchConfig, metrics: Arc<Metrics>, healthy: Arc<AtomicBool>) {
+/// The next batch: the first waiting job and those queued behind it (see the module docs).
+/// Workers take turns at the queue; the one holding it gathers, then lets go before running.
+async fn next_batch(rx: &tokio::sync::Mutex<mpsc::Receiver<Job>>, config: &BatchConfig) -> Option<Vec<Job>> {
+    let mut rx = rx.lock().await;
+    let mut jobs = vec![rx.recv().await?];
+    while jobs.len() < config.max_batch {
+        match rx.try_recv() {
+            Ok(j) => jobs.push(j),
+            Err(_) => break,
+        }
+    }
+    // Company means load: then a short wait may fill the batch. Alone, nothing waits.
     let max_wait = Duration::from_micros(config.max_wait_us);
-    while let Some(first) = rx.recv().await {
-        let mut jobs = vec![first];
+    if jobs.len() > 1 && !max_wait.is_zero() {
+        let until = tokio::time::Instant::now() + max_wait;
         while jobs.len() < config.max_batch {
-            match rx.try_recv() {
-                Ok(j) => jobs.push(j),
-                Err(_) => break,
+            match tokio::time::timeout_at(until, rx.recv()).await {
+                Ok(Some(j)) => jobs.push(j),
+                _ => break,
             }
         }
-        // Company means load: then a short wait may fill the batch. Alone, nothing waits.
-        if jobs.len() > 1 && !max_wait.is_zero() {
-            let until = tokio::time::Instant::now() + max_wait;
-            while jobs.len() < config.max_batch {
-                match tokio::time::timeout_at(until, rx.recv()).await {
-                    Ok(Some(j)) => jobs.push(j),
-                    _ => break,
-                }
-            }
-        }
+    }
+    Some(jobs)
+}
+
+async fn worker<B: Backend>(mut backend: B, rx: Arc<tokio::sync::Mutex<mpsc::Receiver<Job>>>, config: BatchConfig, metrics: Arc<Metrics>, healthy: Arc<AtomicBool>) {
+    while let Some(mut jobs) = next_batch(&rx, &config).await {
         metrics.queue_depth.sub(jobs.len() as i64);
         let now = Instant::now();
         jobs.retain_mut(|j| {

@@ -205,3 +205,39 @@ async fn a_backend_that_cannot_recover_leaves_the_batcher_unhealthy() {
     assert!(matches!(b.infer(input(1.0), later(5000), 5000).await, Err(BatchError::Panicked(_))));
     assert!(!b.healthy(), "readiness must turn off while the backend is broken");
 }
+
+/// Counts how many batches run at the same moment.
+#[derive(Clone)]
+struct Overlap {
+    running: Arc<Mutex<(usize, usize)>>, // (now, most ever)
+}
+
+impl Backend for Overlap {
+    fn run(&mut self, batch: &BatchInputs) -> Result<Vec<RawOutput>, ModelError> {
+        {
+            let mut r = self.running.lock().unwrap();
+            r.0 += 1;
+            r.1 = r.1.max(r.0);
+        }
+        std::thread::sleep(Duration::from_millis(150));
+        self.running.lock().unwrap().0 -= 1;
+        Ok(batch.images.iter().map(|i| RawOutput { logits: vec![i[0]], regression: vec![0.0; 4], plural_logit: None }).collect())
+    }
+}
+
+#[tokio::test]
+async fn model_instances_run_their_batches_side_by_side_from_one_queue() {
+    let running = Arc::new(Mutex::new((0, 0)));
+    let backends = vec![Overlap { running: running.clone() }, Overlap { running: running.clone() }];
+    let b = Batcher::spawn_instances(backends, BatchConfig { max_batch: 1, max_wait_us: 0, max_queue: 8 }, Arc::new(Metrics::new()));
+    let futs: Vec<_> = (0..4)
+        .map(|k| {
+            let b = b.clone();
+            tokio::spawn(async move { b.infer(input(k as f32), later(5000), 5000).await.unwrap() })
+        })
+        .collect();
+    for (k, f) in futs.into_iter().enumerate() {
+        assert_eq!(f.await.unwrap().output.logits, vec![k as f32]);
+    }
+    assert_eq!(running.lock().unwrap().1, 2, "two instances should have run at once");
+}
