@@ -10,7 +10,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 from conftest import ROOT
-from zsg_train.centernet import CenterNetBackbone, TfjsGraph, _resize_asymmetric, package_dir
+from zsg_train.centernet import BOX_SIZES, HEATMAP, CenterNetBackbone, TfjsGraph, _resize_asymmetric, package_dir
 from zsg_train.data import is_absent, read_samples
 
 MODEL = package_dir() / "models" / "centernet.json"
@@ -37,7 +37,7 @@ def test_the_converted_detector_still_finds_the_objects_in_real_photos() -> None
     """For each labelled object of the real validation photos: is one of the detector's 20 best
     boxes (any COCO class) on it at IoU >= 0.5? A wrong weight layout, padding or resize finds
     almost none."""
-    heads = ["tower_0/Sigmoid", "tower_0/CenternetHead/centernet_wh_output/BiasAdd"]
+    heads = [HEATMAP, BOX_SIZES]
     graph = TfjsGraph(MODEL, heads).eval()
     half = ROOT / "tests" / "data" / "real_photos" / "val"
     found = total = 0
