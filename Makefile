@@ -21,7 +21,7 @@ export ZSG_ORT_LIB ?= $(ORT_LIB)
 
 CHROMIUM ?= /usr/bin/chromium
 
-.PHONY: run test lint build ort fixture openapi bench venv-test venv-train test-python train-python chromium
+.PHONY: run test lint build ort fixture openapi bench bench-peer venv-test venv-train test-python train-python chromium
 
 run: build ort
 	$(BIN) serve
@@ -100,3 +100,16 @@ test: lint build ort fixture venv-train chromium
 
 bench: build ort fixture
 	cargo bench --locked
+
+# zsg-serve beside the FastAPI + OpenCV + onnxruntime service a user would write (tools/peer),
+# in alternating rounds: `make bench-peer` (ZSG_BENCH_ARGS="--instances 2 --threads 1" to vary ours).
+PEER_LOCK := tools/peer/requirements.txt
+PEER_VENV := $(CACHE)/venv-peer-$(shell sha256sum $(PEER_LOCK) | cut -c1-16)
+$(PEER_VENV)/.ok: $(PEER_LOCK)
+	@mkdir -p $(CACHE)
+	$(PYTHON) -m venv $(PEER_VENV)
+	$(PEER_VENV)/bin/pip install --quiet --disable-pip-version-check -r $(PEER_LOCK)
+	touch $@
+
+bench-peer: build ort $(PEER_VENV)/.ok
+	ZSG_BENCH_PEER=$(PEER_VENV)/bin/python ZSG_BENCH_BATCHES=4 cargo bench --locked --bench http_load

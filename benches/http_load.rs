@@ -7,7 +7,8 @@
 //! With ZSG_BENCH_BASELINE=path/to/another/zsg it also compares that binary with this one: both
 //! serve at once, and alternating rounds drive one then the other (medians and their ratio).
 //! ZSG_BENCH_ARGS and ZSG_BENCH_BASELINE_ARGS add `serve` flags to either side (the baseline may
-//! be this binary: e.g. `--instances 2 --threads 1` against the defaults).
+//! be this binary: e.g. `--instances 2 --threads 1` against the defaults). ZSG_BENCH_PEER=PYTHON
+//! makes the baseline the FastAPI service of `tools/peer/app.py` run by that Python instead.
 #![allow(clippy::unwrap_used, missing_docs)] // a failed unwrap in a benchmark is a failure; criterion generates its entry points
 
 use std::io::{BufRead, BufReader};
@@ -89,14 +90,21 @@ async fn load(url: String, png: Vec<u8>, concurrency: usize, secs: f64) -> Run {
 
 /// Starts `bin serve` on a free port and waits until it is ready; returns it and its /ground URL.
 fn serve(bin: &std::path::Path, bundle: &std::path::Path, ort: &std::path::Path, max_batch: usize, extra: &str) -> (std::process::Child, String) {
-    let mut child = Command::new(bin)
-        .args(["serve", "--port", "0", "--max-batch", &max_batch.to_string(), "--max-queue", "256", "--model"])
-        .arg(bundle)
-        .args(extra.split_whitespace())
-        .env("ZSG_ORT_LIB", ort)
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut cmd = Command::new(bin);
+    cmd.args(["serve", "--port", "0", "--max-batch", &max_batch.to_string(), "--max-queue", "256", "--model"]).arg(bundle).args(extra.split_whitespace()).env("ZSG_ORT_LIB", ort);
+    started(cmd)
+}
+
+/// The FastAPI peer on the same bundle.
+fn serve_peer(python: &str, bundle: &std::path::Path) -> (std::process::Child, String) {
+    let mut cmd = Command::new(python);
+    cmd.arg(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/peer/app.py")).arg("--model").arg(bundle);
+    started(cmd)
+}
+
+/// Spawns a server that prints its address and then `ready`, as `zsg serve` does; waits for both.
+fn started(mut cmd: Command) -> (std::process::Child, String) {
+    let mut child = cmd.stdout(Stdio::piped()).spawn().unwrap();
     let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
     let first = lines.next().unwrap().unwrap();
     let addr = first.split("http://").nth(1).unwrap().split_whitespace().next().unwrap().to_string();
@@ -113,8 +121,13 @@ fn median(mut v: Vec<f64>) -> f64 {
 fn compare(rt: &tokio::runtime::Runtime, bin: &std::path::Path, baseline: &std::path::Path, bundle: &std::path::Path, ort: &std::path::Path, png: &[u8], secs: f64) {
     let (args, baseline_args) = (std::env::var("ZSG_BENCH_ARGS").unwrap_or_default(), std::env::var("ZSG_BENCH_BASELINE_ARGS").unwrap_or_default());
     let (mut new, new_url) = serve(bin, bundle, ort, 4, &args);
-    let (mut old, old_url) = serve(baseline, bundle, ort, 4, &baseline_args);
-    println!("\nthis binary [{args}] against {} [{baseline_args}] (max batch 4, 5 alternating rounds of {:.1} s each):\n\n| concurrency | this req/s | baseline req/s | ratio | this p50 ms | baseline p50 ms |\n|---|---|---|---|---|---|", baseline.display(), secs / 2.0);
+    let peer = std::env::var("ZSG_BENCH_PEER").ok();
+    let (mut old, old_url) = match &peer {
+        Some(python) => serve_peer(python, bundle),
+        None => serve(baseline, bundle, ort, 4, &baseline_args),
+    };
+    let against = peer.as_ref().map_or_else(|| format!("{} [{baseline_args}]", baseline.display()), |_| "the FastAPI peer (tools/peer)".to_string());
+    println!("\nthis binary [{args}] against {against} (max batch 4, 5 alternating rounds of {:.1} s each):\n\n| concurrency | this req/s | baseline req/s | ratio | this p50 ms | baseline p50 ms |\n|---|---|---|---|---|---|", secs / 2.0);
     for c in [1usize, 4, 16] {
         let (mut a, mut b, mut pa, mut pb) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for _ in 0..5 {
@@ -159,7 +172,7 @@ fn main() {
         let _ = child.kill();
         let _ = child.wait();
     }
-    if let Ok(baseline) = std::env::var("ZSG_BENCH_BASELINE") {
+    if let Some(baseline) = std::env::var("ZSG_BENCH_BASELINE").ok().or_else(|| std::env::var("ZSG_BENCH_PEER").ok().map(|_| bin.display().to_string())) {
         compare(&rt, &bin, std::path::Path::new(&baseline), &bundle, &ort, &png, secs);
     }
 }
