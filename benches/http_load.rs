@@ -27,7 +27,12 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 }
 
 fn raw_ort(bundle: &std::path::Path, ort: &std::path::Path, secs: f64, batch: usize) -> (f64, f64) {
-    let mut b = Bundle::load(bundle, ort, std::thread::available_parallelism().map_or(2, |n| n.get())).expect("bundle loads");
+    raw_ort_threads(bundle, ort, secs, batch, std::thread::available_parallelism().map_or(2, |n| n.get()))
+}
+
+/// One session with `threads` intra-op threads, batch `batch`, for `secs`: images/s and p50 ms.
+fn raw_ort_threads(bundle: &std::path::Path, ort: &std::path::Path, secs: f64, batch: usize, threads: usize) -> (f64, f64) {
+    let mut b = Bundle::load(bundle, ort, threads).expect("bundle loads");
     let p = &b.preprocessor;
     let image = vec![0.1f32; 3 * p.width * p.height];
     let q = p.query("the red coffee mug").unwrap().vectors;
@@ -127,19 +132,21 @@ fn compare(rt: &tokio::runtime::Runtime, bin: &std::path::Path, baseline: &std::
         None => serve(baseline, bundle, ort, 4, &baseline_args),
     };
     let against = peer.as_ref().map_or_else(|| format!("{} [{baseline_args}]", baseline.display()), |_| "the FastAPI peer (tools/peer)".to_string());
-    println!("\nthis binary [{args}] against {against} (max batch 4, 5 alternating rounds of {:.1} s each):\n\n| concurrency | this req/s | baseline req/s | ratio | this p50 ms | baseline p50 ms |\n|---|---|---|---|---|---|", secs / 2.0);
+    println!("\nthis binary [{args}] against {against} (max batch 4, 5 alternating rounds of {:.1} s each):\n\n| concurrency | this req/s | baseline req/s | ratio | this p50 ms | baseline p50 ms | this p99 ms | baseline p99 ms |\n|---|---|---|---|---|---|---|---|", secs / 2.0);
     for c in [1usize, 4, 16] {
-        let (mut a, mut b, mut pa, mut pb) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut a, mut b, mut pa, mut pb, mut qa, mut qb) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for _ in 0..5 {
             let r = rt.block_on(load(new_url.clone(), png.to_vec(), c, secs / 2.0));
             a.push(r.rps);
             pa.push(r.p50);
+            qa.push(r.p99);
             let r = rt.block_on(load(old_url.clone(), png.to_vec(), c, secs / 2.0));
             b.push(r.rps);
             pb.push(r.p50);
+            qb.push(r.p99);
         }
         let ratios: Vec<f64> = a.iter().zip(&b).map(|(x, y)| x / y).collect();
-        println!("| {c} | {:.1} | {:.1} | {:.3} | {:.1} | {:.1} |", median(a), median(b), median(ratios), median(pa), median(pb));
+        println!("| {c} | {:.1} | {:.1} | {:.3} | {:.1} | {:.1} | {:.1} | {:.1} |", median(a), median(b), median(ratios), median(pa), median(pb), median(qa), median(qb));
     }
     for child in [&mut new, &mut old] {
         let _ = child.kill();
@@ -159,6 +166,10 @@ fn main() {
     let (ort1, ort1_p50) = raw_ort(&bundle, &ort, secs, 1);
     let (ort4, _) = raw_ort(&bundle, &ort, secs, 4);
     println!("raw ONNX Runtime: batch 1 {ort1:.1} images/s (p50 {ort1_p50:.1} ms); batch 4 {ort4:.1} images/s");
+    // The best use of the cores by raw ONNX Runtime: one single-threaded session per core, side by side.
+    let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
+    let parallel: f64 = std::thread::scope(|s| (0..cores).map(|_| s.spawn(|| raw_ort_threads(&bundle, &ort, secs, 1, 1).0)).collect::<Vec<_>>().into_iter().map(|h| h.join().unwrap()).sum());
+    println!("raw ONNX Runtime, {cores} sessions x 1 thread in parallel, batch 1: {parallel:.1} images/s in all");
     let scene = generate_scene(&SynthConfig::default(), 1);
     let png = png_rgb(&scene.rgb, 640, 480);
     println!("\n| max batch | concurrency | requests/s | p50 ms | p99 ms | mean batch | errors | vs raw ORT b1 |\n|---|---|---|---|---|---|---|---|");
