@@ -20,6 +20,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from .model import tf_same_pad
+
 PACKAGE = "@vladmandic/human"
 PACKAGE_VERSION = "3.3.6"
 
@@ -75,15 +77,6 @@ def load_weights(model_json: Path) -> tuple[list[dict], dict[str, np.ndarray]]:
             off += n * np.dtype(dtype).itemsize
             weights[w["name"]] = a.astype(np.float32 if w["dtype"] == "float32" else np.int64).reshape(w["shape"])
     return m["modelTopology"]["node"], weights
-
-
-def _same_pad(x: torch.Tensor, k: tuple[int, int], s: int, padding: str) -> torch.Tensor:
-    if padding == "VALID":
-        return x
-    ih, iw = int(x.shape[2]), int(x.shape[3])
-    ph = max((-(-ih // s) - 1) * s + k[0] - ih, 0)
-    pw = max((-(-iw // s) - 1) * s + k[1] - iw, 0)
-    return F.pad(x, [pw // 2, pw - pw // 2, ph // 2, ph - ph // 2]) if ph or pw else x
 
 
 def _resize_asymmetric(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
@@ -174,7 +167,8 @@ class TfjsGraph(nn.Module):
                 x, w = get(ins[0]), self._const(ins[1])
                 kh, kw = w.shape[0], w.shape[1]
                 s = _attr_list(a, "strides")[1]
-                x = _same_pad(x, (kh, kw), s, _attr_str(a, "padding"))
+                if _attr_str(a, "padding") == "SAME":
+                    x = tf_same_pad(x, kh, kw, s, s)
                 if "Depthwise" in op:
                     wt = w.permute(2, 3, 0, 1).reshape(-1, 1, kh, kw)
                     y = F.conv2d(x, wt, stride=s, groups=x.shape[1])

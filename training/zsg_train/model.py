@@ -64,17 +64,21 @@ class ModelConfig:
 # ---------------------------------------------------------------- EfficientNet-Lite0 backbone
 
 
+def tf_same_pad(x: torch.Tensor, kh: int, kw: int, sh: int, sw: int) -> torch.Tensor:
+    """Pads `x` as TensorFlow's "SAME" does for a kh x kw kernel at stride (sh, sw): the odd pixel
+    goes to the bottom and right."""
+    ih, iw = int(x.shape[-2]), int(x.shape[-1])
+    ph = max((math.ceil(ih / sh) - 1) * sh + kh - ih, 0)
+    pw = max((math.ceil(iw / sw) - 1) * sw + kw - iw, 0)
+    return F.pad(x, [pw // 2, pw - pw // 2, ph // 2, ph - ph // 2]) if ph or pw else x
+
+
 class SameConv(nn.Conv2d):
     """Conv2d with TensorFlow "SAME" padding (lukemelas Conv2dStaticSamePadding semantics)."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        ih, iw = x.shape[-2:]
         kh, kw = self.weight.shape[-2:]
-        sh, sw = self.stride
-        ph = max((math.ceil(ih / sh) - 1) * sh + kh - ih, 0)
-        pw = max((math.ceil(iw / sw) - 1) * sw + kw - iw, 0)
-        if ph or pw:
-            x = F.pad(x, [pw // 2, pw - pw // 2, ph // 2, ph - ph // 2])
+        x = tf_same_pad(x, kh, kw, *self.stride)
         return F.conv2d(x, self.weight, self.bias, self.stride, 0, self.dilation, self.groups)
 
 
