@@ -112,4 +112,4 @@ $(PEER_VENV)/.ok: $(PEER_LOCK)
 	touch $@
 
 bench-peer: build ort $(PEER_VENV)/.ok
-	ZSG_BENCH_PEER=$(PEER_VENV)/bin/python ZSG_BENCH_BATCHES=4 cargo bench --locked --bench http_load
+	ZSG_BENCH_PEER=$(PEER_VENV)/bin/python ZSG_BENCH_BATCHES= cargo bench --locked --bench http_load

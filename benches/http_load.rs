@@ -1,7 +1,7 @@
-//! Load generator for `POST /ground`, plus raw ONNX Runtime throughput of the same bundle, in one
-//! run so serving overhead reads as a ratio. Starts its own `zsg serve` (release build) on
-//! loopback for each max-batch setting, drives concurrency 1, 4 and 16 for a bounded time, and
-//! prints requests/s and p50/p99 latency.
+//! Load generator for `POST /ground` (a 640×480 JPEG), plus raw ONNX Runtime throughput of the
+//! same bundle, in one run so serving overhead reads as a ratio. Starts its own `zsg serve`
+//! (release build) on loopback for each max-batch setting, drives concurrency 1, 4 and 16 for a
+//! bounded time, and prints requests/s and p50/p99 latency, with the CPU and its flags.
 //!
 //! `cargo bench --bench http_load` (env: ZSG_BENCH_BUNDLE, ZSG_BENCH_SECONDS, ZSG_BENCH_BATCHES).
 //! With ZSG_BENCH_BASELINE=path/to/another/zsg it also compares that binary with this one: both
@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 
 use zsg_serve::bundle::Bundle;
 use zsg_serve::model::session::BatchInputs;
-use zsg_serve::synth::{generate_scene, png_rgb, SynthConfig};
+use zsg_serve::synth::{generate_scene, SynthConfig};
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     if sorted.is_empty() {
@@ -26,26 +26,80 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[((sorted.len() as f64 - 1.0) * p).round() as usize]
 }
 
-fn raw_ort(bundle: &std::path::Path, ort: &std::path::Path, secs: f64, batch: usize) -> (f64, f64) {
-    raw_ort_threads(bundle, ort, secs, batch, std::thread::available_parallelism().map_or(2, |n| n.get()))
+/// Raw ONNX Runtime on the bundle, sessions loaded once: `sessions` of `threads` intra-op threads
+/// each, called side by side (one OS thread per session) at batch 1, as a bound for the server.
+struct RawOrt {
+    bundles: Vec<Bundle>,
+    image: Vec<f32>,
+    query: Vec<f32>,
 }
 
-/// One session with `threads` intra-op threads, batch `batch`, for `secs`: images/s and p50 ms.
-fn raw_ort_threads(bundle: &std::path::Path, ort: &std::path::Path, secs: f64, batch: usize, threads: usize) -> (f64, f64) {
-    let mut b = Bundle::load(bundle, ort, threads).expect("bundle loads");
+impl RawOrt {
+    fn load(bundle: &std::path::Path, ort: &std::path::Path, sessions: usize, threads: usize) -> Self {
+        let bundles: Vec<Bundle> = (0..sessions).map(|_| Bundle::load(bundle, ort, threads).expect("bundle loads")).collect();
+        let p = &bundles[0].preprocessor;
+        let (image, query) = (vec![0.1f32; 3 * p.width * p.height], p.query("the red coffee mug").unwrap().vectors);
+        let mut raw = Self { bundles, image, query };
+        raw.round(0.2);
+        raw
+    }
+
+    /// Images/s of all sessions together and the median ms per call, over `secs`.
+    fn round(&mut self, secs: f64) -> (f64, f64) {
+        let (image, query) = (&self.image, &self.query);
+        let start = Instant::now();
+        let mut lat: Vec<f64> = std::thread::scope(|s| {
+            let handles: Vec<_> = self
+                .bundles
+                .iter_mut()
+                .map(|b| {
+                    s.spawn(move || {
+                        let inputs = BatchInputs { images: vec![image.as_slice()], queries: vec![query.as_slice()] };
+                        let mut lat = Vec::new();
+                        while start.elapsed().as_secs_f64() < secs {
+                            let t = Instant::now();
+                            b.model.run(&inputs).unwrap();
+                            lat.push(t.elapsed().as_secs_f64() * 1e3);
+                        }
+                        lat
+                    })
+                })
+                .collect();
+            handles.into_iter().flat_map(|h| h.join().unwrap()).collect()
+        });
+        let rate = lat.len() as f64 / start.elapsed().as_secs_f64();
+        lat.sort_by(f64::total_cmp);
+        (rate, percentile(&lat, 0.5))
+    }
+}
+
+/// Batch-`batch` throughput of one session using every core (the per-max-batch table's reference).
+fn raw_ort_batch(bundle: &std::path::Path, ort: &std::path::Path, secs: f64, batch: usize) -> f64 {
+    let mut b = Bundle::load(bundle, ort, cores()).expect("bundle loads");
     let p = &b.preprocessor;
     let image = vec![0.1f32; 3 * p.width * p.height];
     let q = p.query("the red coffee mug").unwrap().vectors;
     let inputs = BatchInputs { images: vec![&image; batch], queries: vec![&q; batch] };
     b.model.run(&inputs).unwrap();
-    let (start, mut lat) = (Instant::now(), Vec::new());
+    let (start, mut n) = (Instant::now(), 0);
     while start.elapsed().as_secs_f64() < secs {
-        let t = Instant::now();
         b.model.run(&inputs).unwrap();
-        lat.push(t.elapsed().as_secs_f64() * 1e3);
+        n += batch;
     }
-    lat.sort_by(f64::total_cmp);
-    ((lat.len() * batch) as f64 / start.elapsed().as_secs_f64(), percentile(&lat, 0.5))
+    n as f64 / start.elapsed().as_secs_f64()
+}
+
+fn cores() -> usize {
+    std::thread::available_parallelism().map_or(2, |n| n.get())
+}
+
+/// The CPU, and the instruction-set extensions int8 and fp32 speed depend on, from /proc/cpuinfo.
+fn cpu() -> String {
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let field = |name: &str| info.lines().find(|l| l.starts_with(name)).and_then(|l| l.split(':').nth(1)).map(str::trim).unwrap_or("").to_string();
+    let flags = field("flags");
+    let have: Vec<&str> = ["avx2", "fma", "avx512f", "avx512_vnni", "avx_vnni", "amx_int8"].into_iter().filter(|f| flags.split_whitespace().any(|x| x == *f)).collect();
+    format!("{} ({})", field("model name"), have.join(" "))
 }
 
 struct Run {
@@ -54,43 +108,69 @@ struct Run {
     p99: f64,
     errors: usize,
     mean_batch: f64,
+    /// Medians of the server's own `timing_ms.queue` and `.inference` (NaN for the peer).
+    queue_ms: f64,
+    inference_ms: f64,
 }
 
-async fn load(url: String, png: Vec<u8>, concurrency: usize, secs: f64) -> Run {
-    let client = reqwest::Client::builder().pool_max_idle_per_host(64).build().unwrap();
+/// A `POST /ground` body with the frame and the query, as one buffer: sent with its length in
+/// one go, as `hey` or `curl` send theirs (a streamed, chunked multipart body meets Nagle and
+/// delayed ACKs on some servers and measures 40 ms stalls instead of the server).
+fn ground_body(frame: &[u8]) -> Vec<u8> {
+    let mut body = format!("--{BOUNDARY}\r\nContent-Disposition: form-data; name=\"image\"; filename=\"f.jpg\"\r\nContent-Type: image/jpeg\r\n\r\n").into_bytes();
+    body.extend_from_slice(frame);
+    body.extend_from_slice(format!("\r\n--{BOUNDARY}\r\nContent-Disposition: form-data; name=\"query\"\r\n\r\nthe red coffee mug\r\n--{BOUNDARY}--\r\n").as_bytes());
+    body
+}
+
+const BOUNDARY: &str = "zsg-bench-boundary";
+
+async fn load(url: String, frame: Vec<u8>, concurrency: usize, secs: f64) -> Run {
+    let client = reqwest::Client::builder().pool_max_idle_per_host(64).tcp_nodelay(true).build().unwrap();
+    let body = ground_body(&frame);
     let until = Instant::now() + Duration::from_secs_f64(secs);
     let start = Instant::now();
     let tasks: Vec<_> = (0..concurrency)
         .map(|_| {
-            let (client, url, png) = (client.clone(), url.clone(), png.clone());
+            let (client, url, body) = (client.clone(), url.clone(), body.clone());
             tokio::spawn(async move {
-                let (mut lat, mut errors, mut batches) = (Vec::new(), 0usize, Vec::new());
+                let (mut lat, mut errors, mut batches, mut timings) = (Vec::new(), 0usize, Vec::new(), Vec::new());
                 while Instant::now() < until {
-                    let form = reqwest::multipart::Form::new().part("image", reqwest::multipart::Part::bytes(png.clone()).file_name("f.png")).text("query", "the red coffee mug");
                     let t = Instant::now();
-                    match client.post(&url).multipart(form).send().await {
+                    match client.post(&url).header(reqwest::header::CONTENT_TYPE, format!("multipart/form-data; boundary={BOUNDARY}")).body(body.clone()).send().await {
                         Ok(r) if r.status().is_success() => {
                             let v: serde_json::Value = r.json().await.unwrap();
                             lat.push(t.elapsed().as_secs_f64() * 1e3);
                             batches.push(v["batch_size"].as_f64().unwrap_or(1.0));
+                            let t = &v["timing_ms"];
+                            timings.push((t["queue"].as_f64().unwrap_or(f64::NAN), t["inference"].as_f64().unwrap_or(f64::NAN)));
                         }
                         _ => errors += 1,
                     }
                 }
-                (lat, errors, batches)
+                (lat, errors, batches, timings)
             })
         })
         .collect();
-    let (mut lat, mut errors, mut batches) = (Vec::new(), 0, Vec::new());
+    let (mut lat, mut errors, mut batches, mut timings) = (Vec::new(), 0, Vec::new(), Vec::new());
     for t in tasks {
-        let (l, e, b) = t.await.unwrap();
+        let (l, e, b, tm) = t.await.unwrap();
         lat.extend(l);
         errors += e;
         batches.extend(b);
+        timings.extend(tm);
     }
     let elapsed = start.elapsed().as_secs_f64();
     lat.sort_by(f64::total_cmp);
-    Run { rps: lat.len() as f64 / elapsed, p50: percentile(&lat, 0.5), p99: percentile(&lat, 0.99), errors, mean_batch: batches.iter().sum::<f64>() / batches.len().max(1) as f64 }
+    Run {
+        rps: lat.len() as f64 / elapsed,
+        p50: percentile(&lat, 0.5),
+        p99: percentile(&lat, 0.99),
+        errors,
+        mean_batch: batches.iter().sum::<f64>() / batches.len().max(1) as f64,
+        queue_ms: median(timings.iter().map(|t| t.0).collect()),
+        inference_ms: median(timings.iter().map(|t| t.1).collect()),
+    }
 }
 
 /// Starts `bin serve` on a free port and waits until it is ready; returns it and its /ground URL.
@@ -122,8 +202,10 @@ fn median(mut v: Vec<f64>) -> f64 {
     percentile(&v, 0.5)
 }
 
-/// This binary against `baseline` in alternating rounds, at max batch 4.
-fn compare(rt: &tokio::runtime::Runtime, bin: &std::path::Path, baseline: &std::path::Path, bundle: &std::path::Path, ort: &std::path::Path, png: &[u8], secs: f64) {
+/// This binary against `baseline` (or the peer) and raw ONNX Runtime in alternating rounds, at
+/// max batch 4: the comparison the README's performance table comes from.
+fn compare(rt: &tokio::runtime::Runtime, bin: &std::path::Path, baseline: &std::path::Path, bundle: &std::path::Path, ort: &std::path::Path, frame: &[u8], secs: f64) {
+    const ROUNDS: usize = 5;
     let (args, baseline_args) = (std::env::var("ZSG_BENCH_ARGS").unwrap_or_default(), std::env::var("ZSG_BENCH_BASELINE_ARGS").unwrap_or_default());
     let (mut new, new_url) = serve(bin, bundle, ort, 4, &args);
     let peer = std::env::var("ZSG_BENCH_PEER").ok();
@@ -131,27 +213,136 @@ fn compare(rt: &tokio::runtime::Runtime, bin: &std::path::Path, baseline: &std::
         Some(python) => serve_peer(python, bundle),
         None => serve(baseline, bundle, ort, 4, &baseline_args),
     };
+    // Raw ONNX Runtime's two reference points: one session on every core (what a lone request can
+    // get), and one single-threaded session per core side by side (the most the cores give).
+    let (mut wide, mut per_core) = (RawOrt::load(bundle, ort, 1, cores()), RawOrt::load(bundle, ort, cores(), 1));
     let against = peer.as_ref().map_or_else(|| format!("{} [{baseline_args}]", baseline.display()), |_| "the FastAPI peer (tools/peer)".to_string());
-    println!("\nthis binary [{args}] against {against} (max batch 4, 5 alternating rounds of {:.1} s each):\n\n| concurrency | this req/s | baseline req/s | ratio | this p50 ms | baseline p50 ms | this p99 ms | baseline p99 ms |\n|---|---|---|---|---|---|---|---|", secs / 2.0);
+    println!(
+        "\nthis binary [{args}] against {against} and raw ONNX Runtime (max batch 4, {ROUNDS} alternating rounds of {:.1} s each, medians):\n\n| concurrency | this req/s | baseline req/s | ratio | this p50 ms | baseline p50 ms | this p99 ms | baseline p99 ms | p99 ratio | this queue ms | this inference ms |\n|---|---|---|---|---|---|---|---|---|---|---|",
+        secs / 2.0
+    );
+    let mut raw = Vec::new();
     for c in [1usize, 4, 16] {
-        let (mut a, mut b, mut pa, mut pb, mut qa, mut qb) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        for _ in 0..5 {
-            let r = rt.block_on(load(new_url.clone(), png.to_vec(), c, secs / 2.0));
-            a.push(r.rps);
-            pa.push(r.p50);
-            qa.push(r.p99);
-            let r = rt.block_on(load(old_url.clone(), png.to_vec(), c, secs / 2.0));
-            b.push(r.rps);
-            pb.push(r.p50);
-            qb.push(r.p99);
+        let (mut a, mut b, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..ROUNDS {
+            let x = rt.block_on(load(new_url.clone(), frame.to_vec(), c, secs / 2.0));
+            let y = rt.block_on(load(old_url.clone(), frame.to_vec(), c, secs / 2.0));
+            ratios.push((x.rps / y.rps, x.p99 / y.p99));
+            // Raw rounds interleave with the served ones: one session on every core beside
+            // concurrency 1, one per core beside the highest concurrency.
+            match c {
+                1 => raw.push(("wide", x.rps, x.inference_ms, wide.round(secs / 2.0))),
+                16 => raw.push(("per_core", x.rps, x.inference_ms, per_core.round(secs / 2.0))),
+                _ => {}
+            }
+            a.push(x);
+            b.push(y);
         }
-        let ratios: Vec<f64> = a.iter().zip(&b).map(|(x, y)| x / y).collect();
-        println!("| {c} | {:.1} | {:.1} | {:.3} | {:.1} | {:.1} | {:.1} | {:.1} |", median(a), median(b), median(ratios), median(pa), median(pb), median(qa), median(qb));
+        let m = |runs: &[Run], f: fn(&Run) -> f64| median(runs.iter().map(f).collect());
+        println!(
+            "| {c} | {:.1} | {:.1} | {:.3} | {:.1} | {:.1} | {:.1} | {:.1} | {:.3} | {:.2} | {:.1} |",
+            m(&a, |r| r.rps),
+            m(&b, |r| r.rps),
+            median(ratios.iter().map(|r| r.0).collect()),
+            m(&a, |r| r.p50),
+            m(&b, |r| r.p50),
+            m(&a, |r| r.p99),
+            m(&b, |r| r.p99),
+            median(ratios.iter().map(|r| r.1).collect()),
+            m(&a, |r| r.queue_ms),
+            m(&a, |r| r.inference_ms),
+        );
     }
+    let pick = |kind: &str| raw.iter().filter(|r| r.0 == kind).collect::<Vec<_>>();
+    let (w, p) = (pick("wide"), pick("per_core"));
+    println!(
+        "\nraw ONNX Runtime, batch 1, in the same rounds: 1 session x {} threads {:.1} images/s, {:.2} ms per call; this binary's own inference at concurrency 1 {:.2} ms (ratio {:.3})",
+        cores(),
+        median(w.iter().map(|r| r.3 .0).collect()),
+        median(w.iter().map(|r| r.3 .1).collect()),
+        median(w.iter().map(|r| r.2).collect()),
+        median(w.iter().map(|r| r.2 / r.3 .1).collect()),
+    );
+    println!(
+        "raw ONNX Runtime, {} sessions x 1 thread side by side: {:.1} images/s; this binary at concurrency 16: ratio {:.3}",
+        cores(),
+        median(p.iter().map(|r| r.3 .0).collect()),
+        median(p.iter().map(|r| r.1 / r.3 .0).collect()),
+    );
+    println!("this binary's server RSS after the rounds: {:.1} MiB", rss_mib(new.id()));
     for child in [&mut new, &mut old] {
         let _ = child.kill();
         let _ = child.wait();
     }
+}
+
+/// A process's resident memory, from /proc (NaN where it cannot be read).
+fn rss_mib(pid: u32) -> f64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    status.lines().find(|l| l.starts_with("VmRSS:")).and_then(|l| l.split_whitespace().nth(1)).and_then(|k| k.parse::<f64>().ok()).map_or(f64::NAN, |k| k / 1024.0)
+}
+
+/// A burst of `n` requests sent at once, on connections opened beforehand, to a server started
+/// with `--max-queue 4`: how fast the refused ones hear 429, and whether the server then answers
+/// normally. Prints the counts by status and the medians.
+fn burst(rt: &tokio::runtime::Runtime, bin: &std::path::Path, bundle: &std::path::Path, ort: &std::path::Path, frame: &[u8], n: usize) {
+    let (mut child, url) = serve(bin, bundle, ort, 4, "--max-queue 4");
+    let health = url.replace("/ground", "/healthz");
+    let body = ground_body(frame);
+    let results: Vec<(u16, f64)> = rt.block_on(async {
+        let clients: Vec<reqwest::Client> = (0..n).map(|_| reqwest::Client::builder().tcp_nodelay(true).build().unwrap()).collect();
+        for c in &clients {
+            c.get(&health).send().await.unwrap();
+        }
+        let go = std::sync::Arc::new(tokio::sync::Barrier::new(n));
+        let tasks: Vec<_> = clients
+            .into_iter()
+            .map(|c| {
+                let (url, body, go) = (url.clone(), body.clone(), go.clone());
+                tokio::spawn(async move {
+                    go.wait().await;
+                    let t = Instant::now();
+                    let r = c.post(&url).header(reqwest::header::CONTENT_TYPE, format!("multipart/form-data; boundary={BOUNDARY}")).body(body).send().await.unwrap();
+                    let status = r.status().as_u16();
+                    let _ = r.bytes().await;
+                    (status, t.elapsed().as_secs_f64() * 1e3)
+                })
+            })
+            .collect();
+        let mut out = Vec::new();
+        for t in tasks {
+            out.push(t.await.unwrap());
+        }
+        out
+    });
+    let of = |code: u16| results.iter().filter(|r| r.0 == code).map(|r| r.1).collect::<Vec<_>>();
+    let (ok, refused) = (of(200), of(429));
+    let others = results.len() - ok.len() - refused.len();
+    let after = rt.block_on(async {
+        let t = Instant::now();
+        let r = reqwest::Client::new().post(&url).header(reqwest::header::CONTENT_TYPE, format!("multipart/form-data; boundary={BOUNDARY}")).body(body.clone()).send().await.unwrap();
+        (r.status().as_u16(), t.elapsed().as_secs_f64() * 1e3)
+    });
+    println!(
+        "\nburst of {n} requests at once, --max-queue 4: {} answered 200 (median {:.1} ms), {} refused 429 (median {:.1} ms, slowest {:.1} ms), {others} other; the next request: {} in {:.1} ms",
+        ok.len(),
+        median(ok),
+        refused.len(),
+        median(refused.clone()),
+        refused.iter().copied().fold(f64::NAN, f64::max),
+        after.0,
+        after.1
+    );
+    let _ = child.kill();
+    let _ = child.wait();
+}
+
+/// A camera frame as clients send it: 640×480 JPEG at quality 90.
+fn jpeg_frame() -> Vec<u8> {
+    let scene = generate_scene(&SynthConfig::default(), 1);
+    let mut out = Vec::new();
+    image::RgbImage::from_raw(640, 480, scene.rgb).unwrap().write_with_encoder(image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 90)).unwrap();
+    out
 }
 
 fn main() {
@@ -162,28 +353,25 @@ fn main() {
     let batches: Vec<usize> = std::env::var("ZSG_BENCH_BATCHES").unwrap_or_else(|_| "1,4".into()).split(',').filter_map(|s| s.parse().ok()).collect();
     let bin = root.join("target/release/zsg");
     assert!(bin.exists(), "build the release binary first (cargo build --release)");
-    println!("bundle {} · {} s per point · {} cores", bundle.display(), secs, std::thread::available_parallelism().map_or(0, |n| n.get()));
-    let (ort1, ort1_p50) = raw_ort(&bundle, &ort, secs, 1);
-    let (ort4, _) = raw_ort(&bundle, &ort, secs, 4);
-    println!("raw ONNX Runtime: batch 1 {ort1:.1} images/s (p50 {ort1_p50:.1} ms); batch 4 {ort4:.1} images/s");
-    // The best use of the cores by raw ONNX Runtime: one single-threaded session per core, side by side.
-    let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
-    let parallel: f64 = std::thread::scope(|s| (0..cores).map(|_| s.spawn(|| raw_ort_threads(&bundle, &ort, secs, 1, 1).0)).collect::<Vec<_>>().into_iter().map(|h| h.join().unwrap()).sum());
-    println!("raw ONNX Runtime, {cores} sessions x 1 thread in parallel, batch 1: {parallel:.1} images/s in all");
-    let scene = generate_scene(&SynthConfig::default(), 1);
-    let png = png_rgb(&scene.rgb, 640, 480);
-    println!("\n| max batch | concurrency | requests/s | p50 ms | p99 ms | mean batch | errors | vs raw ORT b1 |\n|---|---|---|---|---|---|---|---|");
+    println!("bundle {} · {} s per point · {} cores · {}", bundle.display(), secs, cores(), cpu());
+    let frame = jpeg_frame();
     let rt = tokio::runtime::Runtime::new().unwrap();
-    for &mb in &batches {
-        let (mut child, url) = serve(&bin, &bundle, &ort, mb, "");
-        for c in [1usize, 4, 16] {
-            let r = rt.block_on(load(url.clone(), png.clone(), c, secs));
-            println!("| {mb} | {c} | {:.1} | {:.1} | {:.1} | {:.2} | {} | {:.2} |", r.rps, r.p50, r.p99, r.mean_batch, r.errors, r.rps / ort1);
+    if !batches.is_empty() {
+        let (ort1, ort4) = (raw_ort_batch(&bundle, &ort, secs, 1), raw_ort_batch(&bundle, &ort, secs, 4));
+        println!("raw ONNX Runtime, 1 session x {} threads: batch 1 {ort1:.1} images/s; batch 4 {ort4:.1} images/s", cores());
+        println!("\n| max batch | concurrency | requests/s | p50 ms | p99 ms | mean batch | errors | vs raw ORT b1 |\n|---|---|---|---|---|---|---|---|");
+        for &mb in &batches {
+            let (mut child, url) = serve(&bin, &bundle, &ort, mb, "");
+            for c in [1usize, 4, 16] {
+                let r = rt.block_on(load(url.clone(), frame.clone(), c, secs));
+                println!("| {mb} | {c} | {:.1} | {:.1} | {:.1} | {:.2} | {} | {:.2} |", r.rps, r.p50, r.p99, r.mean_batch, r.errors, r.rps / ort1);
+            }
+            let _ = child.kill();
+            let _ = child.wait();
         }
-        let _ = child.kill();
-        let _ = child.wait();
     }
     if let Some(baseline) = std::env::var("ZSG_BENCH_BASELINE").ok().or_else(|| std::env::var("ZSG_BENCH_PEER").ok().map(|_| bin.display().to_string())) {
-        compare(&rt, &bin, std::path::Path::new(&baseline), &bundle, &ort, &png, secs);
+        compare(&rt, &bin, std::path::Path::new(&baseline), &bundle, &ort, &frame, secs);
     }
+    burst(&rt, &bin, &bundle, &ort, &frame, 64);
 }

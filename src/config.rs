@@ -38,16 +38,45 @@ pub struct ModelArgs {
     /// ONNX Runtime intra-op threads per model instance (default: the cores shared out among the instances).
     #[arg(long, env = "ZSG_THREADS")]
     pub threads: Option<usize>,
-    /// Model instances: copies of the model, each running its own batch, all fed from one queue.
-    #[arg(long, env = "ZSG_INSTANCES", default_value_t = 1)]
-    pub instances: usize,
+    /// Model instances: copies of the model, each running its own batch, all fed from one queue
+    /// (default: one per core, as `cargo bench --bench http_load` measured best).
+    #[arg(long, env = "ZSG_INSTANCES")]
+    pub instances: Option<usize>,
+    /// Intra-op threads of one more session that runs a request arriving while every instance is
+    /// idle, so a lone request gets all cores (default: every core, where the instances share
+    /// them out; 0: none, a lone request runs on an instance).
+    #[arg(long, env = "ZSG_SOLO_THREADS")]
+    pub solo_threads: Option<usize>,
+}
+
+/// The cores this process may use.
+pub fn cores() -> usize {
+    std::thread::available_parallelism().map_or(2, |n| n.get())
 }
 
 impl ModelArgs {
+    /// Model instances to load.
+    pub fn instances(&self) -> usize {
+        self.instances.unwrap_or_else(cores).max(1)
+    }
+
     /// Threads to give each instance's ONNX Runtime session.
     pub fn threads(&self) -> usize {
-        let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
-        self.threads.unwrap_or((cores / self.instances.max(1)).max(1))
+        self.threads.unwrap_or((cores() / self.instances()).max(1)).max(1)
+    }
+
+    /// Threads of the solo session; 0 for none (then the instances already use every core).
+    pub fn solo_threads(&self) -> usize {
+        let spread = self.instances() > 1 || self.threads() < cores();
+        self.solo_threads.unwrap_or(if spread { cores() } else { 0 })
+    }
+
+    /// The threads one request alone runs on: the solo session's, else an instance's.
+    pub fn lone_threads(&self) -> usize {
+        match self.solo_threads() {
+            0 => self.threads(),
+            n => n,
+        }
     }
 }
 

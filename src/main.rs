@@ -208,7 +208,7 @@ fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
     let depth_scale = a.depth_scale.map(check::depth_scale).transpose()?;
     let intrinsics = a.intrinsics.map(|k| input::depth::check(k, "intrinsics")).transpose()?;
     anyhow::ensure!(a.depth.is_some() || (a.ply.is_none() && depth_scale.is_none() && intrinsics.is_none()), "--ply, --depth-scale and --intrinsics need --depth");
-    let bundle = Bundle::load(&a.model.model, &a.model.ort_lib, a.model.threads()).map_err(|e| anyhow::anyhow!(zsg_serve::server::missing_model_help(&e, &a.model.model)))?;
+    let bundle = Bundle::load(&a.model.model, &a.model.ort_lib, a.model.lone_threads()).map_err(|e| anyhow::anyhow!(zsg_serve::server::missing_model_help(&e, &a.model.model)))?;
     let (image, depth) = (read(&a.image)?, a.depth.as_deref().map(read).transpose()?);
     let (frame, depth) = input::frames(&image, depth.as_deref(), depth_scale, intrinsics, &limits)?;
     // The same core as the server, on a batcher of one.

@@ -52,14 +52,23 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
     let metrics = Arc::new(Metrics::new());
     let batching = BatchConfig { max_batch: args.max_batch.max(1), max_wait_us: args.max_wait_us, max_queue: args.max_queue.max(1) };
     // Instances beyond the first: more sessions of the same graph, each with its own threads.
+    let path = model_dir.join(&manifest.model);
+    let session = |threads: usize| -> anyhow::Result<OrtModel> { Ok(OrtModel::load(crate::model::session::environment(&args.model.ort_lib)?, &path, &manifest, threads)?) };
     let mut models = vec![model];
-    for _ in 1..args.model.instances.max(1) {
-        let (env, path) = (crate::model::session::environment(&args.model.ort_lib)?, model_dir.join(&manifest.model));
-        models.push(OrtModel::load(env, &path, &manifest, threads)?);
+    for _ in 1..args.model.instances() {
+        models.push(session(threads)?);
     }
+    let solo = match args.model.solo_threads() {
+        0 => None,
+        n => Some(session(n)?),
+    };
+    tracing::info!(instances = models.len(), threads, solo_threads = args.model.solo_threads(), "model sessions loaded");
     let batcher = match args.test_inference_delay_ms {
-        0 => Batcher::spawn_instances(models, batching, metrics.clone()),
-        ms => Batcher::spawn_instances(models.into_iter().map(|m| Delayed(m, Duration::from_millis(ms))).collect(), batching, metrics.clone()),
+        0 => Batcher::spawn_instances(models, solo, batching, metrics.clone()),
+        ms => {
+            let slow = |m| Delayed(m, Duration::from_millis(ms));
+            Batcher::spawn_instances(models.into_iter().map(slow).collect(), solo.map(slow), batching, metrics.clone())
+        }
     };
     let ready = Arc::new(AtomicBool::new(false));
     let state = Arc::new(AppState {
@@ -72,6 +81,7 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
             vocabulary: preprocessor.words.len(),
             max_query_tokens: manifest.words.max_query_len,
             anchors: manifest.anchor_count(),
+            precision: manifest.precision().to_string(),
             provenance: manifest.provenance.clone(),
         },
         // Requests in decode, preprocessing and the queue, plus the batch running.

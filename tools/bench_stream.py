@@ -1,13 +1,18 @@
 """WebSocket streaming benchmark: result rate and latency for 1 and 4 concurrent streams at 30 fps
-input, with and without clouds, and the server's RSS over a long stream.
+input, with and without clouds; one stream against sequential `POST /ground` requests of the
+same JPEG frames (alternating rounds, medians); each of four streams' share; and the server's
+RSS over a long stream and at the end.
 
-Usage: python tools/bench_stream.py --bundle DIR [--seconds 10] [--soak 300]
+Usage: python tools/bench_stream.py --bundle DIR [--seconds 10] [--rounds 3] [--soak 300]
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import http.client
+import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -26,7 +31,7 @@ def rss_kib(pid: int) -> int:
     return -1
 
 
-async def streams(url: str, data: Path, n: int, seconds: float, clouds: bool) -> list[dict]:
+async def streams(url: str, data: Path, n: int, seconds: float, clouds: bool, depth: bool = True) -> list[dict]:
     def args() -> argparse.Namespace:
         return argparse.Namespace(
             url=url,
@@ -37,7 +42,7 @@ async def streams(url: str, data: Path, n: int, seconds: float, clouds: bool) ->
             mode="continuous",
             query_every=30,
             encoding="jpeg",
-            depth=True,
+            depth=depth,
             clouds=clouds,
             top_k=1,
             drain=1.0,
@@ -47,11 +52,37 @@ async def streams(url: str, data: Path, n: int, seconds: float, clouds: bool) ->
     return await asyncio.gather(*(stream_client.stream(args()) for _ in range(n)))
 
 
+def http_rate(addr: str, frames: list[bytes], seconds: float) -> float:
+    """Answers/s of back-to-back `POST /ground` requests (one kept-alive connection, the frames in
+    turn, each body sent whole): what one HTTP client at concurrency 1 gets."""
+    host, port = addr.rsplit(":", 1)
+    c = http.client.HTTPConnection(host, int(port))
+    c.connect()
+    c.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    boundary = "bench-stream"
+    n, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        jpeg = frames[n % len(frames)]
+        body = (
+            f'--{boundary}\r\nContent-Disposition: form-data; name="image"; filename="f.jpg"\r\nContent-Type: image/jpeg\r\n\r\n'.encode()
+            + jpeg
+            + f'\r\n--{boundary}\r\nContent-Disposition: form-data; name="query"\r\n\r\nthe red mug\r\n--{boundary}--\r\n'.encode()
+        )
+        c.request("POST", "/ground", body, {"Content-Type": f"multipart/form-data; boundary={boundary}"})
+        r = c.getresponse()
+        r.read()
+        if r.status != 200:
+            raise SystemExit(f"POST /ground answered {r.status}")
+        n += 1
+    return n / (time.perf_counter() - start)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--bundle", type=Path, default=ROOT / "models" / "zsg-lite-synth")
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--soak", type=float, default=300.0)
+    ap.add_argument("--rounds", type=int, default=3, help="alternating rounds of one stream against HTTP at concurrency 1")
     a = ap.parse_args()
     zsg = ROOT / "target" / "release" / "zsg"
     data = Path(tempfile.mkdtemp()) / "frames"
@@ -61,7 +92,20 @@ def main() -> None:
     while p.stdout.readline().strip() != "ready":
         pass
     url = f"ws://{addr}/ws"
+    # One stream against HTTP at concurrency 1, the same JPEG frames and query, no depth.
+    jpegs = [f[0] for f in stream_client.load_frames(data, "jpeg", False)]
+    ratios, ws_rates, http_rates = [], [], []
+    for _ in range(a.rounds):
+        ws = asyncio.run(streams(url, data, 1, a.seconds, False, depth=False))[0]["result_rate_hz"]
+        web = http_rate(addr, jpegs, a.seconds)
+        ws_rates.append(ws)
+        http_rates.append(web)
+        ratios.append(ws / web)
+    print(
+        f"one 30 fps stream {statistics.median(ws_rates):.1f} results/s, HTTP at concurrency 1 {statistics.median(http_rates):.1f} answers/s: ratio {statistics.median(ratios):.3f} (median of {a.rounds} alternating rounds)\n"
+    )
     print("| streams | clouds | results/s per stream | p50 ms | p99 ms | skipped per stream |\n|---|---|---|---|---|---|")
+    shares = []
     for n in (1, 4):
         for clouds in (False, True):
             res = asyncio.run(streams(url, data, n, a.seconds, clouds))
@@ -70,11 +114,17 @@ def main() -> None:
             p99 = max(r["latency_ms_p99"] for r in res)
             skipped = sum(r["skipped_frames"] for r in res) / n
             print(f"| {n} | {'yes' if clouds else 'no'} | {rate:.1f} | {p50:.1f} | {p99:.1f} | {skipped:.0f} |", flush=True)
+            if n > 1:
+                each = [r["result_rate_hz"] for r in res]
+                shares.append((clouds, each, max(abs(x / rate - 1) for x in each)))
+    for clouds, each, worst in shares:
+        print(f"{len(each)} streams{' with clouds' if clouds else ''}: {', '.join(f'{x:.1f}' for x in each)} results/s; the farthest from the mean is {worst:.1%} off it")
     if a.soak > 0:
         start_rss = rss_kib(p.pid)
         t = time.time()
         res = asyncio.run(streams(url, data, 1, a.soak, True))[0]
         print(f"soak: {a.soak:.0f} s stream with clouds, {res['results']} results; server RSS {start_rss / 1024:.1f} MiB at start, {rss_kib(p.pid) / 1024:.1f} MiB at end ({time.time() - t:.0f} s)")
+    print(f"server RSS after the benchmark: {rss_kib(p.pid) / 1024:.1f} MiB")
     p.terminate()
     p.wait(timeout=10)
 

@@ -216,7 +216,7 @@ impl From<GroundError> for ApiError {
             GroundError::Preprocess(e) => ApiError::Preprocess(e),
             GroundError::Batch(e) => ApiError::Batch(e),
             GroundError::Option { field, problem } => ApiError::Input(InputError::InvalidField { field, problem }),
-            GroundError::Internal(why) => ApiError::Internal(why),
+            GroundError::Internal(why) => ApiError::Internal(why.to_string()),
         }
     }
 }

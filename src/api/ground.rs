@@ -103,12 +103,15 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
         return Err(InputError::NeedsDepth("format=ply").into());
     }
     let limits = app.limits;
-    let (frame, depth, form) = tokio::task::spawn_blocking(move || {
-        let (frame, depth) = input::frames(&form.image, form.depth.as_deref(), form.depth_scale, form.intrinsics, &limits)?;
-        Ok::<_, InputError>((frame, depth, form))
-    })
-    .await
-    .map_err(|e| ApiError::Internal(e.to_string()))??;
+    let (frame, depth, form) = app
+        .grounder
+        .cpu()
+        .run(move || {
+            let (frame, depth) = input::frames(&form.image, form.depth.as_deref(), form.depth_scale, form.intrinsics, &limits)?;
+            Ok::<_, InputError>((frame, depth, form))
+        })
+        .await
+        .map_err(|e| ApiError::Internal(e.to_string()))??;
     let options = Options { top_k: form.top_k, min_score: form.min_score, min_confidence: form.min_confidence, clahe: form.clahe };
     let grounded = app.grounder.ground(Request { frame, depth, query: form.query, options, start }).await?;
     let warnings = form.warnings;

@@ -48,6 +48,8 @@ pub struct ModelInfo {
     pub max_query_tokens: usize,
     /// Anchors per image.
     pub anchors: usize,
+    /// The ONNX graph's precision: "int8" (quantized) or "fp32".
+    pub precision: String,
     /// Training provenance from the manifest.
     #[schema(value_type = Object)]
     pub provenance: serde_json::Value,

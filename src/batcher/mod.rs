@@ -6,10 +6,14 @@
 //! runs the backend once for the batch off the runtime, and answers each job on its oneshot.
 //! A panicking backend answers its batch with an internal error and marks the batcher unhealthy
 //! (readiness off) until the backend has recovered; the worker then goes on with the next batch.
+//!
+//! With several instances (each a session with its share of the cores) there may also be a *solo*
+//! backend using every core: a batch of one that finds no other instance running goes to it, so
+//! a request alone gets the latency of all cores, and under load each core runs its own batch.
 
 use std::panic::AssertUnwindSafe;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use tokio::sync::{mpsc, oneshot};
@@ -105,24 +109,42 @@ pub struct Batcher {
     config: BatchConfig,
     /// Where queue and batch metrics go.
     metrics: Arc<Metrics>,
-    /// False while the backend recovers from a panic, and for good once the worker has stopped.
+    /// False while a backend recovers from a panic, and for good once a worker has stopped.
     healthy: Arc<AtomicBool>,
+}
+
+/// What the workers share: the queue, the knobs, and the solo backend with what decides its use.
+struct Shared<B> {
+    /// The receiving side of the queue; workers take turns at it.
+    rx: tokio::sync::Mutex<mpsc::Receiver<Job>>,
+    /// Batch size and wait.
+    config: BatchConfig,
+    /// Where batch metrics go.
+    metrics: Arc<Metrics>,
+    /// The batcher's readiness (see [`Batcher::healthy`]).
+    healthy: Arc<AtomicBool>,
+    /// Workers running a batch now: a batch of one that finds none may take the solo backend.
+    busy: AtomicUsize,
+    /// The every-core backend for lone requests (a mutex only to share it: one user at a time by
+    /// construction, as only a worker that found `busy` at zero takes it).
+    solo: Option<Mutex<B>>,
 }
 
 impl Batcher {
     /// Starts the worker task on the current runtime.
     pub fn spawn<B: Backend>(backend: B, config: BatchConfig, metrics: Arc<Metrics>) -> Self {
-        Self::spawn_instances(vec![backend], config, metrics)
+        Self::spawn_instances(vec![backend], None, config, metrics)
     }
 
     /// Starts one worker per backend (model instances), all fed from the one queue: under load
-    /// each runs its own batch, so every core works on its own inference.
-    pub fn spawn_instances<B: Backend>(backends: Vec<B>, config: BatchConfig, metrics: Arc<Metrics>) -> Self {
+    /// each runs its own batch, so every core works on its own inference. `solo`, if given, runs
+    /// the batches of one that arrive while no instance is busy (see the module docs).
+    pub fn spawn_instances<B: Backend>(backends: Vec<B>, solo: Option<B>, config: BatchConfig, metrics: Arc<Metrics>) -> Self {
         let (tx, rx) = mpsc::channel(config.max_queue.max(1));
-        let rx = Arc::new(tokio::sync::Mutex::new(rx));
         let healthy = Arc::new(AtomicBool::new(true));
+        let shared = Arc::new(Shared { rx: tokio::sync::Mutex::new(rx), config, metrics: metrics.clone(), healthy: healthy.clone(), busy: AtomicUsize::new(0), solo: solo.map(Mutex::new) });
         for backend in backends {
-            tokio::spawn(worker(backend, rx.clone(), config, metrics.clone(), healthy.clone()));
+            tokio::spawn(worker(backend, shared.clone()));
         }
         Self { tx, config, metrics, healthy }
     }
@@ -182,8 +204,19 @@ async fn next_batch(rx: &tokio::sync::Mutex<mpsc::Receiver<Job>>, config: &Batch
     Some(jobs)
 }
 
-async fn worker<B: Backend>(mut backend: B, rx: Arc<tokio::sync::Mutex<mpsc::Receiver<Job>>>, config: BatchConfig, metrics: Arc<Metrics>, healthy: Arc<AtomicBool>) {
-    while let Some(mut jobs) = next_batch(&rx, &config).await {
+/// The panic's message, for the log and the error.
+fn panic_message(panic: &(dyn std::any::Any + Send)) -> String {
+    panic.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| panic.downcast_ref::<String>().cloned()).unwrap_or_else(|| "no message".into())
+}
+
+/// Locks the solo backend; a panic inside it is recovered from separately, so poison is ignored.
+fn lock<B>(solo: &Mutex<B>) -> std::sync::MutexGuard<'_, B> {
+    solo.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+async fn worker<B: Backend>(mut backend: B, shared: Arc<Shared<B>>) {
+    let (config, metrics) = (shared.config, shared.metrics.clone());
+    while let Some(mut jobs) = next_batch(&shared.rx, &config).await {
         metrics.queue_depth.sub(jobs.len() as i64);
         let now = Instant::now();
         jobs.retain_mut(|j| {
@@ -201,31 +234,42 @@ async fn worker<B: Backend>(mut backend: B, rx: Arc<tokio::sync::Mutex<mpsc::Rec
         if jobs.is_empty() {
             continue;
         }
+        // Alone: no other worker is running a batch, and nobody shares this one.
+        let solo = shared.busy.fetch_add(1, Ordering::AcqRel) == 0 && jobs.len() == 1 && shared.solo.is_some();
         let started = Instant::now();
+        let sh = shared.clone();
         let ran = tokio::task::spawn_blocking(move || {
             let batch = BatchInputs { images: jobs.iter().map(|j| j.input.image.as_slice()).collect(), queries: jobs.iter().map(|j| j.input.qvec.as_slice()).collect() };
-            let result = std::panic::catch_unwind(AssertUnwindSafe(|| backend.run(&batch)));
+            let result = match sh.solo.as_ref().filter(|_| solo) {
+                Some(s) => std::panic::catch_unwind(AssertUnwindSafe(|| lock(s).run(&batch))),
+                None => std::panic::catch_unwind(AssertUnwindSafe(|| backend.run(&batch))),
+            };
             (backend, result, jobs)
         })
         .await;
+        shared.busy.fetch_sub(1, Ordering::AcqRel);
         let Ok((back, result, jobs)) = ran else {
             // Only a panic outside the backend lands here; the backend went with it.
             tracing::error!("the inference worker failed; stopping it (restart the server)");
-            healthy.store(false, Ordering::Release);
+            shared.healthy.store(false, Ordering::Release);
             return;
         };
         backend = back;
         let result = match result {
             Ok(r) => r,
             Err(panic) => {
-                let why = panic.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| panic.downcast_ref::<String>().cloned()).unwrap_or_else(|| "no message".into());
-                tracing::error!(panic = %why, batch = jobs.len(), "inference backend panicked; answering its batch with an error and recovering");
-                healthy.store(false, Ordering::Release);
+                let why = panic_message(panic.as_ref());
+                tracing::error!(panic = %why, batch = jobs.len(), solo, "inference backend panicked; answering its batch with an error and recovering");
+                shared.healthy.store(false, Ordering::Release);
                 for j in jobs {
                     let _ = j.reply.send(Err(BatchError::Panicked(why.clone())));
                 }
+                let sh = shared.clone();
                 let Ok((back, recovered)) = tokio::task::spawn_blocking(move || {
-                    let r = backend.recover();
+                    let r = match sh.solo.as_ref().filter(|_| solo) {
+                        Some(s) => lock(s).recover(),
+                        None => backend.recover(),
+                    };
                     (backend, r)
                 })
                 .await
@@ -235,7 +279,7 @@ async fn worker<B: Backend>(mut backend: B, rx: Arc<tokio::sync::Mutex<mpsc::Rec
                 };
                 backend = back;
                 match recovered {
-                    Ok(()) => healthy.store(true, Ordering::Release),
+                    Ok(()) => shared.healthy.store(true, Ordering::Release),
                     Err(e) => tracing::error!(error = %e, "inference backend did not recover; staying not ready (restart the server)"),
                 }
                 continue;

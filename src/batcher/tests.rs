@@ -229,7 +229,7 @@ impl Backend for Overlap {
 async fn model_instances_run_their_batches_side_by_side_from_one_queue() {
     let running = Arc::new(Mutex::new((0, 0)));
     let backends = vec![Overlap { running: running.clone() }, Overlap { running: running.clone() }];
-    let b = Batcher::spawn_instances(backends, BatchConfig { max_batch: 1, max_wait_us: 0, max_queue: 8 }, Arc::new(Metrics::new()));
+    let b = Batcher::spawn_instances(backends, None, BatchConfig { max_batch: 1, max_wait_us: 0, max_queue: 8 }, Arc::new(Metrics::new()));
     let futs: Vec<_> = (0..4)
         .map(|k| {
             let b = b.clone();
@@ -240,4 +240,41 @@ async fn model_instances_run_their_batches_side_by_side_from_one_queue() {
         assert_eq!(f.await.unwrap().output.logits, vec![k as f32]);
     }
     assert_eq!(running.lock().unwrap().1, 2, "two instances should have run at once");
+}
+
+/// Answers with its own name in the regression, so a test sees which backend ran each request.
+struct Named(f32, Arc<Mutex<(usize, usize)>>);
+
+impl Backend for Named {
+    fn run(&mut self, batch: &BatchInputs) -> Result<Vec<RawOutput>, ModelError> {
+        Overlap { running: self.1.clone() }.run(batch)?;
+        Ok(batch.images.iter().map(|i| RawOutput { logits: vec![i[0]], regression: vec![self.0; 4], plural_logit: None }).collect())
+    }
+}
+
+#[tokio::test]
+async fn a_lone_request_runs_on_the_solo_backend_and_a_crowd_on_the_instances() {
+    let running = Arc::new(Mutex::new((0, 0)));
+    let instances = vec![Named(1.0, running.clone()), Named(2.0, running.clone())];
+    let b = Batcher::spawn_instances(instances, Some(Named(9.0, running.clone())), BatchConfig { max_batch: 1, max_wait_us: 0, max_queue: 8 }, Arc::new(Metrics::new()));
+    for k in 0..2 {
+        let done = b.infer(input(k as f32), later(5000), 5000).await.unwrap();
+        assert_eq!(done.output.regression[0], 9.0, "request {k} came alone and should have had every core");
+    }
+    let futs: Vec<_> = (0..4)
+        .map(|k| {
+            let b = b.clone();
+            tokio::spawn(async move { b.infer(input(k as f32), later(5000), 5000).await.unwrap() })
+        })
+        .collect();
+    let mut ran_on = Vec::new();
+    for (k, f) in futs.into_iter().enumerate() {
+        let done = f.await.unwrap();
+        assert_eq!(done.output.logits, vec![k as f32], "request {k} got someone else's answer");
+        ran_on.push(done.output.regression[0]);
+    }
+    // The first of the crowd may find every instance idle; the rest find company and share out.
+    assert!(ran_on.iter().filter(|&&n| n == 9.0).count() <= 1, "the solo backend ran {ran_on:?}");
+    assert!(ran_on.contains(&1.0) && ran_on.contains(&2.0), "both instances should have worked: {ran_on:?}");
+    assert!(running.lock().unwrap().1 >= 2);
 }

@@ -4,11 +4,13 @@
 //! call [`Grounder::ground`] and turn its [`Grounding`] into their wire form.
 
 mod handle;
+mod pool;
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 pub use handle::{LoadedModel, ModelHandle};
+pub use pool::{CpuPool, PoolError};
 
 use crate::batcher::{BatchError, ModelInput};
 use crate::camera::Intrinsics;
@@ -102,8 +104,8 @@ pub enum GroundError {
         problem: String,
     },
     /// A stage's task failed unexpectedly.
-    #[error("{0}")]
-    Internal(String),
+    #[error(transparent)]
+    Internal(#[from] PoolError),
 }
 
 /// The grounding core.
@@ -117,6 +119,8 @@ pub struct Grounder {
     /// One permit per request between its arrival and its answer (decode, preprocessing, queue,
     /// inference): a request that finds none is refused before any work is spent on it.
     admission: Arc<tokio::sync::Semaphore>,
+    /// Where the CPU work of requests runs, callers' decoding included.
+    cpu: CpuPool,
 }
 
 /// A request's place in the core, held until it is answered.
@@ -126,7 +130,12 @@ impl Grounder {
     /// A core answering with `model`, each request within `timeout`, at most `capacity` at once
     /// (those in the batcher's queue and batch included).
     pub fn new(model: ModelHandle, metrics: Arc<Metrics>, timeout: Duration, capacity: usize) -> Self {
-        Self { model, metrics, timeout, admission: Arc::new(tokio::sync::Semaphore::new(capacity.max(1))) }
+        Self { model, metrics, timeout, admission: Arc::new(tokio::sync::Semaphore::new(capacity.max(1))), cpu: CpuPool::new(crate::config::cores()) }
+    }
+
+    /// The pool the core runs its CPU work on; callers decode their frames on it too.
+    pub fn cpu(&self) -> &CpuPool {
+        &self.cpu
     }
 
     /// A place for one more request, or `QueueFull` at once when every place is taken: callers
@@ -154,12 +163,13 @@ impl Grounder {
         let model = self.model.current();
         let deadline = start + self.timeout;
         let m = model.clone();
-        let (frame, prepared, query) = tokio::task::spawn_blocking(move || {
-            let p = m.preprocessor.prepare(&frame.pixels, frame.width as usize, frame.height as usize, &query, options.clahe);
-            (frame, p, query)
-        })
-        .await
-        .map_err(|e| GroundError::Internal(e.to_string()))?;
+        let (frame, prepared, query) = self
+            .cpu
+            .run(move || {
+                let p = m.preprocessor.prepare(&frame.pixels, frame.width as usize, frame.height as usize, &query, options.clahe);
+                (frame, p, query)
+            })
+            .await?;
         let prepared = prepared?;
         self.metrics.preprocess_seconds.observe(prepared.millis / 1e3);
         let timeout_ms = self.timeout.as_millis() as u64;
@@ -170,12 +180,12 @@ impl Grounder {
         let (boxes, clouds) = match depth {
             Some((d, k)) => {
                 let boxes = answer.boxes;
-                tokio::task::spawn_blocking(move || {
-                    let clouds = geometry::clouds(&d, &k, &frame.pixels, frame.width, frame.height, boxes.iter().map(|b| b.parts()));
-                    (boxes, Some(clouds))
-                })
-                .await
-                .map_err(|e| GroundError::Internal(e.to_string()))?
+                self.cpu
+                    .run(move || {
+                        let clouds = geometry::clouds(&d, &k, &frame.pixels, frame.width, frame.height, boxes.iter().map(|b| b.parts()));
+                        (boxes, Some(clouds))
+                    })
+                    .await?
             }
             None => (answer.boxes, None),
         };

@@ -61,6 +61,20 @@ pub struct ClaheSpec {
     pub tile_grid: [usize; 2],
     /// Only "yuv" (CLAHE on the Y channel).
     pub colour_space: String,
+    /// Where CLAHE runs: on the frame as it comes, or on the model's input after the resize.
+    #[serde(default)]
+    pub at: ClaheAt,
+}
+
+/// Where in preprocessing CLAHE runs (the model must have been trained, or measured, that way).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ClaheAt {
+    /// On the frame at its own resolution, before the resize (as the paper's server does).
+    #[default]
+    Frame,
+    /// After the resize, on the model-sized image: the same tiles over a fraction of the pixels.
+    ModelInput,
 }
 
 /// Word vectors and query limits.
@@ -200,6 +214,28 @@ pub struct Manifest {
     /// Training data, steps, measured accuracy: free-form.
     #[serde(default)]
     pub provenance: serde_json::Value,
+    /// How the ONNX graph was made from the weights (precision, quantization); absent in
+    /// bundles from before `quantize`, whose graphs are float.
+    #[serde(default)]
+    pub graph: Option<GraphSpec>,
+}
+
+/// How a bundle's ONNX graph was made (`python -m zsg_train quantize` writes it).
+#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct GraphSpec {
+    /// "int8" (statically quantized) or "fp32".
+    pub precision: String,
+    /// The quantization recipe and calibration data: free-form.
+    #[serde(default)]
+    #[schema(value_type = Object)]
+    pub quantization: serde_json::Value,
+}
+
+impl Manifest {
+    /// The graph's precision: "int8" or "fp32" (older bundles say nothing and are float).
+    pub fn precision(&self) -> &str {
+        self.graph.as_ref().map_or("fp32", |g| g.precision.as_str())
+    }
 }
 
 /// A manifest the server cannot honour.

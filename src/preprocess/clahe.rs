@@ -16,6 +16,15 @@ pub struct ClaheParams {
 
 const HIST: usize = 256;
 
+/// `v` (within 0..=255, as a blend of LUT entries is) rounded half to even, as OpenCV rounds:
+/// adding and taking away 2^23 leaves the rounding to the FPU, where `round_ties_even` would be
+/// a library call per pixel on baseline x86-64.
+#[inline]
+fn round_u8(v: f32) -> u8 {
+    const SHIFT: f32 = 8_388_608.0;
+    ((v + SHIFT) - SHIFT) as u8
+}
+
 fn reflect101(i: isize, n: usize) -> usize {
     let n = n as isize;
     if n == 1 {
@@ -52,9 +61,17 @@ pub fn apply(plane: &mut [u8], width: usize, height: usize, p: ClaheParams) {
     for t_y in 0..ty {
         for t_x in 0..tx {
             let mut hist = [0i64; HIST];
+            let (x0, x1) = (t_x * tile_w, (t_x + 1) * tile_w);
             for y in t_y * tile_h..(t_y + 1) * tile_h {
-                for x in t_x * tile_w..(t_x + 1) * tile_w {
-                    hist[at(x, y) as usize] += 1;
+                if y < height && x1 <= width {
+                    // Inside the image (every tile but the padded last row and column): a plain slice.
+                    for &v in &src[y * width + x0..y * width + x1] {
+                        hist[v as usize] += 1;
+                    }
+                } else {
+                    for x in x0..x1 {
+                        hist[at(x, y) as usize] += 1;
+                    }
                 }
             }
             if clip > 0 {
@@ -109,8 +126,7 @@ pub fn apply(plane: &mut [u8], width: usize, height: usize, p: ClaheParams) {
             let xa1 = 1.0 - xa;
             let top = row1[i1 + v] as f32 * xa1 + row1[i2 + v] as f32 * xa;
             let bottom = row2[i1 + v] as f32 * xa1 + row2[i2 + v] as f32 * xa;
-            let res = top * (1.0 - ya) + bottom * ya;
-            plane[y * width + x] = res.round_ties_even().clamp(0.0, 255.0) as u8;
+            plane[y * width + x] = round_u8(top * (1.0 - ya) + bottom * ya);
         }
     }
 }

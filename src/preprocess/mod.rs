@@ -14,7 +14,7 @@ pub use clahe::ClaheParams;
 use resize::Normalise;
 use words::{VectorStorage, WordVectors, WordsError};
 
-use crate::model::manifest::Manifest;
+use crate::model::manifest::{ClaheAt, Manifest};
 
 /// Why a request could not be preprocessed.
 #[derive(Debug, thiserror::Error)]
@@ -38,6 +38,8 @@ pub struct Preprocessor {
     pub normalise: Normalise,
     /// CLAHE default from the manifest (None = off).
     pub clahe: Option<ClaheParams>,
+    /// Where CLAHE runs, as the model was trained or measured.
+    pub clahe_at: ClaheAt,
     /// Word vectors.
     pub words: WordVectors,
     /// Maximum number of tokens.
@@ -61,10 +63,19 @@ impl Preprocessor {
             height: im.height,
             normalise: Normalise { scale: im.scale, mean: im.mean, std: im.std },
             clahe: c.enabled.then_some(ClaheParams { clip_limit: c.clip_limit, tiles_x: c.tile_grid[0], tiles_y: c.tile_grid[1] }),
+            clahe_at: c.at,
             words,
             max_query_len: w.max_query_len,
         })
     }
+}
+
+/// CLAHE on the luma of interleaved RGB8, in place: R, G and B each shift by Y's change.
+fn equalise(rgb: &mut [u8], width: usize, height: usize, p: ClaheParams) {
+    let y = colour::luma(rgb);
+    let mut y2 = y.clone();
+    clahe::apply(&mut y2, width, height, p);
+    colour::shift_luma(rgb, &y, &y2);
 }
 
 /// A tokenised, embedded query.
@@ -103,18 +114,20 @@ impl Preprocessor {
         Ok(PreparedQuery { tokens, unknown, vectors })
     }
 
-    /// CLAHE (if enabled) then resize and normalise an RGB8 image.
+    /// CLAHE (if enabled, where the manifest puts it), resize and normalise an RGB8 image.
     pub fn image(&self, rgb: &[u8], width: usize, height: usize, clahe: Option<ClaheParams>) -> Vec<f32> {
-        match clahe {
-            Some(p) => {
-                let y = colour::luma(rgb);
-                let mut y2 = y.clone();
-                clahe::apply(&mut y2, width, height, p);
+        match (clahe, self.clahe_at) {
+            (None, _) => resize::resize_normalise(rgb, width, height, self.width, self.height, self.normalise),
+            (Some(p), ClaheAt::Frame) => {
                 let mut out = rgb.to_vec();
-                colour::shift_luma(&mut out, &y, &y2);
+                equalise(&mut out, width, height, p);
                 resize::resize_normalise(&out, width, height, self.width, self.height, self.normalise)
             }
-            None => resize::resize_normalise(rgb, width, height, self.width, self.height, self.normalise),
+            (Some(p), ClaheAt::ModelInput) => {
+                let mut small = resize::resize_rgb8(rgb, width, height, self.width, self.height);
+                equalise(&mut small, self.width, self.height, p);
+                resize::normalise(&small, self.normalise)
+            }
         }
     }
 

@@ -1,5 +1,6 @@
-//! Bilinear resize of an RGB8 image straight into the model's normalised CHW float tensor, with
-//! OpenCV `INTER_LINEAR` sampling (pixel centres at +0.5, edge clamping), as in training.
+//! Bilinear resize of an RGB8 image straight into the model's normalised CHW float tensor (or,
+//! where CLAHE follows the resize, to RGB8 and then normalised), with OpenCV `INTER_LINEAR`
+//! sampling (pixel centres at +0.5, edge clamping), as in training.
 
 /// Normalisation applied after resizing: `(value / scale − mean) / std` per channel.
 #[derive(Clone, Copy, Debug)]
@@ -24,20 +25,48 @@ fn taps(src: usize, dst: usize) -> Vec<(usize, usize, f32)> {
         .collect()
 }
 
-/// Resizes interleaved RGB8 `width`×`height` to `out_w`×`out_h`, normalised, as CHW f32.
-pub fn resize_normalise(rgb: &[u8], width: usize, height: usize, out_w: usize, out_h: usize, n: Normalise) -> Vec<f32> {
+/// Bilinear resize: `emit(channel, output index, value)` for every output value (f32, unrounded).
+#[inline(always)]
+fn resize_each(rgb: &[u8], width: usize, height: usize, out_w: usize, out_h: usize, mut emit: impl FnMut(usize, usize, f32)) {
     let (xs, ys) = (taps(width, out_w), taps(height, out_h));
-    let plane = out_w * out_h;
-    let mut out = vec![0f32; 3 * plane];
-    let (mul, add): (Vec<f32>, Vec<f32>) = (0..3).map(|c| (1.0 / (n.scale * n.std[c]), -n.mean[c] / n.std[c])).unzip();
     for (oy, &(y0, y1, fy)) in ys.iter().enumerate() {
         let (r0, r1) = (&rgb[y0 * width * 3..][..width * 3], &rgb[y1 * width * 3..][..width * 3]);
         for (ox, &(x0, x1, fx)) in xs.iter().enumerate() {
             for c in 0..3 {
                 let top = r0[x0 * 3 + c] as f32 * (1.0 - fx) + r0[x1 * 3 + c] as f32 * fx;
                 let bottom = r1[x0 * 3 + c] as f32 * (1.0 - fx) + r1[x1 * 3 + c] as f32 * fx;
-                out[c * plane + oy * out_w + ox] = (top * (1.0 - fy) + bottom * fy) * mul[c] + add[c];
+                emit(c, oy * out_w + ox, top * (1.0 - fy) + bottom * fy);
             }
+        }
+    }
+}
+
+/// Resizes interleaved RGB8 `width`×`height` to `out_w`×`out_h`, normalised, as CHW f32.
+pub fn resize_normalise(rgb: &[u8], width: usize, height: usize, out_w: usize, out_h: usize, n: Normalise) -> Vec<f32> {
+    let plane = out_w * out_h;
+    let mut out = vec![0f32; 3 * plane];
+    let (mul, add): (Vec<f32>, Vec<f32>) = (0..3).map(|c| (1.0 / (n.scale * n.std[c]), -n.mean[c] / n.std[c])).unzip();
+    resize_each(rgb, width, height, out_w, out_h, |c, i, v| out[c * plane + i] = v * mul[c] + add[c]);
+    out
+}
+
+/// Resizes interleaved RGB8 `width`×`height` to `out_w`×`out_h`, still RGB8 (rounded, as
+/// OpenCV's 8-bit resize keeps it): for work that must follow the resize, such as CLAHE at the
+/// model's input size.
+pub fn resize_rgb8(rgb: &[u8], width: usize, height: usize, out_w: usize, out_h: usize) -> Vec<u8> {
+    let mut out = vec![0u8; 3 * out_w * out_h];
+    resize_each(rgb, width, height, out_w, out_h, |c, i, v| out[i * 3 + c] = (v + 0.5) as u8);
+    out
+}
+
+/// Interleaved RGB8 (already at the model's size) → normalised CHW f32.
+pub fn normalise(rgb: &[u8], n: Normalise) -> Vec<f32> {
+    let plane = rgb.len() / 3;
+    let mut out = vec![0f32; 3 * plane];
+    for c in 0..3 {
+        let (mul, add) = (1.0 / (n.scale * n.std[c]), -n.mean[c] / n.std[c]);
+        for (o, px) in out[c * plane..][..plane].iter_mut().zip(rgb.chunks_exact(3)) {
+            *o = px[c] as f32 * mul + add;
         }
     }
     out
@@ -58,6 +87,23 @@ mod tests {
         let n = Normalise { scale: 255.0, mean: [0.5, 0.0, 0.0], std: [0.5, 1.0, 1.0] };
         let out = resize_normalise(&rgb, 4, 1, 4, 1, n);
         assert!((out[3] - 1.0).abs() < 1e-6 && (out[0] + 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_8_bit_resize_rounds_what_the_float_one_computes_and_normalise_matches_it() {
+        let rgb: Vec<u8> = (0..7 * 5 * 3).map(|i| (i * 37 % 256) as u8).collect();
+        let float = resize_normalise(&rgb, 7, 5, 3, 4, RAW);
+        let small = resize_rgb8(&rgb, 7, 5, 3, 4);
+        let plane = 3 * 4;
+        for (i, px) in small.chunks_exact(3).enumerate() {
+            for c in 0..3 {
+                assert_eq!(px[c], float[c * plane + i].round() as u8, "pixel {i} channel {c}");
+            }
+        }
+        let n = Normalise { scale: 255.0, mean: [0.485, 0.456, 0.406], std: [0.229, 0.224, 0.225] };
+        let direct = resize_normalise(&rgb, 3, 4, 3, 4, n);
+        let two_step = normalise(&resize_rgb8(&rgb, 3, 4, 3, 4), n);
+        assert!(direct.iter().zip(&two_step).all(|(a, b)| (a - b).abs() < 1e-5));
     }
 
     #[test]

@@ -63,18 +63,26 @@ def build(bundle: Path) -> FastAPI:
     cthw = anchors(m["anchors"])
     im, cl = m["image"], m["clahe"]
     clahe = cv2.createCLAHE(clipLimit=cl["clip_limit"], tileGridSize=tuple(cl["tile_grid"])) if cl["enabled"] else None
+    # Where the manifest puts CLAHE: on the frame, or on the model-sized image after the resize.
+    clahe_at = cl.get("at", "frame") if clahe is not None else None
     mean, std = np.array(im["mean"], np.float32), np.array(im["std"], np.float32)
     app = FastAPI()
+
+    def equalise(bgr: np.ndarray) -> np.ndarray:
+        yuv = cv2.cvtColor(bgr, cv2.COLOR_BGR2YUV)
+        yuv[..., 0] = clahe.apply(yuv[..., 0])
+        return cv2.cvtColor(yuv, cv2.COLOR_YUV2BGR)
 
     @app.post("/ground")
     def ground(image: UploadFile = File(...), query: str = Form(...)) -> dict:  # noqa: B008 (FastAPI's idiom)
         bgr = cv2.imdecode(np.frombuffer(image.file.read(), np.uint8), cv2.IMREAD_COLOR)
         h, w = bgr.shape[:2]
-        if clahe is not None:
-            yuv = cv2.cvtColor(bgr, cv2.COLOR_BGR2YUV)
-            yuv[..., 0] = clahe.apply(yuv[..., 0])
-            bgr = cv2.cvtColor(yuv, cv2.COLOR_YUV2BGR)
-        rgb = cv2.cvtColor(cv2.resize(bgr, (im["width"], im["height"]), interpolation=cv2.INTER_LINEAR), cv2.COLOR_BGR2RGB)
+        if clahe_at == "frame":
+            bgr = equalise(bgr)
+        bgr = cv2.resize(bgr, (im["width"], im["height"]), interpolation=cv2.INTER_LINEAR)
+        if clahe_at == "model_input":
+            bgr = equalise(bgr)
+        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
         x = ((rgb.astype(np.float32) / im["scale"] - mean) / std).transpose(2, 0, 1)[None]
         tokens = re.findall(r"[^\W_]+|_", query.lower()) or ["."]
         q = np.stack([vectors[index[t]] if t in index else np.zeros(vectors.shape[1], np.float32) for t in tokens])[None]
@@ -99,6 +107,9 @@ def main() -> None:
     p.add_argument("--workers-threads", type=int, default=40, help="FastAPI's thread pool for sync endpoints (its default)")
     a = p.parse_args()
     sock = socket.socket()
+    # uvicorn sets TCP_NODELAY on the sockets it binds itself, not on one handed to it: without
+    # it, every answer on a kept-alive connection waits out the client's delayed ACK (~40 ms).
+    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     sock.bind((a.host, a.port))
     print(f"peer serving on http://{a.host}:{sock.getsockname()[1]}", flush=True)
     server = uvicorn.Server(uvicorn.Config(build(a.model), log_level="warning"))

@@ -15,6 +15,7 @@ from zsg_train.data import GroundingData, Preprocess, is_plural, union
 from zsg_train.evaluate import evaluate, predict
 from zsg_train.export import confidence_rule, decoding
 from zsg_train.model import ModelConfig
+from zsg_train.onnx_model import OnnxModel
 from zsg_train.words import WordVectors
 
 BUNDLE = ROOT / "models" / "zsg-lite-synth"
@@ -38,18 +39,24 @@ def test_default_bundle_accuracy_floor(tmp_path) -> None:
     assert len(words.words) == m["words"]["count"]
     data = tmp_path / "split"
     subprocess.run([str(ZSG), "synth", "--out", str(data), "--scenes", "40", "--seed", "555", "--styles", "desk,kitchen,meeting-room,small-table", "--split", "test"], check=True, capture_output=True)
-    report = evaluate(model, GroundingData(data, Preprocess(), words, workers=1))
+    split = GroundingData(data, Preprocess.from_manifest(m), words, workers=1)
+    # The graph the server runs (int8) is scored; it must answer as the weights it was made from.
+    served = OnnxModel(BUNDLE)
+    report = evaluate(served, split)
     print(json.dumps(report, indent=1))
     assert report["overall"]["n"] == 120
     assert report["overall"]["accuracy"] >= FLOOR_OVERALL, report["overall"]
+    graph, weights = predict(served, split), predict(model, split)
+    agree = sum(graph[i] == weights[i] for i in graph) / len(graph)
+    assert agree >= 0.95, f"the {m['graph']['precision']} graph and the weights agree on {agree:.1%} of the queries"
 
 
 def test_default_bundle_real_photo_floor_and_its_not_found_threshold() -> None:
     m = json.loads((BUNDLE / "manifest.json").read_text())
-    model, _ = checkpoint.load_model(BUNDLE / "weights.pt")
     words = WordVectors.load(BUNDLE, m["words"]["dim"])
     voting, plural = decoding(m)
-    report = evaluate(model, GroundingData(ROOT / "tests" / "data" / "real_photos" / "val", Preprocess(), words, workers=1), None, voting, plural, confidence_rule(m))
+    real = GroundingData(ROOT / "tests" / "data" / "real_photos" / "val", Preprocess.from_manifest(m), words, workers=1)
+    report = evaluate(OnnxModel(BUNDLE), real, None, voting, plural, confidence_rule(m))
     print(json.dumps(report, indent=1))
     assert report["overall"]["n"] == 24
     assert round(report["overall"]["accuracy"] * 24) >= REAL_VAL_HITS - 1, report["overall"]
@@ -69,9 +76,9 @@ def test_the_server_answers_plural_queries_as_the_evaluation_does(tmp_path) -> N
         pytest.skip("needs ONNX Runtime for the server (`make test` sets ZSG_ORT_LIB)")
     data = tmp_path / "split"
     subprocess.run([str(ZSG), "synth", "--out", str(data), "--scenes", "40", "--seed", "556", "--styles", "desk,kitchen,meeting-room,small-table", "--split", "test"], check=True, capture_output=True)
-    model, _ = checkpoint.load_model(BUNDLE / "weights.pt")
-    dataset = GroundingData(data, Preprocess(), WordVectors.load(BUNDLE, model.cfg.word_dim), workers=1)
-    python_hits = predict(model, dataset)
+    m = json.loads((BUNDLE / "manifest.json").read_text())
+    dataset = GroundingData(data, Preprocess.from_manifest(m), WordVectors.load(BUNDLE, m["words"]["dim"]), workers=1)
+    python_hits = predict(OnnxModel(BUNDLE), dataset)
     plural = [i for i, s in enumerate(dataset.samples) if is_plural(s)][:12]
     assert len(plural) >= 8
     agree = hits = 0

@@ -1,4 +1,4 @@
-"""`python -m zsg_train {train,eval,compare,finetune,export,vocabulary,calibrate}`: the training side's command line."""
+"""`python -m zsg_train {train,eval,compare,finetune,export,vocabulary,calibrate,quantize}`: the training side's command line."""
 
 from __future__ import annotations
 
@@ -19,6 +19,8 @@ from .data import GroundingData, Preprocess, is_absent
 from .evaluate import evaluate, markdown, paired_change, predict_scored
 from .export import confidence_rule, decoding, onnx_parity, words_entry, write_bundle
 from .model import grow, transplant
+from .onnx_model import OnnxModel
+from .quantize import describe, write_quantized
 from .train import TrainConfig, new_model, train
 from .words import WordVectors, glove_subset, object_vocabulary
 
@@ -104,6 +106,13 @@ def main(argv: list[str] | None = None) -> None:
     e.add_argument("--checkpoint", type=Path)
     e.add_argument("--data", type=Path, required=True)
     e.add_argument("--out", type=Path, help="write OUT.json, OUT.md and OUT.hits.json (per-query hits, for `compare`)")
+    e.add_argument(
+        "--onnx",
+        nargs="?",
+        const="",
+        metavar="FILE",
+        help="with --bundle: score with ONNX Runtime on the bundle's graph (its manifest's model, or FILE in the bundle) instead of its PyTorch weights",
+    )
     e.add_argument("--plural-min-score", type=float, default=PluralUnion.min_score, help="with --checkpoint: least score of a box joining a plural answer's union (a bundle's manifest says it)")
     common(e)
 
@@ -138,6 +147,17 @@ def main(argv: list[str] | None = None) -> None:
     k.add_argument("--keep", type=float, default=0.97, help="share of the right answers on validation that must pass the threshold")
     common(k)
 
+    q = sub.add_parser(
+        "quantize",
+        help="re-make a bundle's ONNX graph from its weights, pads folded: int8 (static QDQ quantization, calibrated on --calibration frames) or fp32 (the float graph int8 is compared with)",
+    )
+    q.add_argument("--bundle", type=Path, required=True)
+    q.add_argument("--out", type=Path, required=True, help="the bundle written (may be --bundle itself)")
+    q.add_argument("--precision", choices=["int8", "fp32"], default="int8")
+    q.add_argument("--calibration", type=Path, nargs="+", help="datasets whose frames (each with its first query) calibrate the activations' ranges; not the ones accuracy is reported on")
+    q.add_argument("--frames", type=int, default=160, help="calibration frames taken, in order, from the --calibration datasets")
+    common(q)
+
     a = ap.parse_args(argv)
     if a.cmd == "vocabulary":
         words = object_vocabulary(a.top, synth_vocabulary())
@@ -155,7 +175,9 @@ def main(argv: list[str] | None = None) -> None:
         )
         return
     torch.set_num_threads(a.threads)
-    pre = Preprocess()
+    bundle = getattr(a, "bundle", None)
+    # A bundle's own preprocessing where one is given (evaluation, fine-tuning, quantization).
+    pre = Preprocess.from_manifest(json.loads((bundle / "manifest.json").read_text())) if bundle else Preprocess()
     if a.cmd == "train":
         if a.init:
             model = checkpoint.load_model(a.init / "weights.pt")[0]
@@ -209,7 +231,7 @@ def main(argv: list[str] | None = None) -> None:
         plural = PluralUnion(min_score=a.plural_min_score)
         confidence = None
         if a.bundle:
-            model, _ = checkpoint.load_model(a.bundle / "weights.pt")
+            model = OnnxModel(a.bundle, a.onnx or None, a.threads) if a.onnx is not None else checkpoint.load_model(a.bundle / "weights.pt")[0]
             words = word_vectors(a)
             # Decode as the server decodes this bundle.
             m = json.loads((a.bundle / "manifest.json").read_text())
@@ -243,6 +265,13 @@ def main(argv: list[str] | None = None) -> None:
         for r in precision_recall(scored, rule, [round(0.05 * i, 2) for i in range(1, 20)] + [round(rule.min_confidence, 4)]):
             ab = "" if r["absent_not_found"] is None else f"{r['absent_not_found'] * 100:.1f}%"
             print(f"| {r['threshold']} | {r['precision'] * 100:.1f}% | {r['recall'] * 100:.1f}% | {ab} |")
+    elif a.cmd == "quantize":
+        calibration = GroundingData(a.calibration, pre, word_vectors(a)) if a.calibration else None
+        try:
+            entry = write_quantized(a.bundle, a.out, calibration, a.frames, a.precision, describe(a.calibration or []))
+        except ValueError as e:
+            sys.exit(f"quantize: {e}")
+        print(f"{a.precision} graph written to {a.out / 'model.onnx'}: {json.dumps(entry)}")
     elif a.cmd == "export":
         model, ck = checkpoint.load_model(a.checkpoint)
         words = WordVectors.load(a.checkpoint.parent / "words", model.cfg.word_dim)

@@ -32,18 +32,33 @@ class Preprocess:
     clahe: bool = True
     clip_limit: float = 2.0
     tile_grid: int = 8
+    # Where CLAHE runs: on the frame as it comes ("frame"), or after the resize, on the model's
+    # input ("model_input": a fraction of the pixels for a camera frame).
+    clahe_at: str = "frame"
+
+    @classmethod
+    def from_manifest(cls, m: dict) -> Preprocess:
+        """The preprocessing a bundle's manifest records."""
+        c = m["clahe"]
+        return cls(size=m["image"]["width"], clahe=c["enabled"], clip_limit=c["clip_limit"], tile_grid=c["tile_grid"][0], clahe_at=c.get("at", "frame"))
 
     def key(self) -> str:
-        return f"{self.size}_{int(self.clahe)}_{self.clip_limit}_{self.tile_grid}"
+        at = "" if self.clahe_at == "frame" else f"_{self.clahe_at}"
+        return f"{self.size}_{int(self.clahe)}_{self.clip_limit}_{self.tile_grid}{at}"
+
+    def equalise(self, rgb: np.ndarray) -> np.ndarray:
+        """CLAHE on Y in YUV."""
+        yuv = cv2.cvtColor(rgb, cv2.COLOR_RGB2YUV)
+        c = cv2.createCLAHE(clipLimit=self.clip_limit, tileGridSize=(self.tile_grid, self.tile_grid))
+        yuv[..., 0] = c.apply(np.ascontiguousarray(yuv[..., 0]))
+        return cv2.cvtColor(yuv, cv2.COLOR_YUV2RGB)
 
     def __call__(self, rgb: np.ndarray) -> np.ndarray:
         """uint8 RGB [H, W, 3] -> uint8 RGB [size, size, 3]."""
-        if self.clahe:
-            yuv = cv2.cvtColor(rgb, cv2.COLOR_RGB2YUV)
-            c = cv2.createCLAHE(clipLimit=self.clip_limit, tileGridSize=(self.tile_grid, self.tile_grid))
-            yuv[..., 0] = c.apply(np.ascontiguousarray(yuv[..., 0]))
-            rgb = cv2.cvtColor(yuv, cv2.COLOR_YUV2RGB)
-        return cv2.resize(rgb, (self.size, self.size), interpolation=cv2.INTER_LINEAR)
+        if self.clahe and self.clahe_at == "frame":
+            rgb = self.equalise(rgb)
+        out = cv2.resize(rgb, (self.size, self.size), interpolation=cv2.INTER_LINEAR)
+        return self.equalise(out) if self.clahe and self.clahe_at == "model_input" else out
 
 
 def read_samples(directory: Path) -> list[dict]:

@@ -14,11 +14,24 @@ import torch
 
 from .anchors import BoxVoting, PluralUnion, create_anchors, decode, iou, plural_union, vote
 from .confidence import Confidence, precision_recall
-from .data import GroundingData, batches, is_absent, is_plural
+from .data import Batch, GroundingData, batches, is_absent, is_plural
 from .model import ZSGNet
+from .onnx_model import OnnxModel
 
 
-def predict(model: ZSGNet, data: GroundingData, voting: BoxVoting | None = BoxVoting(), images_per_batch: int = 8, plural: PluralUnion = PluralUnion()) -> dict[int, bool]:
+def scores(model: ZSGNet | OnnxModel, b: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(scores [Q, A, 1], regression [Q, A, 4], whether each query reads as plural [Q]) from the
+    PyTorch network or a bundle's ONNX graph."""
+    if isinstance(model, OnnxModel):
+        return model.scores(b)
+    feats = [f[b.owner] for f in model.visual(b.images)]
+    lang = model.sentence(b.qvec, b.qlens)
+    att, reg = model.fuse_and_score(feats, lang)
+    plural = model.plural_logit(lang) >= 0 if model.plurality is not None else torch.zeros(len(b.sample_ids), dtype=torch.bool)
+    return att, reg, plural
+
+
+def predict(model: ZSGNet | OnnxModel, data: GroundingData, voting: BoxVoting | None = BoxVoting(), images_per_batch: int = 8, plural: PluralUnion = PluralUnion()) -> dict[int, bool]:
     """Sample index -> whether the answer box (decoded as the server decodes it: the top anchor's
     box refined by `voting`, or for a query the plurality output calls plural the `plural` union)
     hits the target (IoU >= 0.5 with the union box; never for a query naming nothing there)."""
@@ -26,19 +39,19 @@ def predict(model: ZSGNet, data: GroundingData, voting: BoxVoting | None = BoxVo
 
 
 @torch.no_grad()
-def predict_scored(model: ZSGNet, data: GroundingData, voting: BoxVoting | None = BoxVoting(), images_per_batch: int = 8, plural: PluralUnion = PluralUnion()) -> dict[int, tuple[bool, float]]:
+def predict_scored(
+    model: ZSGNet | OnnxModel, data: GroundingData, voting: BoxVoting | None = BoxVoting(), images_per_batch: int = 8, plural: PluralUnion = PluralUnion()
+) -> dict[int, tuple[bool, float]]:
     """As `predict`, with the answer's logit (the top anchor's score before the sigmoid): what
     calibration turns into a confidence that tells a right answer from a wrong or absent one."""
-    model.eval()
+    if isinstance(model, ZSGNet):
+        model.eval()
     anchors = create_anchors(model.cfg.feature_sizes(), model.cfg.anchor_scale)
     # Candidates as many as the server's decoder takes: 64 for one box, 50 per box for several.
     one, several = 64, max(64, 50 * plural.max_boxes)
     hits = {}
     for b in batches(data, images_per_batch, random.Random(0), augment=False):
-        feats = [f[b.owner] for f in model.visual(b.images)]
-        lang = model.sentence(b.qvec, b.qlens)
-        att, reg = model.fuse_and_score(feats, lang)
-        read_plural = model.plural_logit(lang) >= 0 if model.plurality is not None else torch.zeros(len(b.sample_ids), dtype=torch.bool)
+        att, reg, read_plural = scores(model, b)
         logits, best = att[..., 0].topk(several if read_plural.any() else one, dim=1)
         for k, sid in enumerate(b.sample_ids):
             if read_plural[k]:
@@ -119,7 +132,9 @@ def absent_report(samples: list[dict], scored: dict[int, tuple[bool, float]], co
     return report
 
 
-def evaluate(model: ZSGNet, data: GroundingData, out: Path | None = None, voting: BoxVoting | None = BoxVoting(), plural: PluralUnion = PluralUnion(), confidence: Confidence | None = None) -> dict:
+def evaluate(
+    model: ZSGNet | OnnxModel, data: GroundingData, out: Path | None = None, voting: BoxVoting | None = BoxVoting(), plural: PluralUnion = PluralUnion(), confidence: Confidence | None = None
+) -> dict:
     """The breakdown report (with `confidence`, also how its threshold treats absent-object queries
     and right answers); with `out`, also OUT.json, OUT.md and OUT.hits.json (query id -> hit,
     for paired comparisons of two models on the same queries) and OUT.scores.json (query id ->

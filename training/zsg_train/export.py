@@ -10,12 +10,14 @@ from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
+import onnx
 import torch
 
 from .anchors import RATIOS, SCALES, BoxVoting, PluralUnion
 from .confidence import Confidence
 from .data import MEAN, STD, Preprocess
 from .formats import BUNDLE_FORMAT_VERSION
+from .graph import fold_pads
 from .model import ZSGNet
 from .words import WORDS_FILE, WordVectors
 
@@ -25,7 +27,9 @@ def output_names(model: ZSGNet) -> list[str]:
     return ["att_out", "bbx_out"] + (["plural_out"] if model.plurality is not None else [])
 
 
-def export_onnx(model: ZSGNet, path: Path) -> None:
+def export_onnx(model: ZSGNet, path: Path) -> dict:
+    """The network as an ONNX graph at `path`, its TF "SAME" pads folded into the convolutions
+    (`graph.fold_pads`); returns what folding changed."""
     model.eval()
     s = model.cfg.image_size
     args = (torch.zeros(2, 3, s, s), torch.zeros(2, 7, model.cfg.word_dim), torch.tensor([7, 3], dtype=torch.long))
@@ -47,6 +51,10 @@ def export_onnx(model: ZSGNet, path: Path) -> None:
             dynamo=False,
             do_constant_folding=True,
         )
+    graph = onnx.load(str(path))
+    folded = fold_pads(graph)
+    onnx.save(graph, str(path))
+    return asdict(folded)
 
 
 def manifest(model: ZSGNet, name: str, pre: Preprocess, words: WordVectors, max_len: int, provenance: dict, plural: PluralUnion = PluralUnion()) -> dict:
@@ -59,7 +67,7 @@ def manifest(model: ZSGNet, name: str, pre: Preprocess, words: WordVectors, max_
         "inputs": {"image": "image", "qvec": "qvec", "qlens": "qlens"},
         "outputs": {"scores": "att_out", "regression": "bbx_out", **({"plural": "plural_out"} if has_plural else {})},
         "image": {"width": pre.size, "height": pre.size, "channel_order": "rgb", "scale": 255.0, "mean": list(MEAN), "std": list(STD), "resize": "bilinear"},
-        "clahe": {"enabled": pre.clahe, "clip_limit": pre.clip_limit, "tile_grid": [pre.tile_grid, pre.tile_grid], "colour_space": "yuv"},
+        "clahe": {"enabled": pre.clahe, "clip_limit": pre.clip_limit, "tile_grid": [pre.tile_grid, pre.tile_grid], "colour_space": "yuv", "at": pre.clahe_at},
         "words": {**words_entry(words), "max_query_len": max_len, "tokenizer": "lowercase_alnum_runs"},
         "anchors": {
             "ratios": list(RATIOS),

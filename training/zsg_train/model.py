@@ -275,7 +275,8 @@ class Relations(nn.Module):
         """vis [B, C, H, W] (L2-normalised), lang [B, L] -> [B, maps * 6, H, W]."""
         b, c, h, w = vis.shape
         sel = self.select(lang).view(b, self.maps, c)
-        logits = torch.einsum("bchw,bkc->bkhw", vis, sel * math.sqrt(c)) + self.bias(lang).view(b, self.maps, 1, 1)
+        # A per-sample 1x1 convolution, as a batched matrix product (ONNX Runtime's Einsum is slow).
+        logits = torch.bmm(sel * math.sqrt(c), vis.flatten(2)).view(b, self.maps, h, w) + self.bias(lang).view(b, self.maps, 1, 1)
         m = torch.sigmoid(logits)  # [B, K, H, W]
         total = m.sum((2, 3), keepdim=True) + 1e-3
         cols = m.sum(2, keepdim=True)  # [B, K, 1, W]

@@ -192,7 +192,7 @@ pub(super) async fn work(app: Arc<AppState>, slot: Arc<Mutex<Slot>>, wake: Arc<N
 async fn ground(app: &AppState, frame: Frame, arrived: Instant, skipped: u64, st: Settings, out: &mpsc::Sender<Message>) {
     let (id, ts, max_pixels) = (frame.id, frame.timestamp_us, app.limits.image_pixels);
     let settings = st.clone();
-    let decoded = tokio::task::spawn_blocking(move || super::frames::decode(&frame, &settings, max_pixels)).await;
+    let decoded = app.grounder.cpu().run(move || super::frames::decode(&frame, &settings, max_pixels)).await;
     let (rgb, depth) = match decoded {
         Ok(Ok(d)) => d,
         Ok(Err(e)) => {
