@@ -174,9 +174,9 @@ async fn load(url: String, frame: Vec<u8>, concurrency: usize, secs: f64) -> Run
 }
 
 /// Starts `bin serve` on a free port and waits until it is ready; returns it and its /ground URL.
-fn serve(bin: &std::path::Path, bundle: &std::path::Path, ort: &std::path::Path, max_batch: usize, extra: &str) -> (std::process::Child, String) {
+fn serve(bin: &std::path::Path, bundle: &std::path::Path, ort: &std::path::Path, max_batch: usize, max_queue: usize, extra: &str) -> (std::process::Child, String) {
     let mut cmd = Command::new(bin);
-    cmd.args(["serve", "--port", "0", "--max-batch", &max_batch.to_string(), "--max-queue", "256", "--model"]).arg(bundle).args(extra.split_whitespace()).env("ZSG_ORT_LIB", ort);
+    cmd.args(["serve", "--port", "0", "--max-batch", &max_batch.to_string(), "--max-queue", &max_queue.to_string(), "--model"]).arg(bundle).args(extra.split_whitespace()).env("ZSG_ORT_LIB", ort);
     started(cmd)
 }
 
@@ -207,11 +207,11 @@ fn median(mut v: Vec<f64>) -> f64 {
 fn compare(rt: &tokio::runtime::Runtime, bin: &std::path::Path, baseline: &std::path::Path, bundle: &std::path::Path, ort: &std::path::Path, frame: &[u8], secs: f64) {
     const ROUNDS: usize = 5;
     let (args, baseline_args) = (std::env::var("ZSG_BENCH_ARGS").unwrap_or_default(), std::env::var("ZSG_BENCH_BASELINE_ARGS").unwrap_or_default());
-    let (mut new, new_url) = serve(bin, bundle, ort, 4, &args);
+    let (mut new, new_url) = serve(bin, bundle, ort, 4, 256, &args);
     let peer = std::env::var("ZSG_BENCH_PEER").ok();
     let (mut old, old_url) = match &peer {
         Some(python) => serve_peer(python, bundle),
-        None => serve(baseline, bundle, ort, 4, &baseline_args),
+        None => serve(baseline, bundle, ort, 4, 256, &baseline_args),
     };
     // Raw ONNX Runtime's two reference points: one session on every core (what a lone request can
     // get), and one single-threaded session per core side by side (the most the cores give).
@@ -282,29 +282,51 @@ fn rss_mib(pid: u32) -> f64 {
     status.lines().find(|l| l.starts_with("VmRSS:")).and_then(|l| l.split_whitespace().nth(1)).and_then(|k| k.parse::<f64>().ok()).map_or(f64::NAN, |k| k / 1024.0)
 }
 
+/// One HTTP/1.1 exchange on an open connection, as a minimal client does it (the request written
+/// whole, the answer read to its Content-Length): the status. No client library's overhead
+/// lands in what the burst measures.
+async fn exchange(conn: &mut tokio::net::TcpStream, request: &[u8]) -> u16 {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    conn.write_all(request).await.unwrap();
+    let (mut got, mut buf) = (Vec::new(), [0u8; 16384]);
+    loop {
+        let n = conn.read(&mut buf).await.unwrap();
+        assert!(n > 0, "the server closed the connection mid-answer");
+        got.extend_from_slice(&buf[..n]);
+        let Some(end) = got.windows(4).position(|w| w == b"\r\n\r\n") else { continue };
+        let head = String::from_utf8_lossy(&got[..end]).to_ascii_lowercase();
+        let length: usize = head.lines().find_map(|l| l.strip_prefix("content-length:")).map_or(0, |v| v.trim().parse().unwrap());
+        if got.len() >= end + 4 + length {
+            return head[9..12].parse().unwrap();
+        }
+    }
+}
+
 /// A burst of `n` requests sent at once, on connections opened beforehand, to a server started
 /// with `--max-queue 4`: how fast the refused ones hear 429, and whether the server then answers
 /// normally. Prints the counts by status and the medians.
 fn burst(rt: &tokio::runtime::Runtime, bin: &std::path::Path, bundle: &std::path::Path, ort: &std::path::Path, frame: &[u8], n: usize) {
-    let (mut child, url) = serve(bin, bundle, ort, 4, "--max-queue 4");
-    let health = url.replace("/ground", "/healthz");
+    let (mut child, url) = serve(bin, bundle, ort, 4, 4, "");
+    let addr = url.trim_start_matches("http://").trim_end_matches("/ground").to_string();
     let body = ground_body(frame);
+    let mut request = format!("POST /ground HTTP/1.1\r\nHost: {addr}\r\nContent-Type: multipart/form-data; boundary={BOUNDARY}\r\nContent-Length: {}\r\n\r\n", body.len()).into_bytes();
+    request.extend_from_slice(&body);
     let results: Vec<(u16, f64)> = rt.block_on(async {
-        let clients: Vec<reqwest::Client> = (0..n).map(|_| reqwest::Client::builder().tcp_nodelay(true).build().unwrap()).collect();
-        for c in &clients {
-            c.get(&health).send().await.unwrap();
+        let mut conns = Vec::new();
+        for _ in 0..n {
+            let c = tokio::net::TcpStream::connect(&addr).await.unwrap();
+            c.set_nodelay(true).unwrap();
+            conns.push(c);
         }
         let go = std::sync::Arc::new(tokio::sync::Barrier::new(n));
-        let tasks: Vec<_> = clients
+        let tasks: Vec<_> = conns
             .into_iter()
-            .map(|c| {
-                let (url, body, go) = (url.clone(), body.clone(), go.clone());
+            .map(|mut c| {
+                let (request, go) = (request.clone(), go.clone());
                 tokio::spawn(async move {
                     go.wait().await;
                     let t = Instant::now();
-                    let r = c.post(&url).header(reqwest::header::CONTENT_TYPE, format!("multipart/form-data; boundary={BOUNDARY}")).body(body).send().await.unwrap();
-                    let status = r.status().as_u16();
-                    let _ = r.bytes().await;
+                    let status = exchange(&mut c, &request).await;
                     (status, t.elapsed().as_secs_f64() * 1e3)
                 })
             })
@@ -319,9 +341,9 @@ fn burst(rt: &tokio::runtime::Runtime, bin: &std::path::Path, bundle: &std::path
     let (ok, refused) = (of(200), of(429));
     let others = results.len() - ok.len() - refused.len();
     let after = rt.block_on(async {
+        let mut c = tokio::net::TcpStream::connect(&addr).await.unwrap();
         let t = Instant::now();
-        let r = reqwest::Client::new().post(&url).header(reqwest::header::CONTENT_TYPE, format!("multipart/form-data; boundary={BOUNDARY}")).body(body.clone()).send().await.unwrap();
-        (r.status().as_u16(), t.elapsed().as_secs_f64() * 1e3)
+        (exchange(&mut c, &request).await, t.elapsed().as_secs_f64() * 1e3)
     });
     println!(
         "\nburst of {n} requests at once, --max-queue 4: {} answered 200 (median {:.1} ms), {} refused 429 (median {:.1} ms, slowest {:.1} ms), {others} other; the next request: {} in {:.1} ms",
@@ -361,7 +383,7 @@ fn main() {
         println!("raw ONNX Runtime, 1 session x {} threads: batch 1 {ort1:.1} images/s; batch 4 {ort4:.1} images/s", cores());
         println!("\n| max batch | concurrency | requests/s | p50 ms | p99 ms | mean batch | errors | vs raw ORT b1 |\n|---|---|---|---|---|---|---|---|");
         for &mb in &batches {
-            let (mut child, url) = serve(&bin, &bundle, &ort, mb, "");
+            let (mut child, url) = serve(&bin, &bundle, &ort, mb, 256, "");
             for c in [1usize, 4, 16] {
                 let r = rt.block_on(load(url.clone(), frame.clone(), c, secs));
                 println!("| {mb} | {c} | {:.1} | {:.1} | {:.1} | {:.2} | {} | {:.2} |", r.rps, r.p50, r.p99, r.mean_batch, r.errors, r.rps / ort1);

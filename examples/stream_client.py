@@ -74,23 +74,30 @@ async def stream(args: argparse.Namespace) -> dict:
         async def receiver() -> None:
             nonlocal plys
             while True:
+                # Wake up at least every second while frames are still going out, so that the
+                # last frame's wait is the drain time, not a timeout begun before it was sent.
+                draining = done_sending.is_set()
                 try:
-                    msg = await asyncio.wait_for(ws.recv(), timeout=args.drain if done_sending.is_set() else 30)
+                    msg = await asyncio.wait_for(ws.recv(), timeout=args.drain if draining else 1.0)
                 except TimeoutError:
-                    return
+                    if draining:
+                        return
+                    continue
                 if isinstance(msg, bytes):
                     plys += 1
                     continue
                 m = json.loads(msg)
                 if m["type"] == "result":
                     m["client_latency_ms"] = (time.perf_counter() - sent_at[m["frame_id"]]) * 1000
+                    m["client_received_s"] = time.perf_counter() - t0
                     results.append(m)
                 elif m["type"] == "error":
                     errors.append(m)
 
         t0 = time.perf_counter()
         await asyncio.gather(sender(), receiver())
-        elapsed = time.perf_counter() - t0 - args.drain
+    # From the first frame sent to the last result received.
+    elapsed = results[-1]["client_received_s"] if results else 0.0
     lat = sorted(r["client_latency_ms"] for r in results)
     pct = lambda p: lat[min(len(lat) - 1, int(round(p * (len(lat) - 1))))] if lat else float("nan")
     summary = {

@@ -41,7 +41,7 @@ impl Bundle {
         let preprocessor = Preprocessor::from_bundle(dir, &manifest)?;
         let decoder = Decoder::from_manifest(&manifest);
         let env = session::environment(ort_library)?;
-        let model = session::OrtModel::load(env, &dir.join(&manifest.model), &manifest, threads)?;
+        let model = session::OrtModel::load(env, &dir.join(&manifest.model), &manifest, threads, false)?;
         Ok(Self { dir: dir.to_path_buf(), manifest, preprocessor, decoder, model })
     }
 

@@ -25,6 +25,7 @@ pub mod input;
 pub mod metrics;
 pub mod model;
 pub mod preprocess;
+pub(crate) mod priority;
 pub mod progress;
 pub mod server;
 pub mod shutdown;

@@ -51,18 +51,26 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
     let Bundle { manifest, preprocessor, decoder, model, dir: model_dir } = bundle;
     let metrics = Arc::new(Metrics::new());
     let batching = BatchConfig { max_batch: args.max_batch.max(1), max_wait_us: args.max_wait_us, max_queue: args.max_queue.max(1) };
-    // Instances beyond the first: more sessions of the same graph, each with its own threads.
-    let path = model_dir.join(&manifest.model);
-    let session = |threads: usize| -> anyhow::Result<OrtModel> { Ok(OrtModel::load(crate::model::session::environment(&args.model.ort_lib)?, &path, &manifest, threads)?) };
-    let mut models = vec![model];
-    for _ in 1..args.model.instances() {
-        models.push(session(threads)?);
-    }
-    let solo = match args.model.solo_threads() {
-        0 => None,
-        n => Some(session(n)?),
-    };
-    tracing::info!(instances = models.len(), threads, solo_threads = args.model.solo_threads(), "model sessions loaded");
+    // Instances beyond the first: more sessions of the same graph, each with its own threads; and
+    // the solo session. Made on a lowered thread, so that ONNX Runtime's own threads inherit the
+    // compute priority (`crate::priority`).
+    let (path, m, lib) = (model_dir.join(&manifest.model), manifest.clone(), args.model.ort_lib.clone());
+    let (instances, solo_threads) = (args.model.instances(), args.model.solo_threads());
+    let (models, solo) = tokio::task::spawn_blocking(move || -> anyhow::Result<(Vec<OrtModel>, Option<OrtModel>)> {
+        crate::priority::lower_this_thread();
+        let session = |threads: usize, spin: bool| -> anyhow::Result<OrtModel> { Ok(OrtModel::load(crate::model::session::environment(&lib)?, &path, &m, threads, spin)?) };
+        let mut models = vec![model];
+        for _ in 1..instances {
+            models.push(session(threads, false)?);
+        }
+        let solo = match solo_threads {
+            0 => None,
+            n => Some(session(n, true)?),
+        };
+        Ok((models, solo))
+    })
+    .await??;
+    tracing::info!(instances = models.len(), threads, solo_threads, "model sessions loaded");
     let batcher = match args.test_inference_delay_ms {
         0 => Batcher::spawn_instances(models, solo, batching, metrics.clone()),
         ms => {

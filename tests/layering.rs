@@ -7,7 +7,7 @@ use std::path::Path;
 
 /// Layers, lowest first; a module may use only modules of lower layers.
 const LAYERS: &[&[&str]] = &[
-    &["hash", "camera", "frame", "metrics", "progress", "shutdown", "config"],
+    &["hash", "camera", "frame", "metrics", "progress", "shutdown", "config", "priority"],
     &["dataset", "geometry"],
     &["model"],
     &["batcher"],

@@ -1,6 +1,6 @@
 """WebSocket streaming benchmark: result rate and latency for 1 and 4 concurrent streams at 30 fps
-input, with and without clouds; one stream against sequential `POST /ground` requests of the
-same JPEG frames (alternating rounds, medians); each of four streams' share; and the server's
+input, with and without clouds; one stream fed faster than it is answered against sequential
+`POST /ground` requests of the same JPEG frames (alternating rounds, medians); each of four streams' share; and the server's
 RSS over a long stream and at the end.
 
 Usage: python tools/bench_stream.py --bundle DIR [--seconds 10] [--rounds 3] [--soak 300]
@@ -31,14 +31,14 @@ def rss_kib(pid: int) -> int:
     return -1
 
 
-async def streams(url: str, data: Path, n: int, seconds: float, clouds: bool, depth: bool = True) -> list[dict]:
+async def streams(url: str, data: Path, n: int, seconds: float, clouds: bool, depth: bool = True, fps: float = 30.0) -> list[dict]:
     def args() -> argparse.Namespace:
         return argparse.Namespace(
             url=url,
             data=data,
             query="the red mug",
-            fps=30.0,
-            frames=int(30 * seconds),
+            fps=fps,
+            frames=int(fps * seconds),
             mode="continuous",
             query_every=30,
             encoding="jpeg",
@@ -83,6 +83,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--soak", type=float, default=300.0)
     ap.add_argument("--rounds", type=int, default=3, help="alternating rounds of one stream against HTTP at concurrency 1")
+    ap.add_argument("--compare-fps", type=float, default=120.0, help="the compared stream's input rate: above what the server answers, so its result rate is the server's")
     a = ap.parse_args()
     zsg = ROOT / "target" / "release" / "zsg"
     data = Path(tempfile.mkdtemp()) / "frames"
@@ -96,13 +97,13 @@ def main() -> None:
     jpegs = [f[0] for f in stream_client.load_frames(data, "jpeg", False)]
     ratios, ws_rates, http_rates = [], [], []
     for _ in range(a.rounds):
-        ws = asyncio.run(streams(url, data, 1, a.seconds, False, depth=False))[0]["result_rate_hz"]
+        ws = asyncio.run(streams(url, data, 1, a.seconds, False, depth=False, fps=a.compare_fps))[0]["result_rate_hz"]
         web = http_rate(addr, jpegs, a.seconds)
         ws_rates.append(ws)
         http_rates.append(web)
         ratios.append(ws / web)
     print(
-        f"one 30 fps stream {statistics.median(ws_rates):.1f} results/s, HTTP at concurrency 1 {statistics.median(http_rates):.1f} answers/s: ratio {statistics.median(ratios):.3f} (median of {a.rounds} alternating rounds)\n"
+        f"one {a.compare_fps:.0f} fps stream {statistics.median(ws_rates):.1f} results/s, HTTP at concurrency 1 {statistics.median(http_rates):.1f} answers/s: ratio {statistics.median(ratios):.3f} (median of {a.rounds} alternating rounds)\n"
     )
     print("| streams | clouds | results/s per stream | p50 ms | p99 ms | skipped per stream |\n|---|---|---|---|---|---|")
     shares = []

@@ -85,13 +85,14 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
     if !app.is_ready() {
         return Err(ApiError::NotReady);
     }
-    // Before anything is decoded: a request the server cannot take costs almost nothing. Its
-    // body is still read (and dropped), so a client mid-upload gets the 429 instead of a reset.
+    // Before anything is decoded: a request the server cannot take costs almost nothing. The
+    // 429 goes out at once; its body is still read (and dropped) behind it, so a client
+    // mid-upload gets the answer instead of a reset and its connection stays usable.
     let _admitted = match app.grounder.admit() {
         Ok(a) => a,
         Err(full) => {
             if let Ok(mp) = multipart {
-                discard(mp).await;
+                tokio::spawn(discard(mp));
             }
             return Err(full.into());
         }

@@ -239,6 +239,7 @@ async fn worker<B: Backend>(mut backend: B, shared: Arc<Shared<B>>) {
         let started = Instant::now();
         let sh = shared.clone();
         let ran = tokio::task::spawn_blocking(move || {
+            crate::priority::lower_this_thread();
             let batch = BatchInputs { images: jobs.iter().map(|j| j.input.image.as_slice()).collect(), queries: jobs.iter().map(|j| j.input.qvec.as_slice()).collect() };
             let result = match sh.solo.as_ref().filter(|_| solo) {
                 Some(s) => std::panic::catch_unwind(AssertUnwindSafe(|| lock(s).run(&batch))),

@@ -1,7 +1,7 @@
 //! The CPU work of requests (decoding, preprocessing, point clouds) on a bounded number of
 //! blocking threads: as many at once as there are cores, so that under load that work takes
 //! turns instead of crowding out the inference threads, and a burst cannot start hundreds of
-//! decodes at once.
+//! decodes at once. Its threads run below the async runtime's priority (`crate::priority`).
 
 use std::sync::Arc;
 
@@ -30,6 +30,7 @@ impl CpuPool {
         let permit = self.permits.clone().acquire_owned().await.map_err(|e| PoolError(e.to_string()))?;
         tokio::task::spawn_blocking(move || {
             let _permit = permit;
+            crate::priority::lower_this_thread();
             work()
         })
         .await

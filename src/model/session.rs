@@ -55,15 +55,17 @@ pub struct OrtModel {
 }
 
 impl OrtModel {
-    /// Loads `model.onnx` and checks it against the manifest.
-    pub fn load(env: &Environment, path: &Path, manifest: &Manifest, threads: usize) -> Result<Self, ModelError> {
+    /// Loads `model.onnx` and checks it against the manifest. With `spin`, the intra-op threads
+    /// wait busily between the graph's parallel sections instead of sleeping: the session for
+    /// lone requests spins (`tools/bench_ort.py`-style runs with gaps between calls: 10.1 vs 12.8
+    /// ms a call for the int8 default on 2 threads); the others would only burn cores others need.
+    pub fn load(env: &Environment, path: &Path, manifest: &Manifest, threads: usize, spin: bool) -> Result<Self, ModelError> {
         let ort_err = |e: ort::Error| ModelError::Onnx { path: path.display().to_string(), problem: e.to_string() };
         let session = Session::builder(env)
             .map_err(ort_err)?
             .with_intra_threads(threads.max(1))
             .map_err(|e| ort_err(e.into()))?
-            // Idle spinning burns a core between requests for a latency gain we measured as negligible.
-            .with_intra_op_spinning(false)
+            .with_intra_op_spinning(spin && threads > 1)
             .map_err(|e| ort_err(e.into()))?
             .with_inter_op_spinning(false)
             .map_err(|e| ort_err(e.into()))?
