@@ -109,7 +109,7 @@ pub struct ServeArgs {
     #[arg(long, env = "ZSG_BODY_LIMIT", default_value_t = 32 * 1024 * 1024)]
     pub body_limit: usize,
     /// Largest decoded image in pixels (413 beyond).
-    #[arg(long, env = "ZSG_MAX_PIXELS", default_value_t = 40_000_000)]
+    #[arg(long, env = "ZSG_MAX_PIXELS", default_value_t = 4096 * 4096)]
     pub max_pixels: u64,
     /// Origins allowed by CORS, comma-separated (`*` for any); empty keeps CORS closed.
     #[arg(long, env = "ZSG_CORS_ORIGINS", value_delimiter = ',', default_value = "")]

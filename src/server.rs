@@ -146,13 +146,14 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
         r = &mut serve => r?,
         _ = signalled.notified() => match tokio::time::timeout(grace, &mut serve).await {
             Ok(r) => r?,
-            Err(_) => eprintln!("in-flight requests did not finish within {} s; exiting", args.shutdown_timeout_s),
+            // Requests were dropped unanswered: say so in the exit status, not only in the log.
+            Err(_) => anyhow::bail!("in-flight requests did not finish within {} s (ZSG_SHUTDOWN_TIMEOUT_S); exiting with them unanswered", args.shutdown_timeout_s),
         },
     }
     // Upgraded streams outlive their HTTP connections: wait until each has given back its slot.
     let all = u32::try_from(state.ws.max_connections).unwrap_or(u32::MAX);
     if tokio::time::timeout(grace, state.ws_slots.acquire_many(all)).await.is_err() {
-        eprintln!("streams did not close within {} s; exiting", args.shutdown_timeout_s);
+        anyhow::bail!("streams did not close within {} s (ZSG_SHUTDOWN_TIMEOUT_S); exiting with them open", args.shutdown_timeout_s);
     }
     Ok(())
 }

@@ -242,11 +242,14 @@ async fn bearer_token_guards_inference_routes_only() {
     assert_eq!(r.status().as_u16(), 401);
     let r = client().post(s.url("/ground")).bearer_auth("s3cret").multipart(form(square(), "mug")).send().await.unwrap();
     assert_eq!(r.status().as_u16(), 200);
+    // The scheme's name is case-insensitive.
+    let r = client().post(s.url("/ground")).header("authorization", "bearer s3cret").multipart(form(square(), "mug")).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 200);
     assert_eq!(client().get(s.url("/ws")).send().await.unwrap().status().as_u16(), 401);
     assert_eq!(client().get(s.url("/healthz")).send().await.unwrap().status().as_u16(), 200);
     let metrics = client().get(s.url("/metrics")).send().await.unwrap().text().await.unwrap();
     for line in
-        ["zsg_requests_total{outcome=\"unauthorized\",route=\"ground\"} 2", "zsg_requests_total{outcome=\"unauthorized\",route=\"ws\"} 1", "zsg_requests_total{outcome=\"ok\",route=\"ground\"} 1"]
+        ["zsg_requests_total{outcome=\"unauthorized\",route=\"ground\"} 2", "zsg_requests_total{outcome=\"unauthorized\",route=\"ws\"} 1", "zsg_requests_total{outcome=\"ok\",route=\"ground\"} 2"]
     {
         assert!(metrics.contains(line), "{line} missing from\n{metrics}");
     }
@@ -356,11 +359,61 @@ async fn sigterm_turns_readiness_off_and_drains_in_flight_requests() {
     assert!(said.iter().any(|l| l.contains("readiness off")), "{said:?}");
 }
 
+/// Sends `head` (a request without its body) on a fresh connection and reads the answer.
+async fn raw_exchange(s: &Server, head: &str) -> (u16, String, Value) {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let addr = s.url("").trim_start_matches("http://").trim_end_matches('/').to_string();
+    let mut c = tokio::net::TcpStream::connect(&addr).await.unwrap();
+    c.write_all(head.as_bytes()).await.unwrap();
+    let mut got = Vec::new();
+    let _ = tokio::time::timeout(Duration::from_secs(2), c.read_to_end(&mut got)).await;
+    let text = String::from_utf8_lossy(&got).to_string();
+    let (head, body) = text.split_once("\r\n\r\n").unwrap_or((&text, ""));
+    let status = head.get(9..12).and_then(|s| s.parse().ok()).unwrap_or(0);
+    (status, head.to_ascii_lowercase(), serde_json::from_str(body).unwrap_or(Value::Null))
+}
+
+#[tokio::test]
+async fn every_error_of_every_route_is_the_one_json_shape() {
+    let s = Server::start(&[]);
+    let c = client();
+    let cases: Vec<(&str, reqwest::RequestBuilder, u16, &str)> = vec![
+        ("no such route", c.get(s.url("/nope")), 404, "not_found"),
+        ("another method on /ground", c.put(s.url("/ground")), 405, "method_not_allowed"),
+        ("another method on /healthz", c.post(s.url("/healthz")), 405, "method_not_allowed"),
+        ("a bad query string", c.post(s.url("/ground?box=-1")).multipart(form(square(), "mug")), 422, "invalid_field"),
+        ("GET /ws without a handshake", c.get(s.url("/ws")), 426, "not_a_websocket"),
+        ("a sample id that is not a number", c.get(s.url("/samples/abc/rgb.png")), 404, "not_found"),
+    ];
+    for (what, req, status, kind) in cases {
+        let r = req.send().await.unwrap();
+        assert_eq!(r.status().as_u16(), status, "{what}");
+        let allow = r.headers().get("allow").map(|v| v.to_str().unwrap().to_string());
+        assert_eq!(r.headers().get("content-type").unwrap(), "application/json", "{what}");
+        let body: Value = r.json().await.unwrap();
+        assert_eq!(body["error_type"], kind, "{what}: {body}");
+        assert!(body["error"].as_str().is_some_and(|m| !m.is_empty()), "{what}: {body}");
+        if status == 405 {
+            assert!(allow.is_some_and(|a| a.contains("GET") || a.contains("POST")), "{what}: a 405 says which methods the route takes");
+        }
+    }
+    // A body announced over the limit is refused at once, before any of it is sent.
+    let t = Instant::now();
+    let (status, head, body) = raw_exchange(&s, "POST /ground HTTP/1.1\r\nhost: x\r\ncontent-type: multipart/form-data; boundary=b\r\ncontent-length: 1073741824\r\n\r\n").await;
+    assert_eq!((status, body["error_type"].as_str()), (413, Some("payload_too_large")), "{head}");
+    assert!(t.elapsed() < Duration::from_secs(2), "the 413 took {:?}", t.elapsed());
+}
+
 #[tokio::test]
 async fn cors_is_closed_by_default_and_opens_for_listed_origins() {
     let s = Server::start(&[]);
     let r = client().get(s.url("/healthz")).header("origin", "http://example.test").send().await.unwrap();
     assert!(r.headers().get("access-control-allow-origin").is_none());
+    drop(s);
+    // An empty origin list, as an empty ZSG_CORS_ORIGINS gives, is closed too: no CORS layer.
+    let s = Server::start(&["--cors-origins", ""]);
+    let r = client().request(reqwest::Method::OPTIONS, s.url("/ground")).header("origin", "http://example.test").header("access-control-request-method", "POST").send().await.unwrap();
+    assert!(r.headers().get("access-control-allow-origin").is_none() && r.headers().get("vary").is_none(), "{:?}", r.headers());
     drop(s);
     let s = Server::start(&["--cors-origins", "http://example.test"]);
     let r = client().get(s.url("/healthz")).header("origin", "http://example.test").send().await.unwrap();

@@ -3,6 +3,7 @@
 
 use std::sync::OnceLock;
 
+use axum::extract::rejection::PathRejection;
 use axum::extract::Path;
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
@@ -86,7 +87,9 @@ pub(crate) async fn samples() -> Result<Json<Vec<SampleInfo>>, ApiError> {
 }
 
 /// `GET /samples/{id}/{rgb.png|depth.png}`.
-pub(crate) async fn sample_file(Path((id, file)): Path<(usize, String)>) -> Response {
+pub(crate) async fn sample_file(path: Result<Path<(usize, String)>, PathRejection>) -> Response {
+    // A sample id that is not a number names no sample.
+    let Ok(Path((id, file))) = path else { return ApiError::NotFound.into_response() };
     if id >= SAMPLES.len() || !(file == "rgb.png" || file == "depth.png") {
         return ApiError::NotFound.into_response();
     }

@@ -51,6 +51,8 @@ pub(crate) enum ErrorType {
     InferenceFailed,
     Unauthorized,
     NotFound,
+    MethodNotAllowed,
+    NotAWebsocket,
     Internal,
 }
 
@@ -83,6 +85,8 @@ impl ErrorType {
             Self::InferenceFailed => "inference_failed",
             Self::Unauthorized => "unauthorized",
             Self::NotFound => "not_found",
+            Self::MethodNotAllowed => "method_not_allowed",
+            Self::NotAWebsocket => "not_a_websocket",
             Self::Internal => "internal",
         }
     }
@@ -127,6 +131,12 @@ pub(crate) enum ApiError {
     /// A route that does not exist.
     #[error("no such route; see /docs for the API")]
     NotFound,
+    /// A route that exists, asked with a method it does not take.
+    #[error("{0} is not a method this route takes: the `Allow` header lists those it does (see /docs)")]
+    MethodNotAllowed(String),
+    /// `GET /ws` without a WebSocket handshake.
+    #[error("/ws is a WebSocket endpoint ({0}): connect with a WebSocket client; see docs/websocket.md")]
+    NotAWebsocket(String),
     /// A bug or an unexpected failure.
     #[error("internal error: {0}")]
     Internal(String),
@@ -148,6 +158,8 @@ impl ApiError {
             ApiError::Batch(BatchError::Model(_) | BatchError::Panicked(_)) | ApiError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
             ApiError::Unauthorized => StatusCode::UNAUTHORIZED,
             ApiError::NotFound => StatusCode::NOT_FOUND,
+            ApiError::MethodNotAllowed(_) => StatusCode::METHOD_NOT_ALLOWED,
+            ApiError::NotAWebsocket(_) => StatusCode::UPGRADE_REQUIRED,
         }
     }
 
@@ -186,6 +198,8 @@ impl ApiError {
             ApiError::Batch(BatchError::Model(_)) => T::InferenceFailed,
             ApiError::Unauthorized => T::Unauthorized,
             ApiError::NotFound => T::NotFound,
+            ApiError::MethodNotAllowed(_) => T::MethodNotAllowed,
+            ApiError::NotAWebsocket(_) => T::NotAWebsocket,
             ApiError::Batch(BatchError::Panicked(_)) | ApiError::Internal(_) => T::Internal,
         }
     }
@@ -202,6 +216,8 @@ impl ApiError {
             ApiError::Input(InputError::PayloadTooLarge { limit: 32 * 1024 * 1024 }),
             ApiError::Input(InputError::InvalidImage("unrecognised format; send PNG or JPEG".into())),
             ApiError::Unauthorized,
+            ApiError::NotFound,
+            ApiError::MethodNotAllowed("PUT".into()),
             ApiError::Batch(BatchError::QueueFull { capacity: 64, retry_after_s: 1 }),
             ApiError::NotReady,
             ApiError::Batch(BatchError::Timeout { timeout_ms: 10_000 }),

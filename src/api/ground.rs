@@ -6,6 +6,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use axum::extract::multipart::{Multipart, MultipartRejection};
+use axum::extract::rejection::QueryRejection;
 use axum::extract::{Query, State};
 use axum::http::{header, HeaderMap};
 use axum::response::{IntoResponse, Response};
@@ -38,9 +39,12 @@ use crate::input::{self, InputError};
     ),
     security((), ("bearer" = []))
 )]
-pub(crate) async fn ground(State(app): State<Arc<AppState>>, Query(params): Query<GroundParams>, headers: HeaderMap, multipart: Result<Multipart, MultipartRejection>) -> Response {
+pub(crate) async fn ground(State(app): State<Arc<AppState>>, params: Result<Query<GroundParams>, QueryRejection>, headers: HeaderMap, multipart: Result<Multipart, MultipartRejection>) -> Response {
     let start = Instant::now();
-    let result = run(&app, params, &headers, multipart, start).await;
+    let result = match params {
+        Ok(Query(params)) => run(&app, params, &headers, multipart, start).await,
+        Err(e) => Err(InputError::InvalidField { field: "query string", problem: e.body_text() }.into()),
+    };
     app.metrics.requests.with_label_values(&["ground", result.as_ref().map_or_else(|e| e.error_type().as_str(), |_| "ok")]).inc();
     app.metrics.total_seconds.observe(start.elapsed().as_secs_f64());
     match result {
@@ -84,6 +88,11 @@ async fn discard(mut mp: Multipart) {
 async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, multipart: Result<Multipart, MultipartRejection>, start: Instant) -> Result<Reply, ApiError> {
     if !app.is_ready() {
         return Err(ApiError::NotReady);
+    }
+    // A body announced over the limit is refused before a byte of it is read.
+    let announced = headers.get(header::CONTENT_LENGTH).and_then(|v| v.to_str().ok()).and_then(|v| v.parse::<u64>().ok());
+    if announced.is_some_and(|n| n > app.limits.body_bytes as u64) {
+        return Err(InputError::PayloadTooLarge { limit: app.limits.body_bytes }.into());
     }
     // Before anything is decoded: a request the server cannot take costs almost nothing. The
     // 429 goes out at once; its body is still read (and dropped) behind it, so a client

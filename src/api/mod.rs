@@ -57,7 +57,14 @@ impl AppState {
 
 async fn require_key(State(app): State<Arc<AppState>>, req: Request, next: Next) -> Response {
     if let Some(key) = &app.api_key {
-        let bearer = req.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer ")).map(str::to_string);
+        // The scheme's name is case-insensitive (RFC 9110, section 11.1).
+        let bearer = req
+            .headers()
+            .get(header::AUTHORIZATION)
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.split_once(' '))
+            .filter(|(scheme, _)| scheme.eq_ignore_ascii_case("bearer"))
+            .map(|(_, t)| t.trim().to_string());
         // Browsers cannot set headers on a WebSocket: the demo page offers the key as a subprotocol.
         let offered =
             req.headers().get(header::SEC_WEBSOCKET_PROTOCOL).and_then(|v| v.to_str().ok()).and_then(|v| v.split(',').map(str::trim).find_map(|p| p.strip_prefix("bearer.")).map(str::to_string));
@@ -78,15 +85,22 @@ fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
 
 /// CORS from `ZSG_CORS_ORIGINS`: empty = closed (no CORS headers), `*` = any origin.
 fn cors(origins: &[String]) -> Option<CorsLayer> {
+    // An empty ZSG_CORS_ORIGINS parses as one empty entry: closed too.
+    let origins: Vec<&String> = origins.iter().filter(|o| !o.trim().is_empty()).collect();
     if origins.is_empty() {
         return None;
     }
-    let allow = if origins.iter().any(|o| o == "*") { AllowOrigin::any() } else { AllowOrigin::list(origins.iter().filter_map(|o| HeaderValue::from_str(o).ok())) };
+    let allow = if origins.iter().any(|o| o.as_str() == "*") { AllowOrigin::any() } else { AllowOrigin::list(origins.iter().filter_map(|o| HeaderValue::from_str(o).ok())) };
     Some(CorsLayer::new().allow_origin(allow).allow_methods([Method::GET, Method::POST]).allow_headers([header::AUTHORIZATION, header::CONTENT_TYPE]))
 }
 
 async fn not_found() -> ApiError {
     ApiError::NotFound
+}
+
+/// A known route asked with a method it does not take (axum adds the `Allow` header).
+async fn method_not_allowed(method: Method) -> ApiError {
+    ApiError::MethodNotAllowed(method.to_string())
 }
 
 /// The whole router.
@@ -109,6 +123,7 @@ pub fn router(state: Arc<AppState>, cors_origins: &[String]) -> Router {
         .route("/openapi.json", get(|| async { ([(header::CONTENT_TYPE, "application/json")], openapi::json()) }))
         .merge(SwaggerUi::new("/docs").url("/docs/openapi.json", openapi::ApiDoc::openapi()))
         .fallback(not_found)
+        .method_not_allowed_fallback(method_not_allowed)
         .with_state(state);
     if let Some(c) = cors(cors_origins) {
         app = app.layer(c);

@@ -2,7 +2,7 @@
 //! examples are filled in from real serialisation of [`ApiError`], so they cannot drift.
 
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
-use utoipa::openapi::{OpenApi as Doc, RefOr};
+use utoipa::openapi::{ContentBuilder, OpenApi as Doc, Ref, RefOr, ResponseBuilder};
 use utoipa::{Modify, OpenApi};
 
 use super::error::ApiError;
@@ -34,8 +34,16 @@ struct ErrorExamples;
 impl Modify for ErrorExamples {
     fn modify(&self, doc: &mut Doc) {
         let examples = ApiError::examples();
+        // Answers every route can give besides its own: another method (the router's 405, with
+        // `Allow`) and a bug (500).
+        let error = |what: &str| {
+            let body = ContentBuilder::new().schema(Some(Ref::from_schema_name("ErrorBody"))).build();
+            RefOr::T(ResponseBuilder::new().description(what).content("application/json", body).build())
+        };
         for item in doc.paths.paths.values_mut() {
             for op in [&mut item.get, &mut item.post].into_iter().flatten() {
+                op.responses.responses.entry("405".into()).or_insert_with(|| error("Method not allowed; the `Allow` header lists the route's methods"));
+                op.responses.responses.entry("500".into()).or_insert_with(|| error("Internal error (a bug; it is logged)"));
                 for (status, resp) in op.responses.responses.iter_mut() {
                     let (RefOr::T(resp), Ok(code)) = (resp, status.parse::<u16>()) else { continue };
                     let Some(example) = examples.iter().find(|e| e.status().as_u16() == code) else { continue };

@@ -22,13 +22,16 @@ pub fn decode(bytes: &[u8], scale: Option<f32>, max_pixels: u64) -> Result<Depth
     if bytes.starts_with(b"II*\0") || bytes.starts_with(b"MM\0*") {
         return decode_tiff(bytes, scale.unwrap_or(1.0), max_pixels);
     }
-    let reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| invalid(e.to_string()))?;
+    let mut reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| invalid(e.to_string()))?;
+    reader.limits(super::image::header_limits());
     if reader.format() != Some(ImageFormat::Png) {
         return Err(invalid("depth must be a 16-bit PNG (millimetres) or a 32-bit float TIFF (metres)"));
     }
     let (w, h) = reader.into_dimensions().map_err(|e| invalid(format!("unreadable depth PNG: {e}")))?;
     check_pixels(w, h, max_pixels)?;
-    let img = ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| invalid(e.to_string()))?.decode().map_err(|e| invalid(format!("unreadable depth PNG: {e}")))?;
+    let mut reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| invalid(e.to_string()))?;
+    reader.limits(super::image::pixel_limits(w, h));
+    let img = reader.decode().map_err(|e| invalid(format!("unreadable depth PNG: {e}")))?;
     let DynamicImage::ImageLuma16(g) = img else {
         return Err(invalid(format!("the depth PNG is {:?}; send single-channel 16-bit depth (16UC1), e.g. millimetres", img.color())));
     };

@@ -14,7 +14,8 @@ pub fn decode_rgb(bytes: &[u8], max_pixels: u64) -> Result<RgbFrame, InputError>
     if bytes.is_empty() {
         return Err(InputError::EmptyImage);
     }
-    let reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| InputError::InvalidImage(e.to_string()))?;
+    let mut reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| InputError::InvalidImage(e.to_string()))?;
+    reader.limits(header_limits());
     match reader.format() {
         Some(ImageFormat::Png | ImageFormat::Jpeg) => {}
         Some(other) => return Err(InputError::InvalidImage(format!("{other:?} images are not supported; send PNG or JPEG"))),
@@ -26,11 +27,7 @@ pub fn decode_rgb(bytes: &[u8], max_pixels: u64) -> Result<RgbFrame, InputError>
         return Err(InputError::ImageTooLarge { width, height, pixels, limit: max_pixels });
     }
     let mut reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| InputError::InvalidImage(e.to_string()))?;
-    let mut limits = image::Limits::default();
-    limits.max_image_width = Some(width);
-    limits.max_image_height = Some(height);
-    limits.max_alloc = Some(pixels * 16 + (64 << 20));
-    reader.limits(limits);
+    reader.limits(pixel_limits(width, height));
     let img = reader.decode().map_err(|e| InputError::InvalidImage(e.to_string()))?;
     if img.width() == 0 || img.height() == 0 {
         return Err(InputError::InvalidImage("the image has no pixels".into()));
@@ -40,6 +37,24 @@ pub fn decode_rgb(bytes: &[u8], max_pixels: u64) -> Result<RgbFrame, InputError>
     }
     let rgb = img.into_rgb8();
     Ok(RgbFrame { width: rgb.width(), height: rgb.height(), pixels: rgb.into_raw() })
+}
+
+/// Limits of the pass that only reads an image's header (its dimensions): a little memory, so that
+/// metadata bombs (a PNG's iCCP or zTXt chunk inflating to gigabytes) are refused, not inflated.
+pub(crate) fn header_limits() -> image::Limits {
+    let mut limits = image::Limits::default();
+    limits.max_alloc = Some(16 << 20);
+    limits
+}
+
+/// Limits of the pass that decodes `width`×`height` pixels: those dimensions exactly, and memory
+/// for the widest pixel format (16-bit RGBA, 8 bytes) plus a little.
+pub(crate) fn pixel_limits(width: u32, height: u32) -> image::Limits {
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(width);
+    limits.max_image_height = Some(height);
+    limits.max_alloc = Some(width as u64 * height as u64 * 8 + (16 << 20));
+    limits
 }
 
 /// A warning for an image the model will read but probably should not: a single-channel (grey)
@@ -70,6 +85,41 @@ mod tests {
         let full = png(64, 64);
         assert!(matches!(decode_rgb(&full[..full.len() / 2], 1 << 20), Err(InputError::InvalidImage(_))));
         assert!(matches!(decode_rgb(&png(20, 20), 100), Err(InputError::ImageTooLarge { pixels: 400, .. })));
+    }
+
+    /// A 4×4 RGB PNG whose iCCP chunk inflates to `icc` bytes of zeros (a few kB on the wire).
+    fn png_with_icc(icc: usize) -> Vec<u8> {
+        let mut info = png::Info::with_size(4, 4);
+        info.color_type = png::ColorType::Rgb;
+        info.bit_depth = png::BitDepth::Eight;
+        info.icc_profile = Some(std::borrow::Cow::Owned(vec![0u8; icc]));
+        let mut out = Vec::new();
+        let mut w = png::Encoder::with_info(&mut out, info).unwrap().write_header().unwrap();
+        w.write_image_data(&[7u8; 4 * 4 * 3]).unwrap();
+        w.finish().unwrap();
+        out
+    }
+
+    /// The ICC profile as a reader under `limits` inflates it (None: not kept).
+    fn profile_under(bytes: &[u8], limits: image::Limits) -> Option<usize> {
+        let mut reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().unwrap();
+        reader.limits(limits);
+        let mut decoder = reader.into_decoder().unwrap();
+        image::ImageDecoder::icc_profile(&mut decoder).ok().flatten().map(|p| p.len())
+    }
+
+    #[test]
+    fn a_metadata_bomb_is_not_inflated_past_the_header_limit_and_its_pixels_still_decode() {
+        let bomb = png_with_icc(64 << 20);
+        assert!(bomb.len() < 200_000, "the bomb is small on the wire ({} bytes)", bomb.len());
+        // Without a limit the decoder inflates all 64 MiB; under ours it stops and drops the profile.
+        let mut unlimited = image::Limits::default();
+        unlimited.max_alloc = None;
+        assert_eq!(profile_under(&bomb, unlimited), Some(64 << 20));
+        assert_eq!(profile_under(&bomb, header_limits()), None);
+        assert_eq!(profile_under(&png_with_icc(3000), header_limits()), Some(3000), "a real-sized profile is kept");
+        let frame = decode_rgb(&bomb, 1 << 20).unwrap();
+        assert_eq!((frame.width, frame.height, frame.pixels[0]), (4, 4, 7));
     }
 
     #[test]

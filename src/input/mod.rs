@@ -87,6 +87,6 @@ pub fn frames(image: &[u8], depth: Option<&[u8]>, depth_scale: Option<f32>, intr
 
 impl Default for Limits {
     fn default() -> Self {
-        Self { body_bytes: 32 * 1024 * 1024, image_pixels: 40_000_000, query_bytes: 1000, top_k: 100 }
+        Self { body_bytes: 32 * 1024 * 1024, image_pixels: 4096 * 4096, query_bytes: 1000, top_k: 100 }
     }
 }

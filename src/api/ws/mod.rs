@@ -14,6 +14,7 @@ mod stream;
 
 use std::sync::Arc;
 
+use axum::extract::ws::rejection::WebSocketUpgradeRejection;
 use axum::extract::ws::WebSocketUpgrade;
 use axum::extract::State;
 use axum::response::{IntoResponse, Response};
@@ -40,7 +41,11 @@ pub struct WsConfig {
     (status = 401, description = "Missing or wrong bearer token", body = super::error::ErrorBody),
     (status = 503, description = "ZSG_MAX_WS streams already open, or the model is not ready", body = super::error::ErrorBody),
 ))]
-pub(crate) async fn upgrade(State(app): State<Arc<AppState>>, ws: WebSocketUpgrade) -> Response {
+pub(crate) async fn upgrade(State(app): State<Arc<AppState>>, ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>) -> Response {
+    let ws = match ws {
+        Ok(ws) => ws,
+        Err(e) => return ApiError::NotAWebsocket(e.body_text()).into_response(),
+    };
     if !app.is_ready() {
         return ApiError::NotReady.into_response();
     }
