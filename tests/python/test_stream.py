@@ -161,6 +161,27 @@ def test_connection_cap(zsg) -> None:
         p.wait(timeout=10)
 
 
+def test_a_client_that_only_answers_pings_is_closed_at_the_idle_timeout(zsg) -> None:
+    # Pings every second, idle after 2: the library's pongs must not keep the slot.
+    p, addr = start(zsg, "--ws-idle-s", "2", "--ws-ping-s", "1", "--max-ws", "1")
+    try:
+
+        async def go() -> None:
+            async with websockets.connect(f"ws://{addr}/ws") as ws:
+                await ws.recv()  # hello
+                with pytest.raises(websockets.ConnectionClosed) as closed:
+                    await asyncio.wait_for(ws.recv(), timeout=6)
+                assert (closed.value.rcvd.code, closed.value.rcvd.reason) == (1000, "idle timeout")
+            # The slot is free again.
+            async with websockets.connect(f"ws://{addr}/ws") as again:
+                assert json.loads(await again.recv())["type"] == "hello"
+
+        asyncio.run(go())
+    finally:
+        p.terminate()
+        p.wait(timeout=10)
+
+
 def test_sigterm_lets_the_result_in_flight_out_then_closes_streams_with_1001(zsg) -> None:
     """A robot mid-stream when the server is stopped: the frame being grounded is answered, then
     the stream closes with 1001 (going away) and the server exits."""

@@ -77,7 +77,11 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSem
                 break;
             }
         };
-        last_heard = Instant::now();
+        // Idle means no frame and no control message: pongs (a library answers pings by itself)
+        // and pings do not keep a slot.
+        if matches!(msg, Some(Ok(Message::Binary(_) | Message::Text(_)))) {
+            last_heard = Instant::now();
+        }
         match msg {
             None | Some(Ok(Message::Close(_))) => break,
             Some(Err(e)) => {
