@@ -120,6 +120,13 @@ pub struct ServeArgs {
     /// Seconds in-flight requests get to finish after SIGTERM/SIGINT.
     #[arg(long, env = "ZSG_SHUTDOWN_TIMEOUT_S", default_value_t = 10)]
     pub shutdown_timeout_s: u64,
+    /// Most HTTP connections open at once; one more is closed as soon as it is accepted.
+    #[arg(long, env = "ZSG_MAX_CONNECTIONS", default_value_t = 1024)]
+    pub max_connections: usize,
+    /// Seconds a client gets to send a request's headers (from connecting, or from its previous
+    /// answer on a kept-alive connection); beyond, the connection is closed.
+    #[arg(long, env = "ZSG_HEADER_TIMEOUT_S", default_value_t = 10)]
+    pub header_timeout_s: u64,
     /// Most concurrent WebSocket streams.
     #[arg(long, env = "ZSG_MAX_WS", default_value_t = 16)]
     pub max_ws: usize,

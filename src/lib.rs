@@ -22,6 +22,7 @@ pub mod geometry;
 pub mod grounding;
 pub mod hash;
 pub mod input;
+pub mod listen;
 pub mod metrics;
 pub mod model;
 pub mod preprocess;

@@ -14,6 +14,7 @@ use crate::bundle::{Bundle, BundleError};
 use crate::config::ServeArgs;
 use crate::grounding::{Grounder, LoadedModel, ModelHandle};
 use crate::input::Limits;
+use crate::listen::ConnectionLimits;
 use crate::metrics::Metrics;
 use crate::model::session::{BatchInputs, OrtModel, RawOutput};
 use crate::model::ModelError;
@@ -129,26 +130,20 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
     });
 
     let app = api::router(state.clone(), &args.cors_origins);
-    let signalled = Arc::new(tokio::sync::Notify::new());
-    let (flag, note, streams) = (ready.clone(), signalled.clone(), state.shutdown.clone());
-    let serve = axum::serve(listener, app).with_graceful_shutdown(async move {
+    let (flag, streams) = (ready.clone(), state.shutdown.clone());
+    let stop = async move {
         crate::shutdown::signal().await;
         flag.store(false, Ordering::Release);
         println!("shutting down: readiness off, draining in-flight requests and streams");
         // Streams finish their grounding in flight, send it, and close with 1001.
         let _ = streams.send(());
-        note.notify_one();
-    });
-    let serve = std::future::IntoFuture::into_future(serve);
-    tokio::pin!(serve);
+    };
+    let limits = ConnectionLimits { max_connections: args.max_connections, header_timeout: Duration::from_secs(args.header_timeout_s.max(1)) };
+    let draining = crate::listen::serve(listener, app, limits, stop).await?;
     let grace = Duration::from_secs(args.shutdown_timeout_s);
-    tokio::select! {
-        r = &mut serve => r?,
-        _ = signalled.notified() => match tokio::time::timeout(grace, &mut serve).await {
-            Ok(r) => r?,
-            // Requests were dropped unanswered: say so in the exit status, not only in the log.
-            Err(_) => anyhow::bail!("in-flight requests did not finish within {} s (ZSG_SHUTDOWN_TIMEOUT_S); exiting with them unanswered", args.shutdown_timeout_s),
-        },
+    if tokio::time::timeout(grace, draining.wait()).await.is_err() {
+        // Requests were dropped unanswered: say so in the exit status, not only in the log.
+        anyhow::bail!("in-flight requests did not finish within {} s (ZSG_SHUTDOWN_TIMEOUT_S); exiting with them unanswered", args.shutdown_timeout_s);
     }
     // Upgraded streams outlive their HTTP connections: wait until each has given back its slot.
     let all = u32::try_from(state.ws.max_connections).unwrap_or(u32::MAX);

@@ -274,7 +274,8 @@ async fn a_full_queue_answers_429_with_retry_after_and_batches_form_under_load()
     assert!(got.iter().any(|(s, _)| *s == 200), "{got:?}");
     assert!(got.iter().any(|(s, h)| *s == 429 && h.as_ref().is_some_and(|v| v == "1")), "{got:?}");
     drop(s);
-    let s = Server::start(&["--max-batch", "8", "--max-wait-us", "50000"]);
+    // One instance whose batches take a while: the requests behind the first queue up and share.
+    let s = Server::start(&["--max-batch", "8", "--max-wait-us", "50000", "--instances", "1", "--solo-threads", "0", "--test-inference-delay-ms", "100"]);
     let futs: Vec<_> = (0..8)
         .map(|_| {
             let url = s.url("/ground");
@@ -402,6 +403,67 @@ async fn every_error_of_every_route_is_the_one_json_shape() {
     let (status, head, body) = raw_exchange(&s, "POST /ground HTTP/1.1\r\nhost: x\r\ncontent-type: multipart/form-data; boundary=b\r\ncontent-length: 1073741824\r\n\r\n").await;
     assert_eq!((status, body["error_type"].as_str()), (413, Some("payload_too_large")), "{head}");
     assert!(t.elapsed() < Duration::from_secs(2), "the 413 took {:?}", t.elapsed());
+}
+
+/// Whether the server has closed `c` (a read returns end-of-stream) within `within`.
+async fn closed_within(c: &mut tokio::net::TcpStream, within: Duration) -> bool {
+    use tokio::io::AsyncReadExt;
+    let mut buf = [0u8; 1024];
+    let until = tokio::time::Instant::now() + within;
+    loop {
+        match tokio::time::timeout_at(until, c.read(&mut buf)).await {
+            Ok(Ok(0) | Err(_)) => return true,
+            Ok(Ok(_)) => continue, // an error answer before the close is fine
+            Err(_) => return false,
+        }
+    }
+}
+
+#[tokio::test]
+async fn slow_header_senders_are_closed_at_the_header_timeout_while_others_are_served() {
+    use tokio::io::AsyncWriteExt;
+    let s = Server::start(&["--header-timeout-s", "1"]);
+    let addr = s.url("").trim_start_matches("http://").trim_end_matches('/').to_string();
+    let mut slow = Vec::new();
+    for _ in 0..200 {
+        let mut c = tokio::net::TcpStream::connect(&addr).await.unwrap();
+        c.write_all(b"POST /ground HTTP/1.1\r\nhost: x\r\n").await.unwrap();
+        slow.push(c);
+    }
+    let start = Instant::now();
+    // Served throughout.
+    assert_eq!(client().get(s.url("/healthz")).send().await.unwrap().status().as_u16(), 200);
+    for c in &mut slow {
+        assert!(closed_within(c, Duration::from_secs(4)).await, "a connection trickling its headers stayed open {:?}", start.elapsed());
+    }
+    assert!(start.elapsed() < Duration::from_secs(4), "closing took {:?}", start.elapsed());
+    assert_eq!(client().get(s.url("/healthz")).send().await.unwrap().status().as_u16(), 200);
+}
+
+#[tokio::test]
+async fn a_body_sent_too_slowly_is_refused_at_the_request_deadline_and_frees_its_place() {
+    let s = Server::start(&["--request-timeout-ms", "1000", "--max-queue", "1", "--max-batch", "1"]);
+    let t = Instant::now();
+    // Announces 100 kB and sends the first part of the form only.
+    let head = "POST /ground HTTP/1.1\r\nhost: x\r\ncontent-type: multipart/form-data; boundary=b\r\ncontent-length: 100000\r\n\r\n--b\r\ncontent-disposition: form-data; name=\"query\"\r\n\r\nmug\r\n--b\r\n";
+    let (status, head, body) = raw_exchange(&s, head).await;
+    assert_eq!((status, body["error_type"].as_str()), (408, Some("request_timeout")), "{head}");
+    assert!(t.elapsed() < Duration::from_secs(3), "took {:?}", t.elapsed());
+    // Its place in the server is free again.
+    let (st, _, _) = post(&s, form(square(), "mug")).await;
+    assert_eq!(st, 200);
+}
+
+#[tokio::test]
+async fn connections_over_the_cap_are_closed_at_once() {
+    let s = Server::start(&["--max-connections", "2", "--header-timeout-s", "30"]);
+    let addr = s.url("").trim_start_matches("http://").trim_end_matches('/').to_string();
+    let held = [tokio::net::TcpStream::connect(&addr).await.unwrap(), tokio::net::TcpStream::connect(&addr).await.unwrap()];
+    let mut third = tokio::net::TcpStream::connect(&addr).await.unwrap();
+    assert!(closed_within(&mut third, Duration::from_secs(2)).await, "a third connection over a cap of 2 stayed open");
+    drop(held);
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    assert_eq!(client().get(s.url("/healthz")).send().await.unwrap().status().as_u16(), 200, "slots come back when connections close");
 }
 
 #[tokio::test]

@@ -16,6 +16,7 @@ const LAYERS: &[&[&str]] = &[
     &["grounding", "synth"],
     &["bundle"],
     &["api"],
+    &["listen"],
     &["server"],
 ];
 

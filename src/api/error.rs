@@ -53,6 +53,7 @@ pub(crate) enum ErrorType {
     NotFound,
     MethodNotAllowed,
     NotAWebsocket,
+    RequestTimeout,
     Internal,
 }
 
@@ -87,6 +88,7 @@ impl ErrorType {
             Self::NotFound => "not_found",
             Self::MethodNotAllowed => "method_not_allowed",
             Self::NotAWebsocket => "not_a_websocket",
+            Self::RequestTimeout => "request_timeout",
             Self::Internal => "internal",
         }
     }
@@ -134,6 +136,9 @@ pub(crate) enum ApiError {
     /// A route that exists, asked with a method it does not take.
     #[error("{0} is not a method this route takes: the `Allow` header lists those it does (see /docs)")]
     MethodNotAllowed(String),
+    /// The upload did not arrive within the request's deadline.
+    #[error("the request body did not arrive within {0} ms (ZSG_REQUEST_TIMEOUT_MS, counted from the request's start); send it faster or make it smaller")]
+    SlowUpload(u64),
     /// `GET /ws` without a WebSocket handshake.
     #[error("/ws is a WebSocket endpoint ({0}): connect with a WebSocket client; see docs/websocket.md")]
     NotAWebsocket(String),
@@ -160,6 +165,7 @@ impl ApiError {
             ApiError::NotFound => StatusCode::NOT_FOUND,
             ApiError::MethodNotAllowed(_) => StatusCode::METHOD_NOT_ALLOWED,
             ApiError::NotAWebsocket(_) => StatusCode::UPGRADE_REQUIRED,
+            ApiError::SlowUpload(_) => StatusCode::REQUEST_TIMEOUT,
         }
     }
 
@@ -200,6 +206,7 @@ impl ApiError {
             ApiError::NotFound => T::NotFound,
             ApiError::MethodNotAllowed(_) => T::MethodNotAllowed,
             ApiError::NotAWebsocket(_) => T::NotAWebsocket,
+            ApiError::SlowUpload(_) => T::RequestTimeout,
             ApiError::Batch(BatchError::Panicked(_)) | ApiError::Internal(_) => T::Internal,
         }
     }

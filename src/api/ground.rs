@@ -108,7 +108,10 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
     };
     let ply = wanted(&params, headers)?;
     let mp = multipart.map_err(|e| InputError::InvalidMultipart(e.body_text()))?;
-    let form = input::form::read(mp, &app.limits).await?;
+    // The upload counts against the request's deadline: a client that trickles its body holds a
+    // place in the server, and must not hold it forever.
+    let timeout = app.grounder.timeout();
+    let form = tokio::time::timeout_at((start + timeout).into(), input::form::read(mp, &app.limits)).await.map_err(|_| ApiError::SlowUpload(timeout.as_millis() as u64))??;
     if ply.is_some() && form.depth.is_none() {
         return Err(InputError::NeedsDepth("format=ply").into());
     }
