@@ -10,7 +10,7 @@ use futures::{SinkExt, StreamExt};
 use tokio::sync::{mpsc, Mutex, Notify, OwnedSemaphorePermit};
 
 use super::protocol::{self, Control, Event};
-use super::stream::{apply, error_event, event, work, Slot};
+use super::stream::{apply, error_event, event, work, Outgoing, Slot};
 use crate::api::error::ApiError;
 use crate::api::AppState;
 use crate::shutdown::Shutdown;
@@ -27,11 +27,22 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSem
     let (mut sink, mut stream) = socket.split();
     // Outgoing messages pass a small bounded queue: a client that stops reading fills it, its
     // results are dropped (latest wins), and a write stuck for long closes the connection.
-    let (out, mut out_rx) = mpsc::channel::<Message>(8);
+    let (out, mut out_rx) = mpsc::channel::<Outgoing>(8);
     let writer = tokio::spawn(async move {
-        while let Some(m) = out_rx.recv().await {
-            let closing = matches!(m, Message::Close(_));
-            match tokio::time::timeout(WRITE_TIMEOUT, sink.send(m)).await {
+        while let Some(item) = out_rx.recv().await {
+            let (first, then) = match item {
+                Outgoing::One(m) => (m, None),
+                Outgoing::ResultWithPly(result, ply) => (result, Some(ply)),
+            };
+            let closing = matches!(first, Message::Close(_));
+            let write = async {
+                sink.send(first).await?;
+                match then {
+                    Some(ply) => sink.send(ply).await,
+                    None => Ok(()),
+                }
+            };
+            match tokio::time::timeout(WRITE_TIMEOUT, write).await {
                 Ok(Ok(())) if !closing => {}
                 Ok(Ok(())) => break,
                 Ok(Err(e)) => {
@@ -44,12 +55,13 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSem
                 }
             }
         }
-        let _ = sink.close().await;
+        // A client that does not read cannot hold its slot through the close either.
+        let _ = tokio::time::timeout(WRITE_TIMEOUT, sink.close()).await;
     });
     let slot = Arc::new(Mutex::new(Slot::default()));
     let wake = Arc::new(Notify::new());
     let mut shutdown = Shutdown::new(app.shutdown.subscribe());
-    let _ = out.send(event(&Event::Hello { protocol: protocol::VERSION, model: app.grounder.model().current().name.clone(), max_message_bytes: app.ws.max_message_bytes })).await;
+    let _ = out.send(event(&Event::Hello { protocol: protocol::VERSION, model: app.grounder.model().current().name.clone(), max_message_bytes: app.ws.max_message_bytes }).into()).await;
     let worker = tokio::spawn(work(app.clone(), slot.clone(), wake.clone(), out.clone()));
     let mut ping = tokio::time::interval(Duration::from_secs(app.ws.ping_interval_s.max(1)));
     ping.tick().await;
@@ -69,7 +81,7 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSem
                     goodbye = Some(close(1000, "idle timeout"));
                     break;
                 }
-                let _ = out.try_send(Message::Ping(Vec::new().into()));
+                let _ = out.try_send(Message::Ping(Vec::new().into()).into());
                 continue;
             }
             _ = tokio::time::sleep(idle.saturating_sub(last_heard.elapsed())) => {
@@ -95,22 +107,22 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSem
             Some(Ok(Message::Binary(b))) => match protocol::parse_frame(&b) {
                 Ok(frame) => {
                     if let Some(hint) = slot.lock().await.offer(frame) {
-                        let _ = out.try_send(error_event(&hint, None));
+                        let _ = out.try_send(error_event(&hint, None).into());
                     }
                     wake.notify_one();
                 }
                 Err(e) => {
-                    let _ = out.try_send(error_event(&ApiError::InvalidFrame(e), None));
+                    let _ = out.try_send(error_event(&ApiError::InvalidFrame(e), None).into());
                 }
             },
             Some(Ok(Message::Text(t))) => match serde_json::from_str::<Control>(&t) {
                 Ok(c) => {
                     let calibrated = app.grounder.model().current().decoder.confidence.is_some();
-                    let _ = out.try_send(apply(&slot, c, calibrated, &app.limits).await);
+                    let _ = out.try_send(apply(&slot, c, calibrated, &app.limits).await.into());
                     wake.notify_one();
                 }
                 Err(e) => {
-                    let _ = out.try_send(error_event(&ApiError::InvalidMessage(e.to_string()), None));
+                    let _ = out.try_send(error_event(&ApiError::InvalidMessage(e.to_string()), None).into());
                 }
             },
             Some(Ok(_)) => {} // pings are answered by the library; pongs need nothing
@@ -122,7 +134,7 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSem
     wake.notify_one();
     let _ = worker.await;
     if let Some(m) = goodbye {
-        let _ = out.send(m).await;
+        let _ = out.send(m.into()).await;
     }
     drop(out);
     let _ = writer.await;

@@ -81,15 +81,33 @@ impl Slot {
         } else {
             None
         };
-        if self.newest.is_some() {
-            self.skipped += 1;
-        }
         let now = Instant::now();
-        match self.settings.mode {
-            Mode::Continuous => self.newest = Some((frame, now)),
-            Mode::OnQuery => self.last = Some((frame, now)),
+        // The newest frame is always kept for a query to ground, whichever the mode, so that a
+        // query after a switch back to on_query grounds this frame and not an older one.
+        if self.settings.mode == Mode::Continuous {
+            if self.newest.is_some() {
+                // Replaced before it was grounded: counted in the next result's `skipped`.
+                self.skipped += 1;
+            }
+            self.newest = Some((frame.clone(), now));
         }
+        self.last = Some((frame, now));
         hint
+    }
+}
+
+/// What the writer sends: one message, or a result and its PLY, written back to back so that
+/// nothing comes between them and neither goes without the other.
+pub(super) enum Outgoing {
+    /// Any single message.
+    One(Message),
+    /// A result announcing `"ply": true`, then its PLY.
+    ResultWithPly(Message, Message),
+}
+
+impl From<Message> for Outgoing {
+    fn from(m: Message) -> Self {
+        Outgoing::One(m)
     }
 }
 
@@ -147,9 +165,13 @@ fn update(s: &mut Slot, c: Control, calibrated: bool, limits: &Limits) -> Result
             st.depth_scale = depth_scale.or(st.depth_scale);
             st.clahe = clahe.or(st.clahe);
             st.clouds = clouds.unwrap_or(st.clouds);
-            if let Some(m) = mode {
+            // A change of mode: the frame waiting in continuous mode is not grounded (it stays
+            // the one a query grounds) and counts as skipped. The same mode again changes nothing.
+            if let Some(m) = mode.filter(|m| *m != st.mode) {
                 st.mode = m;
-                s.newest = None;
+                if s.newest.take().is_some() {
+                    s.skipped += 1;
+                }
             }
         }
     }
@@ -171,7 +193,7 @@ fn next_job(s: &mut Slot) -> Option<(Frame, Instant, u64, Settings)> {
 }
 
 /// Grounds the slot's frames until the stream closes; results go out on `out`.
-pub(super) async fn work(app: Arc<AppState>, slot: Arc<Mutex<Slot>>, wake: Arc<Notify>, out: mpsc::Sender<Message>) {
+pub(super) async fn work(app: Arc<AppState>, slot: Arc<Mutex<Slot>>, wake: Arc<Notify>, out: mpsc::Sender<Outgoing>) {
     loop {
         wake.notified().await;
         loop {
@@ -183,25 +205,29 @@ pub(super) async fn work(app: Arc<AppState>, slot: Arc<Mutex<Slot>>, wake: Arc<N
                 next_job(&mut s)
             };
             let Some((frame, arrived, skipped, st)) = job else { break };
-            ground(&app, frame, arrived, skipped, st, &out).await;
+            if !ground(&app, frame, arrived, skipped, st, &out).await {
+                // No result carried the count of the frames this one replaced: the next one will.
+                slot.lock().await.skipped += skipped;
+            }
         }
     }
 }
 
-/// Grounds one frame and queues its result (and PLY) or its error.
-async fn ground(app: &AppState, frame: Frame, arrived: Instant, skipped: u64, st: Settings, out: &mpsc::Sender<Message>) {
+/// Grounds one frame and queues its result (and PLY) or its error; whether a result, carrying
+/// `skipped`, went out.
+async fn ground(app: &AppState, frame: Frame, arrived: Instant, skipped: u64, st: Settings, out: &mpsc::Sender<Outgoing>) -> bool {
     let (id, ts, max_pixels) = (frame.id, frame.timestamp_us, app.limits.image_pixels);
     let settings = st.clone();
     let decoded = app.grounder.cpu().run(move || super::frames::decode(&frame, &settings, max_pixels)).await;
     let (rgb, depth) = match decoded {
         Ok(Ok(d)) => d,
         Ok(Err(e)) => {
-            let _ = out.try_send(error_event(&e.into(), Some(id)));
-            return;
+            let _ = out.try_send(error_event(&e.into(), Some(id)).into());
+            return false;
         }
         Err(e) => {
-            let _ = out.try_send(error_event(&ApiError::Internal(e.to_string()), Some(id)));
-            return;
+            let _ = out.try_send(error_event(&ApiError::Internal(e.to_string()), Some(id)).into());
+            return false;
         }
     };
     let options = Options { top_k: st.top_k, min_score: st.min_score, min_confidence: st.min_confidence, clahe: st.clahe };
@@ -217,18 +243,21 @@ async fn ground(app: &AppState, frame: Frame, arrived: Instant, skipped: u64, st
                 ply: cloud.is_some(),
                 result: GroundResponse::from_grounding(&g),
             });
-            // Result and PLY go together or not at all: a reader that keeps up gets both.
-            if out.capacity() >= 2 {
-                let _ = out.try_send(result);
-                if let Some(p) = cloud {
-                    let _ = out.try_send(Message::Binary(p.into()));
-                }
+            // Result and PLY are one item of the queue: both go out, back to back, or neither.
+            let item = match cloud {
+                Some(p) => Outgoing::ResultWithPly(result, Message::Binary(p.into())),
+                None => Outgoing::One(result),
+            };
+            if out.try_send(item).is_ok() {
+                true
             } else {
                 app.metrics.skipped.with_label_values(&["ws_slow_reader"]).inc();
+                false
             }
         }
         Err(e) => {
-            let _ = out.try_send(error_event(&e.into(), Some(id)));
+            let _ = out.try_send(error_event(&e.into(), Some(id)).into());
+            false
         }
     }
 }
@@ -256,6 +285,34 @@ mod tests {
         assert!(matches!(s.offer(frame(3, DepthEncoding::None)), Some(ApiError::CloudsNeedDepth(3))));
         assert!(s.offer(frame(4, DepthEncoding::None)).is_none());
         assert_eq!(s.skipped, 3, "frames replaced before being grounded are counted");
+    }
+
+    #[test]
+    fn the_same_mode_again_keeps_the_waiting_frame_and_a_change_counts_it_as_skipped() {
+        let limits = Limits::default();
+        let mut s = Slot::default();
+        update(&mut s, config(r#"{"type":"config","query":"the mug","mode":"continuous"}"#), false, &limits).unwrap();
+        s.offer(frame(1, DepthEncoding::None));
+        update(&mut s, config(r#"{"type":"config","mode":"continuous","top_k":2}"#), false, &limits).unwrap();
+        assert_eq!(s.newest.as_ref().map(|f| f.0.id), Some(1), "an unchanged mode must not drop the waiting frame");
+        update(&mut s, config(r#"{"type":"config","mode":"on_query"}"#), false, &limits).unwrap();
+        assert!(s.newest.is_none());
+        assert_eq!(s.skipped, 1, "the frame dropped by the switch is counted");
+    }
+
+    #[test]
+    fn a_query_after_switching_back_to_on_query_grounds_the_newest_frame() {
+        let limits = Limits::default();
+        let mut s = Slot::default();
+        update(&mut s, config(r#"{"type":"config","query":"the mug","mode":"on_query"}"#), false, &limits).unwrap();
+        s.offer(frame(1, DepthEncoding::None));
+        update(&mut s, config(r#"{"type":"config","mode":"continuous"}"#), false, &limits).unwrap();
+        s.offer(frame(2, DepthEncoding::None));
+        assert_eq!(next_job(&mut s).map(|j| j.0.id), Some(2));
+        s.offer(frame(3, DepthEncoding::None));
+        update(&mut s, config(r#"{"type":"config","mode":"on_query"}"#), false, &limits).unwrap();
+        update(&mut s, Control::Query { query: "the mug".into() }, false, &limits).unwrap();
+        assert_eq!(next_job(&mut s).map(|j| j.0.id), Some(3), "the query must ground the newest frame, not one from before the switch");
     }
 
     #[test]
