@@ -15,6 +15,7 @@ use axum::Json;
 use super::error::{ApiError, ErrorBody};
 use super::schema::{GroundParams, GroundResponse};
 use super::AppState;
+use crate::batcher::BatchError;
 use crate::geometry::ply::{self, PlyFormat};
 use crate::grounding::{Options, Request};
 use crate::input::{self, InputError};
@@ -116,15 +117,18 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
         return Err(InputError::NeedsDepth("format=ply").into());
     }
     let limits = app.limits;
+    // Decoded only if a core comes free before the deadline: a request that would time out
+    // anyway is answered 504 without the work.
     let (frame, depth, form) = app
         .grounder
         .cpu()
-        .run(move || {
+        .run_by(start + timeout, move || {
             let (frame, depth) = input::frames(&form.image, form.depth.as_deref(), form.depth_scale, form.intrinsics, &limits)?;
             Ok::<_, InputError>((frame, depth, form))
         })
         .await
-        .map_err(|e| ApiError::Internal(e.to_string()))??;
+        .map_err(|e| ApiError::Internal(e.to_string()))?
+        .ok_or(BatchError::Timeout { timeout_ms: timeout.as_millis() as u64 })??;
     let options = Options { top_k: form.top_k, min_score: form.min_score, min_confidence: form.min_confidence, clahe: form.clahe };
     let grounded = app.grounder.ground(Request { frame, depth, query: form.query, options, start }).await?;
     let warnings = form.warnings;

@@ -163,16 +163,17 @@ impl Grounder {
         let model = self.model.current();
         let deadline = start + self.timeout;
         let m = model.clone();
+        let timeout_ms = self.timeout.as_millis() as u64;
         let (frame, prepared, query) = self
             .cpu
-            .run(move || {
+            .run_by(deadline, move || {
                 let p = m.preprocessor.prepare(&frame.pixels, frame.width as usize, frame.height as usize, &query, options.clahe);
                 (frame, p, query)
             })
-            .await?;
+            .await?
+            .ok_or(BatchError::Timeout { timeout_ms })?;
         let prepared = prepared?;
         self.metrics.preprocess_seconds.observe(prepared.millis / 1e3);
-        let timeout_ms = self.timeout.as_millis() as u64;
         let done = model.batcher.infer(ModelInput { image: prepared.image, qvec: prepared.query.vectors }, deadline, timeout_ms).await?;
         let boxes = model.decoder.boxes(&done.output, options.top_k, options.min_score, frame.width, frame.height);
         let answer = model.decoder.threshold(boxes, options.min_confidence).map_err(|e| GroundError::Option { field: "min_confidence", problem: e.to_string() })?;

@@ -28,6 +28,19 @@ impl CpuPool {
     /// Runs `work` on a blocking thread once a place is free, and returns its result.
     pub async fn run<T: Send + 'static>(&self, work: impl FnOnce() -> T + Send + 'static) -> Result<T, PoolError> {
         let permit = self.permits.clone().acquire_owned().await.map_err(|e| PoolError(e.to_string()))?;
+        Self::start(permit, work).await
+    }
+
+    /// As [`CpuPool::run`] for work that is useless after `deadline`: None, without running it,
+    /// when no place came free by then (a request that would time out anyway costs nothing).
+    pub async fn run_by<T: Send + 'static>(&self, deadline: std::time::Instant, work: impl FnOnce() -> T + Send + 'static) -> Result<Option<T>, PoolError> {
+        match tokio::time::timeout_at(deadline.into(), self.permits.clone().acquire_owned()).await {
+            Err(_) => Ok(None),
+            Ok(permit) => Self::start(permit.map_err(|e| PoolError(e.to_string()))?, work).await.map(Some),
+        }
+    }
+
+    async fn start<T: Send + 'static>(permit: tokio::sync::OwnedSemaphorePermit, work: impl FnOnce() -> T + Send + 'static) -> Result<T, PoolError> {
         tokio::task::spawn_blocking(move || {
             let _permit = permit;
             crate::priority::lower_this_thread();
@@ -69,6 +82,21 @@ mod tests {
             assert_eq!(t.await.unwrap(), k);
         }
         assert_eq!(most.load(Ordering::SeqCst), 2);
+    }
+
+    #[tokio::test]
+    async fn work_that_cannot_start_by_its_deadline_is_not_run() {
+        let pool = CpuPool::new(1);
+        let busy = pool.clone();
+        let hold = tokio::spawn(async move { busy.run(|| std::thread::sleep(Duration::from_millis(300))).await });
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        let ran = Arc::new(AtomicUsize::new(0));
+        let r = ran.clone();
+        let late = pool.run_by(std::time::Instant::now() + Duration::from_millis(50), move || r.fetch_add(1, Ordering::SeqCst)).await.unwrap();
+        assert!(late.is_none());
+        hold.await.unwrap().unwrap();
+        assert_eq!(ran.load(Ordering::SeqCst), 0, "late work must not run");
+        assert_eq!(pool.run_by(std::time::Instant::now() + Duration::from_secs(5), || 3).await.unwrap(), Some(3));
     }
 
     #[tokio::test]
