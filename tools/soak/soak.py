@@ -19,13 +19,12 @@ import struct
 import subprocess
 import threading
 import time
-import urllib.error
-import urllib.request
 import zlib
 from pathlib import Path
 
 import cv2
 import numpy as np
+from form import post
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -66,25 +65,6 @@ def payloads(rng: np.random.Generator) -> dict[str, dict[str, tuple[str, bytes, 
         "random_bytes": {"image": img(rng.bytes(50_000), "application/octet-stream"), "query": q},
         "truncated_depth": {"image": img(jpeg, "image/jpeg"), "depth": ("d.png", big_depth[: len(big_depth) // 4], "image/png"), "query": q},
     }
-
-
-def post(url: str, parts: dict[str, tuple[str, bytes, str]]) -> int:
-    boundary = "soak"
-    body = b""
-    for name, (filename, data, ctype) in parts.items():
-        disposition = f'form-data; name="{name}"' + (f'; filename="{filename}"' if filename else "")
-        body += f"--{boundary}\r\nContent-Disposition: {disposition}\r\nContent-Type: {ctype}\r\n\r\n".encode() + data + b"\r\n"
-    body += f"--{boundary}--\r\n".encode()
-    req = urllib.request.Request(url, body, {"Content-Type": f"multipart/form-data; boundary={boundary}"})
-    try:
-        with urllib.request.urlopen(req, timeout=60) as r:
-            r.read()
-            return r.status
-    except urllib.error.HTTPError as e:
-        e.read()
-        return e.code
-    except OSError:
-        return -1  # no answer: connection refused or reset
 
 
 def main() -> None:

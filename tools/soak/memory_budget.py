@@ -2,7 +2,7 @@
 16-bit depth PNG at the pixel limit (the widest decode there is), while a normal client keeps
 asking. Prints the peak RSS (VmHWM) against the budget and what each request answered.
 
-Usage: python tools/memory_budget.py [--concurrent 8] [--side 4096] [--budget-mib 1024]
+Usage: python tools/soak/memory_budget.py [--concurrent 8] [--side 4096] [--budget-mib 1024]
 """
 
 from __future__ import annotations
@@ -11,13 +11,13 @@ import argparse
 import concurrent.futures
 import subprocess
 import time
-import urllib.request
 from pathlib import Path
 
 import cv2
 import numpy as np
+from form import post
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def status_kib(pid: int, field: str) -> int:
@@ -25,22 +25,6 @@ def status_kib(pid: int, field: str) -> int:
         if line.startswith(field + ":"):
             return int(line.split()[1])
     return -1
-
-
-def post(url: str, parts: dict[str, tuple[str, bytes, str]], timeout: float = 60) -> int:
-    boundary = "budget"
-    body = b""
-    for name, (filename, data, ctype) in parts.items():
-        disposition = f'form-data; name="{name}"' + (f'; filename="{filename}"' if filename else "")
-        body += f"--{boundary}\r\nContent-Disposition: {disposition}\r\nContent-Type: {ctype}\r\n\r\n".encode() + data + b"\r\n"
-    body += f"--{boundary}--\r\n".encode()
-    req = urllib.request.Request(url, body, {"Content-Type": f"multipart/form-data; boundary={boundary}"})
-    try:
-        with urllib.request.urlopen(req, timeout=timeout) as r:
-            r.read()
-            return r.status
-    except urllib.error.HTTPError as e:
-        return e.code
 
 
 def main() -> None:
