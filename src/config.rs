@@ -111,6 +111,14 @@ pub struct ServeArgs {
     /// Largest decoded image in pixels (413 beyond).
     #[arg(long, env = "ZSG_MAX_PIXELS", default_value_t = 4096 * 4096)]
     pub max_pixels: u64,
+    /// MiB that request bodies may hold at once while they are read and until their frames are
+    /// decoded; a request whose announced body does not fit gets 429 before any of it is read.
+    #[arg(long, env = "ZSG_UPLOAD_BUDGET_MIB", default_value_t = 256)]
+    pub upload_budget_mib: u64,
+    /// MiB that decoded frames (and their decoding) may hold at once, over HTTP and streams; a
+    /// request waits for room until its deadline.
+    #[arg(long, env = "ZSG_FRAME_BUDGET_MIB", default_value_t = 512)]
+    pub frame_budget_mib: u64,
     /// Origins allowed by CORS, comma-separated (`*` for any); empty keeps CORS closed.
     #[arg(long, env = "ZSG_CORS_ORIGINS", value_delimiter = ',', default_value = "")]
     pub cors_origins: Vec<String>,
@@ -139,6 +147,10 @@ pub struct ServeArgs {
     /// Seconds between server pings on streams.
     #[arg(long, env = "ZSG_WS_PING_S", default_value_t = 15)]
     pub ws_ping_s: u64,
+    /// Seconds a result may wait to be written to a stream whose client does not read; beyond,
+    /// the stream is ended (its close abandoned after as long again) and its slot freed.
+    #[arg(long, env = "ZSG_WS_WRITE_TIMEOUT_S", default_value_t = 10)]
+    pub ws_write_timeout_s: u64,
     /// Testing aid: sleep this long in every inference call, to exercise backpressure,
     /// deadlines, readiness and draining against a fast fixture model.
     #[arg(long, env = "ZSG_TEST_INFERENCE_DELAY_MS", hide = true, default_value_t = 0)]

@@ -18,6 +18,8 @@ pub mod camera;
 pub mod config;
 pub mod dataset;
 pub mod frame;
+#[cfg(test)]
+mod fuzz;
 pub mod geometry;
 pub mod grounding;
 pub mod hash;

@@ -12,7 +12,7 @@ use zsg_serve::bundle::Bundle;
 use zsg_serve::camera::Intrinsics;
 use zsg_serve::config::{ModelArgs, ServeArgs};
 use zsg_serve::geometry::ply;
-use zsg_serve::grounding::{Grounder, LoadedModel, ModelHandle, Options, Request};
+use zsg_serve::grounding::{Grounder, LoadedModel, MemoryBudget, ModelHandle, Options, Request};
 use zsg_serve::input::{self, options as check, Limits};
 use zsg_serve::metrics::Metrics;
 use zsg_serve::progress;
@@ -217,7 +217,7 @@ fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
         let metrics = Arc::new(Metrics::new());
         let batcher = Batcher::spawn(bundle.model, BatchConfig { max_batch: 1, max_wait_us: 0, max_queue: 1 }, metrics.clone());
         let model = LoadedModel { name: bundle.manifest.name.clone(), preprocessor: bundle.preprocessor, decoder: bundle.decoder, batcher };
-        let grounder = Grounder::new(ModelHandle::new(model), metrics, Duration::from_secs(3600), 1);
+        let grounder = Grounder::new(ModelHandle::new(model), metrics, Duration::from_secs(3600), 1, MemoryBudget::new(u64::MAX, "none"));
         grounder.ground(Request { frame, depth, query: a.query, options, start }).await
     })?;
     if let Some(path) = &a.ply {

@@ -12,7 +12,7 @@ use crate::api::{self, health::ModelInfo, AppState};
 use crate::batcher::{Backend, BatchConfig, Batcher, ModelInput};
 use crate::bundle::{Bundle, BundleError};
 use crate::config::ServeArgs;
-use crate::grounding::{Grounder, LoadedModel, ModelHandle};
+use crate::grounding::{Grounder, LoadedModel, MemoryBudget, ModelHandle};
 use crate::input::Limits;
 use crate::listen::ConnectionLimits;
 use crate::metrics::Metrics;
@@ -99,11 +99,19 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
             metrics.clone(),
             Duration::from_millis(args.request_timeout_ms),
             batching.max_queue + batching.max_batch,
+            MemoryBudget::new(args.frame_budget_mib << 20, "ZSG_FRAME_BUDGET_MIB"),
         ),
         metrics,
+        uploads: MemoryBudget::new(args.upload_budget_mib << 20, "ZSG_UPLOAD_BUDGET_MIB"),
         limits: Limits { body_bytes: args.body_limit, image_pixels: args.max_pixels, ..Limits::default() },
         api_key: args.api_key.clone().filter(|k| !k.is_empty()),
-        ws: crate::api::ws::WsConfig { max_connections: args.max_ws.max(1), max_message_bytes: args.ws_max_message, idle_timeout_s: args.ws_idle_s, ping_interval_s: args.ws_ping_s },
+        ws: crate::api::ws::WsConfig {
+            max_connections: args.max_ws.max(1),
+            max_message_bytes: args.ws_max_message,
+            idle_timeout_s: args.ws_idle_s,
+            ping_interval_s: args.ws_ping_s,
+            write_timeout_s: args.ws_write_timeout_s,
+        },
         ws_slots: Arc::new(tokio::sync::Semaphore::new(args.max_ws.max(1))),
         shutdown: tokio::sync::broadcast::channel(1).0,
     });

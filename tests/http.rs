@@ -467,6 +467,35 @@ async fn connections_over_the_cap_are_closed_at_once() {
 }
 
 #[tokio::test]
+async fn uploads_and_decoded_frames_are_held_within_their_memory_budgets() {
+    use tokio::io::AsyncWriteExt;
+    let s = Server::start(&["--frame-budget-mib", "2", "--upload-budget-mib", "1"]);
+    // A frame whose decoding could never fit the frame budget is refused, naming the setting.
+    let (st, body, _) = post(&s, form(png_with_square(1024, 1024, 0, 0, 512, 512), "mug")).await;
+    assert_eq!((st, body["error_type"].as_str()), (413, Some("image_too_large")), "{body}");
+    assert!(body["error"].as_str().unwrap().contains("ZSG_FRAME_BUDGET_MIB"), "{body}");
+    let (st, _, _) = post(&s, form(square(), "mug")).await;
+    assert_eq!(st, 200, "a frame that fits is served");
+    // A body that could never fit the upload budget is refused before it is read.
+    let (status, head, body) = raw_exchange(&s, "POST /ground HTTP/1.1\r\nhost: x\r\ncontent-type: multipart/form-data; boundary=b\r\ncontent-length: 2000000\r\n\r\n").await;
+    assert_eq!((status, body["error_type"].as_str()), (413, Some("image_too_large")), "{head}");
+    assert!(body["error"].as_str().unwrap().contains("ZSG_UPLOAD_BUDGET_MIB"), "{body}");
+    // While one upload holds most of the budget, another that does not fit is told to retry.
+    let addr = s.url("").trim_start_matches("http://").trim_end_matches('/').to_string();
+    let mut holder = tokio::net::TcpStream::connect(&addr).await.unwrap();
+    holder.write_all(b"POST /ground HTTP/1.1\r\nhost: x\r\ncontent-type: multipart/form-data; boundary=b\r\ncontent-length: 800000\r\n\r\n--b\r\n").await.unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let (status, head, body) = raw_exchange(&s, "POST /ground HTTP/1.1\r\nhost: x\r\ncontent-type: multipart/form-data; boundary=b\r\ncontent-length: 500000\r\n\r\n").await;
+    assert_eq!((status, body["error_type"].as_str()), (429, Some("queue_full")), "{head}");
+    assert!(head.contains("retry-after: 1"), "{head}");
+    // The holder gone, its bytes come back.
+    drop(holder);
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let (st, _, _) = post(&s, form(square(), "mug")).await;
+    assert_eq!(st, 200);
+}
+
+#[tokio::test]
 async fn cors_is_closed_by_default_and_opens_for_listed_origins() {
     let s = Server::start(&[]);
     let r = client().get(s.url("/healthz")).header("origin", "http://example.test").send().await.unwrap();

@@ -7,7 +7,7 @@ use std::path::Path;
 
 /// Layers, lowest first; a module may use only modules of lower layers.
 const LAYERS: &[&[&str]] = &[
-    &["hash", "camera", "frame", "metrics", "progress", "shutdown", "config", "priority"],
+    &["hash", "camera", "frame", "metrics", "progress", "shutdown", "config", "priority", "fuzz"],
     &["dataset", "geometry"],
     &["model"],
     &["batcher"],

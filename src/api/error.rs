@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use super::ws::protocol::FrameError;
 use crate::batcher::BatchError;
-use crate::grounding::GroundError;
+use crate::grounding::{BudgetError, GroundError};
 use crate::input::InputError;
 use crate::preprocess::PreprocessError;
 
@@ -142,6 +142,9 @@ pub(crate) enum ApiError {
     /// `GET /ws` without a WebSocket handshake.
     #[error("/ws is a WebSocket endpoint ({0}): connect with a WebSocket client; see docs/websocket.md")]
     NotAWebsocket(String),
+    /// A request's upload or frames do not fit the memory budget (now, or ever).
+    #[error("{0}")]
+    Memory(BudgetError),
     /// A bug or an unexpected failure.
     #[error("internal error: {0}")]
     Internal(String),
@@ -166,6 +169,9 @@ impl ApiError {
             ApiError::MethodNotAllowed(_) => StatusCode::METHOD_NOT_ALLOWED,
             ApiError::NotAWebsocket(_) => StatusCode::UPGRADE_REQUIRED,
             ApiError::SlowUpload(_) => StatusCode::REQUEST_TIMEOUT,
+            ApiError::Memory(BudgetError::TooLarge { .. }) => StatusCode::PAYLOAD_TOO_LARGE,
+            ApiError::Memory(BudgetError::Busy { .. }) => StatusCode::TOO_MANY_REQUESTS,
+            ApiError::Memory(BudgetError::Deadline) => StatusCode::GATEWAY_TIMEOUT,
         }
     }
 
@@ -207,6 +213,9 @@ impl ApiError {
             ApiError::MethodNotAllowed(_) => T::MethodNotAllowed,
             ApiError::NotAWebsocket(_) => T::NotAWebsocket,
             ApiError::SlowUpload(_) => T::RequestTimeout,
+            ApiError::Memory(BudgetError::TooLarge { .. }) => T::ImageTooLarge,
+            ApiError::Memory(BudgetError::Busy { .. }) => T::QueueFull,
+            ApiError::Memory(BudgetError::Deadline) => T::Timeout,
             ApiError::Batch(BatchError::Panicked(_)) | ApiError::Internal(_) => T::Internal,
         }
     }
@@ -240,6 +249,7 @@ impl From<GroundError> for ApiError {
             GroundError::Batch(e) => ApiError::Batch(e),
             GroundError::Option { field, problem } => ApiError::Input(InputError::InvalidField { field, problem }),
             GroundError::Internal(why) => ApiError::Internal(why.to_string()),
+            GroundError::Memory(e) => ApiError::Memory(e),
         }
     }
 }
@@ -251,8 +261,14 @@ impl IntoResponse for ApiError {
             tracing::error!(error = %self, "request failed");
         }
         let mut resp = (status, Json(self.body())).into_response();
-        if let ApiError::Batch(BatchError::QueueFull { retry_after_s, .. }) = &self {
-            resp.headers_mut().insert(header::RETRY_AFTER, (*retry_after_s).into());
+        match &self {
+            ApiError::Batch(BatchError::QueueFull { retry_after_s, .. }) => {
+                resp.headers_mut().insert(header::RETRY_AFTER, (*retry_after_s).into());
+            }
+            ApiError::Memory(BudgetError::Busy { .. }) => {
+                resp.headers_mut().insert(header::RETRY_AFTER, 1.into());
+            }
+            _ => {}
         }
         resp
     }

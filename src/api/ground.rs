@@ -107,30 +107,53 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
             return Err(full.into());
         }
     };
+    // The body's bytes are reserved before any is read (all of the limit when no length is
+    // announced), so that uploads in progress stay within their budget however many arrive.
+    let mut upload = match app.uploads.try_reserve(announced.unwrap_or(app.limits.body_bytes as u64)) {
+        Ok(r) => r,
+        Err(busy) => {
+            if let Ok(mp) = multipart {
+                tokio::spawn(discard(mp));
+            }
+            return Err(ApiError::Memory(busy));
+        }
+    };
     let ply = wanted(&params, headers)?;
     let mp = multipart.map_err(|e| InputError::InvalidMultipart(e.body_text()))?;
     // The upload counts against the request's deadline: a client that trickles its body holds a
     // place in the server, and must not hold it forever.
     let timeout = app.grounder.timeout();
-    let form = tokio::time::timeout_at((start + timeout).into(), input::form::read(mp, &app.limits)).await.map_err(|_| ApiError::SlowUpload(timeout.as_millis() as u64))??;
+    let deadline = start + timeout;
+    let form = tokio::time::timeout_at(deadline.into(), input::form::read(mp, &app.limits)).await.map_err(|_| ApiError::SlowUpload(timeout.as_millis() as u64))??;
+    upload.shrink_to((form.image.len() + form.depth.as_ref().map_or(0, |d| d.len())) as u64);
     if ply.is_some() && form.depth.is_none() {
         return Err(InputError::NeedsDepth("format=ply").into());
     }
     let limits = app.limits;
-    // Decoded only if a core comes free before the deadline: a request that would time out
-    // anyway is answered 504 without the work.
-    let (frame, depth, form) = app
-        .grounder
-        .cpu()
-        .run_by(start + timeout, move || {
-            let (frame, depth) = input::frames(&form.image, form.depth.as_deref(), form.depth_scale, form.intrinsics, &limits)?;
-            Ok::<_, InputError>((frame, depth, form))
+    let late = || ApiError::Batch(BatchError::Timeout { timeout_ms: timeout.as_millis() as u64 });
+    let cpu = app.grounder.cpu();
+    // What the frames will take is read from their headers, and reserved (waiting, within the
+    // deadline) before a pixel is decoded; work that cannot start by the deadline is not started.
+    let (cost, form) = cpu.run_by(deadline, move || (input::decode_cost(&form.image, form.depth.as_deref(), &limits), form)).await.map_err(|e| ApiError::Internal(e.to_string()))?.ok_or_else(late)?;
+    let cost = cost?;
+    let mut held = app.grounder.reserve_frames(cost.peak, deadline).await?;
+    let (frames, form) = cpu
+        .run_by(deadline, move || {
+            let mut form = form;
+            let frames = input::frames(&form.image, form.depth.as_deref(), form.depth_scale, form.intrinsics, &limits);
+            (form.image, form.depth) = (Default::default(), None);
+            (frames, form)
         })
         .await
         .map_err(|e| ApiError::Internal(e.to_string()))?
-        .ok_or(BatchError::Timeout { timeout_ms: timeout.as_millis() as u64 })??;
+        .ok_or_else(late)?;
+    let (frame, depth) = frames?;
+    // The encoded bytes are gone; the decoded frames are kept until the answer.
+    drop(upload);
+    held.shrink_to(cost.held);
     let options = Options { top_k: form.top_k, min_score: form.min_score, min_confidence: form.min_confidence, clahe: form.clahe };
     let grounded = app.grounder.ground(Request { frame, depth, query: form.query, options, start }).await?;
+    drop(held);
     let warnings = form.warnings;
     if let Some(format) = ply {
         let i = params.box_index.unwrap_or(0);

@@ -36,6 +36,8 @@ pub struct AppState {
     pub metrics: Arc<Metrics>,
     /// Upload limits.
     pub limits: Limits,
+    /// The bytes request bodies being read may hold at once (reserved before reading).
+    pub uploads: crate::grounding::MemoryBudget,
     /// The model half of `/info`; its name goes into every response.
     pub info: health::ModelInfo,
     /// Bearer token required on inference routes, if set.

@@ -3,12 +3,14 @@
 //! metrics. It knows nothing of HTTP: `POST /ground`, the WebSocket stream and `zsg ground` all
 //! call [`Grounder::ground`] and turn its [`Grounding`] into their wire form.
 
+mod budget;
 mod handle;
 mod pool;
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+pub use budget::{BudgetError, MemoryBudget, Reservation};
 pub use handle::{LoadedModel, ModelHandle};
 pub use pool::{CpuPool, PoolError};
 
@@ -106,6 +108,9 @@ pub enum GroundError {
     /// A stage's task failed unexpectedly.
     #[error(transparent)]
     Internal(#[from] PoolError),
+    /// The frames would need more memory than the frame budget holds.
+    #[error("the frames are too large to decode: {0}")]
+    Memory(BudgetError),
 }
 
 /// The grounding core.
@@ -121,6 +126,8 @@ pub struct Grounder {
     admission: Arc<tokio::sync::Semaphore>,
     /// Where the CPU work of requests runs, callers' decoding included.
     cpu: CpuPool,
+    /// The memory decoded frames may take at once, reserved before they are decoded.
+    frames: MemoryBudget,
 }
 
 /// A request's place in the core, held until it is answered.
@@ -128,9 +135,19 @@ pub type Admission = tokio::sync::OwnedSemaphorePermit;
 
 impl Grounder {
     /// A core answering with `model`, each request within `timeout`, at most `capacity` at once
-    /// (those in the batcher's queue and batch included).
-    pub fn new(model: ModelHandle, metrics: Arc<Metrics>, timeout: Duration, capacity: usize) -> Self {
-        Self { model, metrics, timeout, admission: Arc::new(tokio::sync::Semaphore::new(capacity.max(1))), cpu: CpuPool::new(crate::config::cores()) }
+    /// (those in the batcher's queue and batch included), their decoded frames within `frames`.
+    pub fn new(model: ModelHandle, metrics: Arc<Metrics>, timeout: Duration, capacity: usize, frames: MemoryBudget) -> Self {
+        Self { model, metrics, timeout, admission: Arc::new(tokio::sync::Semaphore::new(capacity.max(1))), cpu: CpuPool::new(crate::config::cores()), frames }
+    }
+
+    /// Reserves `bytes` of the frame budget for decoding a request's frames, waiting for them
+    /// until `deadline` (504 beyond); callers shrink it to what the decoded frames keep and hold
+    /// it until the request is answered.
+    pub async fn reserve_frames(&self, bytes: u64, deadline: Instant) -> Result<Reservation, GroundError> {
+        self.frames.reserve_by(bytes, deadline).await.map_err(|e| match e {
+            BudgetError::Deadline => GroundError::Batch(BatchError::Timeout { timeout_ms: self.timeout.as_millis() as u64 }),
+            other => GroundError::Memory(other),
+        })
     }
 
     /// The pool the core runs its CPU work on; callers decode their frames on it too.

@@ -19,16 +19,10 @@ pub fn decode(bytes: &[u8], scale: Option<f32>, max_pixels: u64) -> Result<Depth
     if bytes.is_empty() {
         return Err(invalid("the `depth` field is empty (0 bytes)"));
     }
-    if bytes.starts_with(b"II*\0") || bytes.starts_with(b"MM\0*") {
+    if is_tiff(bytes) {
         return decode_tiff(bytes, scale.unwrap_or(1.0), max_pixels);
     }
-    let mut reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| invalid(e.to_string()))?;
-    reader.limits(super::image::header_limits());
-    if reader.format() != Some(ImageFormat::Png) {
-        return Err(invalid("depth must be a 16-bit PNG (millimetres) or a 32-bit float TIFF (metres)"));
-    }
-    let (w, h) = reader.into_dimensions().map_err(|e| invalid(format!("unreadable depth PNG: {e}")))?;
-    check_pixels(w, h, max_pixels)?;
+    let (w, h) = png_size(bytes, max_pixels)?;
     let mut reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| invalid(e.to_string()))?;
     reader.limits(super::image::pixel_limits(w, h));
     let img = reader.decode().map_err(|e| invalid(format!("unreadable depth PNG: {e}")))?;
@@ -36,6 +30,41 @@ pub fn decode(bytes: &[u8], scale: Option<f32>, max_pixels: u64) -> Result<Depth
         return Err(invalid(format!("the depth PNG is {:?}; send single-channel 16-bit depth (16UC1), e.g. millimetres", img.color())));
     };
     Ok(from_units(w, h, g.into_raw(), scale))
+}
+
+fn is_tiff(bytes: &[u8]) -> bool {
+    bytes.starts_with(b"II*\0") || bytes.starts_with(b"MM\0*")
+}
+
+/// A depth PNG's size from its header (under the header pass's memory limit), within `max_pixels`.
+fn png_size(bytes: &[u8], max_pixels: u64) -> Result<(u32, u32), InputError> {
+    let mut reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| invalid(e.to_string()))?;
+    reader.limits(super::image::header_limits());
+    if reader.format() != Some(ImageFormat::Png) {
+        return Err(invalid("depth must be a 16-bit PNG (millimetres) or a 32-bit float TIFF (metres)"));
+    }
+    let (w, h) = reader.into_dimensions().map_err(|e| invalid(format!("unreadable depth PNG: {e}")))?;
+    check_pixels(w, h, max_pixels)?;
+    Ok((w, h))
+}
+
+/// The bytes decoding a depth upload allocates at its peak, and what the decoded frame (metres
+/// as `f32`) keeps; read from its header, refusing what [`decode`] would refuse for its size.
+pub fn cost(bytes: &[u8], max_pixels: u64) -> Result<(u64, u64), InputError> {
+    if bytes.is_empty() {
+        return Err(invalid("the `depth` field is empty (0 bytes)"));
+    }
+    let (w, h) = if is_tiff(bytes) {
+        let mut dec = tiff::decoder::Decoder::new(Cursor::new(bytes)).map_err(|e| invalid(format!("unreadable depth TIFF: {e}")))?;
+        let (w, h) = dec.dimensions().map_err(|e| invalid(format!("unreadable depth TIFF: {e}")))?;
+        check_pixels(w, h, max_pixels)?;
+        (w, h)
+    } else {
+        png_size(bytes, max_pixels)?
+    };
+    let px = w as u64 * h as u64;
+    // A PNG decodes to u16 and then to f32; a TIFF decodes to f32 in one buffer, counted the same.
+    Ok((px * (2 + 4), px * 4))
 }
 
 /// Raw little-endian u16 depth (a WebSocket frame's payload) of `width`×`height` pixels.
@@ -50,7 +79,17 @@ pub fn decode_raw_u16(bytes: &[u8], width: u32, height: u32, scale: Option<f32>)
 /// 16-bit depth units (0 = invalid) to metres; `scale` is units per metre (None: millimetres).
 fn from_units(width: u32, height: u32, units: Vec<u16>, scale: Option<f32>) -> DepthFrame {
     let per_unit = 1.0 / scale.unwrap_or(1000.0);
-    DepthFrame { width, height, metres: units.into_iter().map(|v| if v == 0 { f32::NAN } else { v as f32 * per_unit }).collect() }
+    DepthFrame { width, height, metres: units.into_iter().map(|v| metres_or_invalid(v as f32 * per_unit)).collect() }
+}
+
+/// A depth in metres, or NaN (invalid) for what no sensor measures: zero, negative, non-finite
+/// (checked after scaling, which can round a tiny value to zero or a huge one to infinity).
+fn metres_or_invalid(z: f32) -> f32 {
+    if z.is_finite() && z > 0.0 {
+        z
+    } else {
+        f32::NAN
+    }
 }
 
 fn check_pixels(w: u32, h: u32, max_pixels: u64) -> Result<(), InputError> {
@@ -74,9 +113,7 @@ fn decode_tiff(bytes: &[u8], scale: f32, max_pixels: u64) -> Result<DepthFrame, 
         other => return Err(invalid(format!("the depth TIFF is {other:?}; send single-channel 32-bit float metres (32FC1)"))),
     }
     match dec.read_image().map_err(|e| invalid(format!("unreadable depth TIFF: {e}")))? {
-        DecodingResult::F32(v) if v.len() == (w * h) as usize => {
-            Ok(DepthFrame { width: w, height: h, metres: v.into_iter().map(|z| if z.is_finite() && z > 0.0 { z / scale } else { f32::NAN }).collect() })
-        }
+        DecodingResult::F32(v) if v.len() == (w * h) as usize => Ok(DepthFrame { width: w, height: h, metres: v.into_iter().map(|z| metres_or_invalid(z / scale)).collect() }),
         _ => Err(invalid("the depth TIFF is not 32-bit float; send 32FC1 metres")),
     }
 }

@@ -9,8 +9,34 @@ use image::{ImageFormat, ImageReader};
 use super::InputError;
 use crate::frame::RgbFrame;
 
-/// Decodes PNG or JPEG bytes into RGB8, refusing anything over `max_pixels`.
-pub fn decode_rgb(bytes: &[u8], max_pixels: u64) -> Result<RgbFrame, InputError> {
+/// What an image's header says, read without decoding a pixel.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Header {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Bytes per pixel of the format it decodes to (before the conversion to RGB8).
+    pub decoded_bytes_per_pixel: u64,
+}
+
+impl Header {
+    /// Bytes decoding the image to RGB8 allocates at its peak: the decoded pixels, and the RGB8
+    /// copy when the format is not RGB8 already.
+    pub fn decode_bytes(&self) -> u64 {
+        let px = self.width as u64 * self.height as u64;
+        px * self.decoded_bytes_per_pixel + if self.decoded_bytes_per_pixel == 3 { 0 } else { px * 3 }
+    }
+
+    /// Bytes the decoded RGB8 frame keeps.
+    pub fn frame_bytes(&self) -> u64 {
+        self.width as u64 * self.height as u64 * 3
+    }
+}
+
+/// Reads a PNG or JPEG header (under the header pass's small memory limit) and refuses anything
+/// that is not PNG or JPEG or has more than `max_pixels`.
+pub fn header(bytes: &[u8], max_pixels: u64) -> Result<Header, InputError> {
     if bytes.is_empty() {
         return Err(InputError::EmptyImage);
     }
@@ -21,11 +47,18 @@ pub fn decode_rgb(bytes: &[u8], max_pixels: u64) -> Result<RgbFrame, InputError>
         Some(other) => return Err(InputError::InvalidImage(format!("{other:?} images are not supported; send PNG or JPEG"))),
         None => return Err(InputError::InvalidImage("unrecognised format; send PNG or JPEG".into())),
     }
-    let (width, height) = reader.into_dimensions().map_err(|e| InputError::InvalidImage(e.to_string()))?;
+    let decoder = reader.into_decoder().map_err(|e| InputError::InvalidImage(e.to_string()))?;
+    let (width, height) = image::ImageDecoder::dimensions(&decoder);
     let pixels = width as u64 * height as u64;
     if pixels > max_pixels {
         return Err(InputError::ImageTooLarge { width, height, pixels, limit: max_pixels });
     }
+    Ok(Header { width, height, decoded_bytes_per_pixel: image::ImageDecoder::color_type(&decoder).bytes_per_pixel() as u64 })
+}
+
+/// Decodes PNG or JPEG bytes into RGB8, refusing anything over `max_pixels`.
+pub fn decode_rgb(bytes: &[u8], max_pixels: u64) -> Result<RgbFrame, InputError> {
+    let Header { width, height, .. } = header(bytes, max_pixels)?;
     let mut reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| InputError::InvalidImage(e.to_string()))?;
     reader.limits(pixel_limits(width, height));
     let img = reader.decode().map_err(|e| InputError::InvalidImage(e.to_string()))?;

@@ -3,6 +3,8 @@
 
 pub mod depth;
 pub(crate) mod form;
+#[cfg(test)]
+mod fuzz;
 pub mod image;
 pub mod options;
 
@@ -83,6 +85,35 @@ pub fn frames(image: &[u8], depth: Option<&[u8]>, depth_scale: Option<f32>, intr
         None => None,
     };
     Ok((frame, depth))
+}
+
+/// The memory decoding an upload's frames takes, from their headers.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DecodeCost {
+    /// Bytes allocated at the peak of decoding.
+    pub peak: u64,
+    /// Bytes the decoded frames keep until the request is answered.
+    pub held: u64,
+}
+
+/// Room for the decoders' own working buffers (rows, Huffman tables, zlib windows).
+const DECODER_SLACK: u64 = 1 << 20;
+
+impl DecodeCost {
+    /// The cost of an RGB frame decoding to `image_peak` and keeping `image_held`, and a depth
+    /// frame decoded after it (while the RGB frame is held) costing `depth` (peak, held).
+    pub fn of(image_peak: u64, image_held: u64, depth: Option<(u64, u64)>) -> Self {
+        let (depth_peak, depth_held) = depth.unwrap_or((0, 0));
+        Self { peak: image_peak.max(image_held + depth_peak) + DECODER_SLACK, held: image_held + depth_held }
+    }
+}
+
+/// What decoding an upload's image and depth will cost, read from their headers; refuses what
+/// [`frames`] would refuse for its format or size, before any pixel is decoded.
+pub fn decode_cost(image: &[u8], depth: Option<&[u8]>, limits: &Limits) -> Result<DecodeCost, InputError> {
+    let header = image::header(image, limits.image_pixels)?;
+    let depth = depth.map(|d| depth::cost(d, limits.image_pixels)).transpose()?;
+    Ok(DecodeCost::of(header.decode_bytes(), header.frame_bytes(), depth))
 }
 
 impl Default for Limits {

@@ -276,7 +276,10 @@ impl Manifest {
         let a = &self.anchors;
         check(!a.ratios.is_empty() && !a.scales.is_empty() && a.ratios.iter().chain(&a.scales).all(|v| *v > 0.0), "anchors.ratios/scales", || "must be non-empty and positive".into())?;
         check(a.per_cell == a.ratios.len() * a.scales.len(), "anchors.per_cell", || format!("is {} but ratios × scales = {}", a.per_cell, a.ratios.len() * a.scales.len()))?;
-        check(!a.feature_maps.is_empty() && a.feature_maps.iter().all(|[h, w]| *h > 0 && *w > 0), "anchors.feature_maps", || "must be a non-empty list of positive [h, w]".into())?;
+        check(!a.feature_maps.is_empty() && a.feature_maps.iter().all(|[h, w]| (1..=im.height).contains(h) && (1..=im.width).contains(w)), "anchors.feature_maps", || {
+            format!("must be a non-empty list of positive [h, w], none finer than the {}×{} input", im.width, im.height)
+        })?;
+        check(a.feature_maps.len() <= 16 && a.per_cell <= 256, "anchors", || format!("{} feature maps of {} anchors per cell: at most 16 maps of 256", a.feature_maps.len(), a.per_cell))?;
         check(a.anchor_scale > 0.0, "anchors.anchor_scale", || "must be positive".into())?;
         check(self.boxes.convention == "yxyx_minus1_1", "boxes.convention", || format!("{:?} is not supported; only \"yxyx_minus1_1\" (upstream ZSGNet)", self.boxes.convention))?;
         check(self.boxes.regression == "zsgnet_cthw_exp", "boxes.regression", || format!("{:?} is not supported; only \"zsgnet_cthw_exp\"", self.boxes.regression))?;
@@ -339,6 +342,56 @@ mod tests {
 
     fn default_bundle() -> serde_json::Value {
         serde_json::from_str(include_str!("../../models/zsg-lite-synth/manifest.json")).unwrap()
+    }
+
+    /// Every leaf of a JSON document, as a JSON pointer.
+    fn leaves(v: &serde_json::Value, at: String, out: &mut Vec<String>) {
+        match v {
+            serde_json::Value::Object(o) => o.iter().for_each(|(k, v)| leaves(v, format!("{at}/{k}"), out)),
+            serde_json::Value::Array(a) => a.iter().enumerate().for_each(|(i, v)| leaves(v, format!("{at}/{i}"), out)),
+            _ => out.push(at),
+        }
+    }
+
+    fn any_json() -> impl proptest::strategy::Strategy<Value = serde_json::Value> {
+        use proptest::prelude::*;
+        use serde_json::json;
+        prop_oneof![
+            Just(serde_json::Value::Null),
+            any::<bool>().prop_map(|b| json!(b)),
+            any::<i64>().prop_map(|v| json!(v)),
+            any::<u64>().prop_map(|v| json!(v)),
+            any::<f64>().prop_map(|v| json!(v)),
+            "[a-z_]{0,8}".prop_map(|s| json!(s)),
+            Just(json!([])),
+            Just(json!({}))
+        ]
+    }
+
+    proptest::proptest! {
+        #![proptest_config(crate::fuzz::config())]
+
+        /// The default bundle's manifest with random leaves replaced by random JSON: it parses
+        /// and validates, or is refused naming a field; what validates decodes without panicking.
+        #[test]
+        fn fuzz_a_damaged_manifest_is_refused_or_usable(edits in proptest::collection::vec((proptest::prelude::any::<usize>(), any_json()), 1..4)) {
+            let mut m = default_bundle();
+            let mut paths = Vec::new();
+            leaves(&m, String::new(), &mut paths);
+            for (i, value) in edits {
+                if let Some(leaf) = m.pointer_mut(&paths[i % paths.len()]) {
+                    *leaf = value;
+                }
+            }
+            let Ok(manifest) = serde_json::from_value::<Manifest>(m) else { return Ok(()) };
+            match manifest.validate() {
+                Ok(()) => {
+                    let decoder = crate::model::Decoder::from_manifest(&manifest);
+                    proptest::prop_assert_eq!(decoder.anchors.len(), manifest.anchor_count());
+                }
+                Err(e) => proptest::prop_assert!(!e.field.is_empty()),
+            }
+        }
     }
 
     #[test]

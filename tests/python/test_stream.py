@@ -161,25 +161,142 @@ def test_connection_cap(zsg) -> None:
         p.wait(timeout=10)
 
 
-def test_a_client_that_only_answers_pings_is_closed_at_the_idle_timeout(zsg) -> None:
-    # Pings every second, idle after 2: the library's pongs must not keep the slot.
-    p, addr = start(zsg, "--ws-idle-s", "2", "--ws-ping-s", "1", "--max-ws", "1")
+def test_sixteen_clients_that_only_answer_pings_are_all_closed_at_the_idle_timeout(zsg) -> None:
+    # Pings every second, idle after 2: the library's pongs must not keep the slots.
+    p, addr = start(zsg, "--ws-idle-s", "2", "--ws-ping-s", "1", "--max-ws", "16")
     try:
 
-        async def go() -> None:
+        async def idle_client() -> tuple[int, str, float]:
             async with websockets.connect(f"ws://{addr}/ws") as ws:
                 await ws.recv()  # hello
+                t = asyncio.get_running_loop().time()
                 with pytest.raises(websockets.ConnectionClosed) as closed:
                     await asyncio.wait_for(ws.recv(), timeout=6)
-                assert (closed.value.rcvd.code, closed.value.rcvd.reason) == (1000, "idle timeout")
-            # The slot is free again.
-            async with websockets.connect(f"ws://{addr}/ws") as again:
-                assert json.loads(await again.recv())["type"] == "hello"
+                return closed.value.rcvd.code, closed.value.rcvd.reason, asyncio.get_running_loop().time() - t
+
+        async def go() -> None:
+            ends = await asyncio.gather(*(idle_client() for _ in range(16)))
+            assert all((code, reason) == (1000, "idle timeout") for code, reason, _ in ends), ends
+            assert all(1.5 < after < 4.5 for _, _, after in ends), ends
+            # Every slot is free again.
+            again = [await websockets.connect(f"ws://{addr}/ws") for _ in range(16)]
+            hellos = [json.loads(await ws.recv())["type"] for ws in again]
+            assert hellos == ["hello"] * 16, hellos
+            for ws in again:
+                await ws.close()
 
         asyncio.run(go())
     finally:
         p.terminate()
         p.wait(timeout=10)
+
+
+def test_a_client_that_sends_frames_but_never_reads_loses_its_slot_after_the_write_timeout(zsg, data) -> None:
+    p, addr = start(zsg, "--max-ws", "1", "--ws-write-timeout-s", "2", "--ws-max-message", "3000000")
+    frames = stream_client.load_frames(data, "png", with_depth=True)
+    try:
+
+        async def go() -> None:
+            loop = asyncio.get_running_loop()
+            # max_queue=1: the library stops reading once one message waits, so TCP fills up.
+            stalled = await websockets.connect(f"ws://{addr}/ws", max_size=None, max_queue=1)
+            await stalled.send(json.dumps({"type": "config", "query": "the red mug", "clouds": True}))
+            with pytest.raises(websockets.InvalidStatus):
+                await websockets.connect(f"ws://{addr}/ws")  # the one slot is taken
+            start_t, freed_after = loop.time(), None
+            for i in range(2000):  # it keeps sending: frames must not keep the slot either
+                rgb, rc, depth, dc, w, h = frames[i % len(frames)]
+                try:
+                    await asyncio.wait_for(stalled.send(stream_client.frame_message(i, rgb, rc, depth, dc, w, h)), 1)
+                except (TimeoutError, websockets.ConnectionClosed):
+                    pass
+                await asyncio.sleep(1 / 60)
+                if i % 15 == 14:
+                    try:
+                        other = await websockets.connect(f"ws://{addr}/ws")
+                    except websockets.InvalidStatus:
+                        continue
+                    assert json.loads(await other.recv())["type"] == "hello"
+                    await other.close()
+                    freed_after = loop.time() - start_t
+                    break
+            assert freed_after is not None, "the slot never came free"
+            # TCP buffers take some seconds of results to fill; then the 2 s write timeout.
+            assert freed_after < 20, freed_after
+
+        asyncio.run(go())
+    finally:
+        p.terminate()
+        p.wait(timeout=10)
+
+
+def test_a_frame_that_fails_to_decode_hands_the_count_of_frames_it_replaced_to_the_next_result(zsg) -> None:
+    p, addr = start(zsg, "--test-inference-delay-ms", "400")
+    frame = (ROOT / "tests" / "data" / "clahe" / "scene_320x240_in.png").read_bytes()
+    try:
+
+        async def go() -> None:
+            async with websockets.connect(f"ws://{addr}/ws") as ws:
+                await ws.recv()
+                await ws.send(json.dumps({"type": "config", "query": "the mug"}))
+                await ws.recv()
+                await ws.send(stream_client.frame_message(0, frame, 1, b"", 0))
+                await asyncio.sleep(0.15)  # frame 0 is in inference
+                await ws.send(stream_client.frame_message(1, frame, 1, b"", 0))
+                await ws.send(stream_client.frame_message(2, b"not a png", 1, b"", 0))  # replaces frame 1
+                first = json.loads(await asyncio.wait_for(ws.recv(), 5))
+                assert (first["type"], first["frame_id"], first["skipped"]) == ("result", 0, 0), first
+                error = json.loads(await asyncio.wait_for(ws.recv(), 5))
+                assert (error["type"], error["frame_id"], error["error_type"]) == ("error", 2, "invalid_image"), error
+                await ws.send(stream_client.frame_message(3, frame, 1, b"", 0))
+                last = json.loads(await asyncio.wait_for(ws.recv(), 5))
+                assert (last["type"], last["frame_id"]) == ("result", 3), last
+                assert last["skipped"] == 1, f"frame 1 was replaced and never grounded: {last}"
+
+        asyncio.run(go())
+    finally:
+        p.terminate()
+        p.wait(timeout=10)
+
+
+def test_each_result_announcing_a_ply_is_followed_by_it_even_when_the_reader_stalls(server, data) -> None:
+    frames = stream_client.load_frames(data, "png", with_depth=True)
+
+    async def go() -> None:
+        # A reader slower than the results: the library buffers one message, TCP fills up, and
+        # the server's queue to this stream runs full, a place freeing now and then.
+        async with websockets.connect(f"ws://{server}/ws", max_size=None, max_queue=1) as ws:
+            await ws.recv()
+            await ws.send(json.dumps({"type": "config", "query": "the red mug", "clouds": True}))
+            messages = []
+
+            async def read_slowly() -> None:
+                while True:
+                    try:
+                        messages.append(await asyncio.wait_for(ws.recv(), 3))
+                    except TimeoutError:
+                        return
+                    await asyncio.sleep(0.02)
+
+            reader = asyncio.create_task(read_slowly())
+            for i in range(240):
+                rgb, rc, depth, dc, w, h = frames[i % len(frames)]
+                await ws.send(stream_client.frame_message(i, rgb, rc, depth, dc, w, h))
+                await asyncio.sleep(1 / 60)
+            await reader
+        results = 0
+        for k, m in enumerate(messages):
+            if isinstance(m, bytes):
+                assert k > 0 and isinstance(messages[k - 1], str) and json.loads(messages[k - 1]).get("ply"), f"a PLY at {k} without its result"
+                assert m.startswith(b"ply\n"), m[:20]
+                continue
+            event = json.loads(m)
+            if event.get("ply"):
+                results += 1
+                assert k + 1 < len(messages) and isinstance(messages[k + 1], bytes), f"result {event['frame_id']} announced a PLY that did not follow"
+        assert results >= 5, f"only {results} results with clouds"
+
+    asyncio.run(go())
 
 
 def test_sigterm_lets_the_result_in_flight_out_then_closes_streams_with_1001(zsg) -> None:

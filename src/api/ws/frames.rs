@@ -5,10 +5,31 @@ use super::protocol::{DepthEncoding, Frame, RgbEncoding};
 use super::stream::Settings;
 use crate::camera::Intrinsics;
 use crate::frame::{DepthFrame, RgbFrame};
-use crate::input::{self, InputError};
+use crate::input::{self, DecodeCost, InputError};
+
+/// What decoding a frame will cost, from its payloads' headers (raw payloads: their size).
+pub(super) fn cost(f: &Frame, max_pixels: u64) -> Result<DecodeCost, InputError> {
+    let px = f.width as u64 * f.height as u64;
+    let (image_peak, image_held) = match f.rgb_encoding {
+        RgbEncoding::Raw => (px * 3, px * 3),
+        _ => {
+            let h = input::image::header(&f.rgb, max_pixels)?;
+            (h.decode_bytes(), h.frame_bytes())
+        }
+    };
+    let depth = match f.depth_encoding {
+        DepthEncoding::None => None,
+        DepthEncoding::Png16 => Some(input::depth::cost(&f.depth, max_pixels)?),
+        DepthEncoding::RawU16 => Some((px * 4, px * 4)),
+    };
+    Ok(DecodeCost::of(image_peak, image_held, depth))
+}
+
+/// A frame's decoded RGB, and its depth with the intrinsics to read it.
+pub(super) type Decoded = (RgbFrame, Option<(DepthFrame, Intrinsics)>);
 
 /// Decodes a frame's RGB and depth, and picks the intrinsics to read its depth with.
-pub(super) fn decode(f: &Frame, st: &Settings, max_pixels: u64) -> Result<(RgbFrame, Option<(DepthFrame, Intrinsics)>), InputError> {
+pub(super) fn decode(f: &Frame, st: &Settings, max_pixels: u64) -> Result<Decoded, InputError> {
     let rgb = match f.rgb_encoding {
         RgbEncoding::Raw => RgbFrame { width: f.width as u32, height: f.height as u32, pixels: f.rgb.clone() },
         _ => input::image::decode_rgb(&f.rgb, max_pixels)?,

@@ -8,6 +8,8 @@
 //! `frames` the decoding of a frame's payloads, `protocol` the wire format.
 
 mod frames;
+#[cfg(test)]
+mod fuzz;
 pub(crate) mod protocol;
 mod session;
 mod stream;
@@ -33,6 +35,8 @@ pub struct WsConfig {
     pub idle_timeout_s: u64,
     /// Seconds between server pings.
     pub ping_interval_s: u64,
+    /// Seconds a write may wait for a client that does not read before the stream is ended.
+    pub write_timeout_s: u64,
 }
 
 /// Stream a robot's frames (WebSocket upgrade; protocol in docs/websocket.md).

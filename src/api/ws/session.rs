@@ -15,49 +15,57 @@ use crate::api::error::ApiError;
 use crate::api::AppState;
 use crate::shutdown::Shutdown;
 
-/// How long a write may wait for a client that does not read before the stream is closed.
-const WRITE_TIMEOUT: Duration = Duration::from_secs(10);
-
 fn close(code: u16, reason: &str) -> Message {
     Message::Close(Some(CloseFrame { code, reason: reason.chars().take(100).collect::<String>().into() }))
 }
 
-/// Serves one upgraded stream until the client leaves, idles out or the server shuts down.
-pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSemaphorePermit) {
-    let (mut sink, mut stream) = socket.split();
-    // Outgoing messages pass a small bounded queue: a client that stops reading fills it, its
-    // results are dropped (latest wins), and a write stuck for long closes the connection.
-    let (out, mut out_rx) = mpsc::channel::<Outgoing>(8);
-    let writer = tokio::spawn(async move {
-        while let Some(item) = out_rx.recv().await {
-            let (first, then) = match item {
-                Outgoing::One(m) => (m, None),
-                Outgoing::ResultWithPly(result, ply) => (result, Some(ply)),
-            };
-            let closing = matches!(first, Message::Close(_));
-            let write = async {
-                sink.send(first).await?;
-                match then {
-                    Some(ply) => sink.send(ply).await,
-                    None => Ok(()),
-                }
-            };
-            match tokio::time::timeout(WRITE_TIMEOUT, write).await {
-                Ok(Ok(())) if !closing => {}
-                Ok(Ok(())) => break,
-                Ok(Err(e)) => {
-                    tracing::info!(error = %e, "stream write failed; closing");
-                    break;
-                }
-                Err(_) => {
-                    tracing::warn!("stream client has not read for {} s; closing", WRITE_TIMEOUT.as_secs());
-                    break;
-                }
+/// Writes the queue's messages to the socket in order until a close has gone out, the queue
+/// ends, or a write fails or waits longer than `timeout` (a client that does not read); then
+/// closes the socket, abandoning the close after `timeout` too so the slot is freed.
+async fn write_queue<S>(mut sink: S, mut queue: mpsc::Receiver<Outgoing>, timeout: Duration)
+where
+    S: futures::Sink<Message> + Unpin,
+    S::Error: std::fmt::Display,
+{
+    while let Some(item) = queue.recv().await {
+        let (first, then) = match item {
+            Outgoing::One(m) => (m, None),
+            Outgoing::ResultWithPly(result, ply) => (result, Some(ply)),
+        };
+        let closing = matches!(first, Message::Close(_));
+        let write = async {
+            sink.send(first).await?;
+            match then {
+                Some(ply) => sink.send(ply).await,
+                None => Ok(()),
+            }
+        };
+        match tokio::time::timeout(timeout, write).await {
+            Ok(Ok(())) if !closing => {}
+            Ok(Ok(())) => break,
+            Ok(Err(e)) => {
+                tracing::info!(error = %e, "stream write failed; closing");
+                break;
+            }
+            Err(_) => {
+                tracing::warn!("stream client has not read for {} s; closing", timeout.as_secs());
+                break;
             }
         }
-        // A client that does not read cannot hold its slot through the close either.
-        let _ = tokio::time::timeout(WRITE_TIMEOUT, sink.close()).await;
-    });
+    }
+    let _ = tokio::time::timeout(timeout, sink.close()).await;
+}
+
+/// Serves one upgraded stream until the client leaves, idles out or the server shuts down.
+pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSemaphorePermit) {
+    let (sink, mut stream) = socket.split();
+    // Outgoing messages pass a small bounded queue: a client that stops reading fills it, its
+    // results are dropped (latest wins), and a write stuck for long closes the connection.
+    let (out, out_rx) = mpsc::channel::<Outgoing>(8);
+    let mut writer = tokio::spawn(write_queue(sink, out_rx, Duration::from_secs(app.ws.write_timeout_s.max(1))));
+    // Set when the writer has given up on the client (it stopped reading, or the socket broke):
+    // the stream ends then, whatever the client still sends, and its slot is freed.
+    let mut writer_done = false;
     let slot = Arc::new(Mutex::new(Slot::default()));
     let wake = Arc::new(Notify::new());
     let mut shutdown = Shutdown::new(app.shutdown.subscribe());
@@ -72,6 +80,10 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSem
     loop {
         let msg = tokio::select! {
             m = stream.next() => m,
+            _ = &mut writer => {
+                writer_done = true;
+                break;
+            }
             _ = shutdown.recv() => {
                 goodbye = Some(close(1001, "server shutting down"));
                 break;
@@ -137,5 +149,73 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSem
         let _ = out.send(m.into()).await;
     }
     drop(out);
-    let _ = writer.await;
+    if !writer_done {
+        let _ = writer.await;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn text(s: String) -> Message {
+        Message::Text(s.into())
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_result_and_its_ply_go_out_back_to_back_whatever_else_is_queued_at_the_same_time() {
+        let (out, queue) = mpsc::channel::<Outgoing>(8);
+        let written = Arc::new(std::sync::Mutex::new(Vec::new()));
+        let sink = futures::sink::unfold(written.clone(), |w, m: Message| async move {
+            w.lock().unwrap().push(m);
+            tokio::task::yield_now().await;
+            Ok::<_, std::convert::Infallible>(w)
+        });
+        let writer = tokio::spawn(write_queue(Box::pin(sink), queue, Duration::from_secs(5)));
+        // Results with PLYs from the worker, other messages from the read loop, racing for places.
+        let (a, b) = (out.clone(), out.clone());
+        let results = tokio::spawn(async move {
+            for i in 0..2000 {
+                let _ = a.try_send(Outgoing::ResultWithPly(text(format!("result {i}")), Message::Binary(vec![i as u8].into())));
+                tokio::task::yield_now().await;
+            }
+        });
+        let others = tokio::spawn(async move {
+            for i in 0..2000 {
+                let _ = b.try_send(text(format!("other {i}")).into());
+                tokio::task::yield_now().await;
+            }
+        });
+        results.await.unwrap();
+        others.await.unwrap();
+        drop(out);
+        writer.await.unwrap();
+        let written = written.lock().unwrap();
+        let mut pairs = 0;
+        for (k, m) in written.iter().enumerate() {
+            let is_result = matches!(m, Message::Text(t) if t.starts_with("result"));
+            let is_ply = matches!(m, Message::Binary(_));
+            if is_result {
+                assert!(matches!(written.get(k + 1), Some(Message::Binary(_))), "result at {k} not followed by its PLY");
+                pairs += 1;
+            }
+            if is_ply {
+                assert!(k > 0 && matches!(&written[k - 1], Message::Text(t) if t.starts_with("result")), "PLY at {k} without its result");
+            }
+        }
+        assert!(pairs > 10, "only {pairs} results went out");
+    }
+
+    #[tokio::test]
+    async fn a_client_that_never_reads_is_abandoned_after_the_write_timeout_close_included() {
+        let (out, queue) = mpsc::channel::<Outgoing>(8);
+        // A socket whose writes never complete.
+        let stuck = futures::sink::unfold((), |(), _m: Message| futures::future::pending::<Result<(), std::convert::Infallible>>());
+        let start = Instant::now();
+        let writer = tokio::spawn(write_queue(Box::pin(stuck), queue, Duration::from_millis(200)));
+        out.send(text("result".into()).into()).await.unwrap();
+        out.send(close(1000, "bye").into()).await.unwrap();
+        tokio::time::timeout(Duration::from_secs(2), writer).await.expect("the writer must give up").unwrap();
+        assert!(start.elapsed() < Duration::from_secs(1), "took {:?}", start.elapsed());
+    }
 }

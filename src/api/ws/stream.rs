@@ -8,13 +8,14 @@ use std::time::Instant;
 use axum::extract::ws::Message;
 use tokio::sync::{mpsc, Mutex, Notify};
 
+use super::frames::Decoded;
 use super::protocol::{Control, DepthEncoding, Event, Frame, Mode};
 use crate::api::error::ApiError;
 use crate::api::schema::{round_ms, GroundResponse};
 use crate::api::AppState;
 use crate::camera::Intrinsics;
 use crate::geometry::ply;
-use crate::grounding::{Options, Request};
+use crate::grounding::{Options, Request, Reservation};
 use crate::input::{self, options as check, InputError, Limits};
 
 /// Settings of one stream.
@@ -135,7 +136,7 @@ pub(super) async fn apply(slot: &Mutex<Slot>, c: Control, calibrated: bool, limi
 }
 
 /// Checks every field first, then applies them all: a refused message changes nothing.
-fn update(s: &mut Slot, c: Control, calibrated: bool, limits: &Limits) -> Result<Settings, ApiError> {
+pub(super) fn update(s: &mut Slot, c: Control, calibrated: bool, limits: &Limits) -> Result<Settings, ApiError> {
     match c {
         Control::Query { query } => {
             check::query(&query, limits)?;
@@ -218,21 +219,19 @@ pub(super) async fn work(app: Arc<AppState>, slot: Arc<Mutex<Slot>>, wake: Arc<N
 async fn ground(app: &AppState, frame: Frame, arrived: Instant, skipped: u64, st: Settings, out: &mpsc::Sender<Outgoing>) -> bool {
     let (id, ts, max_pixels) = (frame.id, frame.timestamp_us, app.limits.image_pixels);
     let settings = st.clone();
-    let decoded = app.grounder.cpu().run(move || super::frames::decode(&frame, &settings, max_pixels)).await;
-    let (rgb, depth) = match decoded {
-        Ok(Ok(d)) => d,
-        Ok(Err(e)) => {
-            let _ = out.try_send(error_event(&e.into(), Some(id)).into());
-            return false;
-        }
+    let decoded = decode(app, frame, settings, arrived, max_pixels).await;
+    let ((rgb, depth), held) = match decoded {
+        Ok(d) => d,
         Err(e) => {
-            let _ = out.try_send(error_event(&ApiError::Internal(e.to_string()), Some(id)).into());
+            let _ = out.try_send(error_event(&e, Some(id)).into());
             return false;
         }
     };
     let options = Options { top_k: st.top_k, min_score: st.min_score, min_confidence: st.min_confidence, clahe: st.clahe };
     let query = st.query.clone().unwrap_or_default();
-    match app.grounder.ground(Request { frame: rgb, depth, query, options, start: arrived }).await {
+    let grounded = app.grounder.ground(Request { frame: rgb, depth, query, options, start: arrived }).await;
+    drop(held);
+    match grounded {
         Ok(g) => {
             let cloud = if st.clouds { g.clouds.as_ref().and_then(|c| c.first()).and_then(|c| c.as_ref().ok()).map(|c| ply::write(c, ply::PlyFormat::Binary)) } else { None };
             let result = event(&Event::Result {
@@ -260,6 +259,17 @@ async fn ground(app: &AppState, frame: Frame, arrived: Instant, skipped: u64, st
             false
         }
     }
+}
+
+/// Decodes a frame within the frame budget (waiting for room until its deadline), with the
+/// reservation that keeps what the decoded frames hold.
+async fn decode(app: &AppState, frame: Frame, st: Settings, arrived: Instant, max_pixels: u64) -> Result<(Decoded, Reservation), ApiError> {
+    let deadline = arrived + app.grounder.timeout();
+    let cost = super::frames::cost(&frame, max_pixels)?;
+    let mut held = app.grounder.reserve_frames(cost.peak, deadline).await?;
+    let decoded = app.grounder.cpu().run(move || super::frames::decode(&frame, &st, max_pixels)).await.map_err(|e| ApiError::Internal(e.to_string()))??;
+    held.shrink_to(cost.held);
+    Ok((decoded, held))
 }
 
 #[cfg(test)]
