@@ -70,9 +70,13 @@ train-python: venv-train
 venv-train: $(TRAIN_VENV)/.ok $(CENTERNET)/.ok
 
 # ONNX Runtime's shared library, from the pinned onnxruntime wheel (no download at run time).
+# Replaced by a rename, never written in place: a server running from the cache has the library
+# mapped, and rewriting a mapped library under it kills it (SIGBUS, or SIGSEGV when the bytes
+# differ), which any `make` in another clone would otherwise do.
 $(ORT_LIB): $(TEST_VENV)/.ok
 	@mkdir -p $(dir $@)
-	cp "$$($(TEST_VENV)/bin/python -c 'import onnxruntime, pathlib; print(pathlib.Path(onnxruntime.__file__).parent / "capi" / "libonnxruntime.so.$(ORT_VERSION)")')" $@
+	src="$$($(TEST_VENV)/bin/python -c 'import onnxruntime, pathlib; print(pathlib.Path(onnxruntime.__file__).parent / "capi" / "libonnxruntime.so.$(ORT_VERSION)")')"; \
+		cmp -s "$$src" $@ || { cp "$$src" $@.tmp.$$$$ && mv -f $@.tmp.$$$$ $@; }; touch $@
 
 ort: $(ORT_LIB)
 

@@ -160,14 +160,18 @@ pub fn round_ms(ms: f64) -> f64 {
     (ms * 1000.0).round() / 1000.0
 }
 
-/// The `POST /ground` form (documentation only: the handler reads the multipart stream).
-#[derive(ToSchema)]
+/// The `POST /ground` form (documentation only: the handler reads the multipart stream; the
+/// serde attributes shape the schema, fields it does not list are refused).
+#[derive(ToSchema, Deserialize)]
+#[serde(deny_unknown_fields)]
 #[allow(dead_code)]
 pub struct GroundForm {
     /// PNG or JPEG frame.
     #[schema(value_type = String, format = Binary)]
     pub image: Vec<u8>,
-    /// The phrase, e.g. "the red mug next to the bowl".
+    /// The phrase, e.g. "the red mug next to the bowl": at most 1,000 bytes and the model's token
+    /// limit (see `/info`), with at least one letter or digit.
+    #[schema(min_length = 1, max_length = 1000, pattern = r"\S")]
     pub query: String,
     /// Number of distinct boxes to return (1..=100), default 1.
     #[schema(minimum = 1, maximum = 100, default = 1)]
@@ -187,8 +191,10 @@ pub struct GroundForm {
     #[schema(exclusive_minimum = 0.0)]
     pub depth_scale: Option<f32>,
     /// Focal length x of the depth frame (give fx, fy, cx, cy together). Default: the Kinect-class camera's, scaled from 640×480 (see `zsg ground --help`).
+    #[schema(exclusive_minimum = 0.0)]
     pub fx: Option<f32>,
     /// Focal length y.
+    #[schema(exclusive_minimum = 0.0)]
     pub fy: Option<f32>,
     /// Principal point x.
     pub cx: Option<f32>,
@@ -198,14 +204,29 @@ pub struct GroundForm {
     pub camera_info: Option<String>,
 }
 
+/// What `POST /ground` answers with (documentation of `?format=`).
+#[derive(ToSchema)]
+#[schema(rename_all = "snake_case")]
+#[allow(dead_code)]
+pub enum OutputFormat {
+    /// The boxes as JSON.
+    Json,
+    /// One box's point cloud as binary little-endian PLY.
+    Ply,
+    /// One box's point cloud as ASCII PLY.
+    PlyAscii,
+}
+
 /// Query parameters of `POST /ground`.
 #[derive(Clone, Debug, Default, Deserialize, utoipa::IntoParams)]
 #[into_params(parameter_in = Query)]
 pub struct GroundParams {
     /// `json` (default), `ply` (binary little-endian point cloud of one box) or `ply_ascii`. `Accept: application/x-ply` also selects binary PLY.
+    #[param(inline, value_type = Option<OutputFormat>)]
     pub format: Option<String>,
     /// Which box's cloud the PLY holds, 0 = best (default).
     #[serde(rename = "box")]
+    #[param(minimum = 0)]
     pub box_index: Option<usize>,
 }
 

@@ -32,6 +32,7 @@ def main() -> None:
     ap.add_argument("--concurrent", type=int, default=8)
     ap.add_argument("--side", type=int, default=4096, help="frame side in pixels (the default pixel limit is 4096x4096)")
     ap.add_argument("--budget-mib", type=float, default=1024)
+    ap.add_argument("--zsg", type=Path, default=ROOT / "target" / "release" / "zsg", help="the server binary")
     a = ap.parse_args()
     y, x = np.mgrid[0 : a.side, 0 : a.side]
     # Smooth content compresses well (the body limit is 32 MiB); decoding costs the same.
@@ -40,7 +41,7 @@ def main() -> None:
     depth = cv2.imencode(".png", ((x + y) % 4000 + 300).astype(np.uint16))[1].tobytes()
     normal = cv2.imencode(".jpg", np.full((480, 640, 3), 120, np.uint8))[1].tobytes()
     print(f"image PNG {len(image) / 2**20:.1f} MiB, depth PNG {len(depth) / 2**20:.1f} MiB ({a.side}x{a.side})")
-    zsg = ROOT / "target" / "release" / "zsg"
+    zsg = a.zsg
     p = subprocess.Popen([str(zsg), "serve", "--port", "0"], stdout=subprocess.PIPE, text=True)
     addr = p.stdout.readline().split("http://")[1].split()[0]
     while p.stdout.readline().strip() != "ready":
@@ -64,6 +65,8 @@ def main() -> None:
         f"{a.concurrent} worst-case uploads answered {codes} in {time.time() - start:.1f} s; a normal client got {ok} of {len(answers)} answers 200 meanwhile\n"
         f"server RSS idle {idle / 1024:.0f} MiB, peak {peak / 1024:.0f} MiB (budget {a.budget_mib:.0f} MiB): {'within' if peak / 1024 <= a.budget_mib else 'OVER'}"
     )
+    if peak / 1024 > a.budget_mib or ok < len(answers):
+        raise SystemExit(1)
 
 
 if __name__ == "__main__":

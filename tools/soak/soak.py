@@ -72,9 +72,10 @@ def main() -> None:
     ap.add_argument("--minutes", type=float, default=30)
     ap.add_argument("--workers", type=int, default=6)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--zsg", type=Path, default=ROOT / "target" / "release" / "zsg", help="the server binary")
     a = ap.parse_args()
     cases = payloads(np.random.default_rng(a.seed))
-    zsg = ROOT / "target" / "release" / "zsg"
+    zsg = a.zsg
     core_ok = lambda: resource.setrlimit(resource.RLIMIT_CORE, (resource.RLIM_INFINITY, resource.RLIM_INFINITY))  # noqa: E731
     p = subprocess.Popen([str(zsg), "serve", "--port", "0"], stdout=subprocess.PIPE, text=True, preexec_fn=core_ok)
     addr = p.stdout.readline().split("http://")[1].split()[0]
@@ -100,6 +101,7 @@ def main() -> None:
     for t in threads:
         t.join()
     died = p.poll()
+    peak = next((line.split()[1] for line in Path(f"/proc/{p.pid}/status").read_text().splitlines() if line.startswith("VmHWM:")), "?") if died is None else "?"
     if died is None:
         p.terminate()
         p.wait(timeout=10)
@@ -108,6 +110,7 @@ def main() -> None:
         print(f"  {name:28s} {code:4d}  x{n}")
     bad = {k: n for k, n in counts.items() if k[1] >= 500 and k[1] not in (503, 504) or k[1] == -1}
     print(f"5xx other than 503/504, or no answer: {sum(bad.values())}")
+    print(f"server peak RSS: {int(peak) // 1024 if peak != '?' else '?'} MiB")
     print("server: " + ("died with " + (f"signal {-died}" if died < 0 else f"exit {died}") if died is not None else "alive to the end"))
 
 

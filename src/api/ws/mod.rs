@@ -43,6 +43,7 @@ pub struct WsConfig {
 #[utoipa::path(get, path = "/ws", tag = "grounding", responses(
     (status = 101, description = "Switching to the WebSocket protocol of docs/websocket.md"),
     (status = 401, description = "Missing or wrong bearer token", body = super::error::ErrorBody),
+    (status = 426, description = "Not a WebSocket handshake: connect with a WebSocket client", body = super::error::ErrorBody),
     (status = 503, description = "ZSG_MAX_WS streams already open, or the model is not ready", body = super::error::ErrorBody),
 ))]
 pub(crate) async fn upgrade(State(app): State<Arc<AppState>>, ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>) -> Response {

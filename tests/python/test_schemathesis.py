@@ -1,0 +1,35 @@
+"""schemathesis (every check) against the OpenAPI document the server serves: generated valid
+and invalid requests for every operation, each answer checked against the document (status,
+content type, headers, body schema, the one error shape), 405s for the methods a route does not
+take, no 5xx. Its configuration (tests/schemathesis/schemathesis.toml) names the two operations
+whose input a schema cannot fully describe. `ZSG_SCHEMATHESIS_EXAMPLES` sets the examples per
+operation (default 100)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from conftest import ROOT
+
+FIXTURE = ROOT / "target" / "fixture-bundle"
+
+
+def test_schemathesis_finds_nothing_against_the_served_spec(zsg) -> None:
+    p = subprocess.Popen([str(zsg), "serve", "--port", "0", "--model", str(FIXTURE)], stdout=subprocess.PIPE, text=True)
+    try:
+        addr = p.stdout.readline().split("http://")[1].split()[0]
+        while p.stdout.readline().strip() != "ready":
+            pass
+        st = Path(sys.executable).parent / "st"
+        examples = os.environ.get("ZSG_SCHEMATHESIS_EXAMPLES", "100")
+        config = ROOT / "tests" / "schemathesis" / "schemathesis.toml"
+        args = [str(st), "--no-color", "--config-file", str(config), "run", f"http://{addr}/openapi.json", "--checks", "all", "--max-examples", examples, "--seed", "1"]
+        run = subprocess.run(args, capture_output=True, text=True, timeout=600)
+        assert run.returncode == 0, run.stdout[-6000:] + run.stderr[-2000:]
+        assert "Tested: 6" in run.stdout, run.stdout[-2000:]
+    finally:
+        p.terminate()
+        p.wait(timeout=10)
