@@ -49,6 +49,13 @@ pub struct ModelArgs {
     pub solo_threads: Option<usize>,
 }
 
+/// Where captures go by default: `$XDG_DATA_HOME/zsg-serve/captures`, or under
+/// `~/.local/share` (the working directory when there is no home).
+pub fn default_capture_dir() -> std::path::PathBuf {
+    let data = std::env::var_os("XDG_DATA_HOME").map(std::path::PathBuf::from).or_else(|| std::env::var_os("HOME").map(|h| std::path::PathBuf::from(h).join(".local/share")));
+    data.unwrap_or_default().join("zsg-serve").join("captures")
+}
+
 /// The cores this process may use.
 pub fn cores() -> usize {
     std::thread::available_parallelism().map_or(2, |n| n.get())
@@ -119,6 +126,16 @@ pub struct ServeArgs {
     /// request waits for room until its deadline.
     #[arg(long, env = "ZSG_FRAME_BUDGET_MIB", default_value_t = 512)]
     pub frame_budget_mib: u64,
+    /// Directory of the capture set (fine-tuning samples recorded through `/captures`), in the
+    /// dataset format; made when the first sample is recorded.
+    #[arg(long, env = "ZSG_CAPTURE_DIR", default_value_os_t = default_capture_dir())]
+    pub capture_dir: std::path::PathBuf,
+    /// Most samples the capture set holds; beyond, 409.
+    #[arg(long, env = "ZSG_CAPTURE_MAX_SAMPLES", default_value_t = 1000)]
+    pub capture_max_samples: usize,
+    /// Most MiB of frames the capture set holds; beyond, 409.
+    #[arg(long, env = "ZSG_CAPTURE_MAX_MIB", default_value_t = 1024)]
+    pub capture_max_mib: u64,
     /// Origins allowed by CORS, comma-separated (`*` for any); empty keeps CORS closed.
     #[arg(long, env = "ZSG_CORS_ORIGINS", value_delimiter = ',', default_value = "")]
     pub cors_origins: Vec<String>,

@@ -15,6 +15,7 @@ pub mod api;
 pub mod batcher;
 pub mod bundle;
 pub mod camera;
+pub mod capture;
 pub mod config;
 pub mod dataset;
 pub mod frame;

@@ -11,6 +11,7 @@ use anyhow::Context;
 use crate::api::{self, health::ModelInfo, AppState};
 use crate::batcher::{Backend, BatchConfig, Batcher, ModelInput};
 use crate::bundle::{Bundle, BundleError};
+use crate::capture::{CaptureLimits, CaptureStore};
 use crate::config::ServeArgs;
 use crate::grounding::{Grounder, LoadedModel, MemoryBudget, ModelHandle};
 use crate::input::Limits;
@@ -102,6 +103,7 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
             MemoryBudget::new(args.frame_budget_mib << 20, "ZSG_FRAME_BUDGET_MIB"),
         ),
         metrics,
+        captures: Arc::new(CaptureStore::new(args.capture_dir.clone(), CaptureLimits { max_samples: args.capture_max_samples, max_bytes: args.capture_max_mib << 20 })),
         uploads: MemoryBudget::new(args.upload_budget_mib << 20, "ZSG_UPLOAD_BUDGET_MIB"),
         limits: Limits { body_bytes: args.body_limit, image_pixels: args.max_pixels, ..Limits::default() },
         api_key: args.api_key.clone().filter(|k| !k.is_empty()),

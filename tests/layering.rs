@@ -13,7 +13,7 @@ const LAYERS: &[&[&str]] = &[
     &["batcher"],
     &["preprocess"],
     &["input"],
-    &["grounding", "synth"],
+    &["grounding", "synth", "capture"],
     &["bundle"],
     &["api"],
     &["listen"],

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use super::ws::protocol::FrameError;
 use crate::batcher::BatchError;
+use crate::capture::CaptureError;
 use crate::grounding::{BudgetError, GroundError};
 use crate::input::InputError;
 use crate::preprocess::PreprocessError;
@@ -54,6 +55,8 @@ pub(crate) enum ErrorType {
     MethodNotAllowed,
     NotAWebsocket,
     RequestTimeout,
+    CaptureFull,
+    CaptureUnavailable,
     Internal,
 }
 
@@ -89,6 +92,8 @@ impl ErrorType {
             Self::MethodNotAllowed => "method_not_allowed",
             Self::NotAWebsocket => "not_a_websocket",
             Self::RequestTimeout => "request_timeout",
+            Self::CaptureFull => "capture_full",
+            Self::CaptureUnavailable => "capture_unavailable",
             Self::Internal => "internal",
         }
     }
@@ -142,6 +147,9 @@ pub(crate) enum ApiError {
     /// `GET /ws` without a WebSocket handshake.
     #[error("/ws is a WebSocket endpoint ({0}): connect with a WebSocket client; see docs/websocket.md")]
     NotAWebsocket(String),
+    /// The capture set refused or failed an operation.
+    #[error(transparent)]
+    Capture(#[from] CaptureError),
     /// A request's upload or frames do not fit the memory budget (now, or ever).
     #[error("{0}")]
     Memory(BudgetError),
@@ -169,6 +177,9 @@ impl ApiError {
             ApiError::MethodNotAllowed(_) => StatusCode::METHOD_NOT_ALLOWED,
             ApiError::NotAWebsocket(_) => StatusCode::UPGRADE_REQUIRED,
             ApiError::SlowUpload(_) => StatusCode::REQUEST_TIMEOUT,
+            ApiError::Capture(CaptureError::Full { .. }) => StatusCode::CONFLICT,
+            ApiError::Capture(CaptureError::NoSuchSample(_)) => StatusCode::NOT_FOUND,
+            ApiError::Capture(CaptureError::Io { .. }) => StatusCode::SERVICE_UNAVAILABLE,
             ApiError::Memory(BudgetError::TooLarge { .. }) => StatusCode::PAYLOAD_TOO_LARGE,
             ApiError::Memory(BudgetError::Busy { .. }) => StatusCode::TOO_MANY_REQUESTS,
             ApiError::Memory(BudgetError::Deadline) => StatusCode::GATEWAY_TIMEOUT,
@@ -213,6 +224,9 @@ impl ApiError {
             ApiError::MethodNotAllowed(_) => T::MethodNotAllowed,
             ApiError::NotAWebsocket(_) => T::NotAWebsocket,
             ApiError::SlowUpload(_) => T::RequestTimeout,
+            ApiError::Capture(CaptureError::Full { .. }) => T::CaptureFull,
+            ApiError::Capture(CaptureError::NoSuchSample(_)) => T::NotFound,
+            ApiError::Capture(CaptureError::Io { .. }) => T::CaptureUnavailable,
             ApiError::Memory(BudgetError::TooLarge { .. }) => T::ImageTooLarge,
             ApiError::Memory(BudgetError::Busy { .. }) => T::QueueFull,
             ApiError::Memory(BudgetError::Deadline) => T::Timeout,

@@ -1,5 +1,6 @@
 //! The HTTP API: routes, shared state, authentication, CORS, and the docs.
 
+pub(crate) mod capture;
 pub(crate) mod demo;
 pub(crate) mod error;
 pub(crate) mod ground;
@@ -36,6 +37,8 @@ pub struct AppState {
     pub metrics: Arc<Metrics>,
     /// Upload limits.
     pub limits: Limits,
+    /// The fine-tuning samples recorded through `/captures` and the stream.
+    pub captures: Arc<crate::capture::CaptureStore>,
     /// The bytes request bodies being read may hold at once (reserved before reading).
     pub uploads: crate::grounding::MemoryBudget,
     /// The model half of `/info`; its name goes into every response.
@@ -110,6 +113,9 @@ pub fn router(state: Arc<AppState>, cors_origins: &[String]) -> Router {
     let inference = Router::new()
         .route("/ground", post(ground::ground))
         .route("/ws", get(ws::upgrade))
+        .route("/captures", post(capture::add).get(capture::list))
+        .route("/captures/{id}", get(capture::get_one).delete(capture::delete))
+        .route("/captures/{id}/image", get(capture::image))
         .route_layer(middleware::from_fn_with_state(state.clone(), require_key))
         .layer(DefaultBodyLimit::max(state.limits.body_bytes));
     let mut app = Router::new()

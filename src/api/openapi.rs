@@ -11,9 +11,9 @@ use super::error::ApiError;
 #[derive(OpenApi)]
 #[openapi(
     info(title = "zsg-serve", description = "Point at an object with words: an RGB frame and a phrase in, the referred object's box out (ZSGNet, CPU real-time)."),
-    paths(super::ground::ground, super::ws::upgrade, super::health::healthz, super::health::readyz, super::health::info, super::health::metrics),
+    paths(super::ground::ground, super::ws::upgrade, super::health::healthz, super::health::readyz, super::health::info, super::health::metrics, super::capture::add, super::capture::list, super::capture::get_one, super::capture::image, super::capture::delete),
     modifiers(&ErrorExamples, &Bearer),
-    tags((name = "grounding", description = "Grounding phrases in images"), (name = "operations", description = "Health, readiness, info and metrics"))
+    tags((name = "grounding", description = "Grounding phrases in images"), (name = "few-shot", description = "Samples recorded from the service's own frames, for fine-tuning"), (name = "operations", description = "Health, readiness, info and metrics"))
 )]
 pub struct ApiDoc;
 
@@ -41,7 +41,7 @@ impl Modify for ErrorExamples {
             RefOr::T(ResponseBuilder::new().description(what).content("application/json", body).build())
         };
         for item in doc.paths.paths.values_mut() {
-            for op in [&mut item.get, &mut item.post].into_iter().flatten() {
+            for op in [&mut item.get, &mut item.post, &mut item.delete].into_iter().flatten() {
                 op.responses.responses.entry("405".into()).or_insert_with(|| error("Method not allowed; the `Allow` header lists the route's methods"));
                 op.responses.responses.entry("500".into()).or_insert_with(|| error("Internal error (a bug; it is logged)"));
                 for (status, resp) in op.responses.responses.iter_mut() {

@@ -106,42 +106,108 @@ pub(crate) fn depth_options(has_depth: bool, scale: Option<&str>, fxyz: [Option<
     Ok((scale, k))
 }
 
-/// Reads the whole form.
-pub(crate) async fn read(mut mp: Multipart, limits: &Limits) -> Result<GroundForm, InputError> {
-    let (mut image, mut query, mut top_k, mut min_score, mut clahe, mut min_conf) = (None, None, None, None, None, None);
-    let (mut depth, mut depth_scale, mut camera_info) = (None, None, None);
-    let mut fxyz: [Option<String>; 4] = Default::default();
-    while let Some(field) = mp.next_field().await.map_err(|e| multipart_error(e, limits))? {
-        let name = field.name().unwrap_or_default().to_string();
-        let bytes = field.bytes().await.map_err(|e| multipart_error(e, limits))?;
-        match name.as_str() {
-            "image" => image = Some(bytes),
-            "query" => query = Some(text("query", bytes)?),
-            "top_k" => top_k = Some(text("top_k", bytes)?),
-            "min_score" => min_score = Some(text("min_score", bytes)?),
-            "min_confidence" => min_conf = Some(text("min_confidence", bytes)?),
-            "clahe" => clahe = Some(text("clahe", bytes)?),
-            "depth" => depth = Some(bytes),
-            "depth_scale" => depth_scale = Some(text("depth_scale", bytes)?),
-            "fx" => fxyz[0] = Some(text("fx", bytes)?),
-            "fy" => fxyz[1] = Some(text("fy", bytes)?),
-            "cx" => fxyz[2] = Some(text("cx", bytes)?),
-            "cy" => fxyz[3] = Some(text("cy", bytes)?),
-            "camera_info" => camera_info = Some(text("camera_info", bytes)?),
-            _ => return Err(InputError::UnknownField { field: name, accepted: ACCEPTED }),
+/// Every field of a form, by name, each at most once; names outside `accepted` are refused.
+struct Fields {
+    /// The fields in the order sent.
+    fields: Vec<(String, Bytes)>,
+}
+
+impl Fields {
+    async fn read(mut mp: Multipart, limits: &Limits, accepted: &'static str) -> Result<Self, InputError> {
+        let mut fields: Vec<(String, Bytes)> = Vec::new();
+        while let Some(field) = mp.next_field().await.map_err(|e| multipart_error(e, limits))? {
+            let name = field.name().unwrap_or_default().to_string();
+            if !accepted.split(", ").any(|a| a == name) {
+                return Err(InputError::UnknownField { field: name, accepted });
+            }
+            let bytes = field.bytes().await.map_err(|e| multipart_error(e, limits))?;
+            // A field sent twice: the last one counts, as in most form readers.
+            fields.retain(|(n, _)| *n != name);
+            fields.push((name, bytes));
         }
+        Ok(Self { fields })
     }
-    let image = image.ok_or(InputError::MissingField("image"))?;
-    let query = query.ok_or(InputError::MissingField("query"))?;
+
+    /// The field's bytes, taken out.
+    fn bytes(&mut self, name: &str) -> Option<Bytes> {
+        let at = self.fields.iter().position(|(n, _)| n == name)?;
+        Some(self.fields.remove(at).1)
+    }
+
+    /// The field as UTF-8 text.
+    fn text(&mut self, name: &'static str) -> Result<Option<String>, InputError> {
+        self.bytes(name).map(|b| text(name, b)).transpose()
+    }
+}
+
+/// The depth fields of a form, checked.
+struct DepthFields {
+    /// The depth frame's bytes.
+    depth: Option<Bytes>,
+    /// Depth units per metre.
+    scale: Option<f32>,
+    /// The frame's intrinsics (fx, fy, cx, cy or camera_info).
+    intrinsics: Option<Intrinsics>,
+    /// Said when camera_info carries a distortion that is not applied.
+    warning: Option<String>,
+}
+
+fn depth_fields(f: &mut Fields) -> Result<DepthFields, InputError> {
+    let depth = f.bytes("depth");
+    let scale = f.text("depth_scale")?;
+    let fxyz = [f.text("fx")?, f.text("fy")?, f.text("cx")?, f.text("cy")?];
+    let camera_info = f.text("camera_info")?;
+    let (scale, intrinsics) = depth_options(depth.is_some(), scale.as_deref(), fxyz.each_ref().map(|v| v.as_deref()), camera_info.as_deref())?;
+    let warning = camera_info
+        .as_deref()
+        .is_some_and(Intrinsics::camera_info_distorts)
+        .then(|| "camera_info's distortion (D) is not applied: the cloud is back-projected with K alone; rectify the depth frame first for exact points".to_string());
+    Ok(DepthFields { depth, scale, intrinsics, warning })
+}
+
+/// Reads the whole form.
+pub(crate) async fn read(mp: Multipart, limits: &Limits) -> Result<GroundForm, InputError> {
+    let mut f = Fields::read(mp, limits, ACCEPTED).await?;
+    let image = f.bytes("image").ok_or(InputError::MissingField("image"))?;
+    let query = f.text("query")?.ok_or(InputError::MissingField("query"))?;
     check::query(&query, limits)?;
-    let (top_k, min_score, clahe) = options(top_k.as_deref(), min_score.as_deref(), clahe.as_deref(), limits)?;
-    let (depth_scale, intrinsics) = depth_options(depth.is_some(), depth_scale.as_deref(), fxyz.each_ref().map(|v| v.as_deref()), camera_info.as_deref())?;
-    let min_confidence = min_confidence(min_conf.as_deref())?;
+    let (top_k, min_score, clahe) = options(f.text("top_k")?.as_deref(), f.text("min_score")?.as_deref(), f.text("clahe")?.as_deref(), limits)?;
+    let min_confidence = min_confidence(f.text("min_confidence")?.as_deref())?;
+    let d = depth_fields(&mut f)?;
     let mut warnings: Vec<String> = super::image::colour_warning(&image).into_iter().collect();
-    if camera_info.as_deref().is_some_and(Intrinsics::camera_info_distorts) {
-        warnings.push("camera_info's distortion (D) is not applied: the cloud is back-projected with K alone; rectify the depth frame first for exact points".into());
-    }
-    Ok(GroundForm { image, query, top_k, min_score, min_confidence, clahe, depth, depth_scale, intrinsics, warnings })
+    warnings.extend(d.warning);
+    Ok(GroundForm { image, query, top_k, min_score, min_confidence, clahe, depth: d.depth, depth_scale: d.scale, intrinsics: d.intrinsics, warnings })
+}
+
+/// The fields of a capture: a frame, its phrase and the right box(es).
+#[derive(Debug)]
+pub(crate) struct CaptureForm {
+    /// Encoded image bytes (PNG or JPEG).
+    pub image: Bytes,
+    /// The phrase.
+    pub query: String,
+    /// The right boxes, as sent (checked against the frame's size once it is decoded).
+    pub boxes: Vec<[f32; 4]>,
+    /// Registered depth (a 16-bit PNG), if sent.
+    pub depth: Option<Bytes>,
+    /// Depth units per metre (None: millimetres).
+    pub depth_scale: Option<f32>,
+    /// Intrinsics of the frame, if given.
+    pub intrinsics: Option<Intrinsics>,
+}
+
+const CAPTURE_ACCEPTED: &str = "image, query, boxes, depth, depth_scale, fx, fy, cx, cy, camera_info";
+
+/// Reads a capture form (`boxes`: JSON, a list of `[x1, y1, x2, y2]`; `[]` for a phrase that
+/// names nothing in the frame).
+pub(crate) async fn read_capture(mp: Multipart, limits: &Limits) -> Result<CaptureForm, InputError> {
+    let mut f = Fields::read(mp, limits, CAPTURE_ACCEPTED).await?;
+    let image = f.bytes("image").ok_or(InputError::MissingField("image"))?;
+    let query = f.text("query")?.ok_or(InputError::MissingField("query"))?;
+    check::query(&query, limits)?;
+    let boxes = check::boxes_json(&f.text("boxes")?.ok_or(InputError::MissingField("boxes"))?)?;
+    let d = depth_fields(&mut f)?;
+    Ok(CaptureForm { image, query, boxes, depth: d.depth, depth_scale: d.scale, intrinsics: d.intrinsics })
 }
 
 #[cfg(test)]

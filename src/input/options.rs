@@ -42,6 +42,38 @@ pub fn depth_scale(v: f32) -> Result<f32, InputError> {
     }
 }
 
+/// Parses boxes sent as JSON: a list of `[x1, y1, x2, y2]`, each of positive area (a single box
+/// without the outer list is taken too).
+pub fn boxes_json(text: &str) -> Result<Vec<[f32; 4]>, InputError> {
+    let bad = |problem: String| InputError::InvalidField { field: "boxes", problem };
+    let v: serde_json::Value = serde_json::from_str(text).map_err(|e| bad(format!("not JSON ({e}); send a list of [x1, y1, x2, y2], e.g. [[212, 140, 301, 188]]")))?;
+    let list = match &v {
+        serde_json::Value::Array(a) if a.first().is_some_and(|x| x.is_number()) => vec![v.clone()],
+        serde_json::Value::Array(a) => a.clone(),
+        _ => return Err(bad("must be a list of [x1, y1, x2, y2]".into())),
+    };
+    if list.len() > 100 {
+        return Err(bad(format!("{} boxes; at most 100", list.len())));
+    }
+    list.iter()
+        .map(|b| {
+            let n: Vec<f32> = b.as_array().map(|a| a.iter().filter_map(|x| x.as_f64()).map(|x| x as f32).collect()).unwrap_or_default();
+            match n[..] {
+                [x1, y1, x2, y2] if n.iter().all(|v| v.is_finite()) && x2 > x1 && y2 > y1 => Ok([x1, y1, x2, y2]),
+                _ => Err(bad(format!("{b} is not a box [x1, y1, x2, y2] with x2 > x1 and y2 > y1"))),
+            }
+        })
+        .collect()
+}
+
+/// Checks that every box lies within a `width`×`height` frame.
+pub fn boxes_within(boxes: &[[f32; 4]], width: u32, height: u32) -> Result<(), InputError> {
+    match boxes.iter().find(|b| b[0] < 0.0 || b[1] < 0.0 || b[2] > width as f32 || b[3] > height as f32) {
+        Some(b) => Err(InputError::InvalidField { field: "boxes", problem: format!("{b:?} reaches outside the {width}×{height} frame") }),
+        None => Ok(()),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -57,5 +89,17 @@ mod tests {
         assert!(matches!(depth_scale(0.0), Err(InputError::InvalidField { field: "depth_scale", .. })));
         assert!(matches!(query("  ", &limits), Err(InputError::EmptyQuery)));
         assert!(matches!(query(&"x".repeat(limits.query_bytes + 1), &limits), Err(InputError::QueryTooLong { .. })));
+    }
+
+    #[test]
+    fn boxes_parse_as_a_list_or_one_box_and_bad_ones_name_the_field() {
+        assert_eq!(boxes_json("[[1, 2, 30, 40], [5, 5, 6, 6]]").unwrap(), vec![[1.0, 2.0, 30.0, 40.0], [5.0, 5.0, 6.0, 6.0]]);
+        assert_eq!(boxes_json("[1, 2, 30, 40]").unwrap(), vec![[1.0, 2.0, 30.0, 40.0]]);
+        assert_eq!(boxes_json("[]").unwrap(), Vec::<[f32; 4]>::new());
+        for bad in ["nope", "{}", "[[1, 2, 3]]", "[[5, 5, 4, 9]]", "[[1, 2, \"a\", 4]]"] {
+            assert!(matches!(boxes_json(bad), Err(InputError::InvalidField { field: "boxes", .. })), "{bad}");
+        }
+        assert!(boxes_within(&[[0.0, 0.0, 640.0, 480.0]], 640, 480).is_ok());
+        assert!(boxes_within(&[[0.0, 0.0, 641.0, 480.0]], 640, 480).is_err());
     }
 }

@@ -17,8 +17,9 @@ from conftest import ROOT
 FIXTURE = ROOT / "target" / "fixture-bundle"
 
 
-def test_schemathesis_finds_nothing_against_the_served_spec(zsg) -> None:
-    p = subprocess.Popen([str(zsg), "serve", "--port", "0", "--model", str(FIXTURE)], stdout=subprocess.PIPE, text=True)
+def test_schemathesis_finds_nothing_against_the_served_spec(zsg, tmp_path) -> None:
+    serve = [str(zsg), "serve", "--port", "0", "--model", str(FIXTURE), "--capture-dir", str(tmp_path / "captures")]
+    p = subprocess.Popen(serve, stdout=subprocess.PIPE, text=True)
     try:
         addr = p.stdout.readline().split("http://")[1].split()[0]
         while p.stdout.readline().strip() != "ready":
@@ -29,7 +30,7 @@ def test_schemathesis_finds_nothing_against_the_served_spec(zsg) -> None:
         args = [str(st), "--no-color", "--config-file", str(config), "run", f"http://{addr}/openapi.json", "--checks", "all", "--max-examples", examples, "--seed", "1"]
         run = subprocess.run(args, capture_output=True, text=True, timeout=600)
         assert run.returncode == 0, run.stdout[-6000:] + run.stderr[-2000:]
-        assert "Tested: 6" in run.stdout, run.stdout[-2000:]
+        assert "Tested: 11" in run.stdout, run.stdout[-2000:]
     finally:
         p.terminate()
         p.wait(timeout=10)

@@ -1,0 +1,224 @@
+//! `/captures`: record a frame with its phrase and the right box as a fine-tuning sample, list,
+//! fetch and delete them. The handlers check the upload (a readable frame, boxes inside it, a
+//! 16-bit depth PNG registered to it) and hand it to the capture set (`crate::capture`), whose
+//! disk work runs off the async runtime.
+
+use std::sync::Arc;
+
+use axum::extract::multipart::{Multipart, MultipartRejection};
+use axum::extract::rejection::PathRejection;
+use axum::extract::{Path, State};
+use axum::http::{header, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::Json;
+use serde::Serialize;
+use utoipa::ToSchema;
+
+use super::error::{ApiError, ErrorBody};
+use super::AppState;
+use crate::capture::{CaptureLimits, CaptureStore, NewCapture};
+use crate::dataset::Sample;
+use crate::input::{self, options as check, InputError};
+
+/// A captured sample as the API shows it (the record in `samples.jsonl`).
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize, ToSchema)]
+pub(crate) struct CapturedSample {
+    /// Its id (`cap-` and a number).
+    pub id: String,
+    /// The phrase.
+    pub query: String,
+    /// The right boxes `[x1, y1, x2, y2]` in pixels; empty when the phrase names nothing there.
+    pub boxes: Vec<[f32; 4]>,
+    /// Frame width in pixels.
+    pub width: u32,
+    /// Frame height in pixels.
+    pub height: u32,
+    /// The frame's path in the capture directory.
+    pub image: String,
+    /// The depth frame's path, when depth was sent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth: Option<String>,
+}
+
+impl From<&Sample> for CapturedSample {
+    fn from(s: &Sample) -> Self {
+        Self { id: s.id.clone(), query: s.query.clone(), boxes: s.boxes.clone(), width: s.width, height: s.height, image: s.image.clone(), depth: s.depth.clone() }
+    }
+}
+
+/// The capture set.
+#[derive(Serialize, ToSchema)]
+pub(crate) struct CaptureList {
+    /// The dataset directory (`ZSG_CAPTURE_DIR`), usable as `finetune` data.
+    pub dir: String,
+    /// Samples held.
+    pub count: usize,
+    /// Bytes their frames take.
+    pub bytes: u64,
+    /// What the set may hold.
+    pub limits: CaptureLimits,
+    /// Every sample, oldest first.
+    pub samples: Vec<CapturedSample>,
+}
+
+/// Runs a capture-set operation off the async runtime.
+async fn on_disk<T: Send + 'static>(store: &Arc<CaptureStore>, f: impl FnOnce(&CaptureStore) -> Result<T, crate::capture::CaptureError> + Send + 'static) -> Result<T, ApiError> {
+    let store = store.clone();
+    tokio::task::spawn_blocking(move || f(&store)).await.map_err(|e| ApiError::Internal(e.to_string()))?.map_err(ApiError::from)
+}
+
+/// Record a fine-tuning sample: a frame, its phrase and the right box(es).
+#[utoipa::path(
+    post,
+    path = "/captures",
+    tag = "few-shot",
+    request_body(content = CaptureFormDoc, content_type = "multipart/form-data",
+        description = "The frame (PNG or JPEG), the phrase, and the right boxes as JSON. Example: `curl -F image=@frame.png -F query=\"the blue screwdriver\" -F 'boxes=[[212,140,301,188]]' localhost:8080/captures`"),
+    responses(
+        (status = 201, description = "Stored; the sample as recorded", body = CapturedSample),
+        (status = 400, description = "Malformed form", body = ErrorBody),
+        (status = 401, description = "Missing or wrong bearer token (when ZSG_API_KEY is set)", body = ErrorBody),
+        (status = 409, description = "The capture set is at its limit (ZSG_CAPTURE_MAX_SAMPLES, ZSG_CAPTURE_MAX_MIB)", body = ErrorBody),
+        (status = 413, description = "Body or frame over its limit", body = ErrorBody),
+        (status = 422, description = "Unreadable frame, boxes outside it, depth that is not a registered 16-bit PNG, bad query", body = ErrorBody),
+        (status = 503, description = "The capture directory cannot be written", body = ErrorBody),
+    ),
+    security((), ("bearer" = []))
+)]
+pub(crate) async fn add(State(app): State<Arc<AppState>>, multipart: Result<Multipart, MultipartRejection>) -> Response {
+    match add_capture(&app, multipart).await {
+        Ok(s) => (StatusCode::CREATED, Json(CapturedSample::from(&s))).into_response(),
+        Err(e) => e.into_response(),
+    }
+}
+
+async fn add_capture(app: &Arc<AppState>, multipart: Result<Multipart, MultipartRejection>) -> Result<Sample, ApiError> {
+    let mp = multipart.map_err(|e| InputError::InvalidMultipart(e.body_text()))?;
+    let form = input::form::read_capture(mp, &app.limits).await?;
+    let limits = app.limits;
+    // Decoded once to be sure the stored files are readable frames of the size recorded.
+    let checked = app
+        .grounder
+        .cpu()
+        .run(move || -> Result<NewCapture, InputError> {
+            let (frame, _depth) = input::frames(&form.image, form.depth.as_deref(), form.depth_scale, form.intrinsics, &limits)?;
+            check::boxes_within(&form.boxes, frame.width, frame.height)?;
+            if form.depth.as_deref().is_some_and(|d| d.starts_with(b"II*\0") || d.starts_with(b"MM\0*")) {
+                return Err(InputError::InvalidDepth("captures keep depth as a 16-bit PNG (the dataset format's); send it as one".into()));
+            }
+            let rgb_ext = if form.image.starts_with(&[0xFF, 0xD8]) { "jpg" } else { "png" };
+            Ok(NewCapture {
+                rgb: form.image.to_vec(),
+                rgb_ext,
+                depth_png: form.depth.map(|d| d.to_vec()),
+                depth_scale: form.depth_scale.unwrap_or(1000.0),
+                intrinsics: form.intrinsics,
+                width: frame.width,
+                height: frame.height,
+                query: form.query,
+                boxes: form.boxes,
+            })
+        })
+        .await
+        .map_err(|e| ApiError::Internal(e.to_string()))??;
+    on_disk(&app.captures, move |store| store.add(checked)).await
+}
+
+/// List the captured samples.
+#[utoipa::path(get, path = "/captures", tag = "few-shot", responses(
+    (status = 200, body = CaptureList),
+    (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+    (status = 503, description = "The capture directory cannot be read", body = ErrorBody),
+), security((), ("bearer" = [])))]
+pub(crate) async fn list(State(app): State<Arc<AppState>>) -> Response {
+    let limits = app.captures.limits();
+    let dir = app.captures.dir().display().to_string();
+    match on_disk(&app.captures, |s| s.list()).await {
+        Ok((samples, bytes)) => Json(CaptureList { dir, count: samples.len(), bytes, limits, samples: samples.iter().map(CapturedSample::from).collect() }).into_response(),
+        Err(e) => e.into_response(),
+    }
+}
+
+/// One captured sample.
+#[utoipa::path(get, path = "/captures/{id}", tag = "few-shot", params(("id" = String, Path, description = "The sample's id")), responses(
+    (status = 200, body = CapturedSample),
+    (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+    (status = 404, description = "No such sample", body = ErrorBody),
+), security((), ("bearer" = [])))]
+pub(crate) async fn get_one(State(app): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Response {
+    let Ok(Path(id)) = id else { return ApiError::NotFound.into_response() };
+    match on_disk(&app.captures, move |s| s.get(&id)).await {
+        Ok(s) => Json(CapturedSample::from(&s)).into_response(),
+        Err(e) => e.into_response(),
+    }
+}
+
+/// A captured sample's frame, as stored (for thumbnails).
+#[utoipa::path(get, path = "/captures/{id}/image", tag = "few-shot", params(("id" = String, Path, description = "The sample's id")), responses(
+    (status = 200, description = "The frame (PNG or JPEG)", content_type = "image/*"),
+    (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+    (status = 404, description = "No such sample", body = ErrorBody),
+), security((), ("bearer" = [])))]
+pub(crate) async fn image(State(app): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Response {
+    let Ok(Path(id)) = id else { return ApiError::NotFound.into_response() };
+    let read = on_disk(&app.captures, move |s| {
+        let path = s.image_path(&id)?;
+        std::fs::read(&path).map(|b| (b, path)).map_err(|e| crate::capture::CaptureError::Io { dir: s.dir().display().to_string(), problem: e.to_string() })
+    });
+    match read.await {
+        Ok((bytes, path)) => {
+            let kind = if path.extension().is_some_and(|e| e == "jpg") { "image/jpeg" } else { "image/png" };
+            (StatusCode::OK, [(header::CONTENT_TYPE, kind)], bytes).into_response()
+        }
+        Err(e) => e.into_response(),
+    }
+}
+
+/// Delete a captured sample (its record and files).
+#[utoipa::path(delete, path = "/captures/{id}", tag = "few-shot", params(("id" = String, Path, description = "The sample's id")), responses(
+    (status = 204, description = "Deleted"),
+    (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+    (status = 404, description = "No such sample", body = ErrorBody),
+    (status = 503, description = "The capture directory cannot be written", body = ErrorBody),
+), security((), ("bearer" = [])))]
+pub(crate) async fn delete(State(app): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Response {
+    let Ok(Path(id)) = id else { return ApiError::NotFound.into_response() };
+    match on_disk(&app.captures, move |s| s.delete(&id)).await {
+        Ok(()) => StatusCode::NO_CONTENT.into_response(),
+        Err(e) => e.into_response(),
+    }
+}
+
+/// The `POST /captures` form (documentation only).
+#[derive(ToSchema, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(dead_code)]
+pub(crate) struct CaptureFormDoc {
+    /// PNG or JPEG frame.
+    #[schema(value_type = String, format = Binary)]
+    pub image: Vec<u8>,
+    /// The phrase that names the object in the boxes.
+    #[schema(min_length = 1, max_length = 1000, pattern = r"\S")]
+    pub query: String,
+    /// The right boxes as JSON: a list of `[x1, y1, x2, y2]` in pixels (x2, y2 exclusive), or `[]`
+    /// when the phrase names nothing in the frame.
+    pub boxes: String,
+    /// Registered depth as a 16-bit PNG (millimetres unless depth_scale says otherwise).
+    #[schema(value_type = Option<String>, format = Binary)]
+    pub depth: Option<Vec<u8>>,
+    /// Depth units per metre (default 1000).
+    #[schema(exclusive_minimum = 0.0)]
+    pub depth_scale: Option<f32>,
+    /// Focal length x of the depth frame (give fx, fy, cx, cy together).
+    #[schema(exclusive_minimum = 0.0)]
+    pub fx: Option<f32>,
+    /// Focal length y.
+    #[schema(exclusive_minimum = 0.0)]
+    pub fy: Option<f32>,
+    /// Principal point x.
+    pub cx: Option<f32>,
+    /// Principal point y.
+    pub cy: Option<f32>,
+    /// ROS CameraInfo as JSON with `K` (or `k`); instead of fx, fy, cx, cy.
+    pub camera_info: Option<String>,
+}
