@@ -28,6 +28,7 @@ pub mod input;
 pub mod listen;
 pub mod metrics;
 pub mod model;
+pub mod models;
 pub mod preprocess;
 pub(crate) mod priority;
 pub mod progress;

@@ -211,12 +211,13 @@ fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
     let bundle = Bundle::load(&a.model.model, &a.model.ort_lib, a.model.lone_threads()).map_err(|e| anyhow::anyhow!(zsg_serve::server::missing_model_help(&e, &a.model.model)))?;
     let (image, depth) = (read(&a.image)?, a.depth.as_deref().map(read).transpose()?);
     let (frame, depth) = input::frames(&image, depth.as_deref(), depth_scale, intrinsics, &limits)?;
-    // The same core as the server, on a batcher of one.
+    // The same core as the server, on a batcher of one, answering with the same version name.
+    let version = zsg_serve::models::version(&bundle.dir, &bundle.manifest)?;
     let runtime = tokio::runtime::Builder::new_current_thread().enable_time().build()?;
     let grounding = runtime.block_on(async {
         let metrics = Arc::new(Metrics::new());
         let batcher = Batcher::spawn(bundle.model, BatchConfig { max_batch: 1, max_wait_us: 0, max_queue: 1 }, metrics.clone());
-        let model = LoadedModel { name: bundle.manifest.name.clone(), preprocessor: bundle.preprocessor, decoder: bundle.decoder, batcher };
+        let model = LoadedModel { name: version, preprocessor: bundle.preprocessor, decoder: bundle.decoder, batcher };
         let grounder = Grounder::new(ModelHandle::new(model), metrics, Duration::from_secs(3600), 1, MemoryBudget::new(u64::MAX, "none"));
         grounder.ground(Request { frame, depth, query: a.query, options, start }).await
     })?;

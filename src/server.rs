@@ -4,31 +4,21 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::Context;
 
-use crate::api::{self, health::ModelInfo, AppState};
-use crate::batcher::{Backend, BatchConfig, Batcher, ModelInput};
-use crate::bundle::{Bundle, BundleError};
+use crate::api::{self, AppState};
+use crate::batcher::BatchConfig;
+use crate::bundle::BundleError;
 use crate::capture::{CaptureLimits, CaptureStore};
 use crate::config::ServeArgs;
-use crate::grounding::{Grounder, LoadedModel, MemoryBudget, ModelHandle};
+use crate::grounding::{Grounder, MemoryBudget, ModelHandle};
 use crate::input::Limits;
 use crate::listen::ConnectionLimits;
 use crate::metrics::Metrics;
-use crate::model::session::{BatchInputs, OrtModel, RawOutput};
 use crate::model::ModelError;
-
-/// A backend that sleeps before each batch (ZSG_TEST_INFERENCE_DELAY_MS).
-struct Delayed(OrtModel, Duration);
-
-impl Backend for Delayed {
-    fn run(&mut self, batch: &BatchInputs) -> Result<Vec<RawOutput>, ModelError> {
-        std::thread::sleep(self.1);
-        Backend::run(&mut self.0, batch)
-    }
-}
+use crate::models::{self, LoadError, LoadSettings, Models};
 
 /// Explains how to get a model when the bundle is missing.
 pub fn missing_model_help(err: &BundleError, dir: &std::path::Path) -> String {
@@ -47,56 +37,29 @@ pub fn missing_model_help(err: &BundleError, dir: &std::path::Path) -> String {
 /// Runs the server to completion.
 pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
     let dir = args.model.model.clone();
-    let threads = args.model.threads();
-    let (lib, d) = (args.model.ort_lib.clone(), dir.clone());
-    let bundle = tokio::task::spawn_blocking(move || Bundle::load(&d, &lib, threads)).await?.map_err(|e| anyhow::anyhow!(missing_model_help(&e, &dir)))?;
-    let Bundle { manifest, preprocessor, decoder, model, dir: model_dir } = bundle;
     let metrics = Arc::new(Metrics::new());
     let batching = BatchConfig { max_batch: args.max_batch.max(1), max_wait_us: args.max_wait_us, max_queue: args.max_queue.max(1) };
-    // Instances beyond the first: more sessions of the same graph, each with its own threads; and
-    // the solo session. Made on a lowered thread, so that ONNX Runtime's own threads inherit the
-    // compute priority (`crate::priority`).
-    let (path, m, lib) = (model_dir.join(&manifest.model), manifest.clone(), args.model.ort_lib.clone());
-    let (instances, solo_threads) = (args.model.instances(), args.model.solo_threads());
-    let (models, solo) = tokio::task::spawn_blocking(move || -> anyhow::Result<(Vec<OrtModel>, Option<OrtModel>)> {
-        crate::priority::lower_this_thread();
-        let session = |threads: usize, spin: bool| -> anyhow::Result<OrtModel> { Ok(OrtModel::load(crate::model::session::environment(&lib)?, &path, &m, threads, spin)?) };
-        let mut models = vec![model];
-        for _ in 1..instances {
-            models.push(session(threads, false)?);
-        }
-        let solo = match solo_threads {
-            0 => None,
-            n => Some(session(n, true)?),
-        };
-        Ok((models, solo))
-    })
-    .await??;
-    tracing::info!(instances = models.len(), threads, solo_threads, "model sessions loaded");
-    let batcher = match args.test_inference_delay_ms {
-        0 => Batcher::spawn_instances(models, solo, batching, metrics.clone()),
-        ms => {
-            let slow = |m| Delayed(m, Duration::from_millis(ms));
-            Batcher::spawn_instances(models.into_iter().map(slow).collect(), solo.map(slow), batching, metrics.clone())
-        }
+    let settings = LoadSettings {
+        ort_lib: args.model.ort_lib.clone(),
+        instances: args.model.instances(),
+        threads: args.model.threads(),
+        solo_threads: args.model.solo_threads(),
+        batching,
+        test_delay: Duration::from_millis(args.test_inference_delay_ms),
     };
+    let (s, m, d) = (settings.clone(), metrics.clone(), dir.clone());
+    let (model, bundle) = tokio::task::spawn_blocking(move || models::load(&d, &s, m)).await?.map_err(|e| match e {
+        LoadError::Bundle(b) => anyhow::anyhow!(missing_model_help(&b, &dir)),
+        other => anyhow::anyhow!("cannot serve the model bundle {}: {other}", dir.display()),
+    })?;
+    let handle = ModelHandle::new(model);
     let ready = Arc::new(AtomicBool::new(false));
     let state = Arc::new(AppState {
         ready: ready.clone(),
-        info: ModelInfo {
-            model: manifest.name.clone(),
-            model_dir: model_dir.display().to_string(),
-            input_size: [manifest.image.width, manifest.image.height],
-            clahe: manifest.clahe.enabled,
-            vocabulary: preprocessor.words.len(),
-            max_query_tokens: manifest.words.max_query_len,
-            anchors: manifest.anchor_count(),
-            precision: manifest.precision().to_string(),
-            provenance: manifest.provenance.clone(),
-        },
+        models: Arc::new(Models::new(handle.clone(), bundle.clone(), settings, metrics.clone())),
         // Requests in decode, preprocessing and the queue, plus the batch running.
         grounder: Grounder::new(
-            ModelHandle::new(LoadedModel { name: manifest.name.clone(), preprocessor, decoder, batcher }),
+            handle,
             metrics.clone(),
             Duration::from_millis(args.request_timeout_ms),
             batching.max_queue + batching.max_batch,
@@ -119,20 +82,15 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
     });
     let listener = tokio::net::TcpListener::bind((args.host.as_str(), args.port)).await.with_context(|| format!("cannot bind {}:{}", args.host, args.port))?;
     let addr = listener.local_addr()?;
-    println!("zsg serving {} on http://{addr} (docs at http://{addr}/docs)", manifest.name);
+    println!("zsg serving {} on http://{addr} (docs at http://{addr}/docs)", bundle.version);
 
     // Warm-up: one real inference through the batcher before reporting ready.
     let warm = state.clone();
     tokio::spawn(async move {
-        let model = warm.grounder.model().current();
-        let p = &model.preprocessor;
-        let image = vec![0f32; 3 * p.width * p.height];
-        let qvec = vec![0f32; p.words.dim];
-        let started = Instant::now();
-        match model.batcher.infer(ModelInput { image, qvec }, started + Duration::from_secs(120), 120_000).await {
-            Ok(_) => {
+        match models::warm_up(&warm.grounder.model().current()).await {
+            Ok(took) => {
                 warm.ready.store(true, Ordering::Release);
-                tracing::info!(ms = started.elapsed().as_millis() as u64, "model warmed up; ready");
+                tracing::info!(ms = took.as_millis() as u64, "model warmed up; ready");
                 println!("ready");
             }
             Err(e) => tracing::error!(error = %e, "warm-up inference failed; staying not ready"),

@@ -41,7 +41,7 @@ async fn grounding_returns_the_documented_json_with_boxes_in_image_pixels() {
         assert!(body.get(key).is_some(), "missing {key} in {body}");
     }
     assert_eq!(body["image"], serde_json::json!({"width": 640, "height": 480}));
-    assert_eq!(body["model"], "zsg-fixture");
+    assert!(body["model"].as_str().is_some_and(|m| m.starts_with("zsg-fixture@")), "the answer names the bundle version: {body}");
     assert_box(&body["boxes"][0], [320.0, 240.0, 480.0, 360.0]);
     let score = body["boxes"][0]["score"].as_f64().unwrap();
     assert!(score > 0.99 && score <= 1.0);
@@ -525,7 +525,8 @@ async fn served_openapi_equals_the_committed_file_and_docs_and_info_are_up() {
     assert_eq!(docs.status().as_u16(), 200);
     assert!(docs.text().await.unwrap().contains("swagger"));
     let info: Value = client().get(s.url("/info")).send().await.unwrap().json().await.unwrap();
-    assert_eq!(info["model"], "zsg-fixture");
+    assert_eq!(info["model_name"], "zsg-fixture");
+    assert!(info["model"].as_str().is_some_and(|m| m.starts_with("zsg-fixture@") && m.len() == "zsg-fixture@".len() + 12), "{info}");
     assert_eq!(info["anchors"], 144);
     assert_eq!(info["limits"]["body_bytes"], 32 * 1024 * 1024);
 }

@@ -14,7 +14,7 @@ const LAYERS: &[&[&str]] = &[
     &["preprocess"],
     &["input"],
     &["grounding", "synth", "capture"],
-    &["bundle"],
+    &["bundle", "models"],
     &["api"],
     &["listen"],
     &["server"],

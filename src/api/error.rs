@@ -11,6 +11,7 @@ use crate::batcher::BatchError;
 use crate::capture::CaptureError;
 use crate::grounding::{BudgetError, GroundError};
 use crate::input::InputError;
+use crate::models::LoadError;
 use crate::preprocess::PreprocessError;
 
 /// The JSON body of every error response.
@@ -57,6 +58,9 @@ pub(crate) enum ErrorType {
     RequestTimeout,
     CaptureFull,
     CaptureUnavailable,
+    InvalidBundle,
+    ModelBusy,
+    NoPreviousModel,
     Internal,
 }
 
@@ -94,6 +98,9 @@ impl ErrorType {
             Self::RequestTimeout => "request_timeout",
             Self::CaptureFull => "capture_full",
             Self::CaptureUnavailable => "capture_unavailable",
+            Self::InvalidBundle => "invalid_bundle",
+            Self::ModelBusy => "model_busy",
+            Self::NoPreviousModel => "no_previous_model",
             Self::Internal => "internal",
         }
     }
@@ -147,6 +154,9 @@ pub(crate) enum ApiError {
     /// `GET /ws` without a WebSocket handshake.
     #[error("/ws is a WebSocket endpoint ({0}): connect with a WebSocket client; see docs/websocket.md")]
     NotAWebsocket(String),
+    /// A bundle was not put in service.
+    #[error("the bundle was not put in service (the serving model is unchanged): {0}")]
+    Load(#[from] LoadError),
     /// The capture set refused or failed an operation.
     #[error(transparent)]
     Capture(#[from] CaptureError),
@@ -177,6 +187,8 @@ impl ApiError {
             ApiError::MethodNotAllowed(_) => StatusCode::METHOD_NOT_ALLOWED,
             ApiError::NotAWebsocket(_) => StatusCode::UPGRADE_REQUIRED,
             ApiError::SlowUpload(_) => StatusCode::REQUEST_TIMEOUT,
+            ApiError::Load(LoadError::Busy | LoadError::NoPrevious) => StatusCode::CONFLICT,
+            ApiError::Load(_) => StatusCode::UNPROCESSABLE_ENTITY,
             ApiError::Capture(CaptureError::Full { .. }) => StatusCode::CONFLICT,
             ApiError::Capture(CaptureError::NoSuchSample(_)) => StatusCode::NOT_FOUND,
             ApiError::Capture(CaptureError::Io { .. }) => StatusCode::SERVICE_UNAVAILABLE,
@@ -224,6 +236,9 @@ impl ApiError {
             ApiError::MethodNotAllowed(_) => T::MethodNotAllowed,
             ApiError::NotAWebsocket(_) => T::NotAWebsocket,
             ApiError::SlowUpload(_) => T::RequestTimeout,
+            ApiError::Load(LoadError::Busy) => T::ModelBusy,
+            ApiError::Load(LoadError::NoPrevious) => T::NoPreviousModel,
+            ApiError::Load(_) => T::InvalidBundle,
             ApiError::Capture(CaptureError::Full { .. }) => T::CaptureFull,
             ApiError::Capture(CaptureError::NoSuchSample(_)) => T::NotFound,
             ApiError::Capture(CaptureError::Io { .. }) => T::CaptureUnavailable,

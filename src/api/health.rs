@@ -31,11 +31,13 @@ pub(crate) async fn readyz(State(app): State<Arc<AppState>>) -> impl IntoRespons
     }
 }
 
-/// The model half of `/info`, fixed at start-up.
+/// The model half of `/info`: the bundle serving now.
 #[derive(Clone, Serialize, ToSchema)]
-pub struct ModelInfo {
-    /// Model name.
+pub(crate) struct ModelInfo {
+    /// The bundle's version, `name@hash` (its files' SHA-256): what every answer's `model` says.
     pub model: String,
+    /// The manifest's name.
+    pub model_name: String,
     /// Bundle directory.
     pub model_dir: String,
     /// Model input size [width, height].
@@ -55,6 +57,24 @@ pub struct ModelInfo {
     pub provenance: serde_json::Value,
 }
 
+impl From<&crate::models::BundleInfo> for ModelInfo {
+    fn from(b: &crate::models::BundleInfo) -> Self {
+        let m = &b.manifest;
+        Self {
+            model: b.version.clone(),
+            model_name: m.name.clone(),
+            model_dir: b.dir.display().to_string(),
+            input_size: [m.image.width, m.image.height],
+            clahe: m.clahe.enabled,
+            vocabulary: b.vocabulary,
+            max_query_tokens: m.words.max_query_len,
+            anchors: m.anchor_count(),
+            precision: m.precision().to_string(),
+            provenance: m.provenance.clone(),
+        }
+    }
+}
+
 /// What `/info` reports.
 #[derive(Serialize, ToSchema)]
 pub(crate) struct Info {
@@ -63,6 +83,9 @@ pub(crate) struct Info {
     /// The model.
     #[serde(flatten)]
     pub model: ModelInfo,
+    /// The version it replaced (what `POST /model/rollback` goes back to), if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub previous_model: Option<String>,
     /// Upload limits.
     pub limits: Limits,
     /// Batching knobs.
@@ -78,7 +101,8 @@ pub(crate) struct Info {
 pub(crate) async fn info(State(app): State<Arc<AppState>>) -> Json<Info> {
     Json(Info {
         version: env!("CARGO_PKG_VERSION").into(),
-        model: app.info.clone(),
+        model: ModelInfo::from(&app.models.current()),
+        previous_model: app.models.previous().map(|p| p.version),
         limits: app.limits,
         batching: app.grounder.model().current().batcher.config(),
         websocket: app.ws,

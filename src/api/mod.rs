@@ -5,6 +5,7 @@ pub(crate) mod demo;
 pub(crate) mod error;
 pub(crate) mod ground;
 pub(crate) mod health;
+mod model;
 pub mod openapi;
 pub mod schema;
 pub(crate) mod ws;
@@ -41,8 +42,8 @@ pub struct AppState {
     pub captures: Arc<crate::capture::CaptureStore>,
     /// The bytes request bodies being read may hold at once (reserved before reading).
     pub uploads: crate::grounding::MemoryBudget,
-    /// The model half of `/info`; its name goes into every response.
-    pub info: health::ModelInfo,
+    /// The bundles in service: the serving one's version and files, swaps and rollback.
+    pub models: Arc<crate::models::Models>,
     /// Bearer token required on inference routes, if set.
     pub api_key: Option<String>,
     /// WebSocket limits.
@@ -116,6 +117,8 @@ pub fn router(state: Arc<AppState>, cors_origins: &[String]) -> Router {
         .route("/captures", post(capture::add).get(capture::list))
         .route("/captures/{id}", get(capture::get_one).delete(capture::delete))
         .route("/captures/{id}/image", get(capture::image))
+        .route("/model/reload", post(model::reload))
+        .route("/model/rollback", post(model::rollback))
         .route_layer(middleware::from_fn_with_state(state.clone(), require_key))
         .layer(DefaultBodyLimit::max(state.limits.body_bytes));
     let mut app = Router::new()

@@ -1,0 +1,58 @@
+//! `/model`: put another bundle in service without a restart, or go back to the one before.
+//! The new bundle is loaded, checked and warmed before it takes a single request; requests in
+//! flight finish on the model they started with (`crate::models`).
+
+use std::sync::Arc;
+
+use axum::extract::rejection::JsonRejection;
+use axum::extract::State;
+use axum::response::{IntoResponse, Response};
+use axum::Json;
+use serde::Deserialize;
+use utoipa::ToSchema;
+
+use super::error::{ApiError, ErrorBody};
+use super::health::ModelInfo;
+use super::AppState;
+use crate::input::InputError;
+
+/// Which bundle to load.
+#[derive(Debug, Default, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct Reload {
+    /// The bundle directory, as the server sees it; default: the serving bundle's own (to
+    /// pick up files replaced in place).
+    pub dir: Option<String>,
+}
+
+/// Load a bundle and put it in service.
+#[utoipa::path(post, path = "/model/reload", tag = "few-shot", request_body(content = Reload, description = "`{}` reloads the serving bundle's directory"), responses(
+    (status = 200, description = "In service; the bundle now serving", body = ModelInfo),
+    (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+    (status = 409, description = "Another bundle is being loaded", body = ErrorBody),
+    (status = 422, description = "Not a bundle this server can serve, with the reason; the serving model is unchanged", body = ErrorBody),
+), security((), ("bearer" = [])))]
+pub(crate) async fn reload(State(app): State<Arc<AppState>>, body: Result<Json<Reload>, JsonRejection>) -> Response {
+    let dir = match body {
+        Ok(Json(r)) => r.dir.map(std::path::PathBuf::from).unwrap_or_else(|| app.models.current().dir),
+        Err(e) => return ApiError::Input(InputError::InvalidField { field: "body", problem: e.body_text() }).into_response(),
+    };
+    match app.models.swap_in(dir).await {
+        Ok(info) => Json(ModelInfo::from(&info)).into_response(),
+        Err(e) => ApiError::from(e).into_response(),
+    }
+}
+
+/// Put the bundle that served before the last swap back in service.
+#[utoipa::path(post, path = "/model/rollback", tag = "few-shot", responses(
+    (status = 200, description = "In service again; the bundle now serving", body = ModelInfo),
+    (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+    (status = 409, description = "Nothing to go back to, or another bundle is being loaded", body = ErrorBody),
+    (status = 422, description = "The previous bundle no longer loads or has changed", body = ErrorBody),
+), security((), ("bearer" = [])))]
+pub(crate) async fn rollback(State(app): State<Arc<AppState>>) -> Response {
+    match app.models.roll_back().await {
+        Ok(info) => Json(ModelInfo::from(&info)).into_response(),
+        Err(e) => ApiError::from(e).into_response(),
+    }
+}
