@@ -52,18 +52,27 @@ pub fn boxes_json(text: &str) -> Result<Vec<[f32; 4]>, InputError> {
         serde_json::Value::Array(a) => a.clone(),
         _ => return Err(bad("must be a list of [x1, y1, x2, y2]".into())),
     };
-    if list.len() > 100 {
-        return Err(bad(format!("{} boxes; at most 100", list.len())));
-    }
-    list.iter()
+    let boxes: Vec<[f32; 4]> = list
+        .iter()
         .map(|b| {
             let n: Vec<f32> = b.as_array().map(|a| a.iter().filter_map(|x| x.as_f64()).map(|x| x as f32).collect()).unwrap_or_default();
-            match n[..] {
-                [x1, y1, x2, y2] if n.iter().all(|v| v.is_finite()) && x2 > x1 && y2 > y1 => Ok([x1, y1, x2, y2]),
-                _ => Err(bad(format!("{b} is not a box [x1, y1, x2, y2] with x2 > x1 and y2 > y1"))),
-            }
+            <[f32; 4]>::try_from(n).map_err(|_| bad(format!("{b} is not a box [x1, y1, x2, y2]")))
         })
-        .collect()
+        .collect::<Result<_, _>>()?;
+    boxes_valid(&boxes)?;
+    Ok(boxes)
+}
+
+/// Checks boxes: at most 100, each finite with x2 > x1 and y2 > y1.
+pub fn boxes_valid(boxes: &[[f32; 4]]) -> Result<(), InputError> {
+    let bad = |problem: String| InputError::InvalidField { field: "boxes", problem };
+    if boxes.len() > 100 {
+        return Err(bad(format!("{} boxes; at most 100", boxes.len())));
+    }
+    match boxes.iter().find(|b| !(b.iter().all(|v| v.is_finite()) && b[2] > b[0] && b[3] > b[1])) {
+        Some(b) => Err(bad(format!("{b:?} is not a box [x1, y1, x2, y2] with x2 > x1 and y2 > y1"))),
+        None => Ok(()),
+    }
 }
 
 /// Checks that every box lies within a `width`×`height` frame.

@@ -346,3 +346,37 @@ def test_with_an_api_key_a_stream_needs_it_as_a_header_or_the_browsers_subprotoc
     finally:
         p.terminate()
         p.wait(timeout=10)
+
+
+def test_a_capture_message_records_the_newest_frame_as_a_sample(zsg, tmp_path) -> None:
+    p, addr = start(zsg, "--capture-dir", str(tmp_path / "captures"))
+    frame = (ROOT / "tests" / "data" / "clahe" / "scene_320x240_in.png").read_bytes()
+    try:
+
+        async def go() -> None:
+            async with websockets.connect(f"ws://{addr}/ws") as ws:
+                await ws.recv()
+                await ws.send(json.dumps({"type": "capture", "boxes": [[10, 10, 50, 50]]}))
+                e = json.loads(await asyncio.wait_for(ws.recv(), 5))
+                assert e["type"] == "error" and "no frame" in e["error"], e
+                await ws.send(json.dumps({"type": "config", "query": "the mug", "mode": "on_query"}))
+                await ws.recv()
+                await ws.send(stream_client.frame_message(7, frame, 1, b"", 0))
+                raw = bytes(range(256)) * (4 * 4 * 3 // 256) + bytes(4 * 4 * 3 % 256)
+                await ws.send(stream_client.frame_message(8, raw, 2, bytes(4 * 4 * 2), 2, 4, 4))
+                await asyncio.sleep(0.2)
+                await ws.send(json.dumps({"type": "capture", "query": "the tiny frame", "boxes": [[0, 0, 2, 2]]}))
+                got = json.loads(await asyncio.wait_for(ws.recv(), 5))
+                assert got["type"] == "captured" and got["frame_id"] == 8, got
+                assert (got["sample"]["width"], got["sample"]["query"], got["sample"]["depth"] is not None) == (4, "the tiny frame", True), got
+                await ws.send(json.dumps({"type": "capture", "boxes": [[0, 0, 9, 9]]}))
+                e = json.loads(await asyncio.wait_for(ws.recv(), 5))
+                assert e["type"] == "error" and e["error_type"] == "invalid_field" and "outside" in e["error"], e
+
+        asyncio.run(go())
+        listing = json.loads(subprocess.run(["curl", "-sS", f"http://{addr}/captures"], check=True, capture_output=True).stdout)
+        assert listing["count"] == 1 and listing["samples"][0]["boxes"] == [[0, 0, 2, 2]], listing
+        assert (tmp_path / "captures" / listing["samples"][0]["image"]).read_bytes().startswith(b"\x89PNG")
+    finally:
+        p.terminate()
+        p.wait(timeout=10)

@@ -7,6 +7,7 @@
 //! stream's state (settings, the one-frame slot, control messages) and its grounding worker,
 //! `frames` the decoding of a frame's payloads, `protocol` the wire format.
 
+mod capture;
 mod frames;
 #[cfg(test)]
 mod fuzz;

@@ -222,6 +222,15 @@ pub(crate) enum Control {
         /// The phrase.
         query: String,
     },
+    /// Record the newest frame as a fine-tuning sample with the right box(es).
+    Capture {
+        /// The phrase (default: the stream's query).
+        #[serde(default)]
+        query: Option<String>,
+        /// The right boxes `[x1, y1, x2, y2]` in the frame's pixels; `[]` when the phrase names
+        /// nothing in it.
+        boxes: Vec<[f32; 4]>,
+    },
 }
 
 /// A server message.
@@ -263,6 +272,13 @@ pub(crate) enum Event {
         /// The same fields as POST /ground.
         #[serde(flatten)]
         result: GroundResponse,
+    },
+    /// A `capture` was recorded.
+    Captured {
+        /// The frame recorded.
+        frame_id: u64,
+        /// The sample as stored.
+        sample: crate::api::capture::CapturedSample,
     },
     /// Something was wrong; the connection stays open.
     Error {

@@ -128,6 +128,22 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSem
                 }
             },
             Some(Ok(Message::Text(t))) => match serde_json::from_str::<Control>(&t) {
+                Ok(Control::Capture { query, boxes }) => {
+                    // Recorded beside the stream's grounding, its answer queued like any other.
+                    let (app, out, slot) = (app.clone(), out.clone(), slot.clone());
+                    tokio::spawn(async move {
+                        let (frame, settings) = {
+                            let s = slot.lock().await;
+                            (s.last.as_ref().map(|(f, _)| f.clone()), s.settings.clone())
+                        };
+                        let id = frame.as_ref().map(|f| f.id);
+                        let reply = match super::capture::capture(&app, frame, settings, query, boxes).await {
+                            Ok(sample) => event(&Event::Captured { frame_id: id.unwrap_or_default(), sample: (&sample).into() }),
+                            Err(e) => error_event(&e, id),
+                        };
+                        let _ = out.send(reply.into()).await;
+                    });
+                }
                 Ok(c) => {
                     let calibrated = app.grounder.model().current().decoder.confidence.is_some();
                     let _ = out.try_send(apply(&slot, c, calibrated, &app.limits).await.into());
