@@ -6,11 +6,14 @@
 //! grounding core, which knows nothing of HTTP; `zsg ground` calls the same core.
 //!
 //! The rule, kept by `tests/layering.rs`: a module uses only modules below it, never one beside
-//! or above it. From the top: `server` (assembles and runs everything) → `api` → `bundle` (loads
-//! a model directory) → `grounding`, `synth` (the renderer, a tool beside the core) → `input` →
-//! `preprocess` → `batcher` → `model` → `dataset`, `geometry` → the leaves every layer may use:
-//! `camera`, `frame`, `hash`, `metrics`, `progress`, `shutdown`, `config`.
+//! or above it. From the top: `server` (assembles and runs everything) → `listen` → `api` →
+//! `models` (bundles in service, the hot swap) → `bundle` (loads a model directory) →
+//! `grounding`, `synth` (the renderer, a tool beside the core), `capture` (the fine-tuning
+//! samples) → `input` → `preprocess` → `batcher` → `model` → `dataset`, `geometry` → the leaves
+//! every layer may use: `camera`, `frame`, `hash`, `metrics`, `progress`, `shutdown`, `config`,
+//! `priority`, `allocator`.
 
+pub mod allocator;
 pub mod api;
 pub mod batcher;
 pub mod bundle;

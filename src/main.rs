@@ -246,7 +246,10 @@ fn tokenize_cmd(dir: PathBuf, texts: Vec<String>) -> anyhow::Result<()> {
 fn main() -> anyhow::Result<()> {
     tracing_subscriber::fmt().with_env_filter(tracing_subscriber::EnvFilter::try_from_env("ZSG_LOG").unwrap_or_else(|_| "warn".into())).with_writer(std::io::stderr).init();
     match Cli::parse().command {
-        Command::Serve(a) => tokio::runtime::Runtime::new()?.block_on(zsg_serve::server::run(a)),
+        Command::Serve(a) => {
+            zsg_serve::allocator::tune_and_reexec();
+            tokio::runtime::Runtime::new()?.block_on(zsg_serve::server::run(a))
+        }
         Command::Ground(a) => ground_cmd(a),
         Command::Synth(a) => synth_cmd(a),
         Command::Openapi => {

@@ -7,14 +7,15 @@ use std::path::Path;
 
 /// Layers, lowest first; a module may use only modules of lower layers.
 const LAYERS: &[&[&str]] = &[
-    &["hash", "camera", "frame", "metrics", "progress", "shutdown", "config", "priority", "fuzz"],
+    &["hash", "camera", "frame", "metrics", "progress", "shutdown", "config", "priority", "fuzz", "allocator"],
     &["dataset", "geometry"],
     &["model"],
     &["batcher"],
     &["preprocess"],
     &["input"],
     &["grounding", "synth", "capture"],
-    &["bundle", "models"],
+    &["bundle"],
+    &["models"],
     &["api"],
     &["listen"],
     &["server"],
