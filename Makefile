@@ -21,7 +21,7 @@ export ZSG_ORT_LIB ?= $(ORT_LIB)
 
 CHROMIUM ?= /usr/bin/chromium
 
-.PHONY: run test lint build ort fixture openapi bench bench-peer venv-test venv-train test-python train-python chromium
+.PHONY: run test lint build ort fixture openapi bench bench-peer venv-test venv-train finetune-env test-python train-python chromium
 
 run: build ort
 	$(BIN) serve
@@ -68,6 +68,11 @@ test-python: venv-test
 train-python: venv-train
 	@echo $(TRAIN_VENV)/bin/python
 venv-train: $(TRAIN_VENV)/.ok $(CENTERNET)/.ok
+
+# The training environment the server's fine-tuning jobs run in (found by `zsg serve` in the
+# cache; or pass ZSG_TRAIN_PYTHON=$$(make -s train-python)).
+finetune-env: venv-train
+	@echo "fine-tuning jobs will run with $(TRAIN_VENV)/bin/python"
 
 # ONNX Runtime's shared library, from the pinned onnxruntime wheel (no download at run time).
 # Replaced by a rename, never written in place: a server running from the cache has the library

@@ -1,7 +1,7 @@
 //! Server configuration: every flag is also a `ZSG_` environment variable, and the defaults
 //! work from the repository root after `make run`'s install step.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Where `make ort` puts the ONNX Runtime library from the pinned wheel.
 pub fn default_ort_library() -> PathBuf {
@@ -49,11 +49,34 @@ pub struct ModelArgs {
     pub solo_threads: Option<usize>,
 }
 
-/// Where captures go by default: `$XDG_DATA_HOME/zsg-serve/captures`, or under
-/// `~/.local/share` (the working directory when there is no home).
-pub fn default_capture_dir() -> std::path::PathBuf {
+/// The server's data directory: `$XDG_DATA_HOME/zsg-serve`, or `~/.local/share/zsg-serve`
+/// (under the working directory when there is no home).
+pub fn data_dir() -> std::path::PathBuf {
     let data = std::env::var_os("XDG_DATA_HOME").map(std::path::PathBuf::from).or_else(|| std::env::var_os("HOME").map(|h| std::path::PathBuf::from(h).join(".local/share")));
-    data.unwrap_or_default().join("zsg-serve").join("captures")
+    data.unwrap_or_default().join("zsg-serve")
+}
+
+/// Where captures go by default.
+pub fn default_capture_dir() -> std::path::PathBuf {
+    data_dir().join("captures")
+}
+
+/// The repository's `training/`, from the working directory or beside the binary built in it.
+pub fn default_training_dir() -> PathBuf {
+    let here = PathBuf::from("training");
+    if here.join("zsg_train").exists() {
+        return here;
+    }
+    let exe = std::env::current_exe().ok().and_then(|e| e.canonicalize().ok());
+    exe.as_deref().and_then(Path::parent).map(|bin| bin.join("../../training")).filter(|p| p.join("zsg_train").exists()).unwrap_or(here)
+}
+
+/// The newest training environment `make finetune-env` installed, if any.
+pub fn default_train_python() -> Option<PathBuf> {
+    let cache = PathBuf::from(std::env::var_os("HOME")?).join(".cache/zsg-serve");
+    let envs = std::fs::read_dir(cache).ok()?.flatten().filter(|e| e.file_name().to_string_lossy().starts_with("venv-train-"));
+    let pythons = envs.map(|e| e.path().join("bin/python")).filter(|p| p.parent().is_some_and(|b| b.parent().is_some_and(|v| v.join(".ok").exists())));
+    pythons.max_by_key(|p| std::fs::metadata(p).and_then(|m| m.modified()).ok())
 }
 
 /// The cores this process may use.
@@ -136,6 +159,16 @@ pub struct ServeArgs {
     /// Most MiB of frames the capture set holds; beyond, 409.
     #[arg(long, env = "ZSG_CAPTURE_MAX_MIB", default_value_t = 1024)]
     pub capture_max_mib: u64,
+    /// The training environment's Python, for fine-tuning jobs (default: the newest
+    /// `~/.cache/zsg-serve/venv-train-*`, which `make finetune-env` installs).
+    #[arg(long, env = "ZSG_TRAIN_PYTHON")]
+    pub train_python: Option<std::path::PathBuf>,
+    /// The directory holding the `zsg_train` package (default: the repository's `training/`).
+    #[arg(long, env = "ZSG_TRAINING_DIR", default_value_os_t = default_training_dir())]
+    pub training_dir: std::path::PathBuf,
+    /// Where fine-tuning jobs keep their data, runs, bundles and reports.
+    #[arg(long, env = "ZSG_FINETUNE_DIR", default_value_os_t = data_dir().join("finetune"))]
+    pub finetune_dir: std::path::PathBuf,
     /// Origins allowed by CORS, comma-separated (`*` for any); empty keeps CORS closed.
     #[arg(long, env = "ZSG_CORS_ORIGINS", value_delimiter = ',', default_value = "")]
     pub cors_origins: Vec<String>,

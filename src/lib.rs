@@ -21,6 +21,7 @@ pub mod camera;
 pub mod capture;
 pub mod config;
 pub mod dataset;
+pub mod finetune;
 pub mod frame;
 #[cfg(test)]
 mod fuzz;

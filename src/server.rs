@@ -13,6 +13,7 @@ use crate::batcher::BatchConfig;
 use crate::bundle::BundleError;
 use crate::capture::{CaptureLimits, CaptureStore};
 use crate::config::ServeArgs;
+use crate::finetune::{FinetuneSettings, Jobs};
 use crate::grounding::{Grounder, MemoryBudget, ModelHandle};
 use crate::input::Limits;
 use crate::listen::ConnectionLimits;
@@ -53,10 +54,22 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
         other => anyhow::anyhow!("cannot serve the model bundle {}: {other}", dir.display()),
     })?;
     let handle = ModelHandle::new(model);
+    let models = Arc::new(Models::new(handle.clone(), bundle.clone(), settings, metrics.clone()));
+    let captures = Arc::new(CaptureStore::new(args.capture_dir.clone(), CaptureLimits { max_samples: args.capture_max_samples, max_bytes: args.capture_max_mib << 20 }));
     let ready = Arc::new(AtomicBool::new(false));
     let state = Arc::new(AppState {
         ready: ready.clone(),
-        models: Arc::new(Models::new(handle.clone(), bundle.clone(), settings, metrics.clone())),
+        models: models.clone(),
+        jobs: Arc::new(Jobs::new(
+            FinetuneSettings {
+                python: args.train_python.clone().or_else(crate::config::default_train_python),
+                training_dir: args.training_dir.clone(),
+                work_dir: args.finetune_dir.clone(),
+                threads: crate::config::cores(),
+            },
+            models,
+            captures.clone(),
+        )),
         // Requests in decode, preprocessing and the queue, plus the batch running.
         grounder: Grounder::new(
             handle,
@@ -66,7 +79,7 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
             MemoryBudget::new(args.frame_budget_mib << 20, "ZSG_FRAME_BUDGET_MIB"),
         ),
         metrics,
-        captures: Arc::new(CaptureStore::new(args.capture_dir.clone(), CaptureLimits { max_samples: args.capture_max_samples, max_bytes: args.capture_max_mib << 20 })),
+        captures,
         uploads: MemoryBudget::new(args.upload_budget_mib << 20, "ZSG_UPLOAD_BUDGET_MIB"),
         limits: Limits { body_bytes: args.body_limit, image_pixels: args.max_pixels, ..Limits::default() },
         api_key: args.api_key.clone().filter(|k| !k.is_empty()),

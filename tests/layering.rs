@@ -16,6 +16,7 @@ const LAYERS: &[&[&str]] = &[
     &["grounding", "synth", "capture"],
     &["bundle"],
     &["models"],
+    &["finetune"],
     &["api"],
     &["listen"],
     &["server"],

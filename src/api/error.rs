@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 use super::ws::protocol::FrameError;
 use crate::batcher::BatchError;
 use crate::capture::CaptureError;
+use crate::finetune::JobError;
 use crate::grounding::{BudgetError, GroundError};
 use crate::input::InputError;
 use crate::models::LoadError;
@@ -60,6 +61,8 @@ pub(crate) enum ErrorType {
     CaptureUnavailable,
     InvalidBundle,
     ModelBusy,
+    JobRunning,
+    TrainingUnavailable,
     NoPreviousModel,
     Internal,
 }
@@ -99,6 +102,8 @@ impl ErrorType {
             Self::CaptureFull => "capture_full",
             Self::CaptureUnavailable => "capture_unavailable",
             Self::InvalidBundle => "invalid_bundle",
+            Self::JobRunning => "job_running",
+            Self::TrainingUnavailable => "training_unavailable",
             Self::ModelBusy => "model_busy",
             Self::NoPreviousModel => "no_previous_model",
             Self::Internal => "internal",
@@ -154,6 +159,9 @@ pub(crate) enum ApiError {
     /// `GET /ws` without a WebSocket handshake.
     #[error("/ws is a WebSocket endpoint ({0}): connect with a WebSocket client; see docs/websocket.md")]
     NotAWebsocket(String),
+    /// A fine-tuning job was not started, or there is none.
+    #[error(transparent)]
+    Job(#[from] JobError),
     /// A bundle was not put in service.
     #[error("the bundle was not put in service (the serving model is unchanged): {0}")]
     Load(#[from] LoadError),
@@ -187,6 +195,9 @@ impl ApiError {
             ApiError::MethodNotAllowed(_) => StatusCode::METHOD_NOT_ALLOWED,
             ApiError::NotAWebsocket(_) => StatusCode::UPGRADE_REQUIRED,
             ApiError::SlowUpload(_) => StatusCode::REQUEST_TIMEOUT,
+            ApiError::Job(JobError::Running(_)) => StatusCode::CONFLICT,
+            ApiError::Job(JobError::NoTrainingEnv | JobError::Start(_)) => StatusCode::SERVICE_UNAVAILABLE,
+            ApiError::Job(JobError::NoJob) => StatusCode::NOT_FOUND,
             ApiError::Load(LoadError::Busy | LoadError::NoPrevious) => StatusCode::CONFLICT,
             ApiError::Load(_) => StatusCode::UNPROCESSABLE_ENTITY,
             ApiError::Capture(CaptureError::Full { .. }) => StatusCode::CONFLICT,
@@ -236,6 +247,9 @@ impl ApiError {
             ApiError::MethodNotAllowed(_) => T::MethodNotAllowed,
             ApiError::NotAWebsocket(_) => T::NotAWebsocket,
             ApiError::SlowUpload(_) => T::RequestTimeout,
+            ApiError::Job(JobError::Running(_)) => T::JobRunning,
+            ApiError::Job(JobError::NoTrainingEnv | JobError::Start(_)) => T::TrainingUnavailable,
+            ApiError::Job(JobError::NoJob) => T::NotFound,
             ApiError::Load(LoadError::Busy) => T::ModelBusy,
             ApiError::Load(LoadError::NoPrevious) => T::NoPreviousModel,
             ApiError::Load(_) => T::InvalidBundle,

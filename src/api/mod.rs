@@ -3,6 +3,7 @@
 pub(crate) mod capture;
 pub(crate) mod demo;
 pub(crate) mod error;
+mod finetune;
 pub(crate) mod ground;
 pub(crate) mod health;
 mod model;
@@ -38,6 +39,8 @@ pub struct AppState {
     pub metrics: Arc<Metrics>,
     /// Upload limits.
     pub limits: Limits,
+    /// The fine-tuning job slot.
+    pub jobs: Arc<crate::finetune::Jobs>,
     /// The fine-tuning samples recorded through `/captures` and the stream.
     pub captures: Arc<crate::capture::CaptureStore>,
     /// The bytes request bodies being read may hold at once (reserved before reading).
@@ -117,6 +120,7 @@ pub fn router(state: Arc<AppState>, cors_origins: &[String]) -> Router {
         .route("/captures", post(capture::add).get(capture::list))
         .route("/captures/{id}", get(capture::get_one).delete(capture::delete))
         .route("/captures/{id}/image", get(capture::image))
+        .route("/finetune", post(finetune::start).get(finetune::status).delete(finetune::cancel))
         .route("/model/reload", post(model::reload))
         .route("/model/rollback", post(model::rollback))
         .route_layer(middleware::from_fn_with_state(state.clone(), require_key))

@@ -11,7 +11,7 @@ use super::error::ApiError;
 #[derive(OpenApi)]
 #[openapi(
     info(title = "zsg-serve", description = "Point at an object with words: an RGB frame and a phrase in, the referred object's box out (ZSGNet, CPU real-time)."),
-    paths(super::ground::ground, super::ws::upgrade, super::health::healthz, super::health::readyz, super::health::info, super::health::metrics, super::capture::add, super::capture::list, super::capture::get_one, super::capture::image, super::capture::delete, super::model::reload, super::model::rollback),
+    paths(super::ground::ground, super::ws::upgrade, super::health::healthz, super::health::readyz, super::health::info, super::health::metrics, super::capture::add, super::capture::list, super::capture::get_one, super::capture::image, super::capture::delete, super::model::reload, super::model::rollback, super::finetune::start, super::finetune::status, super::finetune::cancel),
     modifiers(&ErrorExamples, &Bearer),
     tags((name = "grounding", description = "Grounding phrases in images"), (name = "few-shot", description = "Samples recorded from the service's own frames, for fine-tuning"), (name = "operations", description = "Health, readiness, info and metrics"))
 )]

@@ -18,7 +18,20 @@ FIXTURE = ROOT / "target" / "fixture-bundle"
 
 
 def test_schemathesis_finds_nothing_against_the_served_spec(zsg, tmp_path) -> None:
-    serve = [str(zsg), "serve", "--port", "0", "--model", str(FIXTURE), "--capture-dir", str(tmp_path / "captures")]
+    serve = [
+        str(zsg),
+        "serve",
+        "--port",
+        "0",
+        "--model",
+        str(FIXTURE),
+        "--capture-dir",
+        str(tmp_path / "captures"),
+        "--finetune-dir",
+        str(tmp_path / "jobs"),
+        "--train-python",
+        str(tmp_path / "no-training-env"),
+    ]
     p = subprocess.Popen(serve, stdout=subprocess.PIPE, text=True)
     try:
         addr = p.stdout.readline().split("http://")[1].split()[0]
@@ -30,7 +43,7 @@ def test_schemathesis_finds_nothing_against_the_served_spec(zsg, tmp_path) -> No
         args = [str(st), "--no-color", "--config-file", str(config), "run", f"http://{addr}/openapi.json", "--checks", "all", "--max-examples", examples, "--seed", "1"]
         run = subprocess.run(args, capture_output=True, text=True, timeout=600)
         assert run.returncode == 0, run.stdout[-6000:] + run.stderr[-2000:]
-        assert "Tested: 13" in run.stdout, run.stdout[-2000:]
+        assert "Tested: 16" in run.stdout, run.stdout[-2000:]
     finally:
         p.terminate()
         p.wait(timeout=10)

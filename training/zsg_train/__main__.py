@@ -1,4 +1,4 @@
-"""`python -m zsg_train {train,eval,compare,finetune,export,vocabulary,calibrate,quantize}`: the training side's command line."""
+"""`python -m zsg_train {train,eval,compare,finetune,fewshot,export,vocabulary,calibrate,quantize}`: the training side's command line."""
 
 from __future__ import annotations
 
@@ -101,6 +101,17 @@ def main(argv: list[str] | None = None) -> None:
     f.add_argument("--plural-weight", type=float, default=1.0, help="as for train, in both the samples and the replay (keep the mix a bundle was trained on)")
     common(f)
 
+    fs = sub.add_parser("fewshot", help="the server's fine-tuning job: split captured samples, score, fine-tune, re-make the graph, score again, report")
+    fs.add_argument("--bundle", type=Path, required=True, help="the serving bundle")
+    fs.add_argument("--captures", type=Path, required=True, help="the capture set (a dataset directory)")
+    fs.add_argument("--work", type=Path, required=True, help="the job's directory: split data, run, new bundle, reports")
+    fs.add_argument("--steps", type=int, default=120)
+    fs.add_argument("--batch", type=int, default=32)
+    fs.add_argument("--lr", type=float, default=2e-4)
+    fs.add_argument("--holdout-every", type=int, default=4, help="every Nth captured sample (in id order) is held out to check the result")
+    fs.add_argument("--progress", type=Path, help="the JSON progress file (default WORK/progress.json)")
+    common(fs)
+
     e = sub.add_parser("eval", help="accuracy@0.5 breakdown of a bundle or checkpoint on a dataset")
     e.add_argument("--bundle", type=Path)
     e.add_argument("--checkpoint", type=Path)
@@ -175,6 +186,18 @@ def main(argv: list[str] | None = None) -> None:
         )
         return
     torch.set_num_threads(a.threads)
+    if a.cmd == "fewshot":
+        from .fewshot import Progress, fewshot, write_progress
+
+        progress = a.progress or a.work / "progress.json"
+        a.work.mkdir(parents=True, exist_ok=True)
+        try:
+            r = fewshot(a.bundle, a.captures, a.work, a.steps, a.batch, a.lr, a.holdout_every, a.threads, lambda p: write_progress(progress, p))
+        except (ValueError, OSError) as e:
+            write_progress(progress, Progress("failed", message=str(e)))
+            sys.exit(f"fewshot: {e}")
+        print(json.dumps(r))
+        return
     bundle = getattr(a, "bundle", None)
     # A bundle's own preprocessing where one is given (evaluation, fine-tuning, quantization).
     pre = Preprocess.from_manifest(json.loads((bundle / "manifest.json").read_text())) if bundle else Preprocess()

@@ -10,6 +10,7 @@ import math
 import random
 import shutil
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -51,7 +52,16 @@ def lr_factor(step: int, cfg: TrainConfig) -> float:
     return 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * p))
 
 
-def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: dict[str, GroundingData] | None = None, device: str = "cpu", replay: GroundingData | None = None) -> ZSGNet:
+def train(
+    model: ZSGNet,
+    data: GroundingData,
+    run: Path,
+    cfg: TrainConfig,
+    val: dict[str, GroundingData] | None = None,
+    device: str = "cpu",
+    replay: GroundingData | None = None,
+    on_step: Callable[[int, float, float], None] | None = None,
+) -> ZSGNet:
     """Train `model` on `data` for `cfg.steps` steps (resuming from RUN/checkpoint.pt). Every
     `cfg.eval_every` steps each `val` set (by name) is evaluated and the checkpoint kept as
     RUN/checkpoint_step{N}.pt, so that the one to export can be chosen afterwards. With
@@ -115,6 +125,8 @@ def train(model: ZSGNet, data: GroundingData, run: Path, cfg: TrainConfig, val: 
             bar.set_postfix(loss=f"{ema:.3f}", cls=f"{parts['cls']:.3f}", box=f"{parts['box']:.3f}", img_s=f"{rate:.1f}", refresh=False)
             bar.update(1)
             log.write(f"{step}\t{value:.4f}\t{parts['cls']:.4f}\t{parts['box']:.4f}\t{rate:.2f}\n")
+            if on_step is not None:
+                on_step(step, ema, rate)
             evaluating = bool(val) and cfg.eval_every > 0 and step % cfg.eval_every == 0
             if step % cfg.checkpoint_every == 0 or step == cfg.steps or evaluating:
                 checkpoint.save(ck_path, model, optimizer=opt.state_dict(), step=step)

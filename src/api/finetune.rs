@@ -1,0 +1,82 @@
+//! `/finetune`: start a fine-tuning job on the captured samples, follow it, stop it
+//! (`crate::finetune` runs it; a better bundle goes into service by itself).
+
+use std::sync::Arc;
+
+use axum::extract::rejection::JsonRejection;
+use axum::extract::State;
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use axum::Json;
+use serde::Deserialize;
+use utoipa::ToSchema;
+
+use super::error::{ApiError, ErrorBody};
+use super::AppState;
+use crate::finetune::{JobRequest, JobStatus};
+use crate::input::InputError;
+
+/// What to run.
+#[derive(Debug, Default, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct StartJob {
+    /// Fine-tuning steps (default 120, the recipe chosen for the default bundle).
+    #[schema(minimum = 1, maximum = 100000)]
+    pub steps: Option<usize>,
+    /// Every Nth captured sample (in id order) is held out to check the result (default 4).
+    #[schema(minimum = 2, maximum = 100)]
+    pub holdout_every: Option<usize>,
+}
+
+/// Start fine-tuning the serving bundle on the captured samples.
+#[utoipa::path(post, path = "/finetune", tag = "few-shot", request_body(content = StartJob, description = "`{}` for the defaults"), responses(
+    (status = 202, description = "Started; follow it with GET /finetune", body = JobStatus),
+    (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+    (status = 409, description = "A job is running", body = ErrorBody),
+    (status = 422, description = "A bad setting", body = ErrorBody),
+    (status = 503, description = "The training environment is not installed", body = ErrorBody),
+), security((), ("bearer" = [])))]
+pub(crate) async fn start(State(app): State<Arc<AppState>>, body: Result<Json<StartJob>, JsonRejection>) -> Response {
+    let req = match body {
+        Ok(Json(b)) => b,
+        Err(e) => return ApiError::Input(InputError::InvalidField { field: "body", problem: e.body_text() }).into_response(),
+    };
+    let steps = req.steps.unwrap_or(120);
+    let holdout_every = req.holdout_every.unwrap_or(4);
+    if !(1..=100_000).contains(&steps) {
+        return ApiError::Input(InputError::InvalidField { field: "steps", problem: format!("{steps} is not within 1..=100000") }).into_response();
+    }
+    if !(2..=100).contains(&holdout_every) {
+        return ApiError::Input(InputError::InvalidField { field: "holdout_every", problem: format!("{holdout_every} is not within 2..=100") }).into_response();
+    }
+    match app.jobs.start(JobRequest { steps, holdout_every }) {
+        Ok(s) => (StatusCode::ACCEPTED, Json(s)).into_response(),
+        Err(e) => ApiError::from(e).into_response(),
+    }
+}
+
+/// The current or last fine-tuning job: stage, step, loss, rate, ETA, and the report at the end.
+#[utoipa::path(get, path = "/finetune", tag = "few-shot", responses(
+    (status = 200, body = JobStatus),
+    (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+    (status = 404, description = "No job has run since the server started", body = ErrorBody),
+), security((), ("bearer" = [])))]
+pub(crate) async fn status(State(app): State<Arc<AppState>>) -> Response {
+    match app.jobs.status() {
+        Ok(s) => Json(s).into_response(),
+        Err(e) => ApiError::from(e).into_response(),
+    }
+}
+
+/// Stop the running fine-tuning job.
+#[utoipa::path(delete, path = "/finetune", tag = "few-shot", responses(
+    (status = 200, description = "Stopping; the job's state turns to cancelled", body = JobStatus),
+    (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+    (status = 404, description = "No job has run since the server started", body = ErrorBody),
+), security((), ("bearer" = [])))]
+pub(crate) async fn cancel(State(app): State<Arc<AppState>>) -> Response {
+    match app.jobs.cancel() {
+        Ok(s) => Json(s).into_response(),
+        Err(e) => ApiError::from(e).into_response(),
+    }
+}

@@ -1,0 +1,233 @@
+//! Fine-tuning as a job of the service: `python -m zsg_train fewshot` run in the training
+//! environment on the capture set and the serving bundle, in a directory of its own. The job
+//! holds part of the samples out, scores the serving graph and the fine-tuned one on them, and
+//! reports queries gained and lost; the server reads its progress file while it runs, can stop
+//! it, and puts the new bundle in service (`crate::models`) only when the report says it is
+//! better. One job at a time; its log and reports stay in its directory.
+
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::sync::{Arc, Mutex};
+
+use serde::Serialize;
+use utoipa::ToSchema;
+
+use crate::capture::CaptureStore;
+use crate::models::Models;
+
+/// Where and how jobs run.
+#[derive(Clone, Debug)]
+pub struct FinetuneSettings {
+    /// The training environment's Python (None: not installed).
+    pub python: Option<PathBuf>,
+    /// The directory holding the `zsg_train` package.
+    pub training_dir: PathBuf,
+    /// Where each job gets its directory.
+    pub work_dir: PathBuf,
+    /// Threads the job's PyTorch and ONNX Runtime may use.
+    pub threads: usize,
+}
+
+/// What a job is asked to do.
+#[derive(Clone, Copy, Debug)]
+pub struct JobRequest {
+    /// Fine-tuning steps.
+    pub steps: usize,
+    /// Every this-many-th captured sample is held out to check the result.
+    pub holdout_every: usize,
+}
+
+/// Where a job stands.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum JobState {
+    /// Still working (see `progress.stage`).
+    Running,
+    /// Better on the held-out samples, and in service.
+    Deployed,
+    /// Not better on the held-out samples: the serving model stays.
+    Rejected,
+    /// Stopped by an error (see `message`).
+    Failed,
+    /// Stopped on request.
+    Cancelled,
+}
+
+/// A job as the API shows it.
+#[derive(Clone, Debug, Serialize, ToSchema)]
+pub struct JobStatus {
+    /// The job's number since the server started.
+    pub id: u64,
+    /// Where it stands.
+    pub state: JobState,
+    /// What it last reported: `stage` (splitting, scoring_before, training, quantizing,
+    /// scoring_after, done, failed), `step`, `steps`, `loss`, `images_per_s`, `eta_s`,
+    /// `message`, and at the end `report` (held-out accuracy before and after, queries gained
+    /// and lost, the McNemar p-value).
+    #[schema(value_type = Object)]
+    pub progress: serde_json::Value,
+    /// What happened, in words.
+    pub message: String,
+    /// The version put in service, when deployed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub new_model: Option<String>,
+    /// The job's directory (data split, run, new bundle, reports, `log.txt`).
+    pub dir: String,
+}
+
+/// Why a job was not started or stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum JobError {
+    /// One is running.
+    #[error("a fine-tuning job is running (job {0}); wait for it or stop it (DELETE /finetune)")]
+    Running(u64),
+    /// The training environment is not installed.
+    #[error("the training environment is not installed: run `make finetune-env` and start the server with ZSG_TRAIN_PYTHON=$(make -s train-python)")]
+    NoTrainingEnv,
+    /// No job has run since the server started.
+    #[error("no fine-tuning job has run since the server started; start one with POST /finetune")]
+    NoJob,
+    /// The job could not be started.
+    #[error("the fine-tuning job could not start: {0}")]
+    Start(String),
+}
+
+/// The job slot: the current or last job.
+pub struct Jobs {
+    /// How jobs run.
+    settings: FinetuneSettings,
+    /// Where a better bundle is put in service.
+    models: Arc<Models>,
+    /// The samples jobs train on.
+    captures: Arc<CaptureStore>,
+    /// The current or last job.
+    job: Mutex<Option<Job>>,
+}
+
+/// One job's shared state.
+struct Job {
+    /// Its status, but for `progress`, read from its file when asked.
+    status: JobStatus,
+    /// Its progress file.
+    progress_file: PathBuf,
+    /// Tells the runner to stop the process.
+    cancel: Option<tokio::sync::oneshot::Sender<()>>,
+}
+
+fn read_progress(path: &Path) -> serde_json::Value {
+    std::fs::read(path).ok().and_then(|b| serde_json::from_slice(&b).ok()).unwrap_or(serde_json::Value::Null)
+}
+
+impl Jobs {
+    /// A job slot running jobs as `settings` says.
+    pub fn new(settings: FinetuneSettings, models: Arc<Models>, captures: Arc<CaptureStore>) -> Self {
+        Self { settings, models, captures, job: Mutex::new(None) }
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Option<Job>> {
+        self.job.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// The current or last job.
+    pub fn status(&self) -> Result<JobStatus, JobError> {
+        let guard = self.lock();
+        let job = guard.as_ref().ok_or(JobError::NoJob)?;
+        Ok(JobStatus { progress: read_progress(&job.progress_file), ..job.status.clone() })
+    }
+
+    /// Starts a job on the serving bundle and the capture set.
+    pub fn start(self: &Arc<Self>, req: JobRequest) -> Result<JobStatus, JobError> {
+        let python = self.settings.python.clone().filter(|p| p.exists()).ok_or(JobError::NoTrainingEnv)?;
+        let mut guard = self.lock();
+        if let Some(j) = guard.as_ref().filter(|j| j.status.state == JobState::Running) {
+            return Err(JobError::Running(j.status.id));
+        }
+        let id = guard.as_ref().map_or(1, |j| j.status.id + 1);
+        // Absolute: the job runs in the training directory.
+        let abs = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+        let dir = abs(&self.settings.work_dir.join(format!("job-{}-{id}", std::process::id())));
+        std::fs::create_dir_all(&dir).map_err(|e| JobError::Start(format!("cannot create {}: {e}", dir.display())))?;
+        let log = std::fs::File::create(dir.join("log.txt")).map_err(|e| JobError::Start(e.to_string()))?;
+        let err = log.try_clone().map_err(|e| JobError::Start(e.to_string()))?;
+        let progress_file = dir.join("progress.json");
+        let bundle = abs(&self.models.current().dir);
+        let mut cmd = tokio::process::Command::new(&python);
+        cmd.args(["-m", "zsg_train", "fewshot", "--bundle"])
+            .arg(&bundle)
+            .arg("--captures")
+            .arg(abs(self.captures.dir()))
+            .arg("--work")
+            .arg(&dir)
+            .args(["--steps", &req.steps.to_string(), "--holdout-every", &req.holdout_every.to_string(), "--threads", &self.settings.threads.to_string()])
+            .current_dir(&self.settings.training_dir)
+            .stdin(Stdio::null())
+            .stdout(log)
+            .stderr(err)
+            .kill_on_drop(true)
+            // Its own process group, so that stopping it stops whatever it started too.
+            .process_group(0);
+        // The server's allocator setting is for the server; training keeps glibc's defaults.
+        if std::env::var_os("ZSG_MALLOC_SET").is_some() {
+            cmd.env_remove("MALLOC_ARENA_MAX");
+        }
+        let child = cmd.spawn().map_err(|e| JobError::Start(format!("{}: {e}", python.display())))?;
+        let (tx, rx) = tokio::sync::oneshot::channel();
+        let status = JobStatus { id, state: JobState::Running, progress: serde_json::Value::Null, message: "started".into(), new_model: None, dir: dir.display().to_string() };
+        *guard = Some(Job { status: status.clone(), progress_file: progress_file.clone(), cancel: Some(tx) });
+        drop(guard);
+        let jobs = self.clone();
+        tokio::spawn(async move { jobs.run(child, rx, progress_file).await });
+        Ok(status)
+    }
+
+    /// Stops the running job.
+    pub fn cancel(&self) -> Result<JobStatus, JobError> {
+        let mut guard = self.lock();
+        let job = guard.as_mut().ok_or(JobError::NoJob)?;
+        if let Some(tx) = job.cancel.take() {
+            let _ = tx.send(());
+        }
+        drop(guard);
+        self.status()
+    }
+
+    fn finish(&self, state: JobState, message: String, new_model: Option<String>) {
+        if let Some(job) = self.lock().as_mut() {
+            job.status.state = state;
+            job.status.message = message;
+            job.status.new_model = new_model;
+            job.cancel = None;
+        }
+    }
+
+    /// Waits for the process (or a cancel), then acts on its report.
+    async fn run(&self, mut child: tokio::process::Child, cancel: tokio::sync::oneshot::Receiver<()>, progress_file: PathBuf) {
+        let exit = tokio::select! {
+            status = child.wait() => status,
+            _ = cancel => {
+                if let Some(pid) = child.id() {
+                    let _ = std::process::Command::new("kill").args(["-KILL", "--", &format!("-{pid}")]).status();
+                }
+                let _ = child.kill().await;
+                self.finish(JobState::Cancelled, "stopped on request".into(), None);
+                return;
+            }
+        };
+        let progress = read_progress(&progress_file);
+        let said = progress["message"].as_str().unwrap_or_default().to_string();
+        match exit {
+            Ok(s) if s.success() => {}
+            Ok(s) => return self.finish(JobState::Failed, format!("the job ended with {s}: {said} (see log.txt in its directory)"), None),
+            Err(e) => return self.finish(JobState::Failed, format!("the job could not be waited for: {e}"), None),
+        }
+        let report = &progress["report"];
+        if !report["better"].as_bool().unwrap_or(false) {
+            return self.finish(JobState::Rejected, said, None);
+        }
+        let Some(bundle) = report["bundle"].as_str() else { return self.finish(JobState::Failed, "the job's report names no bundle".into(), None) };
+        match self.models.swap_in(PathBuf::from(bundle)).await {
+            Ok(info) => self.finish(JobState::Deployed, format!("{said}; {} is in service", info.version), Some(info.version)),
+            Err(e) => self.finish(JobState::Failed, format!("{said}, but the new bundle was not put in service: {e}"), None),
+        }
+    }
+}

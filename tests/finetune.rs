@@ -1,0 +1,130 @@
+//! The server's side of fine-tuning jobs, with a stand-in trainer (a script that reports as
+//! `python -m zsg_train fewshot` does, quickly): progress followed to the end, a better bundle
+//! put in service under continuous requests with none failing, a worse one not, one job at a
+//! time, cancelling, and a missing training environment. The real trainer runs in
+//! tests/python/test_fewshot_job.py.
+#![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
+
+mod common;
+
+use std::os::unix::fs::PermissionsExt;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use common::{edited_fixture, form, png_with_square, Server};
+use serde_json::{json, Value};
+
+fn client() -> reqwest::Client {
+    reqwest::Client::builder().timeout(Duration::from_secs(30)).build().unwrap()
+}
+
+/// A trainer that writes the progress file through the job's stages (pausing `pause` seconds
+/// in training) and ends with a report saying `better`, naming `bundle`.
+fn fake_trainer(dir: &std::path::Path, better: bool, bundle: &std::path::Path, pause: f32) -> std::path::PathBuf {
+    let script = dir.join("python");
+    let report = json!({"n": 4, "before": 0.25, "after": if better { 0.75 } else { 0.25 }, "gained": if better { 2 } else { 0 }, "lost": 0, "p_value": 0.5, "better": better, "bundle": bundle});
+    let text = format!(
+        r#"#!/bin/sh
+while [ "$1" != "--work" ]; do shift; done
+W="$2"
+echo '{{"stage": "training", "step": 1, "steps": 2, "loss": 0.5, "images_per_s": 3.0, "eta_s": 1.0, "message": ""}}' > "$W/p.tmp" && mv "$W/p.tmp" "$W/progress.json"
+sleep {pause}
+echo '{{"stage": "done", "step": 2, "steps": 2, "message": "{verdict}", "report": {report}}}' > "$W/p.tmp" && mv "$W/p.tmp" "$W/progress.json"
+"#,
+        verdict = if better { "better: 2 held-out queries gained, 0 lost" } else { "not better (0 held-out queries gained, 0 lost): the serving model stays" },
+    );
+    std::fs::write(&script, text).unwrap();
+    std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755)).unwrap();
+    script
+}
+
+async fn job(s: &Server) -> Value {
+    client().get(s.url("/finetune")).send().await.unwrap().json().await.unwrap()
+}
+
+async fn until_done(s: &Server) -> (Value, Vec<Value>) {
+    let mut seen = Vec::new();
+    for _ in 0..200 {
+        let j = job(s).await;
+        seen.push(j.clone());
+        if j["state"] != "running" {
+            return (j, seen);
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    panic!("the job never finished: {seen:?}");
+}
+
+#[tokio::test]
+async fn a_better_bundle_from_a_job_goes_into_service_under_load_and_a_worse_one_does_not() {
+    let tmp = tempfile::tempdir().unwrap();
+    let tuned = edited_fixture(|m| m["name"] = "zsg-fixture-tuned".into());
+    let trainer = fake_trainer(tmp.path(), true, tuned.path(), 1.0);
+    let (captures, work) = (tmp.path().join("captures"), tmp.path().join("jobs"));
+    let s = Server::start(&["--train-python", trainer.to_str().unwrap(), "--capture-dir", captures.to_str().unwrap(), "--finetune-dir", work.to_str().unwrap()]);
+    let old = client().get(s.url("/info")).send().await.unwrap().json::<Value>().await.unwrap()["model"].as_str().unwrap().to_string();
+    let stop = Arc::new(AtomicBool::new(false));
+    let load = {
+        let (url, stop) = (s.url("/ground"), stop.clone());
+        tokio::spawn(async move {
+            let mut answers = Vec::new();
+            while !stop.load(Ordering::Relaxed) {
+                let r = client().post(&url).multipart(form(png_with_square(64, 48, 8, 8, 40, 40), "the square")).send().await.unwrap();
+                let st = r.status().as_u16();
+                answers.push((st, r.json::<Value>().await.unwrap_or(Value::Null)["model"].as_str().unwrap_or_default().to_string()));
+            }
+            answers
+        })
+    };
+    let r = client().post(s.url("/finetune")).json(&json!({"steps": 2})).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 202);
+    // One job at a time.
+    let again = client().post(s.url("/finetune")).json(&json!({})).send().await.unwrap();
+    assert_eq!(again.status().as_u16(), 409);
+    assert_eq!(again.json::<Value>().await.unwrap()["error_type"], "job_running");
+    let (end, seen) = until_done(&s).await;
+    assert!(seen.iter().any(|j| j["progress"]["stage"] == "training" && j["progress"]["eta_s"].is_number()), "progress was readable while it ran: {seen:?}");
+    assert_eq!(end["state"], "deployed", "{end}");
+    assert_eq!(end["progress"]["report"]["gained"], 2);
+    let new = end["new_model"].as_str().unwrap().to_string();
+    assert!(new.starts_with("zsg-fixture-tuned@"), "{new}");
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    stop.store(true, Ordering::Relaxed);
+    let answers = load.await.unwrap();
+    assert!(answers.iter().all(|(st, _)| *st == 200), "a request failed through the swap");
+    assert_eq!(answers.first().map(|a| a.1.as_str()), Some(old.as_str()));
+    assert_eq!(answers.last().map(|a| a.1.as_str()), Some(new.as_str()));
+    // A job whose report says "not better" changes nothing.
+    fake_trainer(tmp.path(), false, tuned.path(), 0.2);
+    assert_eq!(client().post(s.url("/model/rollback")).send().await.unwrap().status().as_u16(), 200);
+    assert_eq!(client().post(s.url("/finetune")).json(&json!({})).send().await.unwrap().status().as_u16(), 202);
+    let (end, _) = until_done(&s).await;
+    assert_eq!(end["state"], "rejected", "{end}");
+    assert!(end["message"].as_str().unwrap().contains("not better"), "{end}");
+    let info: Value = client().get(s.url("/info")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(info["model"].as_str(), Some(old.as_str()));
+}
+
+#[tokio::test]
+async fn a_running_job_can_be_stopped_and_a_missing_training_environment_is_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let trainer = fake_trainer(tmp.path(), true, tmp.path(), 30.0);
+    let work = tmp.path().join("jobs");
+    let s = Server::start(&["--train-python", trainer.to_str().unwrap(), "--finetune-dir", work.to_str().unwrap()]);
+    assert_eq!(job(&s).await["error_type"], "not_found");
+    assert_eq!(client().post(s.url("/finetune")).json(&json!({"steps": 2})).send().await.unwrap().status().as_u16(), 202);
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let r = client().delete(s.url("/finetune")).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 200);
+    let (end, _) = until_done(&s).await;
+    assert_eq!(end["state"], "cancelled", "{end}");
+    let bad = client().post(s.url("/finetune")).json(&json!({"steps": 0})).send().await.unwrap();
+    assert_eq!(bad.status().as_u16(), 422);
+    let none = Server::start(&["--train-python", "/nonexistent/python"]);
+    let r = client().post(none.url("/finetune")).json(&json!({})).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 503);
+    let body: Value = r.json().await.unwrap();
+    assert_eq!(body["error_type"], "training_unavailable");
+    assert!(body["error"].as_str().unwrap().contains("make finetune-env"), "{body}");
+}

@@ -1,0 +1,95 @@
+"""The few-shot loop end to end with the real trainer: 16 samples captured over HTTP and 4 over
+the WebSocket stream, a fine-tuning job (a few steps, the default bundle) followed to its report
+(held-out accuracy before and after, queries gained and lost) and its decision, while a client
+keeps asking: no request fails, and if the job deployed, answers after it carry the new version."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import subprocess
+import sys
+import threading
+import time
+import urllib.request
+
+import websockets
+from conftest import ROOT, run
+
+sys.path.insert(0, str(ROOT / "examples"))
+import stream_client  # noqa: E402
+
+
+def call(url: str, method: str = "GET", body: dict | None = None) -> dict:
+    req = urllib.request.Request(url, method=method, data=None if body is None else json.dumps(body).encode(), headers={"content-type": "application/json"})
+    with urllib.request.urlopen(req, timeout=30) as r:
+        return json.loads(r.read())
+
+
+def test_captures_a_job_its_report_and_its_decision_under_continuous_requests(zsg, tmp_path) -> None:
+    data = tmp_path / "scenes"
+    run(zsg, "synth", "--out", data, "--scenes", "8", "--seed", "77")
+    samples = [json.loads(line) for line in (data / "samples.jsonl").read_text().splitlines()]
+    serve = [str(zsg), "serve", "--port", "0", "--model", str(ROOT / "models" / "zsg-lite-synth"), "--capture-dir", str(tmp_path / "captures"), "--finetune-dir", str(tmp_path / "jobs")]
+    p = subprocess.Popen(serve, stdout=subprocess.PIPE, text=True)
+    try:
+        addr = p.stdout.readline().split("http://")[1].split()[0]
+        while p.stdout.readline().strip() != "ready":
+            pass
+        base = f"http://{addr}"
+        for s in samples[:16]:
+            out = subprocess.run(
+                ["curl", "-sS", "-F", f"image=@{data / s['image']}", "-F", f"query={s['query']}", "-F", f"boxes={json.dumps(s['boxes'])}", f"{base}/captures"], check=True, capture_output=True
+            )
+            assert json.loads(out.stdout)["id"].startswith("cap-"), out.stdout
+
+        async def over_the_stream() -> None:
+            async with websockets.connect(f"ws://{addr}/ws") as ws:
+                await ws.recv()
+                await ws.send(json.dumps({"type": "config", "mode": "on_query"}))
+                await ws.recv()
+                for i, s in enumerate(samples[16:20]):
+                    await ws.send(stream_client.frame_message(i, (data / s["image"]).read_bytes(), 1, b"", 0))
+                    await ws.send(json.dumps({"type": "capture", "query": s["query"], "boxes": s["boxes"]}))
+                    got = json.loads(await asyncio.wait_for(ws.recv(), 10))
+                    assert got["type"] == "captured", got
+
+        asyncio.run(over_the_stream())
+        assert call(f"{base}/captures")["count"] == 20
+        old = call(f"{base}/info")["model"]
+        answers: list[tuple[int, str]] = []
+        stop = threading.Event()
+
+        def ask() -> None:
+            frame = data / samples[0]["image"]
+            while not stop.is_set():
+                out = subprocess.run(["curl", "-sS", "-o", "-", "-w", "\n%{http_code}", "-F", f"image=@{frame}", "-F", "query=the mug", f"{base}/ground"], capture_output=True, text=True)
+                body, code = out.stdout.rsplit("\n", 1)
+                answers.append((int(code), json.loads(body).get("model", "") if code == "200" else body))
+
+        asker = threading.Thread(target=ask)
+        asker.start()
+        started = call(f"{base}/finetune", "POST", {"steps": 2})
+        assert started["state"] == "running"
+        stages = set()
+        deadline = time.time() + 600
+        while (job := call(f"{base}/finetune"))["state"] == "running" and time.time() < deadline:
+            stages.add((job["progress"] or {}).get("stage"))
+            time.sleep(1)
+        time.sleep(1)
+        stop.set()
+        asker.join()
+        assert job["state"] in ("deployed", "rejected"), job
+        assert "training" in stages, stages
+        report = job["progress"]["report"]
+        assert report["n"] == 5 and {"before", "after", "gained", "lost", "p_value"} <= report.keys(), report
+        assert all(code == 200 for code, _ in answers), [a for a in answers if a[0] != 200]
+        if job["state"] == "deployed":
+            assert report["gained"] > report["lost"]
+            assert answers[-1][1] == job["new_model"] != old
+        else:
+            assert report["gained"] <= report["lost"] and "not better" in job["message"]
+            assert call(f"{base}/info")["model"] == old == answers[-1][1]
+    finally:
+        p.terminate()
+        p.wait(timeout=10)

@@ -1,0 +1,45 @@
+"""The fine-tuning job's pieces that need no model: the split of captured samples and the
+progress file."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from zsg_train.fewshot import Progress, split, write_progress
+
+
+def captures(tmp: Path, n: int) -> Path:
+    d = tmp / "captures"
+    (d / "rgb").mkdir(parents=True)
+    lines = []
+    for i in range(n):
+        (d / "rgb" / f"cap-{i:06d}.png").write_bytes(bytes([i]))
+        lines.append(json.dumps({"version": 1, "id": f"cap-{i:06d}", "image": f"rgb/cap-{i:06d}.png", "width": 4, "height": 4, "query": f"object {i}", "boxes": [[0, 0, 2, 2]]}))
+    # Out of id order on disk: the split follows ids, not lines.
+    (d / "samples.jsonl").write_text("\n".join(reversed(lines)) + "\n")
+    return d
+
+
+def test_every_nth_sample_is_held_out_and_both_parts_are_datasets_of_their_own(tmp_path: Path) -> None:
+    parts = split(captures(tmp_path, 10), tmp_path / "job", 4)
+    assert (parts.train_count, parts.holdout_count) == (8, 2)
+    held = [json.loads(line)["id"] for line in (parts.holdout / "samples.jsonl").read_text().splitlines()]
+    assert held == ["cap-000003", "cap-000007"]
+    train = [json.loads(line) for line in (parts.train / "samples.jsonl").read_text().splitlines()]
+    assert all((parts.train / s["image"]).read_bytes() == bytes([int(s["id"][4:])]) for s in train)
+    assert not set(held) & {s["id"] for s in train}
+
+
+def test_too_few_samples_to_hold_some_out_are_refused_with_the_count(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="3 captured samples"):
+        split(captures(tmp_path, 3), tmp_path / "job", 4)
+
+
+def test_the_progress_file_is_replaced_whole(tmp_path: Path) -> None:
+    f = tmp_path / "progress.json"
+    write_progress(f, Progress("training", step=3, steps=10, loss=0.5))
+    write_progress(f, Progress("done", step=10, steps=10, report={"better": True}))
+    assert json.loads(f.read_text())["report"] == {"better": True}
+    assert [p.name for p in tmp_path.iterdir()] == ["progress.json"]

@@ -1,0 +1,138 @@
+"""The service's fine-tuning job in one command (`python -m zsg_train fewshot`): split captured
+samples into training and held-out ones, score the serving bundle's graph on the held-out ones,
+fine-tune its weights on the rest, re-make its graph at the serving precision, score that, and
+say whether it is better: held-out queries gained against queries lost, paired. Progress
+(stage, step, loss, rate, ETA) and the final report go to a JSON file, replaced atomically, that
+the server reads and shows."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from . import checkpoint
+from .data import GroundingData, Preprocess
+from .evaluate import evaluate, paired_change
+from .export import confidence_rule, decoding, write_bundle
+from .onnx_model import OnnxModel
+from .quantize import describe, write_quantized
+from .train import TrainConfig, train
+from .words import WordVectors
+
+
+@dataclass
+class Progress:
+    """What the job is doing, as the server shows it."""
+
+    stage: str
+    step: int = 0
+    steps: int = 0
+    loss: float | None = None
+    images_per_s: float | None = None
+    eta_s: float | None = None
+    message: str = ""
+    report: dict | None = None
+    started: float = field(default_factory=time.time)
+
+
+def write_progress(path: Path, p: Progress) -> None:
+    """Replaces `path` atomically: a reader sees the previous state or this one, never half."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(asdict(p)))
+    os.replace(tmp, path)
+
+
+@dataclass
+class Split:
+    """The captured samples, divided."""
+
+    train: Path
+    holdout: Path
+    train_count: int
+    holdout_count: int
+
+
+def split(captures: Path, out: Path, holdout_every: int) -> Split:
+    """Every `holdout_every`-th sample (in id order) into OUT/holdout, the rest into OUT/train,
+    each a dataset of its own with its frames copied (the capture set may change meanwhile)."""
+    lines = (captures / "samples.jsonl").read_text().splitlines() if (captures / "samples.jsonl").exists() else []
+    samples = sorted((json.loads(line) for line in lines if line.strip()), key=lambda s: s["id"])
+    held = [s for i, s in enumerate(samples) if i % holdout_every == holdout_every - 1]
+    rest = [s for i, s in enumerate(samples) if i % holdout_every != holdout_every - 1]
+    if not held or not rest:
+        raise ValueError(f"{len(samples)} captured samples: fine-tuning needs at least {holdout_every} (every {holdout_every}th is held out to check the result)")
+    for name, part in (("train", rest), ("holdout", held)):
+        d = out / name
+        for s in part:
+            for key in ("image", "depth"):
+                if s.get(key):
+                    (d / s[key]).parent.mkdir(parents=True, exist_ok=True)
+                    shutil.copyfile(captures / s[key], d / s[key])
+        (d / "samples.jsonl").parent.mkdir(parents=True, exist_ok=True)
+        (d / "samples.jsonl").write_text("".join(json.dumps(s) + "\n" for s in part))
+    return Split(out / "train", out / "holdout", len(rest), len(held))
+
+
+def score(bundle: Path, data: Path, out: Path, threads: int) -> dict[str, bool]:
+    """Per-query hits of the bundle's graph (as the server runs it) on `data`."""
+    m = json.loads((bundle / "manifest.json").read_text())
+    pre = Preprocess.from_manifest(m)
+    words = WordVectors.load(bundle, m["words"]["dim"])
+    voting, plural = decoding(m)
+    evaluate(OnnxModel(bundle, None, threads), GroundingData(data, pre, words), out, voting, plural, confidence_rule(m))
+    return json.loads(out.with_name(out.name + ".hits.json").read_text())
+
+
+def fewshot(
+    bundle: Path, captures: Path, work: Path, steps: int, batch: int = 32, lr: float = 2e-4, holdout_every: int = 4, threads: int = 2, report: Callable[[Progress], None] = lambda p: None
+) -> dict:
+    """Runs the whole job in `work`; returns the report (also the last progress)."""
+    work.mkdir(parents=True, exist_ok=True)
+    started = time.time()
+    report(Progress("splitting", started=started))
+    parts = split(captures, work / "data", holdout_every)
+    report(Progress("scoring_before", steps=steps, started=started, message=f"{parts.holdout_count} held-out queries"))
+    before = score(bundle, parts.holdout, work / "before", threads)
+    m = json.loads((bundle / "manifest.json").read_text())
+    pre = Preprocess.from_manifest(m)
+    words = WordVectors.load(bundle, m["words"]["dim"])
+    model, _ = checkpoint.load_model(bundle / "weights.pt")
+    data = GroundingData(parts.train, pre, words)
+    per_image = max(1, round(len(data.samples) / max(1, data.image_count)))
+    cfg = TrainConfig(steps=steps, images_per_batch=max(1, batch // per_image), queries_per_image=per_image, lr=lr, backbone_lr=lr / 10, warmup=min(10, steps), checkpoint_every=max(10, steps // 4))
+    t0 = time.time()
+
+    def on_step(step: int, loss: float, rate: float) -> None:
+        eta = (time.time() - t0) / step * (steps - step) if step else None
+        report(Progress("training", step, steps, loss, rate, eta, f"{parts.train_count} samples", started=started))
+
+    train(model, data, work / "run", cfg, None, "cpu", None, on_step)
+    report(Progress("quantizing", steps, steps, started=started))
+    tuned = work / "bundle"
+    prov = dict(m.get("provenance", {}), finetuned_on=str(captures), finetune_steps=steps, finetune_samples=parts.train_count, finetune_heldout=parts.holdout_count)
+    write_bundle(model.cpu(), tuned, m["name"] + "-ft", pre, words, m["words"]["max_query_len"], prov, decoding(m)[1])
+    if m.get("boxes", {}).get("confidence"):
+        # The bundle's calibration carries over: the same rule, read from the same kind of logits.
+        t = json.loads((tuned / "manifest.json").read_text())
+        t["boxes"]["confidence"] = m["boxes"]["confidence"]
+        (tuned / "manifest.json").write_text(json.dumps(t, indent=2) + "\n")
+    precision = m.get("graph", {}).get("precision", "fp32")
+    calibration = GroundingData(parts.train, pre, words) if precision == "int8" else None
+    write_quantized(tuned, tuned, calibration, 160, precision, describe([parts.train]))
+    report(Progress("scoring_after", steps, steps, started=started))
+    after = score(tuned, parts.holdout, work / "after", threads)
+    change = paired_change(before, after)
+    better = change["gained"] > change["lost"]
+    result = dict(change, better=better, bundle=str(tuned), train_samples=parts.train_count, seconds=round(time.time() - started, 1))
+    verdict = (
+        f"better: {change['gained']} held-out queries gained, {change['lost']} lost"
+        if better
+        else f"not better ({change['gained']} held-out queries gained, {change['lost']} lost): the serving model stays"
+    )
+    report(Progress("done", steps, steps, started=started, message=verdict, report=result))
+    return result
