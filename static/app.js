@@ -121,6 +121,7 @@ $("query-form").addEventListener("submit", async (e) => {
     window.zsgDemo.answer = answer;
     draw(answer.boxes, answer.query);
     summarise(answer);
+    teachReset();
     if (state.depth && answer.boxes[0]?.cloud) {
       const plyResp = await fetch("/ground?format=ply", { method: "POST", body: form(), headers: auth() });
       if (plyResp.ok) showCloud(await plyResp.arrayBuffer());
@@ -335,11 +336,147 @@ $("live").addEventListener("click", () => (state.live ? stopLive() : startLive()
 
 (async () => {
   renderRecent();
+  await loadInfo();
+  await loadSamples();
+})();
+
+// ---------------------------------------------------------------- teaching: samples and fine-tuning
+
+// After an answer: keep it as a sample when it is right, or drag the right box when it is not.
+let dragBox = null;
+
+function teachReset() {
+  $("teach").hidden = !window.zsgDemo.answer;
+  $("save-box").hidden = true;
+  $("view").classList.remove("drawing");
+  $("teach-status").textContent = "";
+  dragBox = null;
+}
+
+async function saveSample(boxes) {
+  const f = new FormData();
+  f.append("image", state.image, "image.png");
+  f.append("query", $("query").value.trim());
+  f.append("boxes", JSON.stringify(boxes));
+  if (state.depth) f.append("depth", state.depth, "depth.png");
+  const resp = await fetch("/captures", { method: "POST", body: f, headers: auth() });
+  if (!resp.ok) return showError(await errorText(resp));
+  const sample = await resp.json();
+  $("teach-status").textContent = `Saved as ${sample.id}.`;
+  await loadCaptures();
+}
+
+$("right").addEventListener("click", () => {
+  const b = window.zsgDemo.answer?.boxes?.[0];
+  saveSample(b ? [[b.x1, b.y1, b.x2, b.y2]] : []);
+});
+
+$("wrong").addEventListener("click", () => {
+  $("view").classList.add("drawing");
+  $("teach-status").textContent = "Drag the right box on the image, then save it.";
+});
+
+// Dragging on the image, in its own pixels (the canvas may be drawn smaller).
+function imagePoint(e) {
+  const c = $("view");
+  const r = c.getBoundingClientRect();
+  const scale = state.bitmap.width / r.width;
+  return [Math.max(0, Math.min(state.bitmap.width, (e.clientX - r.left) * scale)), Math.max(0, Math.min(state.bitmap.height, (e.clientY - r.top) * scale))];
+}
+
+$("view").addEventListener("pointerdown", (e) => {
+  if (!$("view").classList.contains("drawing")) return;
+  const [x, y] = imagePoint(e);
+  dragBox = { x0: x, y0: y, x1: x, y1: y, dragging: true };
+});
+
+$("view").addEventListener("pointermove", (e) => {
+  if (!dragBox?.dragging) return;
+  [dragBox.x1, dragBox.y1] = imagePoint(e);
+  const b = [Math.min(dragBox.x0, dragBox.x1), Math.min(dragBox.y0, dragBox.y1), Math.max(dragBox.x0, dragBox.x1), Math.max(dragBox.y0, dragBox.y1)];
+  draw([{ x1: b[0], y1: b[1], x2: b[2], y2: b[3], score: 1 }], "right box");
+});
+
+$("view").addEventListener("pointerup", () => {
+  if (!dragBox?.dragging) return;
+  dragBox.dragging = false;
+  const b = [Math.min(dragBox.x0, dragBox.x1), Math.min(dragBox.y0, dragBox.y1), Math.max(dragBox.x0, dragBox.x1), Math.max(dragBox.y0, dragBox.y1)].map(Math.round);
+  if (b[2] - b[0] < 2 || b[3] - b[1] < 2) return;
+  window.zsgDemo.dragged = b;
+  $("save-box").hidden = false;
+});
+
+$("save-box").addEventListener("click", () => window.zsgDemo.dragged && saveSample([window.zsgDemo.dragged]));
+
+// The capture set: a thumbnail per sample, each deletable.
+async function loadCaptures() {
+  const resp = await fetch("/captures", { headers: auth() });
+  if (!resp.ok) return;
+  const list = await resp.json();
+  window.zsgDemo.captures = list.count;
+  $("capture-count").textContent = `(${list.count})`;
+  const thumbs = $("thumbs");
+  thumbs.replaceChildren();
+  for (const s of list.samples.slice(-24)) {
+    const item = document.createElement("div");
+    item.className = "thumb";
+    item.setAttribute("role", "listitem");
+    const img = document.createElement("img");
+    img.alt = s.query;
+    img.title = `${s.id}: ${s.query}`;
+    fetch(`/captures/${s.id}/image`, { headers: auth() }).then((r) => r.ok && r.blob()).then((b) => b && (img.src = URL.createObjectURL(b)));
+    const del = document.createElement("button");
+    del.textContent = "Delete";
+    del.setAttribute("aria-label", `Delete sample ${s.id}`);
+    del.addEventListener("click", async () => {
+      await fetch(`/captures/${s.id}`, { method: "DELETE", headers: auth() });
+      await loadCaptures();
+    });
+    item.append(img, del);
+    thumbs.append(item);
+  }
+}
+
+// Fine-tuning: start a job, follow it with a progress bar, and show the model it leaves serving.
+async function followJob() {
+  const resp = await fetch("/finetune", { headers: auth() });
+  if (!resp.ok) return;
+  const job = await resp.json();
+  const p = job.progress || {};
+  const bar = $("job-progress");
+  bar.hidden = false;
+  bar.value = p.steps ? (p.stage === "training" ? p.step / p.steps : ["quantizing", "scoring_after", "done"].includes(p.stage) ? 1 : 0) : 0;
+  const eta = p.eta_s ? `, about ${Math.ceil(p.eta_s)} s left` : "";
+  const loss = p.loss != null ? `, loss ${p.loss.toFixed(3)}` : "";
+  window.zsgDemo.job = job;
+  if (job.state === "running") {
+    $("job-status").textContent = `Fine-tuning: ${p.stage || "starting"}${p.steps ? ` (step ${p.step} of ${p.steps}${loss}${eta})` : ""}`;
+    setTimeout(followJob, 1000);
+    return;
+  }
+  const r = p.report;
+  const scores = r ? ` Held-out accuracy ${(r.before * 100).toFixed(0)}% → ${(r.after * 100).toFixed(0)}% (${r.n} queries).` : "";
+  $("job-status").textContent = `${job.state}: ${job.message}.${scores}`;
+  $("finetune").disabled = false;
+  loadInfo();
+}
+
+$("finetune").addEventListener("click", async () => {
+  showError("");
+  const resp = await fetch("/finetune", { method: "POST", body: "{}", headers: { "Content-Type": "application/json", ...auth() } });
+  if (!resp.ok) return showError(await errorText(resp));
+  $("finetune").disabled = true;
+  followJob();
+});
+
+// The header names the serving model's version (it changes when a fine-tuned one is deployed).
+async function loadInfo() {
   try {
     const info = await (await fetch("/info")).json();
     $("model").textContent = `model ${info.model} · ${info.input_size.join("×")} input · CLAHE ${info.clahe ? "on" : "off"}`;
   } catch {
     $("model").textContent = "model info unavailable";
   }
-  await loadSamples();
-})();
+}
+
+loadCaptures();

@@ -5,7 +5,8 @@ import { test, before, after } from "node:test";
 import assert from "node:assert/strict";
 import { spawn } from "node:child_process";
 import { createInterface } from "node:readline";
-import { mkdirSync, readFileSync } from "node:fs";
+import { chmodSync, copyFileSync, mkdirSync, mkdtempSync, readdirSync, readFileSync, writeFileSync } from "node:fs";
+import { tmpdir } from "node:os";
 import { chromium } from "playwright-core";
 
 const root = new URL("../../", import.meta.url).pathname;
@@ -13,9 +14,29 @@ const bundle = process.env.ZSG_TEST_BUNDLE || `${root}target/fixture-bundle`;
 const artifacts = `${root}target/artifacts`;
 let server, base, browser;
 
+// A stand-in for the trainer (`python -m zsg_train fewshot`): it reports progress through the
+// job's stages, pausing in training, and ends saying the result is better, naming a copy of the
+// fixture bundle under another name; the page's loop is under test here, not the training.
+function fakeTrainer(dir) {
+  const tuned = `${dir}/tuned`;
+  mkdirSync(tuned);
+  for (const f of readdirSync(bundle)) copyFileSync(`${bundle}/${f}`, `${tuned}/${f}`);
+  const m = JSON.parse(readFileSync(`${tuned}/manifest.json`, "utf8"));
+  m.name = "zsg-fixture-tuned";
+  writeFileSync(`${tuned}/manifest.json`, JSON.stringify(m));
+  const report = JSON.stringify({ n: 2, before: 0.5, after: 1.0, gained: 1, lost: 0, p_value: 1.0, better: true, bundle: tuned });
+  const progress = (stage, step) => `echo '{"stage": "${stage}", "step": ${step}, "steps": 4, "loss": 0.4, "eta_s": 2, "message": "better: 1 held-out query gained, 0 lost", "report": ${stage === "done" ? report : "null"}}' > "$W/p.tmp" && mv "$W/p.tmp" "$W/progress.json"`;
+  const script = `#!/bin/sh\nwhile [ "$1" != "--work" ]; do shift; done\nW="$2"\n${progress("training", 1)}\nsleep 1\n${progress("training", 3)}\nsleep 1\n${progress("done", 4)}\n`;
+  writeFileSync(`${dir}/python`, script);
+  chmodSync(`${dir}/python`, 0o755);
+  return `${dir}/python`;
+}
+
 before(async () => {
   mkdirSync(artifacts, { recursive: true });
-  server = spawn(`${root}target/release/zsg`, ["serve", "--port", "0", "--model", bundle], { stdio: ["ignore", "pipe", "inherit"] });
+  const tmp = mkdtempSync(`${tmpdir()}/zsg-browser-`);
+  const args = ["serve", "--port", "0", "--model", bundle, "--capture-dir", `${tmp}/captures`, "--finetune-dir", `${tmp}/jobs`, "--train-python", fakeTrainer(tmp)];
+  server = spawn(`${root}target/release/zsg`, args, { stdio: ["ignore", "pipe", "inherit"] });
   const lines = createInterface({ input: server.stdout });
   base = await new Promise((resolve, reject) => {
     let addr = null;
@@ -159,4 +180,45 @@ test("with ZSG_API_KEY set, the key typed into the page is what lets it ground",
   } finally {
     keyed.kill();
   }
+});
+
+test("correct a wrong box by dragging, save it, see the count rise, fine-tune, and see the new model in the header", async () => {
+  const page = await browser.newPage({ viewport: { width: 1400, height: 1000 } });
+  const errors = [];
+  page.on("pageerror", (e) => errors.push(String(e)));
+  await page.goto(base + "/");
+  await page.getByRole("button", { name: /^1\./ }).click();
+  await page.waitForFunction(() => document.getElementById("summary").textContent.includes("loaded"));
+  await page.getByLabel("Phrase").fill("the bowl");
+  await page.getByLabel("Phrase").press("Enter");
+  await page.waitForFunction(() => window.zsgDemo.answer !== null, null, { timeout: 20000 });
+  const before = await page.evaluate(() => window.zsgDemo.captures);
+  await page.getByRole("button", { name: /Wrong/ }).click();
+  const view = await page.locator("#view").boundingBox();
+  await page.mouse.move(view.x + view.width * 0.1, view.y + view.height * 0.2);
+  await page.mouse.down();
+  await page.mouse.move(view.x + view.width * 0.3, view.y + view.height * 0.5, { steps: 5 });
+  await page.mouse.up();
+  await page.getByRole("button", { name: "Save this box as a sample" }).click();
+  await page.waitForFunction((n) => window.zsgDemo.captures === n + 1, before);
+  const sample = await (await fetch(`${base}/captures`)).json().then((l) => l.samples.at(-1));
+  // The dragged box, in the image's own pixels (the canvas may be drawn smaller).
+  const img = await page.evaluate(() => [window.zsgDemo.answer.image.width, window.zsgDemo.answer.image.height]);
+  assert.equal(sample.query, "the bowl");
+  assert.ok(Math.abs(sample.boxes[0][0] - img[0] * 0.1) <= 3 && Math.abs(sample.boxes[0][3] - img[1] * 0.5) <= 3, JSON.stringify(sample.boxes));
+  assert.equal(await page.locator("#thumbs img").count(), before + 1);
+  // The answer was right for another phrase: one click keeps it.
+  await page.getByRole("button", { name: /Right/ }).click();
+  await page.waitForFunction((n) => window.zsgDemo.captures === n + 2, before);
+  await page.getByRole("button", { name: "Fine-tune on these samples" }).click();
+  await page.waitForFunction(() => document.getElementById("job-status").textContent.includes("step"), null, { timeout: 10000 });
+  const midway = await page.locator("#job-progress").evaluate((p) => p.value);
+  await page.waitForFunction(() => window.zsgDemo.job?.state === "deployed", null, { timeout: 20000 });
+  await page.waitForFunction(() => document.getElementById("model").textContent.includes("zsg-fixture-tuned@"), null, { timeout: 5000 });
+  assert.equal(await page.locator("#job-progress").evaluate((p) => p.value), 1);
+  assert.ok(midway > 0 && midway < 1, `the bar moved through the job (${midway})`);
+  assert.match(await page.locator("#job-status").textContent(), /deployed: better.*50% → 100%/);
+  await page.screenshot({ path: `${artifacts}/teach.png` });
+  assert.deepEqual(errors, []);
+  await page.close();
 });
