@@ -169,7 +169,7 @@ pub(crate) enum ApiError {
     #[error(transparent)]
     Capture(#[from] CaptureError),
     /// A request's upload or frames do not fit the memory budget (now, or ever).
-    #[error("{0}")]
+    #[error("this request does not fit the server's memory budget: {0}")]
     Memory(BudgetError),
     /// A bug or an unexpected failure.
     #[error("internal error: {0}")]
