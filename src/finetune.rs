@@ -35,6 +35,8 @@ pub struct JobRequest {
     pub steps: usize,
     /// Every this-many-th captured sample is held out to check the result.
     pub holdout_every: usize,
+    /// Rendered scenes of the trained styles mixed into every batch (0: none).
+    pub replay_scenes: usize,
 }
 
 /// Where a job stands.
@@ -158,7 +160,8 @@ impl Jobs {
             .arg(abs(self.captures.dir()))
             .arg("--work")
             .arg(&dir)
-            .args(["--steps", &req.steps.to_string(), "--holdout-every", &req.holdout_every.to_string(), "--threads", &self.settings.threads.to_string()])
+            .args(["--steps", &req.steps.to_string(), "--holdout-every", &req.holdout_every.to_string(), "--replay-scenes", &req.replay_scenes.to_string()])
+            .args(["--threads", &self.settings.threads.to_string()])
             .current_dir(&self.settings.training_dir)
             .stdin(Stdio::null())
             .stdout(log)
@@ -166,6 +169,10 @@ impl Jobs {
             .kill_on_drop(true)
             // Its own process group, so that stopping it stops whatever it started too.
             .process_group(0);
+        // The job renders its replay scenes with this binary.
+        if let Ok(exe) = std::env::current_exe() {
+            cmd.env("ZSG_BIN", exe);
+        }
         // The server's allocator setting is for the server; training keeps glibc's defaults.
         if std::env::var_os("ZSG_MALLOC_SET").is_some() {
             cmd.env_remove("MALLOC_ARENA_MAX");

@@ -26,6 +26,10 @@ pub(crate) struct StartJob {
     /// Every Nth captured sample (in id order) is held out to check the result (default 4).
     #[schema(minimum = 2, maximum = 100)]
     pub holdout_every: Option<usize>,
+    /// Rendered scenes of the trained styles mixed into every batch against forgetting
+    /// (default 300; 0 for none).
+    #[schema(minimum = 0, maximum = 5000)]
+    pub replay_scenes: Option<usize>,
 }
 
 /// Start fine-tuning the serving bundle on the captured samples.
@@ -49,7 +53,11 @@ pub(crate) async fn start(State(app): State<Arc<AppState>>, body: Result<Json<St
     if !(2..=100).contains(&holdout_every) {
         return ApiError::Input(InputError::InvalidField { field: "holdout_every", problem: format!("{holdout_every} is not within 2..=100") }).into_response();
     }
-    match app.jobs.start(JobRequest { steps, holdout_every }) {
+    let replay_scenes = req.replay_scenes.unwrap_or(300);
+    if replay_scenes > 5000 {
+        return ApiError::Input(InputError::InvalidField { field: "replay_scenes", problem: format!("{replay_scenes} is not within 0..=5000") }).into_response();
+    }
+    match app.jobs.start(JobRequest { steps, holdout_every, replay_scenes }) {
         Ok(s) => (StatusCode::ACCEPTED, Json(s)).into_response(),
         Err(e) => ApiError::from(e).into_response(),
     }

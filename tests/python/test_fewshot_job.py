@@ -69,7 +69,7 @@ def test_captures_a_job_its_report_and_its_decision_under_continuous_requests(zs
 
         asker = threading.Thread(target=ask)
         asker.start()
-        started = call(f"{base}/finetune", "POST", {"steps": 2})
+        started = call(f"{base}/finetune", "POST", {"steps": 2, "replay_scenes": 10})
         assert started["state"] == "running"
         stages = set()
         deadline = time.time() + 600

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
 import time
 from dataclasses import replace
@@ -28,8 +29,6 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def synth_vocabulary() -> list[str]:
-    import subprocess
-
     zsg = os.environ.get("ZSG_BIN", str(ROOT / "target" / "release" / "zsg"))
     return subprocess.run([zsg, "synth", "--print-vocab"], check=True, capture_output=True, text=True).stdout.split()
 
@@ -109,6 +108,7 @@ def main(argv: list[str] | None = None) -> None:
     fs.add_argument("--batch", type=int, default=32)
     fs.add_argument("--lr", type=float, default=2e-4)
     fs.add_argument("--holdout-every", type=int, default=4, help="every Nth captured sample (in id order) is held out to check the result")
+    fs.add_argument("--replay-scenes", type=int, default=300, help="rendered scenes of the trained styles mixed into every batch against forgetting (0: none)")
     fs.add_argument("--progress", type=Path, help="the JSON progress file (default WORK/progress.json)")
     common(fs)
 
@@ -192,8 +192,8 @@ def main(argv: list[str] | None = None) -> None:
         progress = a.progress or a.work / "progress.json"
         a.work.mkdir(parents=True, exist_ok=True)
         try:
-            r = fewshot(a.bundle, a.captures, a.work, a.steps, a.batch, a.lr, a.holdout_every, a.threads, lambda p: write_progress(progress, p))
-        except (ValueError, OSError) as e:
+            r = fewshot(a.bundle, a.captures, a.work, a.steps, a.batch, a.lr, a.holdout_every, a.threads, a.replay_scenes, lambda p: write_progress(progress, p))
+        except (ValueError, OSError, subprocess.CalledProcessError) as e:
             write_progress(progress, Progress("failed", message=str(e)))
             sys.exit(f"fewshot: {e}")
         print(json.dumps(r))

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import subprocess
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -78,6 +79,20 @@ def split(captures: Path, out: Path, holdout_every: int) -> Split:
     return Split(out / "train", out / "holdout", len(rest), len(held))
 
 
+# What the default bundle was trained on: rendered into every batch beside the captures, so that
+# fine-tuning on a few samples does not forget the rest (the recipe of the model's few-shot
+# experiment, models/zsg-lite-synth/README.md).
+REPLAY_STYLES = "desk,kitchen,meeting-room,small-table"
+
+
+def render_replay(out: Path, scenes: int, seed: int = 1002) -> Path:
+    """`zsg synth` scenes of the trained styles (ZSG_BIN, or the repository's release binary)."""
+    zsg = os.environ.get("ZSG_BIN", str(Path(__file__).resolve().parents[2] / "target" / "release" / "zsg"))
+    args = [zsg, "synth", "--out", str(out), "--scenes", str(scenes), "--seed", str(seed), "--styles", REPLAY_STYLES, "--disambiguation", "0.5", "--split", "train"]
+    subprocess.run(args, check=True, capture_output=True)
+    return out
+
+
 def score(bundle: Path, data: Path, out: Path, threads: int) -> dict[str, bool]:
     """Per-query hits of the bundle's graph (as the server runs it) on `data`."""
     m = json.loads((bundle / "manifest.json").read_text())
@@ -89,9 +104,19 @@ def score(bundle: Path, data: Path, out: Path, threads: int) -> dict[str, bool]:
 
 
 def fewshot(
-    bundle: Path, captures: Path, work: Path, steps: int, batch: int = 32, lr: float = 2e-4, holdout_every: int = 4, threads: int = 2, report: Callable[[Progress], None] = lambda p: None
+    bundle: Path,
+    captures: Path,
+    work: Path,
+    steps: int,
+    batch: int = 32,
+    lr: float = 2e-4,
+    holdout_every: int = 4,
+    threads: int = 2,
+    replay_scenes: int = 300,
+    report: Callable[[Progress], None] = lambda p: None,
 ) -> dict:
-    """Runs the whole job in `work`; returns the report (also the last progress)."""
+    """Runs the whole job in `work` (with `replay_scenes` rendered scenes of the trained styles
+    mixed 1:1 into every batch; 0 for none); returns the report (also the last progress)."""
     work.mkdir(parents=True, exist_ok=True)
     started = time.time()
     report(Progress("splitting", started=started))
@@ -103,6 +128,7 @@ def fewshot(
     words = WordVectors.load(bundle, m["words"]["dim"])
     model, _ = checkpoint.load_model(bundle / "weights.pt")
     data = GroundingData(parts.train, pre, words)
+    replay = GroundingData(render_replay(work / "replay", replay_scenes), pre, words) if replay_scenes else None
     per_image = max(1, round(len(data.samples) / max(1, data.image_count)))
     cfg = TrainConfig(steps=steps, images_per_batch=max(1, batch // per_image), queries_per_image=per_image, lr=lr, backbone_lr=lr / 10, warmup=min(10, steps), checkpoint_every=max(10, steps // 4))
     t0 = time.time()
@@ -111,10 +137,17 @@ def fewshot(
         eta = (time.time() - t0) / step * (steps - step) if step else None
         report(Progress("training", step, steps, loss, rate, eta, f"{parts.train_count} samples", started=started))
 
-    train(model, data, work / "run", cfg, None, "cpu", None, on_step)
+    train(model, data, work / "run", cfg, None, "cpu", replay, on_step)
     report(Progress("quantizing", steps, steps, started=started))
     tuned = work / "bundle"
-    prov = dict(m.get("provenance", {}), finetuned_on=str(captures), finetune_steps=steps, finetune_samples=parts.train_count, finetune_heldout=parts.holdout_count)
+    prov = dict(
+        m.get("provenance", {}),
+        finetuned_on=str(captures),
+        finetune_steps=steps,
+        finetune_samples=parts.train_count,
+        finetune_heldout=parts.holdout_count,
+        finetune_replay=f"zsg synth --scenes {replay_scenes} --seed 1002 --styles {REPLAY_STYLES}" if replay_scenes else None,
+    )
     write_bundle(model.cpu(), tuned, m["name"] + "-ft", pre, words, m["words"]["max_query_len"], prov, decoding(m)[1])
     if m.get("boxes", {}).get("confidence"):
         # The bundle's calibration carries over: the same rule, read from the same kind of logits.
