@@ -17,6 +17,7 @@ import random
 import resource
 import struct
 import subprocess
+import tempfile
 import threading
 import time
 import zlib
@@ -77,7 +78,9 @@ def main() -> None:
     cases = payloads(np.random.default_rng(a.seed))
     zsg = a.zsg
     core_ok = lambda: resource.setrlimit(resource.RLIMIT_CORE, (resource.RLIM_INFINITY, resource.RLIM_INFINITY))  # noqa: E731
-    p = subprocess.Popen([str(zsg), "serve", "--port", "0"], stdout=subprocess.PIPE, text=True, preexec_fn=core_ok)
+    # Run in a directory of its own, outside the repository: a crash's core file lands there.
+    crash_dir = Path(tempfile.mkdtemp(prefix="zsg-soak-"))
+    p = subprocess.Popen([str(zsg), "serve", "--port", "0"], stdout=subprocess.PIPE, text=True, preexec_fn=core_ok, cwd=crash_dir)
     addr = p.stdout.readline().split("http://")[1].split()[0]
     while p.stdout.readline().strip() != "ready":
         pass
@@ -111,6 +114,7 @@ def main() -> None:
     bad = {k: n for k, n in counts.items() if k[1] >= 500 and k[1] not in (503, 504) or k[1] == -1}
     print(f"5xx other than 503/504, or no answer: {sum(bad.values())}")
     print(f"server peak RSS: {int(peak) // 1024 if peak != '?' else '?'} MiB")
+    print(f"core files, if any: {crash_dir}")
     print("server: " + ("died with " + (f"signal {-died}" if died < 0 else f"exit {died}") if died is not None else "alive to the end"))
 
 
