@@ -62,7 +62,7 @@ pub(crate) struct CaptureList {
 }
 
 /// Runs a capture-set operation off the async runtime.
-async fn on_disk<T: Send + 'static>(store: &Arc<CaptureStore>, f: impl FnOnce(&CaptureStore) -> Result<T, crate::capture::CaptureError> + Send + 'static) -> Result<T, ApiError> {
+pub(crate) async fn on_disk<T: Send + 'static>(store: &Arc<CaptureStore>, f: impl FnOnce(&CaptureStore) -> Result<T, crate::capture::CaptureError> + Send + 'static) -> Result<T, ApiError> {
     let store = store.clone();
     tokio::task::spawn_blocking(move || f(&store)).await.map_err(|e| ApiError::Internal(e.to_string()))?.map_err(ApiError::from)
 }
@@ -103,7 +103,7 @@ async fn add_capture(app: &Arc<AppState>, multipart: Result<Multipart, Multipart
         .run(move || -> Result<NewCapture, InputError> {
             let (frame, _depth) = input::frames(&form.image, form.depth.as_deref(), form.depth_scale, form.intrinsics, &limits)?;
             check::boxes_within(&form.boxes, frame.width, frame.height)?;
-            if form.depth.as_deref().is_some_and(|d| d.starts_with(b"II*\0") || d.starts_with(b"MM\0*")) {
+            if form.depth.as_deref().is_some_and(input::depth::is_tiff) {
                 return Err(InputError::InvalidDepth("captures keep depth as a 16-bit PNG (the dataset format's); send it as one".into()));
             }
             let rgb_ext = if form.image.starts_with(&[0xFF, 0xD8]) { "jpg" } else { "png" };

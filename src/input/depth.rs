@@ -32,7 +32,8 @@ pub fn decode(bytes: &[u8], scale: Option<f32>, max_pixels: u64) -> Result<Depth
     Ok(from_units(w, h, g.into_raw(), scale))
 }
 
-fn is_tiff(bytes: &[u8]) -> bool {
+/// Whether the bytes are a TIFF (either byte order).
+pub fn is_tiff(bytes: &[u8]) -> bool {
     bytes.starts_with(b"II*\0") || bytes.starts_with(b"MM\0*")
 }
 

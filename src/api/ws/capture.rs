@@ -42,8 +42,7 @@ pub(super) async fn capture(app: &AppState, frame: Option<Frame>, st: Settings, 
         })
         .await
         .map_err(|e| ApiError::Internal(e.to_string()))??;
-    let store = app.captures.clone();
-    tokio::task::spawn_blocking(move || store.add(new)).await.map_err(|e| ApiError::Internal(e.to_string()))?.map_err(ApiError::from)
+    crate::api::capture::on_disk(&app.captures, move |store| store.add(new)).await
 }
 
 /// A raw frame (its size already checked by the parser) as PNG.
