@@ -29,7 +29,7 @@ pub struct FinetuneSettings {
 }
 
 /// What a job is asked to do.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 pub struct JobRequest {
     /// Fine-tuning steps.
     pub steps: usize,
@@ -37,6 +37,9 @@ pub struct JobRequest {
     pub holdout_every: usize,
     /// Rendered scenes of the trained styles mixed into every batch (0: none).
     pub replay_scenes: usize,
+    /// A dataset to check the result on instead of held-out captures (then every capture trains):
+    /// a few held-out captures cannot show a gain of a few points.
+    pub holdout: Option<PathBuf>,
 }
 
 /// Where a job stands.
@@ -162,6 +165,7 @@ impl Jobs {
             .arg(&dir)
             .args(["--steps", &req.steps.to_string(), "--holdout-every", &req.holdout_every.to_string(), "--replay-scenes", &req.replay_scenes.to_string()])
             .args(["--threads", &self.settings.threads.to_string()])
+            .args(req.holdout.iter().flat_map(|h| [std::ffi::OsString::from("--holdout"), abs(h).into_os_string()]))
             .current_dir(&self.settings.training_dir)
             .stdin(Stdio::null())
             .stdout(log)

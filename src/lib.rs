@@ -11,7 +11,8 @@
 //! `grounding`, `synth` (the renderer, a tool beside the core), `capture` (the fine-tuning
 //! samples) → `input` → `preprocess` → `batcher` → `model` → `dataset`, `geometry` → the leaves
 //! every layer may use: `camera`, `frame`, `hash`, `metrics`, `progress`, `shutdown`, `config`,
-//! `priority`, `allocator`.
+//! `priority`, `allocator`. Beside them all, `remote` (`zsg finetune`) only speaks HTTP to a
+//! running server.
 
 pub mod allocator;
 pub mod api;
@@ -36,6 +37,7 @@ pub mod models;
 pub mod preprocess;
 pub(crate) mod priority;
 pub mod progress;
+pub mod remote;
 pub mod server;
 pub mod shutdown;
 pub mod synth;

@@ -34,6 +34,11 @@ enum Command {
     Ground(GroundArgs),
     /// Render a synthetic RGB-D tabletop dataset with referring expressions.
     Synth(SynthArgs),
+    /// Fine-tune a running server's model on its captured samples, and follow the job to its end.
+    ///
+    /// Exits 0 when the new model went into service, 3 when it was not better (the old one
+    /// stays), 1 when the job failed or was stopped. Ctrl-C stops the job.
+    Finetune(FinetuneArgs),
     /// Print the OpenAPI document.
     Openapi,
     /// Print how a bundle tokenises and looks up phrases (JSON lines), for parity checks.
@@ -87,6 +92,34 @@ struct GroundArgs {
     /// Model and runtime.
     #[command(flatten)]
     model: ModelArgs,
+}
+
+#[derive(clap::Args)]
+struct FinetuneArgs {
+    /// The server's base URL.
+    #[arg(long, env = "ZSG_SERVER", default_value = "http://127.0.0.1:8080")]
+    server: String,
+    /// The server's bearer token (its ZSG_API_KEY), when it has one.
+    #[arg(long, env = "ZSG_API_KEY", hide_env_values = true)]
+    api_key: Option<String>,
+    /// Fine-tuning steps (default: the server's).
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Every Nth captured sample is held out to check the result (default: the server's).
+    #[arg(long)]
+    holdout_every: Option<usize>,
+    /// Rendered scenes of the trained styles mixed into every batch (default: the server's).
+    #[arg(long)]
+    replay_scenes: Option<usize>,
+    /// A dataset directory on the server to check the result on instead of held-out captures.
+    #[arg(long)]
+    holdout: Option<String>,
+    /// Start the job, print it and return without following it.
+    #[arg(long)]
+    detach: bool,
+    /// Seconds between progress polls.
+    #[arg(long, default_value_t = 1.0)]
+    poll_s: f64,
 }
 
 #[derive(clap::Args)]
@@ -233,6 +266,19 @@ fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn finetune_cmd(a: FinetuneArgs) -> anyhow::Result<()> {
+    use zsg_serve::remote::{self, JobOptions, Outcome, Remote};
+    anyhow::ensure!(a.poll_s.is_finite() && a.poll_s > 0.0, "--poll-s must be a positive number of seconds");
+    let remote = Remote::new(&a.server, a.api_key)?;
+    let opts = JobOptions { steps: a.steps, holdout_every: a.holdout_every, replay_scenes: a.replay_scenes, holdout: a.holdout };
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    match runtime.block_on(remote::finetune(&remote, &opts, a.detach, Duration::from_secs_f64(a.poll_s)))? {
+        Outcome::Deployed => Ok(()),
+        Outcome::Rejected => std::process::exit(3),
+        Outcome::Stopped => std::process::exit(1),
+    }
+}
+
 fn tokenize_cmd(dir: PathBuf, texts: Vec<String>) -> anyhow::Result<()> {
     let (_, pre) = Bundle::preprocessor(&dir)?;
     for text in texts {
@@ -252,6 +298,7 @@ fn main() -> anyhow::Result<()> {
         }
         Command::Ground(a) => ground_cmd(a),
         Command::Synth(a) => synth_cmd(a),
+        Command::Finetune(a) => finetune_cmd(a),
         Command::Openapi => {
             print!("{}", zsg_serve::api::openapi::json());
             Ok(())

@@ -26,6 +26,7 @@ fn fake_trainer(dir: &std::path::Path, better: bool, bundle: &std::path::Path, p
     let report = json!({"n": 4, "before": 0.25, "after": if better { 0.75 } else { 0.25 }, "gained": if better { 2 } else { 0 }, "lost": 0, "p_value": 0.5, "better": better, "bundle": bundle});
     let text = format!(
         r#"#!/bin/sh
+echo "$@" > "$(dirname "$0")/args.txt"
 while [ "$1" != "--work" ]; do shift; done
 W="$2"
 echo '{{"stage": "training", "step": 1, "steps": 2, "loss": 0.5, "images_per_s": 3.0, "eta_s": 1.0, "message": ""}}' > "$W/p.tmp" && mv "$W/p.tmp" "$W/progress.json"
@@ -127,4 +128,36 @@ async fn a_running_job_can_be_stopped_and_a_missing_training_environment_is_name
     let body: Value = r.json().await.unwrap();
     assert_eq!(body["error_type"], "training_unavailable");
     assert!(body["error"].as_str().unwrap().contains("make finetune-env"), "{body}");
+}
+
+/// `zsg finetune` with `args`, against `s`: exit code, stdout, stderr.
+fn finetune_cli(s: &Server, args: &[&str]) -> (Option<i32>, String, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_zsg")).arg("finetune").args(["--server", &s.url(""), "--poll-s", "0.1"]).args(args).output().unwrap();
+    (out.status.code(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+#[test]
+fn zsg_finetune_follows_a_job_to_its_end_and_exits_by_what_became_of_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let tuned = edited_fixture(|m| m["name"] = "zsg-fixture-tuned".into());
+    let trainer = fake_trainer(tmp.path(), true, tuned.path(), 0.5);
+    let check = tmp.path().join("check");
+    std::fs::create_dir_all(&check).unwrap();
+    std::fs::write(check.join("samples.jsonl"), "").unwrap();
+    let s = Server::start(&["--train-python", trainer.to_str().unwrap(), "--capture-dir", tmp.path().join("c").to_str().unwrap(), "--finetune-dir", tmp.path().join("jobs").to_str().unwrap()]);
+    let (code, stdout, stderr) = finetune_cli(&s, &["--steps", "7", "--holdout", check.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{stderr}");
+    let end: Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(end["state"], "deployed");
+    assert!(stderr.contains("training step 1/2, loss 0.500"), "progress shown: {stderr}");
+    let args = std::fs::read_to_string(tmp.path().join("args.txt")).unwrap();
+    assert!(args.contains("--steps 7") && args.contains(&format!("--holdout {}", check.display())), "the job got the settings: {args}");
+    fake_trainer(tmp.path(), false, tuned.path(), 0.1);
+    let (code, _, stderr) = finetune_cli(&s, &[]);
+    assert_eq!(code, Some(3), "not better exits 3: {stderr}");
+    assert!(stderr.contains("rejected: not better"), "{stderr}");
+    // A check set that is not a dataset is refused before anything starts, with the reason.
+    let (code, _, stderr) = finetune_cli(&s, &["--holdout", "/nonexistent"]);
+    assert_eq!(code, Some(1));
+    assert!(stderr.contains("422") && stderr.contains("holds no samples.jsonl"), "{stderr}");
 }

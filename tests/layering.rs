@@ -20,6 +20,7 @@ const LAYERS: &[&[&str]] = &[
     &["api"],
     &["listen"],
     &["server"],
+    &["remote"],
 ];
 
 fn layer(module: &str) -> Option<usize> {

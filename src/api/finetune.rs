@@ -30,6 +30,10 @@ pub(crate) struct StartJob {
     /// (default 300; 0 for none).
     #[schema(minimum = 0, maximum = 5000)]
     pub replay_scenes: Option<usize>,
+    /// A dataset directory on the server (format v1, e.g. samples kept aside from the same
+    /// domain) to check the result on; every captured sample then trains. Default: held-out
+    /// captures, which with few samples can only show large changes.
+    pub holdout: Option<String>,
 }
 
 /// Start fine-tuning the serving bundle on the captured samples.
@@ -57,7 +61,12 @@ pub(crate) async fn start(State(app): State<Arc<AppState>>, body: Result<Json<St
     if replay_scenes > 5000 {
         return ApiError::Input(InputError::InvalidField { field: "replay_scenes", problem: format!("{replay_scenes} is not within 0..=5000") }).into_response();
     }
-    match app.jobs.start(JobRequest { steps, holdout_every, replay_scenes }) {
+    let holdout = req.holdout.map(std::path::PathBuf::from);
+    if let Some(h) = holdout.as_ref().filter(|h| !h.join("samples.jsonl").is_file()) {
+        let problem = format!("{} holds no samples.jsonl: name a dataset directory (format v1) on the server", h.display());
+        return ApiError::Input(InputError::InvalidField { field: "holdout", problem }).into_response();
+    }
+    match app.jobs.start(JobRequest { steps, holdout_every, replay_scenes, holdout }) {
         Ok(s) => (StatusCode::ACCEPTED, Json(s)).into_response(),
         Err(e) => ApiError::from(e).into_response(),
     }

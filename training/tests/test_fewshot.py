@@ -37,6 +37,18 @@ def test_too_few_samples_to_hold_some_out_are_refused_with_the_count(tmp_path: P
         split(captures(tmp_path, 3), tmp_path / "job", 4)
 
 
+def test_with_a_named_check_set_every_sample_trains_and_the_check_is_that_set(tmp_path: Path) -> None:
+    check = tmp_path / "check"
+    check.mkdir()
+    (check / "samples.jsonl").write_text('{"id": "a"}\n{"id": "b"}\n{"id": "c"}\n')
+    parts = split(captures(tmp_path, 5), tmp_path / "job", 4, check)
+    assert (parts.train_count, parts.holdout_count, parts.holdout) == (5, 3, check)
+    assert len((parts.train / "samples.jsonl").read_text().splitlines()) == 5
+    (check / "samples.jsonl").write_text("")
+    with pytest.raises(ValueError, match="0 in the held-out set"):
+        split(captures(tmp_path / "again", 5), tmp_path / "job2", 4, check)
+
+
 def test_the_progress_file_is_replaced_whole(tmp_path: Path) -> None:
     f = tmp_path / "progress.json"
     write_progress(f, Progress("training", step=3, steps=10, loss=0.5))

@@ -109,6 +109,7 @@ def main(argv: list[str] | None = None) -> None:
     fs.add_argument("--lr", type=float, default=2e-4)
     fs.add_argument("--holdout-every", type=int, default=4, help="every Nth captured sample (in id order) is held out to check the result")
     fs.add_argument("--replay-scenes", type=int, default=300, help="rendered scenes of the trained styles mixed into every batch against forgetting (0: none)")
+    fs.add_argument("--holdout", type=Path, help="a dataset to check the result on (every captured sample then trains), instead of held-out captures")
     fs.add_argument("--progress", type=Path, help="the JSON progress file (default WORK/progress.json)")
     common(fs)
 
@@ -192,7 +193,7 @@ def main(argv: list[str] | None = None) -> None:
         progress = a.progress or a.work / "progress.json"
         a.work.mkdir(parents=True, exist_ok=True)
         try:
-            r = fewshot(a.bundle, a.captures, a.work, a.steps, a.batch, a.lr, a.holdout_every, a.threads, a.replay_scenes, lambda p: write_progress(progress, p))
+            r = fewshot(a.bundle, a.captures, a.work, a.steps, a.batch, a.lr, a.holdout_every, a.threads, a.replay_scenes, lambda p: write_progress(progress, p), a.holdout)
         except (ValueError, OSError, subprocess.CalledProcessError) as e:
             write_progress(progress, Progress("failed", message=str(e)))
             sys.exit(f"fewshot: {e}")

@@ -58,25 +58,37 @@ class Split:
     holdout_count: int
 
 
-def split(captures: Path, out: Path, holdout_every: int) -> Split:
+def split(captures: Path, out: Path, holdout_every: int, named_holdout: Path | None = None) -> Split:
     """Every `holdout_every`-th sample (in id order) into OUT/holdout, the rest into OUT/train,
-    each a dataset of its own with its frames copied (the capture set may change meanwhile)."""
+    each a dataset of its own with its frames copied (the capture set may change meanwhile).
+    With `named_holdout` (a dataset the operator keeps for checking) every sample trains and the
+    check runs on that set instead."""
     lines = (captures / "samples.jsonl").read_text().splitlines() if (captures / "samples.jsonl").exists() else []
     samples = sorted((json.loads(line) for line in lines if line.strip()), key=lambda s: s["id"])
+    if named_holdout is not None:
+        named = [line for line in (named_holdout / "samples.jsonl").read_text().splitlines() if line.strip()]
+        if not samples or not named:
+            raise ValueError(f"{len(samples)} captured samples, {len(named)} in the held-out set {named_holdout}: fine-tuning needs at least one of each")
+        _copy(captures, out / "train", samples)
+        return Split(out / "train", named_holdout, len(samples), len(named))
     held = [s for i, s in enumerate(samples) if i % holdout_every == holdout_every - 1]
     rest = [s for i, s in enumerate(samples) if i % holdout_every != holdout_every - 1]
     if not held or not rest:
         raise ValueError(f"{len(samples)} captured samples: fine-tuning needs at least {holdout_every} (every {holdout_every}th is held out to check the result)")
-    for name, part in (("train", rest), ("holdout", held)):
-        d = out / name
-        for s in part:
-            for key in ("image", "depth"):
-                if s.get(key):
-                    (d / s[key]).parent.mkdir(parents=True, exist_ok=True)
-                    shutil.copyfile(captures / s[key], d / s[key])
-        (d / "samples.jsonl").parent.mkdir(parents=True, exist_ok=True)
-        (d / "samples.jsonl").write_text("".join(json.dumps(s) + "\n" for s in part))
+    _copy(captures, out / "train", rest)
+    _copy(captures, out / "holdout", held)
     return Split(out / "train", out / "holdout", len(rest), len(held))
+
+
+def _copy(captures: Path, d: Path, part: list[dict]) -> None:
+    """`part` of the capture set as a dataset of its own in `d`, frames copied."""
+    for s in part:
+        for key in ("image", "depth"):
+            if s.get(key):
+                (d / s[key]).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(captures / s[key], d / s[key])
+    d.mkdir(parents=True, exist_ok=True)
+    (d / "samples.jsonl").write_text("".join(json.dumps(s) + "\n" for s in part))
 
 
 # What the default bundle was trained on: rendered into every batch beside the captures, so that
@@ -114,13 +126,15 @@ def fewshot(
     threads: int = 2,
     replay_scenes: int = 300,
     report: Callable[[Progress], None] = lambda p: None,
+    holdout: Path | None = None,
 ) -> dict:
     """Runs the whole job in `work` (with `replay_scenes` rendered scenes of the trained styles
-    mixed 1:1 into every batch; 0 for none); returns the report (also the last progress)."""
+    mixed 1:1 into every batch; 0 for none; checked on `holdout` when given, else on held-out
+    captures); returns the report (also the last progress)."""
     work.mkdir(parents=True, exist_ok=True)
     started = time.time()
     report(Progress("splitting", started=started))
-    parts = split(captures, work / "data", holdout_every)
+    parts = split(captures, work / "data", holdout_every, holdout)
     report(Progress("scoring_before", steps=steps, started=started, message=f"{parts.holdout_count} held-out queries"))
     before = score(bundle, parts.holdout, work / "before", threads)
     m = json.loads((bundle / "manifest.json").read_text())
@@ -146,6 +160,7 @@ def fewshot(
         finetune_steps=steps,
         finetune_samples=parts.train_count,
         finetune_heldout=parts.holdout_count,
+        finetune_checked_on=str(holdout) if holdout else "held-out captures",
         finetune_replay=f"zsg synth --scenes {replay_scenes} --seed 1002 --styles {REPLAY_STYLES}" if replay_scenes else None,
     )
     write_bundle(model.cpu(), tuned, m["name"] + "-ft", pre, words, m["words"]["max_query_len"], prov, decoding(m)[1])
