@@ -105,7 +105,7 @@ test: lint build ort fixture venv-train chromium
 	cargo test --release --locked
 	$(TEST_VENV)/bin/python -m pytest -q tests/python
 	cd training && $(TRAIN_VENV)/bin/python -m pytest -q tests
-	CHROMIUM=$(CHROMIUM) node --test tests/browser/
+	CHROMIUM=$(CHROMIUM) PYTHON=$(TEST_VENV)/bin/python node --test tests/browser/
 
 bench: build ort fixture
 	cargo bench --locked

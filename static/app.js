@@ -287,9 +287,11 @@ async function startLive() {
   let id = 0;
   let inFlight = false;
   const times = [];
-  const live = { ws, stream, running: true };
+  const live = { ws, stream, running: true, captureNext: false };
   state.live = live;
+  window.zsgDemo.live = { results: 0, rate: 0, boxes: [], captured: [] };
   $("live").textContent = "Stop live";
+  $("live-capture").hidden = false;
   const send = () => {
     if (!live.running || ws.readyState !== WebSocket.OPEN) return;
     if (!inFlight) {
@@ -307,14 +309,32 @@ async function startLive() {
     if (typeof e.data !== "string") return;
     const m = JSON.parse(e.data);
     if (m.type === "error") showError(`${m.error_type}: ${m.error}`);
+    if (m.type === "captured") {
+      window.zsgDemo.live.captured.push(m.sample.id);
+      $("live-status").textContent = `Captured frame ${m.frame_id} as ${m.sample.id}.`;
+      return loadCaptures();
+    }
     if (m.type !== "result") return;
+    // The server's newest frame is the one just answered until the next is sent: a capture
+    // asked for now records this frame with this box.
+    const best = m.boxes[0];
+    if (live.captureNext && best) {
+      live.captureNext = false;
+      ws.send(JSON.stringify({ type: "capture", boxes: [[best.x1, best.y1, best.x2, best.y2]] }));
+    }
     inFlight = false;
     state.bitmap = await createImageBitmap(grab);
     draw(m.boxes, m.query);
     const now = performance.now();
     times.push(now);
     while (times.length && now - times[0] > 2000) times.shift();
-    $("summary").textContent = `Live: ${(times.length / 2).toFixed(1)} results/s · latency ${m.latency_ms.toFixed(0)} ms · frame ${m.frame_id}`;
+    const rate = times.length / 2;
+    Object.assign(window.zsgDemo.live, { results: window.zsgDemo.live.results + 1, rate, boxes: m.boxes });
+    $("summary").textContent = `Live: ${rate.toFixed(1)} results/s · latency ${m.latency_ms.toFixed(0)} ms · frame ${m.frame_id}`;
+  };
+  $("live-capture").onclick = () => {
+    live.captureNext = true;
+    $("live-status").textContent = "Capturing the next answer that has a box…";
   };
   ws.onclose = () => stopLive();
   $("query").addEventListener("change", () => ws.readyState === WebSocket.OPEN && ws.send(JSON.stringify({ type: "config", query: $("query").value })));
@@ -328,6 +348,8 @@ function stopLive() {
   if (live.ws.readyState === WebSocket.OPEN) live.ws.close();
   state.live = null;
   $("live").textContent = "Live webcam";
+  $("live-capture").hidden = true;
+  $("live-status").textContent = "";
 }
 
 $("live").addEventListener("click", () => (state.live ? stopLive() : startLive()));

@@ -3,7 +3,7 @@
 
 import { test, before, after } from "node:test";
 import assert from "node:assert/strict";
-import { spawn } from "node:child_process";
+import { execFileSync, spawn } from "node:child_process";
 import { createInterface } from "node:readline";
 import { chmodSync, copyFileSync, mkdirSync, mkdtempSync, readdirSync, readFileSync, writeFileSync } from "node:fs";
 import { tmpdir } from "node:os";
@@ -46,11 +46,14 @@ before(async () => {
     });
     server.on("exit", (c) => reject(new Error(`server exited ${c}`)));
   });
-  browser = await chromium.launch({
-    executablePath: process.env.CHROMIUM || "/usr/bin/chromium",
-    args: ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"],
-  });
+  browser = await launch([]);
 });
+
+const chromiumArgs = ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"];
+
+function launch(extra) {
+  return chromium.launch({ executablePath: process.env.CHROMIUM || "/usr/bin/chromium", args: [...chromiumArgs, ...extra] });
+}
 
 after(async () => {
   await browser?.close();
@@ -221,4 +224,52 @@ test("correct a wrong box by dragging, save it, see the count rise, fine-tune, a
   await page.screenshot({ path: `${artifacts}/teach.png` });
   assert.deepEqual(errors, []);
   await page.close();
+});
+
+test("live webcam, from Chromium's fake camera playing rendered frames: boxes drawn, the rate shown, a capture taken from the stream", async () => {
+  const tmp = mkdtempSync(`${tmpdir()}/zsg-camera-`);
+  execFileSync(`${root}target/release/zsg`, ["synth", "--out", `${tmp}/frames`, "--scenes", "4", "--seed", "7"]);
+  execFileSync(process.env.PYTHON || "python3", [`${root}tools/fake_camera.py`, "--data", `${tmp}/frames`, "--out", `${tmp}/camera.y4m`]);
+  const cam = await launch(["--use-fake-ui-for-media-stream", "--use-fake-device-for-media-stream", `--use-file-for-fake-video-capture=${tmp}/camera.y4m`]);
+  try {
+    const page = await cam.newPage({ viewport: { width: 1400, height: 1000 } });
+    const errors = [];
+    page.on("pageerror", (e) => errors.push(String(e)));
+    await page.goto(base + "/");
+    await page.waitForFunction(() => typeof window.zsgDemo.captures === "number");
+    const before = await page.evaluate(() => window.zsgDemo.captures);
+    await page.getByLabel("Phrase").fill("the mug");
+    await page.getByRole("button", { name: "Live webcam" }).click();
+    await page.waitForFunction(() => window.zsgDemo.live?.results >= 10, null, { timeout: 60000 });
+    const live = await page.evaluate(() => ({ ...window.zsgDemo.live, drawn: window.zsgDemo.drawn }));
+    assert.ok(live.boxes.length > 0 && live.drawn.length === live.boxes.length, `boxes drawn: ${JSON.stringify(live)}`);
+    const summary = await page.locator("#summary").textContent();
+    const rate = Number(/Live: ([\d.]+) results\/s/.exec(summary)?.[1]);
+    assert.ok(rate > 0, `the achieved rate is shown: ${summary}`);
+    // The frame on the canvas is the camera's, not a blank one.
+    const spread = await page.evaluate(() => {
+      const c = document.getElementById("view");
+      const d = c.getContext("2d").getImageData(0, 0, c.width, c.height).data;
+      let lo = 255, hi = 0;
+      for (let i = 0; i < d.length; i += 4) (lo = Math.min(lo, d[i])), (hi = Math.max(hi, d[i]));
+      return hi - lo;
+    });
+    assert.ok(spread > 50, `the live frame is drawn (red spread ${spread})`);
+    // Right / Wrong act on an uploaded image's answer, not on the stream's.
+    assert.equal(await page.getByRole("button", { name: /Right/ }).isVisible(), false);
+    await page.getByRole("button", { name: "Capture this answer" }).click();
+    await page.waitForFunction(() => window.zsgDemo.live.captured.length === 1, null, { timeout: 20000 });
+    await page.waitForFunction((n) => window.zsgDemo.captures === n + 1, before, { timeout: 10000 });
+    const id = await page.evaluate(() => window.zsgDemo.live.captured[0]);
+    const sample = await (await fetch(`${base}/captures/${id}`)).json();
+    assert.equal(sample.query, "the mug");
+    assert.deepEqual([sample.width, sample.height], [640, 480], "the camera's frame was stored");
+    assert.equal(sample.boxes.length, 1);
+    assert.match(await page.locator("#live-status").textContent(), new RegExp(`Captured frame \\d+ as ${id}`));
+    await page.screenshot({ path: `${artifacts}/live.png` });
+    await page.getByRole("button", { name: "Stop live" }).click();
+    assert.deepEqual(errors, []);
+  } finally {
+    await cam.close();
+  }
 });
