@@ -21,7 +21,7 @@ export ZSG_ORT_LIB ?= $(ORT_LIB)
 
 CHROMIUM ?= /usr/bin/chromium
 
-.PHONY: run test lint build ort fixture openapi bench bench-peer venv-test venv-train finetune-env test-python train-python chromium
+.PHONY: run test lint build ort fixture openapi bench bench-peer venv-test venv-train finetune-env test-python train-python chromium ros-deps ros-msgs ros-test
 
 run: build ort
 	$(BIN) serve
@@ -38,6 +38,33 @@ chromium:
 	@command -v $(CHROMIUM) >/dev/null || { SUDO=$$([ "$$(id -u)" = 0 ] || echo sudo); \
 		$$SUDO apt-get update -qq && $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium \
 		|| { echo "install Chromium for the browser test: sudo apt-get install chromium (or set CHROMIUM=/path/to/chromium)"; exit 1; }; }
+
+# ROS 1 from Debian for the bridge (ros/zsg_ros), run by Debian's own Python (the one rospy is
+# built for): installed when missing, as Chromium is.
+ROS_PYTHON := /usr/bin/python3
+ROS_DEBS := ros-core python3-rospy python3-actionlib python3-message-filters python3-sensor-msgs python3-geometry-msgs \
+	python3-std-msgs python3-actionlib-msgs python3-genpy libactionlib-msgs-dev ros-sensor-msgs ros-geometry-msgs ros-std-msgs \
+	ros-actionlib-msgs python3-websocket python3-numpy python3-opencv python3-pytest
+ROS_OUT := target/ros/python
+ros-deps:
+	@missing=$$(for p in $(ROS_DEBS); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null | grep -q "install ok installed" || echo $$p; done); \
+	[ -z "$$missing" ] || { SUDO=$$([ "$$(id -u)" = 0 ] || echo sudo); echo "installing ROS 1 from Debian: $$missing"; \
+		$$SUDO apt-get update -qq && $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$missing \
+		|| { echo "install ROS 1 for the bridge: sudo apt-get install $$missing"; exit 1; }; }
+
+# The Ground action's message classes, as catkin would generate them (without a workspace).
+ros-msgs: ros-deps
+	rm -rf $(ROS_OUT) target/ros/msg && mkdir -p $(ROS_OUT)/zsg_ros/msg target/ros/msg
+	$(ROS_PYTHON) /usr/lib/actionlib_msgs/genaction.py -o target/ros/msg ros/zsg_ros/action/Ground.action
+	for f in target/ros/msg/*.msg; do $(ROS_PYTHON) /usr/lib/genpy/genmsg_py.py -p zsg_ros -o $(ROS_OUT)/zsg_ros/msg \
+		-Izsg_ros:target/ros/msg -Istd_msgs:/usr/share/std_msgs/msg -Isensor_msgs:/usr/share/sensor_msgs/msg \
+		-Igeometry_msgs:/usr/share/geometry_msgs/msg -Iactionlib_msgs:/usr/share/actionlib_msgs/msg $$f || exit 1; done
+	$(ROS_PYTHON) /usr/lib/genpy/genmsg_py.py --initpy -p zsg_ros -o $(ROS_OUT)/zsg_ros/msg
+	cp ros/zsg_ros/src/zsg_ros/__init__.py $(ROS_OUT)/zsg_ros/__init__.py
+
+# The bridge's tests: conversions, and the node against a real roscore and zsg serve.
+ros-test: build ort ros-msgs
+	PYTHONPATH=$(CURDIR)/ros/zsg_ros/src:$(CURDIR)/$(ROS_OUT) ZSG_BIN=$(CURDIR)/target/release/zsg $(ROS_PYTHON) -m pytest -q -s -p no:cacheprovider -W ignore::DeprecationWarning ros/zsg_ros/test
 
 $(TEST_VENV)/.ok: $(TEST_LOCK)
 	@mkdir -p $(CACHE)
@@ -101,11 +128,12 @@ lint: venv-test node_modules/.package-lock.json
 	$(TEST_VENV)/bin/ruff format --check .
 	$(TEST_VENV)/bin/python tools/check_licences.py
 
-test: lint build ort fixture venv-train chromium
+test: lint build ort fixture venv-train chromium ros-msgs
 	cargo test --release --locked
 	$(TEST_VENV)/bin/python -m pytest -q tests/python
 	cd training && $(TRAIN_VENV)/bin/python -m pytest -q tests
 	CHROMIUM=$(CHROMIUM) PYTHON=$(TEST_VENV)/bin/python node --test tests/browser/
+	$(MAKE) --no-print-directory ros-test
 
 bench: build ort fixture
 	cargo bench --locked

@@ -1,0 +1,253 @@
+"""The ROS 1 node `zsg_bridge`: a robot's RGB-D camera and captions in, zsg-serve's answers out
+as the standard messages a grasp planner reads.
+
+Subscribes (remap them in the launch file) to `image` (`sensor_msgs/Image`, or
+`sensor_msgs/CompressedImage` with `~compressed`), `depth` (`sensor_msgs/Image`, 16UC1 mm or
+32FC1 m, registered to the colour image) and `camera_info` (the depth camera's), synchronised
+by approximate time, and to `caption` (`std_msgs/String`). Every synchronised frame goes to
+zsg-serve over one WebSocket stream (`zsg_ros.link`: newest frame only, reconnecting). In
+`on_query` mode (the default, the paper's) a caption grounds the newest frame; in `continuous`
+mode every frame is grounded with the last caption. Each answer is published on `~result`
+(the answer as JSON), `~roi` (the best box), `~annotated` (the frame with its boxes), `~cloud`
+(the best box's object as x y z rgb, in the depth image's frame and stamp) and `~centroid`. The
+action `~ground` (`zsg_ros/Ground`) answers one phrase with all of these."""
+
+from __future__ import annotations
+
+import json
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import actionlib
+import message_filters
+import numpy as np
+import rospy
+from geometry_msgs.msg import PointStamped
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2, PointField, RegionOfInterest
+from std_msgs.msg import String
+
+from zsg_ros import wire
+from zsg_ros.link import Link, Request
+from zsg_ros.msg import GroundAction, GroundFeedback, GroundResult
+
+# Frames kept for publishing their answers (headers, pixels): a few seconds at 30 Hz.
+KEEP_FRAMES = 90
+
+
+@dataclass
+class Sent:
+    """A frame sent to zsg-serve, kept to publish its answer with its own headers and pixels."""
+
+    rgb_header: object
+    depth_header: object | None
+    pixels: np.ndarray | None  # RGB, for the annotated image (None: compressed, decoded when needed)
+    compressed: bytes | None
+
+
+@dataclass
+class Answer:
+    """One zsg-serve answer as ROS messages."""
+
+    rois: list[RegionOfInterest]
+    scores: list[float]
+    confidences: list[float]
+    cloud: PointCloud2 | None
+    centroid: PointStamped | None
+
+
+class Bridge:
+    """The node's state: its parameters, the stream, the frames sent, the publishers."""
+
+    def __init__(self) -> None:
+        self.server = rospy.get_param("~server", "ws://127.0.0.1:8080/ws")
+        self.mode = rospy.get_param("~mode", "on_query")
+        if self.mode not in ("on_query", "continuous"):
+            raise ValueError(f"~mode must be on_query or continuous, not {self.mode!r}")
+        self.top_k = int(rospy.get_param("~top_k", 1))
+        self.compressed = bool(rospy.get_param("~compressed", False))
+        self.use_depth = bool(rospy.get_param("~use_depth", True))
+        self.rgb_encoding = rospy.get_param("~rgb_encoding", "raw")
+        if self.rgb_encoding not in ("raw", "jpeg", "png"):
+            raise ValueError(f"~rgb_encoding must be raw, jpeg or png, not {self.rgb_encoding!r}")
+        settings: dict[str, object] = {"mode": self.mode, "top_k": self.top_k, "min_score": float(rospy.get_param("~min_score", 0.0))}
+        settings["clouds"] = self.use_depth and bool(rospy.get_param("~clouds", True))
+        if self.use_depth:
+            settings["depth_scale"] = 1000.0  # wire.depth_units sends millimetres
+        if rospy.has_param("~min_confidence"):
+            settings["min_confidence"] = float(rospy.get_param("~min_confidence"))
+        self.timeout_s = float(rospy.get_param("~timeout", 10.0))
+        self.frames: OrderedDict[int, Sent] = OrderedDict()
+        self.lock = threading.Lock()
+        self.next_id = 0
+        self.intrinsics: dict | None = None
+        self.pub_result = rospy.Publisher("~result", String, queue_size=10)
+        self.pub_roi = rospy.Publisher("~roi", RegionOfInterest, queue_size=10)
+        self.pub_annotated = rospy.Publisher("~annotated", Image, queue_size=2)
+        self.pub_cloud = rospy.Publisher("~cloud", PointCloud2, queue_size=2)
+        self.pub_centroid = rospy.Publisher("~centroid", PointStamped, queue_size=10)
+        self.link = Link(self.server, rospy.get_param("~api_key", "") or None, settings, self.on_result, self.log, self.timeout_s)
+        rospy.on_shutdown(self.link.close)
+        image_type = CompressedImage if self.compressed else Image
+        image_topic = "image/compressed" if self.compressed else "image"
+        if self.use_depth:
+            subs = [message_filters.Subscriber(image_topic, image_type), message_filters.Subscriber("depth", Image), message_filters.Subscriber("camera_info", CameraInfo)]
+            self.sync = message_filters.ApproximateTimeSynchronizer(subs, queue_size=10, slop=float(rospy.get_param("~slop", 0.05)))
+            self.sync.registerCallback(self.on_frame)
+        else:
+            self.image_sub = rospy.Subscriber(image_topic, image_type, self.on_frame, queue_size=1, buff_size=1 << 24)
+        self.caption_sub = rospy.Subscriber("caption", String, self.on_caption, queue_size=10)
+        self.action = actionlib.SimpleActionServer("~ground", GroundAction, execute_cb=self.on_goal, auto_start=False)
+        self.action.start()
+        rospy.loginfo(f"zsg_bridge: {self.mode} mode, streaming to {self.server}")
+
+    @staticmethod
+    def log(level: str, text: str) -> None:
+        {"debug": rospy.logdebug, "info": rospy.loginfo, "warn": rospy.logwarn}.get(level, rospy.loginfo)(f"zsg_bridge: {text}")
+
+    # ------------------------------------------------------------------ frames in
+
+    def on_frame(self, image, depth: Image | None = None, info: CameraInfo | None = None) -> None:
+        try:
+            message, sent = self.encode(image, depth)
+        except wire.UnsupportedImage as e:
+            rospy.logwarn_throttle(10, f"zsg_bridge: frame not sent: {e}")
+            return
+        if info is not None:
+            k = wire.intrinsics(info)
+            if k != self.intrinsics:
+                self.intrinsics = k
+                self.link.configure(intrinsics=k)
+        with self.lock:
+            fid = self.next_id
+            self.next_id += 1
+            self.frames[fid] = sent
+            while len(self.frames) > KEEP_FRAMES:
+                self.frames.popitem(last=False)
+        self.link.send_frame(wire.frame_message(fid, image.header.stamp.to_nsec() // 1000, *message))
+
+    def encode(self, image, depth: Image | None) -> tuple[tuple, Sent]:
+        """The frame message's fields after its id and stamp, and what is kept of the frame."""
+        if self.compressed:
+            rgb, code, (w, h), pixels, compressed = bytes(image.data), wire.compressed_code(image.format), (0, 0), None, bytes(image.data)
+        else:
+            pixels = wire.rgb_pixels(image)
+            h, w = pixels.shape[:2]
+            code, rgb, compressed = self.encode_rgb(pixels)
+        depth_bytes, depth_code = b"", wire.DEPTH_NONE
+        if depth is not None:
+            units, _ = wire.depth_units(depth)
+            if code == wire.RGB_RAW and units.shape == (h, w):
+                depth_bytes, depth_code = units.tobytes(), wire.DEPTH_RAW16
+            else:
+                depth_bytes, depth_code = png16(units), wire.DEPTH_PNG16
+        sent = Sent(image.header, depth.header if depth is not None else None, pixels, compressed)
+        return (code, rgb, w, h, depth_bytes, depth_code), sent
+
+    def encode_rgb(self, pixels: np.ndarray) -> tuple[int, bytes, bytes | None]:
+        if self.rgb_encoding == "raw":
+            return wire.RGB_RAW, pixels.tobytes(), None
+        import cv2  # only for jpeg / png sending
+
+        ok, buf = cv2.imencode(".jpg" if self.rgb_encoding == "jpeg" else ".png", pixels[:, :, ::-1])
+        if not ok:
+            raise wire.UnsupportedImage("the frame could not be encoded")
+        return (wire.RGB_JPEG if self.rgb_encoding == "jpeg" else wire.RGB_PNG), buf.tobytes(), None
+
+    # ------------------------------------------------------------------ phrases in
+
+    def on_caption(self, msg: String) -> None:
+        if msg.data.strip():
+            self.link.ask(msg.data)
+
+    def on_goal(self, goal) -> None:
+        req = self.link.ask(goal.phrase, goal.top_k or None)
+        self.action.publish_feedback(GroundFeedback(state="sent"))
+        while not req.done.wait(0.05):
+            if self.action.is_preempt_requested() or rospy.is_shutdown():
+                self.action.set_preempted(text="preempted before zsg-serve answered")
+                return
+        if req.error is not None or req.result is None:
+            self.action.set_aborted(text=req.error or "no answer")
+            return
+        a = self.answer(req.result, req.ply)
+        res = GroundResult(found=bool(req.result.get("found")), boxes=a.rois, scores=a.scores, confidences=a.confidences, json=json.dumps(req.result))
+        if a.cloud is not None:
+            res.cloud = a.cloud
+        if a.centroid is not None:
+            res.centroid = a.centroid
+        self.action.set_succeeded(res)
+
+    # ------------------------------------------------------------------ answers out
+
+    def answer(self, result: dict, ply: bytes | None) -> Answer:
+        """The ROS messages of one answer, with the headers of the frame it answers."""
+        with self.lock:
+            sent = self.frames.get(result.get("frame_id", -1))
+        size = result.get("image", {})
+        w, h = int(size.get("width", 0)), int(size.get("height", 0))
+        boxes = result.get("boxes", [])
+        rois = [region(*wire.roi(b, w, h)) for b in boxes]
+        scores = [float(b["score"]) for b in boxes]
+        confidences = [float(b["confidence"]) for b in boxes if b.get("confidence") is not None]
+        cloud = centroid = None
+        header = (sent.depth_header or sent.rgb_header) if sent is not None else None
+        if ply is not None and header is not None:
+            c = wire.parse_ply(ply)
+            fields = [PointField(name=n, offset=o, datatype=PointField.FLOAT32, count=1) for n, o in wire.cloud_fields()]
+            cloud = PointCloud2(header=header, height=1, width=len(c.xyz), fields=fields, is_bigendian=False, point_step=16, row_step=16 * len(c.xyz), data=wire.cloud_bytes(c), is_dense=True)
+        if boxes and boxes[0].get("cloud") and header is not None:
+            centroid = PointStamped(header=header)
+            centroid.point.x, centroid.point.y, centroid.point.z = (float(v) for v in boxes[0]["cloud"]["centroid"])
+        return Answer(rois, scores, confidences, cloud, centroid)
+
+    def on_result(self, result: dict, ply: bytes | None, _req: Request | None) -> None:
+        """Publishes every answer, whether a caption, a goal or continuous mode asked for it."""
+        a = self.answer(result, ply)
+        self.pub_result.publish(String(json.dumps(result)))
+        if a.rois:
+            self.pub_roi.publish(a.rois[0])
+        if a.cloud is not None:
+            self.pub_cloud.publish(a.cloud)
+        if a.centroid is not None:
+            self.pub_centroid.publish(a.centroid)
+        if self.pub_annotated.get_num_connections() > 0:
+            self.publish_annotated(result)
+
+    def publish_annotated(self, result: dict) -> None:
+        with self.lock:
+            sent = self.frames.get(result.get("frame_id", -1))
+        if sent is None:
+            return
+        pixels = sent.pixels
+        if pixels is None and sent.compressed is not None:
+            import cv2
+
+            bgr = cv2.imdecode(np.frombuffer(sent.compressed, np.uint8), cv2.IMREAD_COLOR)
+            pixels = None if bgr is None else bgr[:, :, ::-1]
+        if pixels is None:
+            return
+        out = wire.annotate(pixels, result.get("boxes", []))
+        h, w = out.shape[:2]
+        self.pub_annotated.publish(Image(header=sent.rgb_header, height=h, width=w, encoding="rgb8", is_bigendian=0, step=w * 3, data=np.ascontiguousarray(out).tobytes()))
+
+
+def region(x: int, y: int, width: int, height: int) -> RegionOfInterest:
+    """A RegionOfInterest by name (its fields run x, y, height, width)."""
+    return RegionOfInterest(x_offset=x, y_offset=y, width=width, height=height, do_rectify=False)
+
+
+def png16(units: np.ndarray) -> bytes:
+    """A 16-bit PNG of depth units (for depth of another size than the colour frame)."""
+    import cv2
+
+    ok, buf = cv2.imencode(".png", units)
+    if not ok:
+        raise wire.UnsupportedImage("the depth frame could not be encoded")
+    return buf.tobytes()
+
+
+def main() -> None:
+    rospy.init_node("zsg_bridge")
+    Bridge()
+    rospy.spin()

@@ -1,0 +1,77 @@
+"""The bridge's conversions, without a ROS master: images to frame payloads, the frame header,
+PLY to PointCloud2 data and back, boxes to regions and onto the annotated image."""
+
+from __future__ import annotations
+
+import struct
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from zsg_ros import wire
+
+
+def image(arr: np.ndarray, encoding: str, pad: int = 0, bigendian: bool = False) -> SimpleNamespace:
+    """A stand-in for sensor_msgs/Image with `pad` bytes after each row."""
+    h, w = arr.shape[:2]
+    data = arr.astype(arr.dtype.newbyteorder(">" if bigendian else "<")).reshape(h, -1).view(np.uint8)
+    rows = np.concatenate([data, np.zeros((h, pad), np.uint8)], axis=1)
+    return SimpleNamespace(height=h, width=w, encoding=encoding, is_bigendian=int(bigendian), step=rows.shape[1], data=rows.tobytes())
+
+
+def test_colour_encodings_become_rgb_with_row_padding_dropped() -> None:
+    rgb = np.arange(2 * 3 * 3, dtype=np.uint8).reshape(2, 3, 3)
+    assert np.array_equal(wire.rgb_pixels(image(rgb, "rgb8", pad=5)), rgb)
+    assert np.array_equal(wire.rgb_pixels(image(rgb[:, :, ::-1].copy(), "bgr8")), rgb)
+    bgra = np.concatenate([rgb[:, :, ::-1], np.full((2, 3, 1), 255, np.uint8)], axis=2)
+    assert np.array_equal(wire.rgb_pixels(image(bgra, "bgra8")), rgb)
+    with pytest.raises(wire.UnsupportedImage, match="rgb8"):
+        wire.rgb_pixels(image(rgb, "yuv422"))
+
+
+def test_depth_follows_rep_118_millimetres_as_they_are_metres_converted_and_bad_values_invalid() -> None:
+    mm = np.array([[0, 1000], [65535, 1234]], np.uint16)
+    units, scale = wire.depth_units(image(mm, "16UC1", pad=2, bigendian=True))
+    assert scale == 1000.0 and units.dtype == np.dtype("<u2") and np.array_equal(units, mm)
+    m = np.array([[np.nan, 1.0], [-0.5, 70.0], [np.inf, 0.0015]], np.float32)
+    units, _ = wire.depth_units(image(m, "32FC1"))
+    assert units.tolist() == [[0, 1000], [0, 0], [0, 2]]
+    with pytest.raises(wire.UnsupportedImage, match="REP 118"):
+        wire.depth_units(image(mm, "8UC1"))
+
+
+def test_the_frame_header_is_the_protocol_s_36_bytes() -> None:
+    msg = wire.frame_message(7, 1_700_000_000_000_000, wire.RGB_RAW, b"\x01" * 12, 2, 2, b"\x02" * 8)
+    magic, version, rgb, depth, _, fid, ts, w, h, nr, nd = struct.unpack("<4sBBBBQQHHII", msg[:36])
+    assert (magic, version, rgb, depth, fid, ts, w, h, nr, nd) == (b"ZSGF", 1, 2, 2, 7, 1_700_000_000_000_000, 2, 2, 12, 8)
+    assert msg[36:] == b"\x01" * 12 + b"\x02" * 8
+    assert wire.frame_message(1, 0, wire.RGB_JPEG, b"jpg", 0, 0)[6] == wire.DEPTH_NONE
+    assert wire.compressed_code("rgb8; jpeg compressed bgr8") == wire.RGB_JPEG and wire.compressed_code("png") == wire.RGB_PNG
+
+
+def test_a_ply_becomes_pointcloud2_data_whose_points_and_colours_read_back_exactly() -> None:
+    pts = np.array([[0.1, -0.2, 0.9], [1e-7, 3.5, 0.25]], np.float32)
+    cols = np.array([[255, 0, 10], [1, 2, 3]], np.uint8)
+    header = (
+        b"ply\nformat binary_little_endian 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
+    )
+    body = b"".join(struct.pack("<fffBBB", *p, *c) for p, c in zip(pts.tolist(), cols.tolist()))
+    cloud = wire.parse_ply(header + body)
+    assert np.array_equal(cloud.xyz, pts) and np.array_equal(cloud.rgb, cols)
+    data = wire.cloud_bytes(cloud)
+    assert len(data) == 2 * 16
+    back = wire.read_cloud_bytes(data, 2)
+    assert np.array_equal(back.xyz, pts) and np.array_equal(back.rgb, cols)
+    assert struct.unpack_from("<I", data, 12)[0] == 0xFF000A
+    with pytest.raises(ValueError, match="binary_little_endian"):
+        wire.parse_ply(header.replace(b"binary_little_endian", b"ascii") + body)
+
+
+def test_boxes_become_whole_pixel_regions_within_the_image_and_are_drawn() -> None:
+    assert wire.roi({"x1": 10.4, "y1": 5.6, "x2": 20.2, "y2": 9.0}, 640, 480) == (10, 5, 11, 4)
+    assert wire.roi({"x1": -3, "y1": 470.5, "x2": 700, "y2": 490}, 640, 480) == (0, 470, 640, 10)
+    frame = np.zeros((20, 30, 3), np.uint8)
+    out = wire.annotate(frame, [{"x1": 5, "y1": 4, "x2": 25, "y2": 16}])
+    assert tuple(out[4, 10]) == wire.COLOURS[0] and tuple(out[10, 5]) == wire.COLOURS[0]
+    assert tuple(out[10, 15]) == (0, 0, 0), "inside the box stays as it was"
+    assert frame.sum() == 0, "the frame itself is not drawn on"
