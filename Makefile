@@ -21,7 +21,7 @@ export ZSG_ORT_LIB ?= $(ORT_LIB)
 
 CHROMIUM ?= /usr/bin/chromium
 
-.PHONY: run test lint build ort fixture openapi bench bench-peer venv-test venv-train finetune-env test-python train-python chromium ros-deps ros-msgs ros-test
+.PHONY: run test lint build ort fixture openapi bench bench-peer venv-test venv-train finetune-env test-python train-python chromium haproxy ros-deps ros-msgs ros-test container-test
 
 run: build ort
 	$(BIN) serve
@@ -38,6 +38,17 @@ chromium:
 	@command -v $(CHROMIUM) >/dev/null || { SUDO=$$([ "$$(id -u)" = 0 ] || echo sudo); \
 		$$SUDO apt-get update -qq && $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium \
 		|| { echo "install Chromium for the browser test: sudo apt-get install chromium (or set CHROMIUM=/path/to/chromium)"; exit 1; }; }
+
+# Debian's HAProxy for the multi-replica test (tests/python/test_replicas.py).
+haproxy:
+	@command -v haproxy >/dev/null || [ -x /usr/sbin/haproxy ] || { SUDO=$$([ "$$(id -u)" = 0 ] || echo sudo); \
+		$$SUDO apt-get update -qq && $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq haproxy \
+		|| { echo "install HAProxy for the multi-replica test: sudo apt-get install haproxy"; exit 1; }; }
+
+# The container: build the Dockerfile with podman against base images made locally from Debian
+# packages, and test it from outside (not part of `make test`: it compiles everything again).
+container-test: build ort
+	tools/container/test.sh
 
 # ROS 1 from Debian for the bridge (ros/zsg_ros), run by Debian's own Python (the one rospy is
 # built for): installed when missing, as Chromium is.
@@ -128,7 +139,7 @@ lint: venv-test node_modules/.package-lock.json
 	$(TEST_VENV)/bin/ruff format --check .
 	$(TEST_VENV)/bin/python tools/check_licences.py
 
-test: lint build ort fixture venv-train chromium ros-msgs
+test: lint build ort fixture venv-train chromium haproxy ros-msgs
 	cargo test --release --locked
 	$(TEST_VENV)/bin/python -m pytest -q tests/python
 	cd training && $(TRAIN_VENV)/bin/python -m pytest -q tests

@@ -41,6 +41,15 @@ enum Command {
     Finetune(FinetuneArgs),
     /// Print the OpenAPI document.
     Openapi,
+    /// Exit 0 when a server's health route answers 2xx (a container HEALTHCHECK without curl).
+    Probe {
+        /// The URL asked.
+        #[arg(default_value = "http://127.0.0.1:8080/healthz")]
+        url: String,
+        /// Seconds to wait for the answer.
+        #[arg(long, default_value_t = 3.0)]
+        timeout_s: f64,
+    },
     /// Print how a bundle tokenises and looks up phrases (JSON lines), for parity checks.
     #[command(hide = true)]
     Tokenize {
@@ -299,6 +308,11 @@ fn main() -> anyhow::Result<()> {
         Command::Ground(a) => ground_cmd(a),
         Command::Synth(a) => synth_cmd(a),
         Command::Finetune(a) => finetune_cmd(a),
+        Command::Probe { url, timeout_s } => {
+            anyhow::ensure!(timeout_s.is_finite() && timeout_s > 0.0, "--timeout-s must be a positive number of seconds");
+            let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+            runtime.block_on(zsg_serve::remote::probe(&url, Duration::from_secs_f64(timeout_s)))
+        }
         Command::Openapi => {
             print!("{}", zsg_serve::api::openapi::json());
             Ok(())

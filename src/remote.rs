@@ -1,7 +1,8 @@
-//! `zsg finetune`: a client of a running server's fine-tuning routes. It starts a job on the
+//! Clients of a running server, for the command line. `zsg finetune` starts a job on the
 //! server's captured samples, prints its progress until the end and the report, and stops the
-//! job when the user presses Ctrl-C. The job itself runs in the server (`crate::finetune`); this
-//! only speaks HTTP to it, so it works the same against a server on another machine.
+//! job when the user presses Ctrl-C; the job itself runs in the server (`crate::finetune`), this
+//! only speaks HTTP to it, so it works the same against a server on another machine. `zsg
+//! probe` asks one health route (a container's HEALTHCHECK, which has no curl).
 
 use std::io::{IsTerminal, Write};
 use std::time::Duration;
@@ -103,6 +104,13 @@ impl Remote {
     pub async fn cancel(&self) -> anyhow::Result<Value> {
         self.call(reqwest::Method::DELETE, "/finetune", None).await
     }
+}
+
+/// Whether `url` answers 2xx within `timeout`; the error says what it answered instead.
+pub async fn probe(url: &str, timeout: Duration) -> anyhow::Result<()> {
+    let resp = reqwest::Client::builder().timeout(timeout).build()?.get(url).send().await.map_err(|e| anyhow::anyhow!("{url}: {e}"))?;
+    anyhow::ensure!(resp.status().is_success(), "{url}: {}", resp.status());
+    Ok(())
 }
 
 /// Starts a job and follows it to its end, printing its progress to stderr and its final status

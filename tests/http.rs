@@ -530,3 +530,13 @@ async fn served_openapi_equals_the_committed_file_and_docs_and_info_are_up() {
     assert_eq!(info["anchors"], 144);
     assert_eq!(info["limits"]["body_bytes"], 32 * 1024 * 1024);
 }
+
+#[test]
+fn zsg_probe_exits_0_on_a_healthy_route_and_names_what_answered_otherwise() {
+    let s = Server::start(&[]);
+    let probe = |path: &str| std::process::Command::new(env!("CARGO_BIN_EXE_zsg")).args(["probe", &s.url(path)]).output().unwrap();
+    assert!(probe("/healthz").status.success());
+    let missing = probe("/no-such-route");
+    assert_eq!(missing.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("404"), "{}", String::from_utf8_lossy(&missing.stderr));
+}

@@ -1,0 +1,71 @@
+apiVersion: apps/v1
+kind: Deployment
+metadata:
+  name: zsg-serve
+  labels: {app.kubernetes.io/name: zsg-serve}
+spec:
+  replicas: 3
+  selector:
+    matchLabels: {app.kubernetes.io/name: zsg-serve}
+  strategy:
+    type: RollingUpdate
+    rollingUpdate: {maxUnavailable: 0, maxSurge: 1}
+  template:
+    metadata:
+      labels: {app.kubernetes.io/name: zsg-serve}
+      annotations:
+        prometheus.io/scrape: "true"
+        prometheus.io/port: "8080"
+        prometheus.io/path: /metrics
+    spec:
+      # Longer than the preStop pause plus ZSG_SHUTDOWN_TIMEOUT_S: requests in flight finish.
+      terminationGracePeriodSeconds: 30
+      securityContext:
+        runAsNonRoot: true
+        runAsUser: 10001
+        runAsGroup: 10001
+        fsGroup: 10001
+        seccompProfile: {type: RuntimeDefault}
+      containers:
+        - name: zsg-serve
+          image: zsg-serve:0.1.0
+          imagePullPolicy: IfNotPresent
+          ports:
+            - {name: http, containerPort: 8080, protocol: TCP}
+          envFrom:
+            - configMapRef: {name: zsg-serve}
+            - secretRef: {name: zsg-serve, optional: true}
+          readinessProbe:
+            httpGet: {path: /readyz, port: http}
+            periodSeconds: 2
+            failureThreshold: 2
+          livenessProbe:
+            httpGet: {path: /healthz, port: http}
+            periodSeconds: 10
+            failureThreshold: 3
+          startupProbe:
+            httpGet: {path: /readyz, port: http}
+            periodSeconds: 1
+            failureThreshold: 60
+          lifecycle:
+            # Endpoints drop the pod before it stops taking connections.
+            preStop:
+              exec: {command: ["sleep", "5"]}
+          resources:
+            # Sized from measurements (README, "Run on Kubernetes"): RSS under steady load and
+            # the memory budgets' ceiling under hostile load; two cores for two instances.
+            requests: {cpu: "2", memory: 512Mi}
+            limits: {memory: 1536Mi}
+          securityContext:
+            allowPrivilegeEscalation: false
+            readOnlyRootFilesystem: true
+            capabilities: {drop: [ALL]}
+          volumeMounts:
+            # Captured samples and fine-tuning jobs (per pod; use a PersistentVolumeClaim to keep them).
+            - {name: data, mountPath: /var/lib/zsg}
+            - {name: tmp, mountPath: /tmp}
+      volumes:
+        - name: data
+          emptyDir: {}
+        - name: tmp
+          emptyDir: {medium: Memory, sizeLimit: 64Mi}

@@ -1,0 +1,74 @@
+"""The Kubernetes manifests in deploy/k8s: each validates (strictly: no unknown fields) against
+the Kubernetes API schemas that the `kubernetes-validate` package ships (offline), and they
+agree with the server: the probes name its health routes, the grace period outlasts the
+preStop pause plus the drain timeout, the adapter rule names a metric the server exports, and
+the kustomization lists every manifest."""
+
+from __future__ import annotations
+
+import copy
+import re
+
+import kubernetes_validate
+import pytest
+import yaml
+from conftest import ROOT
+
+K8S = ROOT / "deploy" / "k8s"
+# The oldest release still in common use, and the newest the package knows.
+VERSIONS = ["1.29.0", "1.37.0"]
+
+
+def manifests() -> dict[str, dict]:
+    return {p.name: yaml.safe_load(p.read_text()) for p in sorted(K8S.glob("*.yaml")) if p.name != "kustomization.yaml"}
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_every_manifest_validates_strictly_against_the_kubernetes_schemas(version: str) -> None:
+    for doc in manifests().values():
+        kubernetes_validate.validate(doc, version, strict=True)
+
+
+def test_the_validation_would_catch_a_mistake() -> None:
+    doc = copy.deepcopy(manifests()["deployment.yaml"])
+    doc["spec"]["template"]["spec"]["containers"][0]["readinessProbe"]["periodSecond"] = 2
+    with pytest.raises(kubernetes_validate.ValidationError):
+        kubernetes_validate.validate(doc, VERSIONS[-1], strict=True)
+    doc = copy.deepcopy(manifests()["deployment.yaml"])
+    doc["spec"]["replicas"] = "three"
+    with pytest.raises(kubernetes_validate.ValidationError):
+        kubernetes_validate.validate(doc, VERSIONS[-1], strict=True)
+
+
+def test_the_manifests_agree_with_the_server_and_with_each_other() -> None:
+    m = manifests()
+    pod = m["deployment.yaml"]["spec"]["template"]["spec"]
+    c = pod["containers"][0]
+    routes = (ROOT / "src" / "api" / "mod.rs").read_text()
+    for probe in ("readinessProbe", "livenessProbe", "startupProbe"):
+        assert f'"{c[probe]["httpGet"]["path"]}"' in routes, f"{probe} names a route the server does not have"
+    drain = int(m["configmap.yaml"]["data"]["ZSG_SHUTDOWN_TIMEOUT_S"])
+    pause = int(c["lifecycle"]["preStop"]["exec"]["command"][1])
+    assert pod["terminationGracePeriodSeconds"] > pause + drain
+    assert pod["securityContext"]["runAsNonRoot"] and c["securityContext"]["readOnlyRootFilesystem"]
+    dockerfile = (ROOT / "Dockerfile").read_text()
+    assert f"USER {pod['securityContext']['runAsUser']}:" in dockerfile, "the pod runs as the image's user"
+    rule = yaml.safe_load(m["prometheus-adapter-rules.yaml"]["data"]["config.yaml"])["rules"][0]
+    metric = re.match(r"(\w+)\{", rule["seriesQuery"]).group(1)
+    assert f'"{metric}"' in (ROOT / "src" / "metrics.rs").read_text(), f"the server exports no {metric}"
+    hpa_metrics = [x["pods"]["metric"]["name"] for x in m["hpa.yaml"]["spec"]["metrics"] if x["type"] == "Pods"]
+    assert hpa_metrics == [rule["name"]["as"]]
+    listed = set(yaml.safe_load((K8S / "kustomization.yaml").read_text())["resources"])
+    assert listed == set(m), listed ^ set(m)
+    settings = (ROOT / "src" / "config.rs").read_text() + (ROOT / "src" / "main.rs").read_text()
+    for doc in m.values():
+        for k in doc.get("data", {}):
+            if k.startswith("ZSG_"):
+                assert f'"{k}"' in settings, f"{k} is no setting of the server"
+
+
+def test_the_compose_file_runs_the_image_as_the_dockerfile_builds_it() -> None:
+    compose = yaml.safe_load((ROOT / "compose.yaml").read_text())["services"]["zsg"]
+    assert compose["build"] == "." and compose["read_only"] is True
+    assert any(v.endswith(":/var/lib/zsg") for v in compose["volumes"])
+    assert "EXPOSE 8080" in (ROOT / "Dockerfile").read_text() and "8080:8080" in compose["ports"]
