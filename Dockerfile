@@ -47,7 +47,7 @@ ENV ZSG_HOST=0.0.0.0 \
 USER 10001:10001
 WORKDIR /var/lib/zsg
 EXPOSE 8080
-HEALTHCHECK --interval=15s --timeout=5s --start-period=30s --retries=3 CMD ["/usr/local/bin/zsg", "probe", "http://127.0.0.1:8080/healthz"]
+HEALTHCHECK --interval=15s --timeout=5s --start-period=30s --retries=3 CMD ["/usr/local/bin/zsg", "probe"]
 # Exec form: the server is PID 1 and gets SIGTERM itself (it drains, then exits).
 ENTRYPOINT ["/usr/local/bin/zsg"]
 CMD ["serve"]

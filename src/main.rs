@@ -43,9 +43,8 @@ enum Command {
     Openapi,
     /// Exit 0 when a server's health route answers 2xx (a container HEALTHCHECK without curl).
     Probe {
-        /// The URL asked.
-        #[arg(default_value = "http://127.0.0.1:8080/healthz")]
-        url: String,
+        /// The URL asked (default: /healthz on 127.0.0.1 at the port the server reads from ZSG_PORT, else 8080).
+        url: Option<String>,
         /// Seconds to wait for the answer.
         #[arg(long, default_value_t = 3.0)]
         timeout_s: f64,
@@ -311,6 +310,7 @@ fn main() -> anyhow::Result<()> {
         Command::Probe { url, timeout_s } => {
             anyhow::ensure!(timeout_s.is_finite() && timeout_s > 0.0, "--timeout-s must be a positive number of seconds");
             let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+            let url = url.unwrap_or_else(|| format!("http://127.0.0.1:{}/healthz", std::env::var("ZSG_PORT").unwrap_or_else(|_| "8080".into())));
             runtime.block_on(zsg_serve::remote::probe(&url, Duration::from_secs_f64(timeout_s)))
         }
         Command::Openapi => {

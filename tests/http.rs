@@ -536,6 +536,10 @@ fn zsg_probe_exits_0_on_a_healthy_route_and_names_what_answered_otherwise() {
     let s = Server::start(&[]);
     let probe = |path: &str| std::process::Command::new(env!("CARGO_BIN_EXE_zsg")).args(["probe", &s.url(path)]).output().unwrap();
     assert!(probe("/healthz").status.success());
+    // Without a URL it asks /healthz at the port the server itself reads.
+    let port = s.url("").rsplit(':').next().unwrap().to_string();
+    let own = std::process::Command::new(env!("CARGO_BIN_EXE_zsg")).arg("probe").env("ZSG_PORT", &port).output().unwrap();
+    assert!(own.status.success(), "{}", String::from_utf8_lossy(&own.stderr));
     let missing = probe("/no-such-route");
     assert_eq!(missing.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&missing.stderr).contains("404"), "{}", String::from_utf8_lossy(&missing.stderr));

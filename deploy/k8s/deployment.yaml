@@ -52,10 +52,11 @@ spec:
             preStop:
               exec: {command: ["sleep", "5"]}
           resources:
-            # Sized from measurements (README, "Run on Kubernetes"): RSS under steady load and
-            # the memory budgets' ceiling under hostile load; two cores for two instances.
-            requests: {cpu: "2", memory: 512Mi}
-            limits: {memory: 1536Mi}
+            # Sized from measurements (README, "Run on Kubernetes"): the request above the RSS
+            # under steady load, the limit above the ceiling the memory budgets hold under
+            # hostile load; two cores for the two model instances.
+            requests: {cpu: "2", memory: 256Mi}
+            limits: {memory: 1Gi}
           securityContext:
             allowPrivilegeEscalation: false
             readOnlyRootFilesystem: true

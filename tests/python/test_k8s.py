@@ -59,7 +59,10 @@ def test_the_manifests_agree_with_the_server_and_with_each_other() -> None:
     hpa_metrics = [x["pods"]["metric"]["name"] for x in m["hpa.yaml"]["spec"]["metrics"] if x["type"] == "Pods"]
     assert hpa_metrics == [rule["name"]["as"]]
     listed = set(yaml.safe_load((K8S / "kustomization.yaml").read_text())["resources"])
-    assert listed == set(m), listed ^ set(m)
+    applied = {name for name in m if not name.endswith(".example.yaml")}
+    assert listed == applied, listed ^ applied
+    secret = m["secret.example.yaml"]["metadata"]["name"]
+    assert {"secretRef": {"name": secret, "optional": True}} in c["envFrom"], "the key is optional: no Secret, open routes"
     settings = (ROOT / "src" / "config.rs").read_text() + (ROOT / "src" / "main.rs").read_text()
     for doc in m.values():
         for k in doc.get("data", {}):

@@ -1,6 +1,6 @@
 #!/bin/bash
-# Builds the committed Dockerfile with podman against the locally made bases (make_bases.sh) and
-# tests the container from outside: it runs as a non-root user on a read-only root filesystem,
+# Builds the committed Dockerfile with podman (in Docker format, which keeps HEALTHCHECK) against
+# the locally made bases (make_bases.sh) and tests the container from outside: it runs as a non-root user on a read-only root filesystem,
 # becomes ready, its HEALTHCHECK passes, POST /ground answers what the host's own `zsg ground`
 # answers on the same frame, and on SIGTERM the requests in flight (uploads still arriving)
 # finish with 200 before it exits 0. Prints the image size and the time from `podman run` to
@@ -29,7 +29,7 @@ tools/container/make_bases.sh > /dev/null
 
 echo "== podman build (Dockerfile, bases made locally)"
 t0=$(date +%s)
-"${P[@]}" build --network host "${LIMITS[@]}" \
+"${P[@]}" build --format docker --network host "${LIMITS[@]}" \
     --build-arg RUST_IMAGE=localhost/zsg-base/rust:"$RUST_VERSION" \
     --build-arg RUNTIME_IMAGE=localhost/zsg-base/debian:bookworm-slim \
     -t "$IMAGE" . > "$TMP/build.log" 2>&1 || { tail -30 "$TMP/build.log"; fail "podman build"; }

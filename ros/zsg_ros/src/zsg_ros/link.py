@@ -54,7 +54,6 @@ class Link:
         self._top_k = int(settings.get("top_k", 1))
         self._stopped = False
         self.model: str | None = None
-        self.connected = threading.Event()
         self._threads = [threading.Thread(target=self._read_loop, daemon=True), threading.Thread(target=self._write_loop, daemon=True)]
         for t in self._threads:
             t.start()
@@ -100,7 +99,10 @@ class Link:
         if hello.get("type") != "hello":
             raise ConnectionError(f"expected the server's hello, got {hello}")
         self.model = hello.get("model")
-        ws.send(json.dumps({"type": "config", **self.settings}))
+        with self._cv:
+            # Every setting goes now; changes made from here on follow as their own messages.
+            settings, self._controls = dict(self.settings), []
+        ws.send(json.dumps({"type": "config", **settings}))
         return ws
 
     def _read_loop(self) -> None:
@@ -116,18 +118,15 @@ class Link:
             self.log("info", f"connected to zsg-serve at {self.url} (model {self.model})")
             backoff, was_connected = 0.5, True
             with self._cv:
-                # The connect sent every setting: changes made meanwhile are in it.
-                self._ws, self._top_k, self._controls = ws, int(self.settings.get("top_k", 1)), []
+                self._ws, self._top_k = ws, int(self.settings.get("top_k", 1))
                 if self._frame is None and self._last_sent is not None:
                     self._frame = self._last_sent
                 self._cv.notify_all()
-            self.connected.set()
             try:
                 self._read(ws)
             except Exception as e:  # a lost connection is reconnected whatever broke it
                 if not self._stopped:
                     self.log("warn", f"lost the stream to zsg-serve at {self.url} ({e or type(e).__name__}); reconnecting")
-            self.connected.clear()
             with self._cv:
                 self._ws = None
                 # The phrase in flight may not have been answered: ask it again on the next stream.
