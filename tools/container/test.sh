@@ -53,7 +53,7 @@ echo "runs as uid $uid ($("${P[@]}" exec "$cid" id -un))"
 "${P[@]}" exec "$cid" touch /var/lib/zsg/x 2> /dev/null && fail "/var/lib/zsg is writable without a volume"
 echo "root filesystem read-only"
 "${P[@]}" healthcheck run "$cid" || fail "HEALTHCHECK"
-echo "HEALTHCHECK passes ($("${P[@]}" inspect "$IMAGE" --format '{{json .Config.Healthcheck.Test}}'))"
+echo "HEALTHCHECK passes ($("${P[@]}" image inspect "$IMAGE" --format '{{json .HealthCheck.Test}}'))"
 
 "$ZSG" synth --out "$TMP/scenes" --scenes 2 --seed 5 > /dev/null
 read -r img dep q < <(python3 -c "import json,sys; s=json.loads(open('$TMP/scenes/samples.jsonl').readline()); print(s['image'], s['depth'], s['query'])")
@@ -84,7 +84,7 @@ sleep 1
 t_term=$(date +%s.%N)
 "${P[@]}" kill --signal TERM "$cid" > /dev/null
 wait
-codes=$(cat "$TMP"/code? | tr '\n' ' ')
+codes=$(for f in "$TMP"/code?; do printf '%s ' "$(cat "$f")"; done)
 exit_code=$("${P[@]}" wait "$cid")
 echo "answers: $codes; the container exited $exit_code, $(since "$t_term") s after SIGTERM"
 [ "$codes" = "200 200 200 200 200 200 " ] || fail "a request in flight was lost: $codes $(cat "$TMP"/err?)"
