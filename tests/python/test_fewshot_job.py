@@ -1,7 +1,13 @@
 """The few-shot loop end to end with the real trainer: 16 samples captured over HTTP and 4 over
-the WebSocket stream, a fine-tuning job (a few steps, the default bundle) followed to its report
-(held-out accuracy before and after, queries gained and lost) and its decision, while a client
-keeps asking: no request fails, and if the job deployed, answers after it carry the new version."""
+the WebSocket stream, a fine-tuning job followed to its report (accuracy before and after,
+queries gained and lost) and its swap, while a client keeps asking: no request fails, and the
+answers after the swap carry the new version.
+
+So that the swap is what a few CPU steps reliably earn, the captures are 20 queries of the
+style the default model never saw (`floor`) that it answers wrongly, and the job checks on
+those same captures (`holdout`: the capture set): a few steps learn some of them, and the job
+must see that, deploy, and swap. What fine-tuning is worth on queries it did not train on is
+measured in the README, not here."""
 
 from __future__ import annotations
 
@@ -26,17 +32,40 @@ def call(url: str, method: str = "GET", body: dict | None = None) -> dict:
         return json.loads(r.read())
 
 
-def test_captures_a_job_its_report_and_its_decision_under_continuous_requests(zsg, tmp_path) -> None:
+def iou(a: list[float], b: list[float]) -> float:
+    ix, iy = max(0.0, min(a[2], b[2]) - max(a[0], b[0])), max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - ix * iy
+    return ix * iy / union if union > 0 else 0.0
+
+
+def wrongly_answered(base: str, data, samples: list[dict], count: int) -> list[dict]:
+    """The first `count` single-object queries the serving model gets wrong (IoU < 0.5)."""
+    wrong = []
+    for s in samples:
+        if len(s["boxes"]) != 1:
+            continue
+        out = subprocess.run(["curl", "-sS", "-F", f"image=@{data / s['image']}", "-F", f"query={s['query']}", "-F", "min_confidence=0", f"{base}/ground"], check=True, capture_output=True)
+        boxes = json.loads(out.stdout)["boxes"]
+        if not boxes or iou([boxes[0][k] for k in ("x1", "y1", "x2", "y2")], s["boxes"][0]) < 0.5:
+            wrong.append(s)
+            if len(wrong) == count:
+                return wrong
+    raise AssertionError(f"only {len(wrong)} wrongly answered queries among {len(samples)}")
+
+
+def test_captures_a_job_its_report_and_its_swap_under_continuous_requests(zsg, tmp_path) -> None:
     data = tmp_path / "scenes"
-    run(zsg, "synth", "--out", data, "--scenes", "8", "--seed", "77")
-    samples = [json.loads(line) for line in (data / "samples.jsonl").read_text().splitlines()]
-    serve = [str(zsg), "serve", "--port", "0", "--model", str(ROOT / "models" / "zsg-lite-synth"), "--capture-dir", str(tmp_path / "captures"), "--finetune-dir", str(tmp_path / "jobs")]
+    run(zsg, "synth", "--out", data, "--scenes", "120", "--seed", "4242", "--styles", "floor")
+    all_samples = [json.loads(line) for line in (data / "samples.jsonl").read_text().splitlines()]
+    captures = tmp_path / "captures"
+    serve = [str(zsg), "serve", "--port", "0", "--model", str(ROOT / "models" / "zsg-lite-synth"), "--capture-dir", str(captures), "--finetune-dir", str(tmp_path / "jobs")]
     p = subprocess.Popen(serve, stdout=subprocess.PIPE, text=True)
     try:
         addr = p.stdout.readline().split("http://")[1].split()[0]
         while p.stdout.readline().strip() != "ready":
             pass
         base = f"http://{addr}"
+        samples = wrongly_answered(base, data, all_samples, 20)
         for s in samples[:16]:
             out = subprocess.run(
                 ["curl", "-sS", "-F", f"image=@{data / s['image']}", "-F", f"query={s['query']}", "-F", f"boxes={json.dumps(s['boxes'])}", f"{base}/captures"], check=True, capture_output=True
@@ -69,7 +98,7 @@ def test_captures_a_job_its_report_and_its_decision_under_continuous_requests(zs
 
         asker = threading.Thread(target=ask)
         asker.start()
-        started = call(f"{base}/finetune", "POST", {"steps": 2, "replay_scenes": 10})
+        started = call(f"{base}/finetune", "POST", {"steps": 6, "replay_scenes": 10, "holdout": str(captures)})
         assert started["state"] == "running"
         stages = set()
         deadline = time.time() + 600
@@ -79,17 +108,14 @@ def test_captures_a_job_its_report_and_its_decision_under_continuous_requests(zs
         time.sleep(1)
         stop.set()
         asker.join()
-        assert job["state"] in ("deployed", "rejected"), job
+        assert job["state"] == "deployed", job
         assert "training" in stages, stages
         report = job["progress"]["report"]
-        assert report["n"] == 5 and {"before", "after", "gained", "lost", "p_value"} <= report.keys(), report
+        assert report["n"] == 20 and {"before", "after", "gained", "lost", "p_value"} <= report.keys(), report
+        assert report["gained"] > report["lost"], report
         assert all(code == 200 for code, _ in answers), [a for a in answers if a[0] != 200]
-        if job["state"] == "deployed":
-            assert report["gained"] > report["lost"]
-            assert answers[-1][1] == job["new_model"] != old
-        else:
-            assert report["gained"] <= report["lost"] and "not better" in job["message"]
-            assert call(f"{base}/info")["model"] == old == answers[-1][1]
+        assert answers[0][1] == old and answers[-1][1] == job["new_model"] != old
+        assert call(f"{base}/info")["model"] == job["new_model"]
     finally:
         p.terminate()
         p.wait(timeout=10)
