@@ -6,7 +6,10 @@ block shows the answer, the real answer has its shape (the same keys, nested the
 Only the spellings that tie an example to a machine are rewritten: `localhost:8080` to the test
 server's address, `/tmp/` to the scratch directory, `./target/release/zsg` and
 `$(make -s test-python)` to the binary and Python under test. `make run` and `make test` (the
-two commands) are what CI itself runs, so blocks of them are skipped."""
+two commands) are what CI itself runs, so blocks of them are skipped. Examples for machines
+this one is not — Docker, a Kubernetes cluster, a catkin workspace — are ```bash blocks, not
+run here: their parts are tested by tools/container/test.sh (the image), test_k8s.py (the
+manifests) and ros/zsg_ros/test (the node)."""
 
 from __future__ import annotations
 

@@ -245,7 +245,7 @@ def test_the_bridge_answers_captions_and_goals_as_post_ground_does_and_survives_
         check({**answer, "query": query}, res.cloud)
         # Latency from caption to published result, frames at 30 Hz.
         latencies = [latency]
-        for i in range(20):
+        for i in range(49):
             _, dt = ask(query, 4 + i)
             latencies.append(dt)
         p50, p95 = np.percentile(latencies, [50, 95]) * 1000
