@@ -281,7 +281,7 @@ fn finetune_cmd(a: FinetuneArgs) -> anyhow::Result<()> {
     let opts = JobOptions { steps: a.steps, holdout_every: a.holdout_every, replay_scenes: a.replay_scenes, holdout: a.holdout };
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     match runtime.block_on(remote::finetune(&remote, &opts, a.detach, Duration::from_secs_f64(a.poll_s)))? {
-        Outcome::Deployed => Ok(()),
+        Outcome::Started | Outcome::Deployed => Ok(()),
         Outcome::Rejected => std::process::exit(3),
         Outcome::Stopped => std::process::exit(1),
     }

@@ -53,6 +53,8 @@ impl JobOptions {
 /// How a followed job ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Outcome {
+    /// Started and not followed (`detach`).
+    Started,
     /// Better on the check, and in service.
     Deployed,
     /// Not better: the serving model stays.
@@ -121,7 +123,7 @@ pub async fn finetune(remote: &Remote, opts: &JobOptions, detach: bool, poll: Du
     eprintln!("job {id} started on the server (its directory: {})", started["dir"].as_str().unwrap_or("?"));
     if detach {
         println!("{started}");
-        return Ok(Outcome::Deployed);
+        return Ok(Outcome::Started);
     }
     let tty = std::io::stderr().is_terminal();
     let mut last = String::new();

@@ -156,6 +156,12 @@ fn zsg_finetune_follows_a_job_to_its_end_and_exits_by_what_became_of_it() {
     let (code, _, stderr) = finetune_cli(&s, &[]);
     assert_eq!(code, Some(3), "not better exits 3: {stderr}");
     assert!(stderr.contains("rejected: not better"), "{stderr}");
+    // Detached: it starts the job, prints it and returns at once.
+    let (code, stdout, _) = finetune_cli(&s, &["--detach"]);
+    assert_eq!(code, Some(0));
+    let started: Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(started["state"], "running", "{started}");
+    std::thread::sleep(Duration::from_millis(500));
     // A check set that is not a dataset is refused before anything starts, with the reason.
     let (code, _, stderr) = finetune_cli(&s, &["--holdout", "/nonexistent"]);
     assert_eq!(code, Some(1));
