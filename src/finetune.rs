@@ -216,8 +216,10 @@ impl Jobs {
         let exit = tokio::select! {
             status = child.wait() => status,
             _ = cancel => {
-                if let Some(pid) = child.id() {
-                    let _ = std::process::Command::new("kill").args(["-KILL", "--", &format!("-{pid}")]).status();
+                if let Some(pid) = child.id().and_then(|p| libc::pid_t::try_from(p).ok()) {
+                    // The job's whole process group (it was started as its leader): the trainer
+                    // and whatever it started. A plain FFI call with no memory involved.
+                    let _ = unsafe { libc::killpg(pid, libc::SIGKILL) };
                 }
                 let _ = child.kill().await;
                 self.finish(JobState::Cancelled, "stopped on request".into(), None);

@@ -43,8 +43,11 @@ enum Command {
     Openapi,
     /// Exit 0 when a server's health route answers 2xx (a container HEALTHCHECK without curl).
     Probe {
-        /// The URL asked (default: /healthz on 127.0.0.1 at the port the server reads from ZSG_PORT, else 8080).
+        /// The URL asked (default: /healthz on 127.0.0.1 at --port).
         url: Option<String>,
+        /// The server's port, read from the same variable the server reads.
+        #[arg(long, env = "ZSG_PORT", default_value_t = 8080)]
+        port: u16,
         /// Seconds to wait for the answer.
         #[arg(long, default_value_t = 3.0)]
         timeout_s: f64,
@@ -307,10 +310,10 @@ fn main() -> anyhow::Result<()> {
         Command::Ground(a) => ground_cmd(a),
         Command::Synth(a) => synth_cmd(a),
         Command::Finetune(a) => finetune_cmd(a),
-        Command::Probe { url, timeout_s } => {
+        Command::Probe { url, port, timeout_s } => {
             anyhow::ensure!(timeout_s.is_finite() && timeout_s > 0.0, "--timeout-s must be a positive number of seconds");
             let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
-            let url = url.unwrap_or_else(|| format!("http://127.0.0.1:{}/healthz", std::env::var("ZSG_PORT").unwrap_or_else(|_| "8080".into())));
+            let url = url.unwrap_or_else(|| format!("http://127.0.0.1:{port}/healthz"));
             runtime.block_on(zsg_serve::remote::probe(&url, Duration::from_secs_f64(timeout_s)))
         }
         Command::Openapi => {

@@ -20,33 +20,28 @@ pub struct Remote {
     http: reqwest::Client,
 }
 
-/// What a job is asked to do; `None` leaves the server's default.
-#[derive(Clone, Debug, Default)]
+/// What a job is asked to do, as the `POST /finetune` body; `None` leaves the server's default.
+#[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct JobOptions {
     /// Fine-tuning steps.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub steps: Option<usize>,
     /// Every Nth captured sample is held out to check the result.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub holdout_every: Option<usize>,
     /// Rendered scenes mixed into every batch against forgetting.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub replay_scenes: Option<usize>,
     /// A dataset directory on the server to check the result on.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub holdout: Option<String>,
 }
 
 impl JobOptions {
     /// The `POST /finetune` body: only what was set.
     fn body(&self) -> Value {
-        let mut b = serde_json::Map::new();
-        let set = |b: &mut serde_json::Map<String, Value>, k: &str, v: Option<Value>| {
-            if let Some(v) = v {
-                b.insert(k.into(), v);
-            }
-        };
-        set(&mut b, "steps", self.steps.map(Value::from));
-        set(&mut b, "holdout_every", self.holdout_every.map(Value::from));
-        set(&mut b, "replay_scenes", self.replay_scenes.map(Value::from));
-        set(&mut b, "holdout", self.holdout.clone().map(Value::from));
-        Value::Object(b)
+        // Plain numbers and strings: serialising them cannot fail.
+        serde_json::to_value(self).unwrap_or_default()
     }
 }
 

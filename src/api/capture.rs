@@ -85,11 +85,8 @@ pub(crate) async fn on_disk<T: Send + 'static>(store: &Arc<CaptureStore>, f: imp
     ),
     security((), ("bearer" = []))
 )]
-pub(crate) async fn add(State(app): State<Arc<AppState>>, multipart: Result<Multipart, MultipartRejection>) -> Response {
-    match add_capture(&app, multipart).await {
-        Ok(s) => (StatusCode::CREATED, Json(CapturedSample::from(&s))).into_response(),
-        Err(e) => e.into_response(),
-    }
+pub(crate) async fn add(State(app): State<Arc<AppState>>, multipart: Result<Multipart, MultipartRejection>) -> Result<(StatusCode, Json<CapturedSample>), ApiError> {
+    Ok((StatusCode::CREATED, Json(CapturedSample::from(&add_capture(&app, multipart).await?))))
 }
 
 async fn add_capture(app: &Arc<AppState>, multipart: Result<Multipart, MultipartRejection>) -> Result<Sample, ApiError> {
@@ -130,13 +127,11 @@ async fn add_capture(app: &Arc<AppState>, multipart: Result<Multipart, Multipart
     (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
     (status = 503, description = "The capture directory cannot be read", body = ErrorBody),
 ), security((), ("bearer" = [])))]
-pub(crate) async fn list(State(app): State<Arc<AppState>>) -> Response {
+pub(crate) async fn list(State(app): State<Arc<AppState>>) -> Result<Json<CaptureList>, ApiError> {
     let limits = app.captures.limits();
     let dir = app.captures.dir().display().to_string();
-    match on_disk(&app.captures, |s| s.list()).await {
-        Ok((samples, bytes)) => Json(CaptureList { dir, count: samples.len(), bytes, limits, samples: samples.iter().map(CapturedSample::from).collect() }).into_response(),
-        Err(e) => e.into_response(),
-    }
+    let (samples, bytes) = on_disk(&app.captures, |s| s.list()).await?;
+    Ok(Json(CaptureList { dir, count: samples.len(), bytes, limits, samples: samples.iter().map(CapturedSample::from).collect() }))
 }
 
 /// One captured sample.
@@ -145,12 +140,9 @@ pub(crate) async fn list(State(app): State<Arc<AppState>>) -> Response {
     (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
     (status = 404, description = "No such sample", body = ErrorBody),
 ), security((), ("bearer" = [])))]
-pub(crate) async fn get_one(State(app): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Response {
-    let Ok(Path(id)) = id else { return ApiError::NotFound.into_response() };
-    match on_disk(&app.captures, move |s| s.get(&id)).await {
-        Ok(s) => Json(CapturedSample::from(&s)).into_response(),
-        Err(e) => e.into_response(),
-    }
+pub(crate) async fn get_one(State(app): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Result<Json<CapturedSample>, ApiError> {
+    let Path(id) = id.map_err(|_| ApiError::NotFound)?;
+    Ok(Json(CapturedSample::from(&on_disk(&app.captures, move |s| s.get(&id)).await?)))
 }
 
 /// A captured sample's frame, as stored (for thumbnails).
@@ -159,19 +151,15 @@ pub(crate) async fn get_one(State(app): State<Arc<AppState>>, id: Result<Path<St
     (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
     (status = 404, description = "No such sample", body = ErrorBody),
 ), security((), ("bearer" = [])))]
-pub(crate) async fn image(State(app): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Response {
-    let Ok(Path(id)) = id else { return ApiError::NotFound.into_response() };
-    let read = on_disk(&app.captures, move |s| {
+pub(crate) async fn image(State(app): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Result<Response, ApiError> {
+    let Path(id) = id.map_err(|_| ApiError::NotFound)?;
+    let (bytes, path) = on_disk(&app.captures, move |s| {
         let path = s.image_path(&id)?;
         std::fs::read(&path).map(|b| (b, path)).map_err(|e| crate::capture::CaptureError::Io { dir: s.dir().display().to_string(), problem: e.to_string() })
-    });
-    match read.await {
-        Ok((bytes, path)) => {
-            let kind = if path.extension().is_some_and(|e| e == "jpg") { "image/jpeg" } else { "image/png" };
-            (StatusCode::OK, [(header::CONTENT_TYPE, kind)], bytes).into_response()
-        }
-        Err(e) => e.into_response(),
-    }
+    })
+    .await?;
+    let kind = if path.extension().is_some_and(|e| e == "jpg") { "image/jpeg" } else { "image/png" };
+    Ok((StatusCode::OK, [(header::CONTENT_TYPE, kind)], bytes).into_response())
 }
 
 /// Delete a captured sample (its record and files).
@@ -181,12 +169,10 @@ pub(crate) async fn image(State(app): State<Arc<AppState>>, id: Result<Path<Stri
     (status = 404, description = "No such sample", body = ErrorBody),
     (status = 503, description = "The capture directory cannot be written", body = ErrorBody),
 ), security((), ("bearer" = [])))]
-pub(crate) async fn delete(State(app): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Response {
-    let Ok(Path(id)) = id else { return ApiError::NotFound.into_response() };
-    match on_disk(&app.captures, move |s| s.delete(&id)).await {
-        Ok(()) => StatusCode::NO_CONTENT.into_response(),
-        Err(e) => e.into_response(),
-    }
+pub(crate) async fn delete(State(app): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Result<StatusCode, ApiError> {
+    let Path(id) = id.map_err(|_| ApiError::NotFound)?;
+    on_disk(&app.captures, move |s| s.delete(&id)).await?;
+    Ok(StatusCode::NO_CONTENT)
 }
 
 /// The `POST /captures` form (documentation only).

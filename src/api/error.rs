@@ -285,6 +285,12 @@ impl ApiError {
     }
 }
 
+impl From<axum::extract::rejection::JsonRejection> for ApiError {
+    fn from(e: axum::extract::rejection::JsonRejection) -> Self {
+        ApiError::Input(InputError::InvalidField { field: "body", problem: e.body_text() })
+    }
+}
+
 impl From<GroundError> for ApiError {
     fn from(e: GroundError) -> Self {
         match e {

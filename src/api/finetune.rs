@@ -6,7 +6,6 @@ use std::sync::Arc;
 use axum::extract::rejection::JsonRejection;
 use axum::extract::State;
 use axum::http::StatusCode;
-use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::Deserialize;
 use utoipa::ToSchema;
@@ -14,7 +13,7 @@ use utoipa::ToSchema;
 use super::error::{ApiError, ErrorBody};
 use super::AppState;
 use crate::finetune::{JobRequest, JobStatus};
-use crate::input::InputError;
+use crate::input::{options as check, InputError};
 
 /// What to run.
 #[derive(Debug, Default, Deserialize, ToSchema)]
@@ -44,32 +43,17 @@ pub(crate) struct StartJob {
     (status = 422, description = "A bad setting", body = ErrorBody),
     (status = 503, description = "The training environment is not installed", body = ErrorBody),
 ), security((), ("bearer" = [])))]
-pub(crate) async fn start(State(app): State<Arc<AppState>>, body: Result<Json<StartJob>, JsonRejection>) -> Response {
-    let req = match body {
-        Ok(Json(b)) => b,
-        Err(e) => return ApiError::Input(InputError::InvalidField { field: "body", problem: e.body_text() }).into_response(),
-    };
-    let steps = req.steps.unwrap_or(120);
-    let holdout_every = req.holdout_every.unwrap_or(4);
-    if !(1..=100_000).contains(&steps) {
-        return ApiError::Input(InputError::InvalidField { field: "steps", problem: format!("{steps} is not within 1..=100000") }).into_response();
-    }
-    if !(2..=100).contains(&holdout_every) {
-        return ApiError::Input(InputError::InvalidField { field: "holdout_every", problem: format!("{holdout_every} is not within 2..=100") }).into_response();
-    }
-    let replay_scenes = req.replay_scenes.unwrap_or(300);
-    if replay_scenes > 5000 {
-        return ApiError::Input(InputError::InvalidField { field: "replay_scenes", problem: format!("{replay_scenes} is not within 0..=5000") }).into_response();
-    }
+pub(crate) async fn start(State(app): State<Arc<AppState>>, body: Result<Json<StartJob>, JsonRejection>) -> Result<(StatusCode, Json<JobStatus>), ApiError> {
+    let Json(req) = body?;
+    let steps = check::count("steps", req.steps.unwrap_or(120), 1..=100_000)?;
+    let holdout_every = check::count("holdout_every", req.holdout_every.unwrap_or(4), 2..=100)?;
+    let replay_scenes = check::count("replay_scenes", req.replay_scenes.unwrap_or(300), 0..=5000)?;
     let holdout = req.holdout.map(std::path::PathBuf::from);
     if let Some(h) = holdout.as_ref().filter(|h| !h.join("samples.jsonl").is_file()) {
         let problem = format!("{} holds no samples.jsonl: name a dataset directory (format v1) on the server", h.display());
-        return ApiError::Input(InputError::InvalidField { field: "holdout", problem }).into_response();
+        return Err(InputError::InvalidField { field: "holdout", problem }.into());
     }
-    match app.jobs.start(JobRequest { steps, holdout_every, replay_scenes, holdout }) {
-        Ok(s) => (StatusCode::ACCEPTED, Json(s)).into_response(),
-        Err(e) => ApiError::from(e).into_response(),
-    }
+    Ok((StatusCode::ACCEPTED, Json(app.jobs.start(JobRequest { steps, holdout_every, replay_scenes, holdout })?)))
 }
 
 /// The current or last fine-tuning job: stage, step, loss, rate, ETA, and the report at the end.
@@ -78,11 +62,8 @@ pub(crate) async fn start(State(app): State<Arc<AppState>>, body: Result<Json<St
     (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
     (status = 404, description = "No job has run since the server started", body = ErrorBody),
 ), security((), ("bearer" = [])))]
-pub(crate) async fn status(State(app): State<Arc<AppState>>) -> Response {
-    match app.jobs.status() {
-        Ok(s) => Json(s).into_response(),
-        Err(e) => ApiError::from(e).into_response(),
-    }
+pub(crate) async fn status(State(app): State<Arc<AppState>>) -> Result<Json<JobStatus>, ApiError> {
+    Ok(Json(app.jobs.status()?))
 }
 
 /// Stop the running fine-tuning job.
@@ -91,9 +72,6 @@ pub(crate) async fn status(State(app): State<Arc<AppState>>) -> Response {
     (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
     (status = 404, description = "No job has run since the server started", body = ErrorBody),
 ), security((), ("bearer" = [])))]
-pub(crate) async fn cancel(State(app): State<Arc<AppState>>) -> Response {
-    match app.jobs.cancel() {
-        Ok(s) => Json(s).into_response(),
-        Err(e) => ApiError::from(e).into_response(),
-    }
+pub(crate) async fn cancel(State(app): State<Arc<AppState>>) -> Result<Json<JobStatus>, ApiError> {
+    Ok(Json(app.jobs.cancel()?))
 }

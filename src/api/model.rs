@@ -6,7 +6,6 @@ use std::sync::Arc;
 
 use axum::extract::rejection::JsonRejection;
 use axum::extract::State;
-use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::Deserialize;
 use utoipa::ToSchema;
@@ -14,7 +13,6 @@ use utoipa::ToSchema;
 use super::error::{ApiError, ErrorBody};
 use super::health::ModelInfo;
 use super::AppState;
-use crate::input::InputError;
 
 /// Which bundle to load.
 #[derive(Debug, Default, Deserialize, ToSchema)]
@@ -32,15 +30,10 @@ pub(crate) struct Reload {
     (status = 409, description = "Another bundle is being loaded", body = ErrorBody),
     (status = 422, description = "Not a bundle this server can serve, with the reason; the serving model is unchanged", body = ErrorBody),
 ), security((), ("bearer" = [])))]
-pub(crate) async fn reload(State(app): State<Arc<AppState>>, body: Result<Json<Reload>, JsonRejection>) -> Response {
-    let dir = match body {
-        Ok(Json(r)) => r.dir.map(std::path::PathBuf::from).unwrap_or_else(|| app.models.current().dir),
-        Err(e) => return ApiError::Input(InputError::InvalidField { field: "body", problem: e.body_text() }).into_response(),
-    };
-    match app.models.swap_in(dir).await {
-        Ok(info) => Json(ModelInfo::from(&info)).into_response(),
-        Err(e) => ApiError::from(e).into_response(),
-    }
+pub(crate) async fn reload(State(app): State<Arc<AppState>>, body: Result<Json<Reload>, JsonRejection>) -> Result<Json<ModelInfo>, ApiError> {
+    let Json(r) = body?;
+    let dir = r.dir.map(std::path::PathBuf::from).unwrap_or_else(|| app.models.current().dir);
+    Ok(Json(ModelInfo::from(&app.models.swap_in(dir).await?)))
 }
 
 /// Put the bundle that served before the last swap back in service.
@@ -50,9 +43,6 @@ pub(crate) async fn reload(State(app): State<Arc<AppState>>, body: Result<Json<R
     (status = 409, description = "Nothing to go back to, or another bundle is being loaded", body = ErrorBody),
     (status = 422, description = "The previous bundle no longer loads or has changed", body = ErrorBody),
 ), security((), ("bearer" = [])))]
-pub(crate) async fn rollback(State(app): State<Arc<AppState>>) -> Response {
-    match app.models.roll_back().await {
-        Ok(info) => Json(ModelInfo::from(&info)).into_response(),
-        Err(e) => ApiError::from(e).into_response(),
-    }
+pub(crate) async fn rollback(State(app): State<Arc<AppState>>) -> Result<Json<ModelInfo>, ApiError> {
+    Ok(Json(ModelInfo::from(&app.models.roll_back().await?)))
 }

@@ -17,10 +17,15 @@ pub fn query(text: &str, limits: &Limits) -> Result<(), InputError> {
 
 /// Checks the number of distinct boxes asked for.
 pub fn top_k(k: usize, limits: &Limits) -> Result<usize, InputError> {
-    if (1..=limits.top_k).contains(&k) {
-        Ok(k)
+    count("top_k", k, 1..=limits.top_k)
+}
+
+/// Checks a whole-number setting against its allowed range.
+pub fn count(field: &'static str, v: usize, range: std::ops::RangeInclusive<usize>) -> Result<usize, InputError> {
+    if range.contains(&v) {
+        Ok(v)
     } else {
-        Err(InputError::InvalidField { field: "top_k", problem: format!("{k} is not within 1..={}", limits.top_k) })
+        Err(InputError::InvalidField { field, problem: format!("{v} is not within {}..={}", range.start(), range.end()) })
     }
 }
 
