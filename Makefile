@@ -2,7 +2,7 @@
 #   make run    build the release binary, install ONNX Runtime, serve the bundled default model
 #               on 127.0.0.1:8080 (honours ZSG_PORT, ZSG_HOST and every other ZSG_ variable)
 #   make test   every test: formatting and lints (rustfmt, clippy, ruff), Rust unit + integration,
-#               Python (server side and training side), the browser test
+#               Python (server side and training side), the browser tests, the ROS bridge's tests
 # Python environments live outside the clone, keyed by their lock file's hash, so fresh clones
 # reuse them: ~/.cache/zsg-serve/venv-test-<hash> (small) and venv-train-<hash> (PyTorch, ~5 GB).
 
