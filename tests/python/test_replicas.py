@@ -199,6 +199,9 @@ def test_sigterm_loses_nothing_sigkill_only_what_was_in_flight_and_replicas_rejo
         time.sleep(1.0)
         t_kill = time.monotonic()
         r2.stop(signal.SIGKILL)
+        # A dying process still accepts connections into its backlog until it is gone (long, on
+        # a loaded machine): those are in flight on it too.
+        t_gone = time.monotonic()
         time.sleep(1.0)
         r2.start()
         assert served_by(load, "r2"), "r2 rejoined"
@@ -210,8 +213,8 @@ def test_sigterm_loses_nothing_sigkill_only_what_was_in_flight_and_replicas_rejo
             t.join()
     kill = load.between(t_kill - 1.0, t_back2)
     failed = [o for o in kill if o.status != 200]
-    # Only requests in flight at the kill: at most one per client, each begun before it.
-    assert len(failed) <= CLIENTS and all(o.start <= t_kill + 0.05 and o.end >= t_kill - 0.05 for o in failed), failed
+    # Only requests in flight on r2 as it died: at most one per client, each begun before it was gone.
+    assert len(failed) <= CLIENTS and all(o.start <= t_gone + 0.05 and o.end >= t_kill - 0.05 for o in failed), (t_kill, t_gone, failed)
     lines = [line.strip() for line in log.read_text().splitlines()]
     named = [line for line in lines if "replicas/r2" in line and (" 502 " in line or " 503 " in line or "SH--" in line or "SD--" in line)]
     assert len(named) >= len(failed), f"each failure is in HAProxy's log naming r2: {named}"
