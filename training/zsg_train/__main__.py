@@ -23,7 +23,7 @@ from .model import grow, transplant
 from .onnx_model import OnnxModel
 from .quantize import describe, write_quantized
 from .train import TrainConfig, new_model, train
-from .words import WordVectors, glove_subset, object_vocabulary
+from .words import WordVectors, glove_subset, object_vocabulary, tokenize
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> None:
     t.add_argument("--data", type=Path, nargs="+", required=True, help="one or more dataset directories")
     t.add_argument("--val", type=Path, nargs="+", help="validation datasets, each evaluated every --eval-every steps (the checkpoint kept beside)")
     t.add_argument("--run", type=Path, required=True)
-    t.add_argument("--config", choices=["lite", "paper"], default="lite")
+    t.add_argument("--config", choices=["lite", "paper", "dinov2"], default="lite", help="dinov2: the frozen DINOv2 ViT-S/14 trunk at 224 px (its tokens cached per training image)")
     t.add_argument("--language", choices=["lstm", "transformer"], default="lstm")
     t.add_argument("--steps", type=int, default=20000)
     t.add_argument("--images-per-batch", type=int, default=8)
@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     t.add_argument(
         "--backbone",
-        choices=["efficientnet_lite0", "centernet_mnv3", "centernet_mnv3_cues"],
+        choices=["efficientnet_lite0", "dinov2_vits14", "centernet_mnv3", "centernet_mnv3_cues"],
         help="the visual backbone (default: efficientnet_lite0 for new models; with --init, as the bundle, and another one is put in its place, the rest of the bundle's weights kept)",
     )
     t.add_argument("--freeze-backbone", action="store_true", help="train everything but the backbone (about 2x faster on a CPU)")
@@ -150,6 +150,18 @@ def main(argv: list[str] | None = None) -> None:
     w.add_argument("--out", type=Path, required=True)
     w.add_argument("--top", type=int, default=95000, help="most frequent GloVe words kept besides the object names and the synth vocabulary")
 
+    cp = sub.add_parser("composite", help="cut, paste and learn: real object cut-outs pasted onto photographs and rendered frames, with referring expressions (dataset format v1)")
+    cp.add_argument("--out", type=Path, required=True)
+    cp.add_argument("--images", type=int, required=True)
+    cp.add_argument("--seed", type=int, required=True)
+    cp.add_argument("--split", default="train")
+    cp.add_argument("--renders", type=Path, nargs="*", default=[], help="`zsg synth` datasets whose frames (and their labelled objects) are pasted onto")
+    cp.add_argument("--no-photos", action="store_true", help="paste onto the rendered frames only (not the packaged wallpapers)")
+    cp.add_argument("--absent", type=float, default=0.3, help="share of images with one more query naming nothing visible")
+    cp.add_argument("--on-renders", type=float, default=0.4, help="share of images pasted onto a rendered frame")
+    cp.add_argument("--workers", type=int, default=2)
+    common(cp)
+
     k = sub.add_parser(
         "calibrate",
         help="fit a bundle's confidence (Platt scaling of the answer's logit) and its \"not found\" threshold on validation sets holding absent-object queries, and record both in its manifest",
@@ -186,6 +198,12 @@ def main(argv: list[str] | None = None) -> None:
             f"{a.label}{' ' if a.label else ''}{r['before'] * 100:.1f}% -> {r['after'] * 100:.1f}% ({(r['after'] - r['before']) * 100:+.1f} points, n {r['n']}): {r['gained']} queries gained, {r['lost']} lost, McNemar exact p = {r['p_value']:.2g}"
         )
         return
+    if a.cmd == "composite":
+        from .composite import make_dataset
+
+        n = make_dataset(a.out, a.images, a.seed, a.split, a.renders, not a.no_photos, a.absent, a.on_renders, a.workers)
+        print(f"{a.images} composites, {n} queries written to {a.out}")
+        return
     torch.set_num_threads(a.threads)
     if a.cmd == "fewshot":
         from .fewshot import Progress, fewshot, write_progress
@@ -213,9 +231,18 @@ def main(argv: list[str] | None = None) -> None:
                 model = transplant(model, replace(model.cfg, backbone=a.backbone))
         else:
             model = new_model(a.config, a.language, a.relations, a.levels, bool(a.plural_instances), a.backbone)
-        words = WordVectors.load(a.init, model.cfg.word_dim) if a.init else word_vectors(a)
+        # Every word the training queries use gets its vector (cut-outs bring rare names).
+        said = sorted({t for d in a.data for s in GroundingData.read(d) for t in tokenize(s["query"])})
+        words = WordVectors.load(a.init, model.cfg.word_dim) if a.init else glove_subset(a.vocab_size, synth_vocabulary() + said)
+        if model.cfg.image_size != pre.size:
+            # A trunk of its own input size; CLAHE after the resize, as the default bundle's.
+            pre = Preprocess(size=model.cfg.image_size, clahe_at="model_input")
         data = GroundingData(a.data, pre, words)
         val = {v.name: GroundingData(v, pre, words) for v in a.val or []}
+        if model.cfg.backbone.startswith("dinov2"):
+            key = f"{pre.key()}_{model.cfg.backbone}_bf16"
+            for d in [data, *val.values()]:
+                d.attach_tokens(model.backbone, key)
         a.run.mkdir(parents=True, exist_ok=True)
         words.save(a.run / "words")
         cfg = TrainConfig(steps=a.steps, images_per_batch=a.images_per_batch, lr=a.lr, backbone_lr=a.lr / 10, eval_every=a.eval_every, freeze_backbone=a.freeze_backbone, plural_weight=a.plural_weight)

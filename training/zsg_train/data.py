@@ -13,6 +13,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from .formats import Sample
 from .words import WordVectors, tokenize
@@ -114,6 +115,28 @@ def _pixel_cache(directory: Path, images: list[str], pre: Preprocess, workers: i
     return np.load(cache, mmap_mode="r")
 
 
+def _token_cache(directory: Path, images: list[str], pixels: np.ndarray, backbone: torch.nn.Module, key: str, chunk: int = 16) -> np.ndarray:
+    """A frozen trunk's tokens for every image of a directory, computed once (bfloat16 on a CPU,
+    about twice as fast as float32 there) into `.tokens_<key>.npy` (float16) beside it."""
+    cache = directory / f".tokens_{key}.npy"
+    if cache.exists() and np.load(cache, mmap_mode="r").shape[0] == len(images):
+        return np.load(cache, mmap_mode="r")
+    tmp = cache.with_suffix(".tmp.npy")
+    out = None
+    backbone.eval()
+    with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
+        for start in tqdm(range(0, len(images), chunk), desc=f"trunk tokens of {directory.name}", mininterval=10):
+            t = backbone.tokens(to_tensor(np.asarray(pixels[start : start + chunk]))).float().numpy().astype(np.float16)
+            if out is None:
+                out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float16, shape=(len(images), *t.shape[1:]))
+            out[start : start + len(t)] = t
+    assert out is not None
+    out.flush()
+    del out
+    tmp.replace(cache)
+    return np.load(cache, mmap_mode="r")
+
+
 class GroundingData:
     """All samples of one or more dataset directories, their images preprocessed once into a
     per-directory cache (`.cache_<preprocessing>.npy`, memory-mapped)."""
@@ -124,10 +147,14 @@ class GroundingData:
         self.samples: list[dict] = []
         self.by_image: dict[int, list[int]] = {}
         self._pixels: list[tuple[np.ndarray, int]] = []  # (cache of the image's directory, row in it)
+        self._dirs: list[tuple[Path, list[str], np.ndarray]] = []
+        # A frozen trunk's output per image (`attach_tokens`), as (cache, row) like the pixels.
+        self._tokens: list[tuple[np.ndarray, int]] = []
         for directory in dirs:
             samples = read_samples(directory)
             images = sorted({s["image"] for s in samples})
             cache = _pixel_cache(directory, images, pre, workers)
+            self._dirs.append((directory, images, cache))
             first = len(self._pixels)
             self._pixels += [(cache, i) for i in range(len(images))]
             row = {p: first + i for i, p in enumerate(images)}
@@ -136,9 +163,31 @@ class GroundingData:
                 self.samples.append(s)
         self._vocab = words.index()
 
+    @staticmethod
+    def read(directory: Path) -> list[dict]:
+        """A directory's samples, checked (`read_samples`)."""
+        return read_samples(directory)
+
     @property
     def image_count(self) -> int:
         return len(self._pixels)
+
+    def attach_tokens(self, backbone: torch.nn.Module, key: str) -> None:
+        """Use a frozen trunk's tokens, cached per directory, instead of running it per batch (the
+        images are then not augmented: their tokens are fixed)."""
+        self._tokens = []
+        for directory, images, pixels in self._dirs:
+            cache = _token_cache(directory, images, pixels, backbone, key)
+            self._tokens += [(cache, i) for i in range(len(images))]
+
+    @property
+    def has_tokens(self) -> bool:
+        return bool(self._tokens)
+
+    def tokens(self, image: int) -> np.ndarray:
+        """The trunk's cached tokens of an image (float16)."""
+        cache, row = self._tokens[image]
+        return np.asarray(cache[row])
 
     def pixels(self, image: int) -> np.ndarray:
         """The preprocessed uint8 RGB image [size, size, 3]."""
@@ -193,6 +242,8 @@ class Batch:
     instances: torch.Tensor
     # Whether each query is plural, [Q]: the target of such a model's plurality output.
     plural: torch.Tensor
+    # A frozen trunk's cached tokens per image, [B, T, C], where the data has them.
+    tokens: torch.Tensor | None = None
 
     def instance_mask(self) -> torch.Tensor:
         """[Q, K]: which of `instances` are real boxes (the padding is empty)."""
@@ -221,6 +272,7 @@ def concat(a: Batch, b: Batch) -> Batch:
         a.sample_ids + b.sample_ids,
         torch.cat([pad_k(a.instances), pad_k(b.instances)]),
         torch.cat([a.plural, b.plural]),
+        torch.cat([a.tokens, b.tokens]) if a.tokens is not None and b.tokens is not None else None,
     )
 
 
@@ -278,7 +330,7 @@ def batches(data: GroundingData, images_per_batch: int, rng: random.Random, augm
         elif augment:
             rng.shuffle(order)
         for start in range(0, len(order), images_per_batch):
-            imgs, vecs, owner, instances, ids = [], [], [], [], []
+            imgs, vecs, owner, instances, ids, toks = [], [], [], [], [], []
             for img_idx in order[start : start + images_per_batch]:
                 sids = data.by_image[img_idx]
                 if augment:
@@ -287,7 +339,7 @@ def batches(data: GroundingData, images_per_batch: int, rng: random.Random, augm
                 per_query = [data.instances(data.samples[s]) for s in sids]
                 img = data.pixels(img_idx)
                 flip = False
-                if augment:
+                if augment and not data.has_tokens:
                     img, flat, flip = _augment(img, [b for q in per_query for b in q], rng)
                     it = iter(flat)
                     per_query = [[next(it) for _ in q] for q in per_query]
@@ -298,9 +350,12 @@ def batches(data: GroundingData, images_per_batch: int, rng: random.Random, augm
                     instances.append(b)
                     ids.append(s)
                 imgs.append(img)
+                if data.has_tokens:
+                    toks.append(data.tokens(img_idx))
             qvec, qlens = pad_queries(vecs)
             targets = torch.tensor([union(b) for b in instances], dtype=torch.float32)
             plural = torch.tensor([is_plural(data.samples[s]) for s in ids])
-            yield Batch(to_tensor(np.stack(imgs)), qvec, qlens, torch.tensor(owner), targets, ids, pad_instances(instances), plural)
+            tokens = torch.from_numpy(np.stack(toks)).float() if toks else None
+            yield Batch(to_tensor(np.stack(imgs)), qvec, qlens, torch.tensor(owner), targets, ids, pad_instances(instances), plural, tokens)
         if not augment:
             return

@@ -24,7 +24,7 @@ def scores(model: ZSGNet | OnnxModel, b: Batch) -> tuple[torch.Tensor, torch.Ten
     PyTorch network or a bundle's ONNX graph."""
     if isinstance(model, OnnxModel):
         return model.scores(b)
-    feats = [f[b.owner] for f in model.visual(b.images)]
+    feats = [f[b.owner] for f in model.visual(b.images, b.tokens)]
     lang = model.sentence(b.qvec, b.qlens)
     att, reg = model.fuse_and_score(feats, lang)
     plural = model.plural_logit(lang) >= 0 if model.plurality is not None else torch.zeros(len(b.sample_ids), dtype=torch.bool)

@@ -103,7 +103,8 @@ def train(
             for g, base in zip(opt.param_groups, base_lrs):
                 g["lr"] = base * lr_factor(step, cfg)
             images = b.images.to(device).contiguous(memory_format=memory_format)
-            feats = [f[b.owner.to(device)] for f in model.visual(images)]
+            tokens = b.tokens.to(device) if b.tokens is not None else None
+            feats = [f[b.owner.to(device)] for f in model.visual(images, tokens)]
             lang = model.sentence(b.qvec.to(device), b.qlens.to(device))
             att, reg = model.fuse_and_score(feats, lang)
             if model.plurality is None:
@@ -148,11 +149,11 @@ def train(
 
 
 def new_model(config: str, language: str = "lstm", relations: bool | None = None, levels: list[int] | None = None, plural_instances: bool = False, backbone: str | None = None) -> ZSGNet:
-    cfg = ModelConfig.lite() if config == "lite" else ModelConfig.paper()
+    cfg = {"lite": ModelConfig.lite, "paper": ModelConfig.paper, "dinov2": ModelConfig.dinov2}[config]()
     if backbone:
         cfg.backbone = backbone
     cfg.language = language
-    cfg.plural_instances = plural_instances
+    cfg.plural_instances = plural_instances or cfg.plural_instances
     if relations is not None:
         cfg.relations = relations
     if levels:
