@@ -1,7 +1,8 @@
 """Paired comparison of two models on the same queries, against hand-computed values."""
 
 import pytest
-from zsg_train.evaluate import breakdown, paired_change
+from zsg_train.confidence import Confidence
+from zsg_train.evaluate import absent_report, breakdown, paired_change
 
 
 def test_paired_change_counts_discordant_queries_and_gives_the_exact_p_value() -> None:
@@ -32,3 +33,22 @@ def test_breakdown_files_a_query_with_several_boxes_under_plural() -> None:
     assert r["kind/plural"] == {"accuracy": 0.0, "n": 1}
     assert r["instances/multi"]["n"] == 2 and r["instances/single"]["n"] == 1
     assert r["disambiguation/needs_position"] == {"accuracy": 1.0, "n": 1}
+
+
+def test_at_the_threshold_right_answers_count_only_when_given_and_confident_wrong_ones_are_counted() -> None:
+    box = [0, 0, 10, 10]
+    samples = [{"id": s, "boxes": [box]} for s in "abcd"] + [{"id": "e", "boxes": [], "absent": True}]
+    # (hit, logit): right and confident, right but under the threshold, wrong and confident,
+    # wrong and under it; an absent-object query answered under it.
+    scored = {0: (True, 3.0), 1: (True, -3.0), 2: (False, 2.0), 3: (False, -2.0), 4: (False, -1.0)}
+    r = absent_report(samples, scored, Confidence(a=1.0, b=0.0, min_confidence=0.5))
+    assert r["confidence/right_and_found"] == {"accuracy": 0.25, "n": 4}
+    assert r["confidence/wrong_answers_pass"] == {"accuracy": 0.5, "n": 2}
+    assert r["confidence/absent_not_found"] == {"accuracy": 1.0, "n": 1}
+
+
+def test_unseen_categories_are_reported_apart() -> None:
+    box = [0, 0, 10, 10]
+    samples = [{"id": "a", "boxes": [box], "unseen": True}, {"id": "b", "boxes": [box], "unseen": False}, {"id": "c", "boxes": [box]}]
+    r = breakdown(samples, {0: True, 1: False, 2: False})
+    assert r["words/unseen"] == {"accuracy": 1.0, "n": 1}

@@ -345,7 +345,7 @@ def candidates(things: list[Thing], w: int, h: int, rng: random.Random) -> list[
     for t in seen:
         names.add(t.name)
         others = sorted(t.names - {t.name})
-        if others and rng.random() < 0.4:
+        if others and rng.random() < 0.25:
             names.add(rng.choice(others))
     out = []
 
@@ -378,16 +378,20 @@ def label(r: Ref, ids: list[int], things: list[Thing]) -> dict:
 
 
 def pick(cands: list[tuple[Ref, list[int]]], k: int, disambiguation: float, rng: random.Random) -> list[tuple[Ref, list[int]]]:
-    """`k` distinct meanings, a share `disambiguation` of them contrasting same-name objects."""
+    """`k` distinct meanings, a share `disambiguation` of them contrasting same-name objects; the
+    others mostly name their target by category (or colour), as people do, and less often relate
+    it to a landmark (relations are many times more numerous among the candidates)."""
     rng.shuffle(cands)
     hard = [c for c in cands if not c[0].plural and (c[0].colour or c[0].relation in ("leftmost", "rightmost"))]
     easy = [c for c in cands if c not in hard]
+    weight = lambda r: 1.0 if r.landmark else 3.0 if r.relation is None and not r.plural else 2.0
     out = []
     for _ in range(k):
         pool = hard if hard and (rng.random() < disambiguation or not easy) else easy
         if not pool:
             break
-        out.append(pool.pop())
+        i = rng.choices(range(len(pool)), weights=[weight(r) for r, _ in pool])[0]
+        out.append(pool.pop(i))
     return out
 
 

@@ -81,6 +81,9 @@ def breakdown(samples: list[dict], hits: dict[int, bool]) -> dict:
         if "zero_shot" in s:
             # Real-photo sets mark objects whose category is none of the trained ones.
             groups["words/zero_shot" if s["zero_shot"] else "words/trained_categories"].append(h)
+        if s.get("unseen"):
+            # ... and those whose category neither a render nor a cut-out shows.
+            groups["words/unseen"].append(h)
         multi = s.get("disambiguation", False) or is_plural(s)
         groups["instances/multi" if multi else "instances/single"].append(h)
         if s.get("disambiguation"):
@@ -124,7 +127,15 @@ def absent_report(samples: list[dict], scored: dict[int, tuple[bool, float]], co
     row = precision_recall(answers, confidence, [confidence.min_confidence])[0]
     n_absent = sum(a for *_, a in answers)
     n_right = sum(h and not a for h, _, a in answers)
+    present = [(h, z) for h, z, a in answers if not a]
+    wrong = [z for h, z in present if not h]
     report = {}
+    if present:
+        # Accuracy at the bundle's own threshold: right and answered (not "not found").
+        report["confidence/right_and_found"] = {"accuracy": sum(h and confidence.passes(z) for h, z in present) / len(present), "n": len(present)}
+    if wrong:
+        # The answers a robot would act on wrongly: wrong, yet confident enough to be given.
+        report["confidence/wrong_answers_pass"] = {"accuracy": sum(confidence.passes(z) for z in wrong) / len(wrong), "n": len(wrong)}
     if n_absent:
         report["confidence/absent_not_found"] = {"accuracy": row["absent_not_found"], "n": n_absent}
     if n_right:

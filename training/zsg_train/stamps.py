@@ -121,13 +121,16 @@ def colour_name(rgba: np.ndarray, share: float = 0.6) -> str | None:
 
 def describe(text: str) -> str | None:
     """The head noun of a stamp's description ("A pair of closed scissors." -> "scissors")."""
-    s = re.split(r"[.!,;:—(]| is | means | to | with | from | at | that | called ", text)[0].strip().lower()
-    s = re.sub(r"[“”\"'’]", " ", s)
-    if " of " in f" {s} ":
-        head, rest = s.split(" of ", 1)
-        s = rest if head.split() and head.split()[-1] in _CONTAINERS else head
-    words = [w for w in s.split() if w not in _DETERMINERS]
-    return words[-1] if words else None
+    sentence = re.split(r"[.!;:—(]| is | means | to | with | from | at | that | called ", text)[0].lower()
+    for s in sentence.split(","):
+        s = re.sub(r"[“”\"'’]", " ", s).strip()
+        if " of " in f" {s} ":
+            head, rest = s.split(" of ", 1)
+            s = rest if head.split() and head.split()[-1] in _CONTAINERS else head
+        words = [w for w in s.split() if w not in _DETERMINERS]
+        if words:
+            return words[-1]
+    return None
 
 
 def load_rgba(path: Path) -> np.ndarray:
