@@ -92,8 +92,12 @@ struct GroundArgs {
     /// The depth frame's pinhole intrinsics in pixels, as fx,fy,cx,cy (e.g. 525,525,319.5,239.5
     /// from a ROS camera_info's K). Default: a Kinect-class camera (fx = fy = 570.3 at 640×480,
     /// scaled to the frame, principal point at its centre).
-    #[arg(long, value_name = "FX,FY,CX,CY", value_parser = parse_intrinsics, allow_hyphen_values = true)]
+    #[arg(long, value_name = "FX,FY,CX,CY", value_parser = parse_intrinsics, allow_hyphen_values = true, conflicts_with = "camera_info")]
     intrinsics: Option<Intrinsics>,
+    /// Or a ROS CameraInfo as JSON (its `K`; with `width` and `height`, scaled to a depth frame
+    /// of another size and the same aspect ratio, as image_proc does for binning).
+    #[arg(long, value_name = "FILE")]
+    camera_info: Option<PathBuf>,
     /// Write the best box's point cloud here as binary PLY (needs --depth).
     #[arg(long)]
     ply: Option<PathBuf>,
@@ -250,8 +254,12 @@ fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
         clahe: a.clahe,
     };
     let depth_scale = a.depth_scale.map(check::depth_scale).transpose()?;
-    let intrinsics = a.intrinsics.map(|k| input::depth::check(k, "intrinsics")).transpose()?;
-    anyhow::ensure!(a.depth.is_some() || (a.ply.is_none() && depth_scale.is_none() && intrinsics.is_none()), "--ply, --depth-scale and --intrinsics need --depth");
+    let intrinsics = match (&a.intrinsics, &a.camera_info) {
+        (Some(k), _) => Some(input::depth::check(*k, "intrinsics")?.into()),
+        (None, Some(path)) => Some(input::depth::from_camera_info(&std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("cannot read --camera-info {}: {e}", path.display()))?)?),
+        (None, None) => None,
+    };
+    anyhow::ensure!(a.depth.is_some() || (a.ply.is_none() && depth_scale.is_none() && intrinsics.is_none()), "--ply, --depth-scale, --intrinsics and --camera-info need --depth");
     let bundle = Bundle::load(&a.model.model, &a.model.ort_lib, a.model.lone_threads()).map_err(|e| anyhow::anyhow!(zsg_serve::server::missing_model_help(&e, &a.model.model)))?;
     let (image, depth) = (read(&a.image)?, a.depth.as_deref().map(read).transpose()?);
     let (frame, depth) = input::frames(&image, depth.as_deref(), depth_scale, intrinsics, &limits)?;

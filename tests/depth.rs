@@ -133,3 +133,29 @@ async fn bad_depth_is_a_clear_4xx_or_an_empty_cloud_with_a_reason() {
         }
     }
 }
+
+#[tokio::test]
+async fn camera_info_for_another_size_is_scaled_to_the_depth_frame_or_refused_naming_both_sizes() {
+    let s = Server::start(&[]);
+    let (rgb, depth) = scene();
+    let centroid = |body: &Value| -> Vec<f64> { (0..3).map(|k| body["boxes"][0]["cloud"]["centroid"][k].as_f64().unwrap_or_else(|| panic!("no cloud: {body}"))).collect() };
+    let native: Value = post(&s, "", with_depth(rgb.clone(), depth.clone())).await.json().await.unwrap();
+    // The renderer's camera calibrated at 1280×960 (twice the focal length and principal point),
+    // read with the 640×480 frames: scaled, the same points as the 640×480 defaults.
+    let hd = r#"{"width": 1280, "height": 960, "K": [1140.6, 0, 640, 0, 1140.6, 480, 0, 0, 1]}"#;
+    let scaled: Value = post(&s, "", with_depth(rgb.clone(), depth.clone()).text("camera_info", hd)).await.json().await.unwrap();
+    for (a, b) in centroid(&native).iter().zip(centroid(&scaled)) {
+        assert!((a - b).abs() < 1e-4, "{native} vs {scaled}");
+    }
+    // A calibration of another aspect ratio cannot be this frame scaled: refused, both sizes named.
+    let wide = r#"{"width": 1280, "height": 720, "K": [1140.6, 0, 640, 0, 1140.6, 360, 0, 0, 1]}"#;
+    let r = post(&s, "", with_depth(rgb.clone(), depth.clone()).text("camera_info", wide)).await;
+    assert_eq!(r.status().as_u16(), 422);
+    let body: Value = r.json().await.unwrap();
+    let msg = body["error"].as_str().unwrap();
+    assert!(body["error_type"] == "invalid_field" && msg.contains("1280×720") && msg.contains("640×480"), "{body}");
+    // camera_info beside fx: told that the two are alternatives, not that fy, cx, cy are missing.
+    let r = post(&s, "", with_depth(rgb, depth).text("camera_info", hd).text("fx", "570")).await;
+    let body: Value = r.json().await.unwrap();
+    assert!(body["error"].as_str().unwrap().contains("alternatives"), "{body}");
+}

@@ -383,6 +383,8 @@ async fn every_error_of_every_route_is_the_one_json_shape() {
         ("another method on /ground", c.put(s.url("/ground")), 405, "method_not_allowed"),
         ("another method on /healthz", c.post(s.url("/healthz")), 405, "method_not_allowed"),
         ("a bad query string", c.post(s.url("/ground?box=-1")).multipart(form(square(), "mug")), 422, "invalid_field"),
+        ("an option in the query string", c.post(s.url("/ground?top_k=3")).multipart(form(square(), "mug")), 422, "invalid_field"),
+        ("an unknown query parameter", c.post(s.url("/ground?foo=bar")).multipart(form(square(), "mug")), 422, "invalid_field"),
         ("GET /ws without a handshake", c.get(s.url("/ws")), 426, "not_a_websocket"),
         ("a sample id that is not a number", c.get(s.url("/samples/abc/rgb.png")), 404, "not_found"),
     ];
@@ -543,4 +545,17 @@ fn zsg_probe_exits_0_on_a_healthy_route_and_names_what_answered_otherwise() {
     let missing = probe("/no-such-route");
     assert_eq!(missing.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&missing.stderr).contains("404"), "{}", String::from_utf8_lossy(&missing.stderr));
+}
+
+#[tokio::test]
+async fn an_option_sent_in_the_query_string_is_refused_saying_it_is_a_form_field() {
+    let s = Server::start(&[]);
+    let r = client().post(s.url("/ground?top_k=3")).multipart(form(square(), "mug")).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 422);
+    let body: Value = r.json().await.unwrap();
+    let msg = body["error"].as_str().unwrap();
+    assert!(msg.contains("top_k") && msg.contains("form field"), "{body}");
+    // The parameters it does take still work.
+    let r = client().post(s.url("/ground?format=json&box=0")).multipart(form(square(), "mug")).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 200);
 }

@@ -98,7 +98,7 @@ async fn add_capture(app: &Arc<AppState>, multipart: Result<Multipart, Multipart
         .grounder
         .cpu()
         .run(move || -> Result<NewCapture, InputError> {
-            let (frame, _depth) = input::frames(&form.image, form.depth.as_deref(), form.depth_scale, form.intrinsics, &limits)?;
+            let (frame, depth) = input::frames(&form.image, form.depth.as_deref(), form.depth_scale, form.intrinsics, &limits)?;
             check::boxes_within(&form.boxes, frame.width, frame.height)?;
             if form.depth.as_deref().is_some_and(input::depth::is_tiff) {
                 return Err(InputError::InvalidDepth("captures keep depth as a 16-bit PNG (the dataset format's); send it as one".into()));
@@ -109,7 +109,8 @@ async fn add_capture(app: &Arc<AppState>, multipart: Result<Multipart, Multipart
                 rgb_ext,
                 depth_png: form.depth.map(|d| d.to_vec()),
                 depth_scale: form.depth_scale.unwrap_or(1000.0),
-                intrinsics: form.intrinsics,
+                // Given intrinsics as they read this frame (scaled when given for another size).
+                intrinsics: form.intrinsics.and(depth.map(|(_, k)| k)),
                 width: frame.width,
                 height: frame.height,
                 query: form.query,

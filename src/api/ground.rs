@@ -44,7 +44,7 @@ pub(crate) async fn ground(State(app): State<Arc<AppState>>, params: Result<Quer
     let start = Instant::now();
     let result = match params {
         Ok(Query(params)) => run(&app, params, &headers, multipart, start).await,
-        Err(e) => Err(InputError::InvalidField { field: "query string", problem: e.body_text() }.into()),
+        Err(e) => Err(query_string_error(&e.body_text()).into()),
     };
     app.metrics.requests.with_label_values(&["ground", result.as_ref().map_or_else(|e| e.error_type().as_str(), |_| "ok")]).inc();
     app.metrics.total_seconds.observe(start.elapsed().as_secs_f64());
@@ -61,6 +61,16 @@ pub(crate) async fn ground(State(app): State<Arc<AppState>>, params: Result<Quer
             .into_response(),
         Err(e) => e.into_response(),
     }
+}
+
+/// What is wrong with the query string, saying where the options it may have meant go.
+fn query_string_error(text: &str) -> InputError {
+    let problem = if text.contains("unknown field") {
+        format!("{text}; the query string takes only format and box: top_k, min_score, min_confidence, clahe and the depth options are form fields (curl -F top_k=3)")
+    } else {
+        text.to_string()
+    };
+    InputError::InvalidField { field: "query string", problem }
 }
 
 enum Reply {

@@ -217,9 +217,10 @@ pub enum OutputFormat {
     PlyAscii,
 }
 
-/// Query parameters of `POST /ground`.
+/// Query parameters of `POST /ground` (any other is refused, as unknown form fields are).
 #[derive(Clone, Debug, Default, Deserialize, utoipa::IntoParams)]
 #[into_params(parameter_in = Query)]
+#[serde(deny_unknown_fields)]
 pub struct GroundParams {
     /// `json` (default), `ply` (binary little-endian point cloud of one box) or `ply_ascii`. `Accept: application/x-ply` also selects binary PLY.
     #[param(inline, value_type = Option<OutputFormat>)]

@@ -7,7 +7,7 @@ use std::io::Cursor;
 use image::{DynamicImage, ImageFormat, ImageReader};
 
 use super::InputError;
-use crate::camera::{CameraError, Intrinsics};
+use crate::camera::{CameraError, GivenIntrinsics, Intrinsics};
 use crate::frame::DepthFrame;
 
 fn invalid(msg: impl Into<String>) -> InputError {
@@ -119,8 +119,8 @@ fn decode_tiff(bytes: &[u8], scale: f32, max_pixels: u64) -> Result<DepthFrame, 
     }
 }
 
-/// Intrinsics from a ROS-style `camera_info` JSON field.
-pub fn from_camera_info(text: &str) -> Result<Intrinsics, InputError> {
+/// Intrinsics from a ROS-style `camera_info` JSON field (with the frame size they are for, when it says).
+pub fn from_camera_info(text: &str) -> Result<GivenIntrinsics, InputError> {
     Intrinsics::from_camera_info(text).map_err(|e| InputError::InvalidField { field: "camera_info", problem: e.to_string() })
 }
 
@@ -130,9 +130,10 @@ pub fn check(k: Intrinsics, field: &'static str) -> Result<Intrinsics, InputErro
 }
 
 /// The intrinsics to read `depth` with, registered to a `rgb_w`×`rgb_h` image (see [`Intrinsics::for_depth`]).
-pub fn resolve(depth: &DepthFrame, rgb_w: u32, rgb_h: u32, given: Option<Intrinsics>) -> Result<Intrinsics, InputError> {
+pub fn resolve(depth: &DepthFrame, rgb_w: u32, rgb_h: u32, given: Option<GivenIntrinsics>) -> Result<Intrinsics, InputError> {
     Intrinsics::for_depth(given, (depth.width, depth.height), (rgb_w, rgb_h)).map_err(|e| match e {
         CameraError::SizeMismatch { depth, image } => InputError::DepthSize { depth, image },
+        e @ CameraError::OtherSize { .. } => InputError::InvalidField { field: "camera_info", problem: e.to_string() },
         other => InputError::InvalidField { field: "intrinsics", problem: other.to_string() },
     })
 }

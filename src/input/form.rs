@@ -6,7 +6,7 @@ use axum::extract::multipart::{Multipart, MultipartError};
 
 use super::options as check;
 use super::{depth, InputError, Limits};
-use crate::camera::Intrinsics;
+use crate::camera::{GivenIntrinsics, Intrinsics};
 
 /// The fields of a grounding request, validated.
 #[derive(Debug)]
@@ -27,8 +27,8 @@ pub(crate) struct GroundForm {
     pub depth: Option<Bytes>,
     /// Depth units per metre (None: the format's default).
     pub depth_scale: Option<f32>,
-    /// Intrinsics of the depth frame, if given.
-    pub intrinsics: Option<Intrinsics>,
+    /// Intrinsics of the depth frame, if given (with the frame size they are for, if said).
+    pub intrinsics: Option<GivenIntrinsics>,
     /// What the request got that it probably did not mean (a grey image, an ignored distortion).
     pub warnings: Vec<String>,
 }
@@ -77,24 +77,25 @@ fn number(field: &'static str, s: &str) -> Result<f32, InputError> {
 }
 
 /// Depth options: scale and intrinsics (all four of fx, fy, cx, cy, or camera_info).
-pub(crate) fn depth_options(has_depth: bool, scale: Option<&str>, fxyz: [Option<&str>; 4], camera_info: Option<&str>) -> Result<(Option<f32>, Option<Intrinsics>), InputError> {
+pub(crate) fn depth_options(has_depth: bool, scale: Option<&str>, fxyz: [Option<&str>; 4], camera_info: Option<&str>) -> Result<(Option<f32>, Option<GivenIntrinsics>), InputError> {
     let scale = scale.map(|s| check::depth_scale(number("depth_scale", s)?)).transpose()?;
     let names = ["fx", "fy", "cx", "cy"];
     let given: Vec<&str> = names.iter().zip(&fxyz).filter(|(_, v)| v.is_some()).map(|(n, _)| *n).collect();
-    let mut k = match given.len() {
-        0 => None,
-        4 => {
+    let k = match (camera_info, given.len()) {
+        (Some(_), n) if n > 0 => {
+            return Err(InputError::InvalidField {
+                field: "camera_info",
+                problem: format!("camera_info and fx, fy, cx, cy are alternatives: give one of them (got camera_info and {})", given.join(", ")),
+            })
+        }
+        (Some(ci), _) => Some(depth::from_camera_info(ci)?),
+        (None, 0) => None,
+        (None, 4) => {
             let v: Vec<f32> = names.iter().zip(&fxyz).map(|(n, s)| number(n, s.unwrap_or_default())).collect::<Result<_, _>>()?;
-            Some(depth::check(Intrinsics { fx: v[0], fy: v[1], cx: v[2], cy: v[3] }, "fx")?)
+            Some(depth::check(Intrinsics { fx: v[0], fy: v[1], cx: v[2], cy: v[3] }, "fx")?.into())
         }
-        _ => return Err(InputError::InvalidField { field: "fx", problem: format!("give all of fx, fy, cx, cy (got only {})", given.join(", ")) }),
+        (None, _) => return Err(InputError::InvalidField { field: "fx", problem: format!("give all of fx, fy, cx, cy, or camera_info instead (got only {})", given.join(", ")) }),
     };
-    if let Some(ci) = camera_info {
-        if k.is_some() {
-            return Err(InputError::InvalidField { field: "camera_info", problem: "give either camera_info or fx, fy, cx, cy, not both".into() });
-        }
-        k = Some(depth::from_camera_info(ci)?);
-    }
     if !has_depth {
         match (scale.is_some(), k.is_some()) {
             (true, true) => return Err(InputError::NeedsDepth("`depth_scale` and the intrinsics")),
@@ -147,7 +148,7 @@ struct DepthFields {
     /// Depth units per metre.
     scale: Option<f32>,
     /// The frame's intrinsics (fx, fy, cx, cy or camera_info).
-    intrinsics: Option<Intrinsics>,
+    intrinsics: Option<GivenIntrinsics>,
     /// Said when camera_info carries a distortion that is not applied.
     warning: Option<String>,
 }
@@ -192,8 +193,8 @@ pub(crate) struct CaptureForm {
     pub depth: Option<Bytes>,
     /// Depth units per metre (None: millimetres).
     pub depth_scale: Option<f32>,
-    /// Intrinsics of the frame, if given.
-    pub intrinsics: Option<Intrinsics>,
+    /// Intrinsics of the frame, if given (with the frame size they are for, if said).
+    pub intrinsics: Option<GivenIntrinsics>,
 }
 
 const CAPTURE_ACCEPTED: &str = "image, query, boxes, depth, depth_scale, fx, fy, cx, cy, camera_info";
@@ -224,7 +225,13 @@ mod tests {
         }
         assert!(matches!(check::query("   ", &l), Err(InputError::EmptyQuery)));
         let (scale, k) = depth_options(true, Some("5000"), [Some("500"), Some("501"), Some("320"), Some("240")], None).unwrap();
-        assert_eq!((scale, k.map(|k| k.fy)), (Some(5000.0), Some(501.0)));
+        assert_eq!((scale, k.map(|k| k.k.fy)), (Some(5000.0), Some(501.0)));
+        // camera_info beside any of fx, fy, cx, cy: told that they are alternatives.
+        let ci = r#"{"K": [500, 0, 320, 0, 500, 240, 0, 0, 1]}"#;
+        assert!(
+            matches!(depth_options(true, None, [Some("500"), None, None, None], Some(ci)), Err(InputError::InvalidField { field: "camera_info", problem }) if problem.contains("alternatives") && problem.contains("fx"))
+        );
+        assert_eq!(depth_options(true, None, [None; 4], Some(ci)).unwrap().1.map(|k| k.k.cx), Some(320.0));
         assert!(matches!(depth_options(true, None, [Some("500"), None, None, None], None), Err(InputError::InvalidField { field: "fx", .. })));
         assert!(matches!(depth_options(false, Some("1000"), [None; 4], None), Err(InputError::NeedsDepth("`depth_scale`"))));
         assert!(matches!(depth_options(false, None, [Some("1"), Some("1"), Some("0"), Some("0")], None), Err(InputError::NeedsDepth(m)) if m.starts_with("the intrinsics")));

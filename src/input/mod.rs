@@ -8,7 +8,7 @@ mod fuzz;
 pub mod image;
 pub mod options;
 
-use crate::camera::Intrinsics;
+use crate::camera::{GivenIntrinsics, Intrinsics};
 use crate::frame::{DepthFrame, RgbFrame};
 
 /// What is wrong with an upload.
@@ -74,7 +74,7 @@ pub struct Limits {
 
 /// Decodes an upload's image and, when sent, its registered depth frame with the intrinsics to
 /// read it (given ones, or the defaults for a depth frame of the image's size).
-pub fn frames(image: &[u8], depth: Option<&[u8]>, depth_scale: Option<f32>, intrinsics: Option<Intrinsics>, limits: &Limits) -> Result<(RgbFrame, Option<(DepthFrame, Intrinsics)>), InputError> {
+pub fn frames(image: &[u8], depth: Option<&[u8]>, depth_scale: Option<f32>, intrinsics: Option<GivenIntrinsics>, limits: &Limits) -> Result<(RgbFrame, Option<(DepthFrame, Intrinsics)>), InputError> {
     let frame = image::decode_rgb(image, limits.image_pixels)?;
     let depth = match depth {
         Some(bytes) => {

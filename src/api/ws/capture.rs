@@ -23,7 +23,7 @@ pub(super) async fn capture(app: &AppState, frame: Option<Frame>, st: Settings, 
         .grounder
         .cpu()
         .run(move || -> Result<NewCapture, InputError> {
-            let (rgb, _) = frames::decode(&frame, &st, max_pixels)?;
+            let (rgb, depth) = frames::decode(&frame, &st, max_pixels)?;
             check::boxes_within(&boxes, rgb.width, rgb.height)?;
             let (rgb_bytes, rgb_ext) = match frame.rgb_encoding {
                 RgbEncoding::Jpeg => (frame.rgb, "jpg"),
@@ -38,7 +38,17 @@ pub(super) async fn capture(app: &AppState, frame: Option<Frame>, st: Settings, 
                     Some(png(::image::ImageBuffer::<::image::Luma<u16>, _>::from_raw(frame.width as u32, frame.height as u32, units))?)
                 }
             };
-            Ok(NewCapture { rgb: rgb_bytes, rgb_ext, depth_png, depth_scale: st.depth_scale.unwrap_or(1000.0), intrinsics: st.intrinsics, width: rgb.width, height: rgb.height, query, boxes })
+            Ok(NewCapture {
+                rgb: rgb_bytes,
+                rgb_ext,
+                depth_png,
+                depth_scale: st.depth_scale.unwrap_or(1000.0),
+                intrinsics: st.intrinsics.and(depth.map(|(_, k)| k)),
+                width: rgb.width,
+                height: rgb.height,
+                query,
+                boxes,
+            })
         })
         .await
         .map_err(|e| ApiError::Internal(e.to_string()))??;

@@ -210,6 +210,9 @@ pub(crate) enum Control {
         /// Depth-frame intrinsics.
         #[serde(default)]
         intrinsics: Option<Intrinsics>,
+        /// Or a ROS CameraInfo (`K`, and `width`/`height` to scale it to other frame sizes).
+        #[serde(default)]
+        camera_info: Option<serde_json::Value>,
         /// Depth units per metre.
         #[serde(default)]
         depth_scale: Option<f32>,
@@ -246,7 +249,8 @@ pub(crate) enum Event {
         /// Largest message accepted.
         max_message_bytes: usize,
     },
-    /// The settings now in force, after each control message.
+    /// The settings now in force, after each control message: every one, so a client can
+    /// confirm what its frames will be read with.
     Config {
         /// Query.
         query: Option<String>,
@@ -254,6 +258,19 @@ pub(crate) enum Event {
         mode: Mode,
         /// Boxes per result.
         top_k: usize,
+        /// Least score of a returned box.
+        min_score: f32,
+        /// Least calibrated confidence (null: the model's threshold).
+        min_confidence: Option<f32>,
+        /// CLAHE override (null: the model's setting).
+        clahe: Option<bool>,
+        /// Depth-frame intrinsics as given (null: the defaults for registered frames).
+        intrinsics: Option<Intrinsics>,
+        /// The frame size `[width, height]` they are for, when a camera_info said (frames of
+        /// another size of the same aspect read them scaled).
+        intrinsics_for: Option<[u32; 2]>,
+        /// Depth units per metre (null: millimetres).
+        depth_scale: Option<f32>,
         /// Clouds on.
         clouds: bool,
     },

@@ -13,7 +13,7 @@ use super::protocol::{Control, DepthEncoding, Event, Frame, Mode};
 use crate::api::error::ApiError;
 use crate::api::schema::{round_ms, GroundResponse};
 use crate::api::AppState;
-use crate::camera::Intrinsics;
+use crate::camera::{GivenIntrinsics, Intrinsics};
 use crate::geometry::ply;
 use crate::grounding::{Options, Request, Reservation};
 use crate::input::{self, options as check, InputError, Limits};
@@ -33,8 +33,9 @@ pub(super) struct Settings {
     pub(super) min_confidence: Option<f32>,
     /// CLAHE override.
     pub(super) clahe: Option<bool>,
-    /// Intrinsics of the depth frames (None: the defaults, for registered frames of one size).
-    pub(super) intrinsics: Option<Intrinsics>,
+    /// Intrinsics of the depth frames (None: the defaults, for registered frames of one size),
+    /// with the frame size they are for when a camera_info said.
+    pub(super) intrinsics: Option<GivenIntrinsics>,
     /// Depth units per metre (None: millimetres).
     pub(super) depth_scale: Option<f32>,
     /// Whether the best box's PLY follows each result.
@@ -130,7 +131,18 @@ fn invalid(field: &'static str, problem: impl Into<String>) -> ApiError {
 /// Applies a control message; `calibrated`: whether the model has a confidence a threshold can use.
 pub(super) async fn apply(slot: &Mutex<Slot>, c: Control, calibrated: bool, limits: &Limits) -> Message {
     match update(&mut *slot.lock().await, c, calibrated, limits) {
-        Ok(st) => event(&Event::Config { query: st.query.clone(), mode: st.mode, top_k: st.top_k, clouds: st.clouds }),
+        Ok(st) => event(&Event::Config {
+            query: st.query.clone(),
+            mode: st.mode,
+            top_k: st.top_k,
+            min_score: st.min_score,
+            min_confidence: st.min_confidence,
+            clahe: st.clahe,
+            intrinsics: st.intrinsics.map(|g| g.k),
+            intrinsics_for: st.intrinsics.and_then(|g| g.size).map(|(w, h)| [w, h]),
+            depth_scale: st.depth_scale,
+            clouds: st.clouds,
+        }),
         Err(e) => error_event(&e, None),
     }
 }
@@ -146,7 +158,7 @@ pub(super) fn update(s: &mut Slot, c: Control, calibrated: bool, limits: &Limits
             }
         }
         Control::Capture { .. } => return Err(ApiError::InvalidMessage("a capture changes no settings; the session records it".into())),
-        Control::Config { query, mode, top_k, min_score, min_confidence, clahe, intrinsics, depth_scale, clouds } => {
+        Control::Config { query, mode, top_k, min_score, min_confidence, clahe, intrinsics, camera_info, depth_scale, clouds } => {
             if let Some(q) = &query {
                 check::query(q, limits)?;
             }
@@ -156,7 +168,12 @@ pub(super) fn update(s: &mut Slot, c: Control, calibrated: bool, limits: &Limits
             if min_confidence.is_some() && !calibrated {
                 return Err(invalid("min_confidence", crate::model::NotCalibrated.to_string()));
             }
-            let intrinsics = intrinsics.map(|k| input::depth::check(k, "intrinsics")).transpose()?;
+            let intrinsics = match (intrinsics, camera_info) {
+                (Some(_), Some(_)) => return Err(invalid("camera_info", "camera_info and intrinsics are alternatives: give one of them")),
+                (Some(k), None) => Some(input::depth::check(k, "intrinsics")?.into()),
+                (None, Some(ci)) => Some(Intrinsics::from_camera_info_value(&ci).map_err(|e| invalid("camera_info", e.to_string()))?),
+                (None, None) => None,
+            };
             let depth_scale = depth_scale.map(check::depth_scale).transpose()?;
             let st = &mut s.settings;
             st.query = query.or(st.query.take());
@@ -342,5 +359,26 @@ mod tests {
         assert!(e.to_string().contains("min_confidence"), "{e}");
         assert!(update(&mut s, config(r#"{"type":"config","min_confidence":0.5}"#), true, &limits).is_ok());
         assert!(update(&mut s, Control::Query { query: "x".repeat(limits.query_bytes + 1) }, true, &limits).is_err());
+    }
+
+    #[tokio::test]
+    async fn a_stream_takes_a_camera_info_and_its_config_answer_echoes_every_setting() {
+        let limits = Limits::default();
+        let slot = Mutex::new(Slot::default());
+        let ci = r#"{"type":"config","depth_scale":5000,"min_score":0.2,"camera_info":{"width":1280,"height":960,"K":[1140.6,0,640,0,1140.6,480,0,0,1]}}"#;
+        let Message::Text(answer) = apply(&slot, config(ci), false, &limits).await else { panic!("not a text message") };
+        let v: serde_json::Value = serde_json::from_str(answer.as_str()).unwrap();
+        assert_eq!(v["type"], "config", "{v}");
+        assert_eq!((v["depth_scale"].as_f64(), v["min_score"].as_f64()), (Some(5000.0), Some(0.2)), "{v}");
+        assert_eq!((v["intrinsics"]["fx"].as_f64(), v["intrinsics_for"].clone()), (Some(1140.6), serde_json::json!([1280, 960])), "{v}");
+        assert!(v["min_confidence"].is_null() && v["clahe"].is_null(), "{v}");
+        // A 640×480 frame reads the 1280×960 calibration scaled by a half.
+        let g = slot.lock().await.settings.intrinsics.unwrap();
+        assert_eq!(g.for_frame((640, 480)).unwrap().cx, 320.0);
+        // Both ways of giving intrinsics at once: refused as alternatives, nothing changed.
+        let both = r#"{"type":"config","intrinsics":{"fx":1,"fy":1,"cx":0,"cy":0},"camera_info":{"K":[1,0,0,0,1,0,0,0,1]}}"#;
+        let e = update(&mut *slot.lock().await, config(both), false, &limits).unwrap_err();
+        assert!(e.to_string().contains("alternatives"), "{e}");
+        assert_eq!(slot.lock().await.settings.intrinsics, Some(g));
     }
 }
