@@ -280,7 +280,7 @@ fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
             None => anyhow::bail!("no box found, so no point cloud"),
         }
     }
-    let response = GroundResponse { warnings: input::image::colour_warning(&image).into_iter().collect(), ..GroundResponse::from_grounding(&grounding) };
+    let response = GroundResponse::from_grounding(&grounding).with_warnings(input::image::colour_warning(&image).into_iter().collect());
     println!("{}", if a.pretty { serde_json::to_string_pretty(&response)? } else { serde_json::to_string(&response)? });
     Ok(())
 }

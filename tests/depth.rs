@@ -159,3 +159,28 @@ async fn camera_info_for_another_size_is_scaled_to_the_depth_frame_or_refused_na
     let body: Value = r.json().await.unwrap();
     assert!(body["error"].as_str().unwrap().contains("alternatives"), "{body}");
 }
+
+#[tokio::test]
+async fn depth_in_implausible_units_is_warned_about_and_a_missing_cloud_names_the_units() {
+    let s = Server::start(&[]);
+    let (rgb, depth) = scene();
+    // Depth in plausible units: no warning.
+    let body: Value = post(&s, "", with_depth(rgb.clone(), depth.clone())).await.json().await.unwrap();
+    assert!(body.get("warnings").is_none(), "{body}");
+    // A mask (values 0-9) sent as depth: a cloud a few millimetres away, and a warning saying why.
+    let mask: Vec<u16> = scene_depth_mm().iter().map(|&v| (v / 200).min(9)).collect();
+    let body: Value = post(&s, "", with_depth(rgb.clone(), png16(&mask, 640, 480))).await.json().await.unwrap();
+    let w = body["warnings"].as_array().unwrap_or_else(|| panic!("no warnings: {body}"));
+    assert!(w.iter().any(|w| w.as_str().unwrap().contains("units are likely wrong")), "{body}");
+    // The same scene in metres as a float TIFF but sent with depth_scale=1000: warned, and a box
+    // without a cloud names the units as the likely cause.
+    let metres: Vec<f32> = scene_depth_mm().iter().map(|&v| if v == 0 { f32::NAN } else { v as f32 / 1000.0 }).collect();
+    let f = with_depth(rgb, tiff_f32(640, 480, &metres)).text("depth_scale", "1000");
+    let body: Value = post(&s, "", f).await.json().await.unwrap();
+    assert!(body["warnings"][0].as_str().unwrap().contains("leave depth_scale out"), "{body}");
+    for b in body["boxes"].as_array().unwrap() {
+        if let Some(why) = b["cloud_error"].as_str() {
+            assert!(why.contains("units are likely wrong"), "{body}");
+        }
+    }
+}

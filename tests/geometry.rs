@@ -3,7 +3,7 @@
 #![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
 
 use zsg_serve::frame::DepthFrame;
-use zsg_serve::geometry::{clouds, extract};
+use zsg_serve::geometry::{self, clouds, extract};
 use zsg_serve::synth::{generate_scene, SynthConfig};
 
 #[test]
@@ -77,4 +77,18 @@ fn a_plural_answer_gets_every_objects_points() {
     assert!(plurals >= 20);
     assert!(covered as f64 >= 0.9 * plurals as f64, "{covered} of {plurals}");
     assert!(union_covered < covered);
+}
+
+#[test]
+fn depth_in_the_wrong_units_is_named_and_plausible_depth_is_not() {
+    let frame = |z: f32| DepthFrame { width: 4, height: 4, metres: vec![z; 16] };
+    // A mask PNG read as millimetres, a metres TIFF read with depth_scale 1000, millimetres read
+    // with depth_scale 1: each told what the mistake likely is.
+    let mask = geometry::implausible_units(&frame(0.005)).unwrap();
+    assert!(mask.contains("0.005 m") && mask.contains("float TIFF holds metres") && mask.contains("mask"), "{mask}");
+    assert!(geometry::implausible_units(&frame(0.0012)).unwrap().contains("leave depth_scale out"));
+    let far = geometry::implausible_units(&frame(1243.0)).unwrap();
+    assert!(far.contains("1243.0 m") && far.contains("depth_scale=1000"), "{far}");
+    assert_eq!(geometry::implausible_units(&frame(0.85)), None);
+    assert_eq!(geometry::implausible_units(&DepthFrame { width: 2, height: 1, metres: vec![f32::NAN; 2] }), None);
 }

@@ -176,5 +176,5 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
         let cloud = cloud.as_ref().map_err(|why| ApiError::NoCloud(format!("{i}: {why}")))?;
         return Ok(Reply::Ply(ply::write(cloud, format), cloud.points.len()));
     }
-    Ok(Reply::Json(GroundResponse { warnings, ..GroundResponse::from_grounding(&grounded) }))
+    Ok(Reply::Json(GroundResponse::from_grounding(&grounded).with_warnings(warnings)))
 }

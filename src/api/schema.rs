@@ -128,22 +128,31 @@ impl GroundResponse {
             tokens: g.tokens.clone(),
             unknown_words: g.unknown_words.clone(),
             image: ImageSize { width: g.image.0, height: g.image.1 },
-            boxes: g.boxes.iter().enumerate().map(|(i, b)| BoxOut::new(b, g.clouds.as_ref().map(|c| &c[i]))).collect(),
+            boxes: g.boxes.iter().enumerate().map(|(i, b)| BoxOut::new(b, g.clouds.as_ref().map(|c| &c[i]), g.depth_warning.is_some())).collect(),
             found: g.found,
             best_confidence: g.best_confidence,
             model: g.model.clone(),
             batch_size: g.batch_size,
             timing_ms: Timing { preprocess: round_ms(t.preprocess), queue: round_ms(t.queue), inference: round_ms(t.inference), total: round_ms(t.total) },
-            warnings: Vec::new(),
+            warnings: g.depth_warning.iter().cloned().collect(),
         }
+    }
+
+    /// The answer with the request's own warnings (about what was sent) before the core's.
+    pub fn with_warnings(mut self, mut first: Vec<String>) -> Self {
+        first.append(&mut self.warnings);
+        self.warnings = first;
+        self
     }
 }
 
 impl BoxOut {
-    /// Wire form of a scored box and, when depth was sent, its cloud.
-    fn new(b: &ScoredBox, cloud: Option<&Result<Cloud, NoCloud>>) -> Self {
+    /// Wire form of a scored box and, when depth was sent, its cloud; `units_suspect`: the depth
+    /// frame's units look wrong, which a missing cloud's reason then names as the likely cause.
+    fn new(b: &ScoredBox, cloud: Option<&Result<Cloud, NoCloud>>, units_suspect: bool) -> Self {
         let (cloud, cloud_error) = match cloud {
             None => (None, None),
+            Some(Err(why)) if units_suspect => (None, Some(format!("{why}; the depth frame's units are likely wrong (see warnings)"))),
             Some(Err(why)) => (None, Some(why.to_string())),
             Some(Ok(c)) => {
                 let (centroid, min, max) = geometry::summary(c);

@@ -32,6 +32,35 @@ pub enum NoCloud {
     OnlySupport,
 }
 
+/// The depths in metres at which a camera sees the scenes grounding is for: a frame whose median
+/// valid depth lies outside was almost surely read in the wrong units.
+pub const PLAUSIBLE_DEPTH_M: (f32, f32) = (0.1, 10.0);
+
+/// A warning naming the likely unit mistake when a depth frame's median valid depth lies
+/// outside [`PLAUSIBLE_DEPTH_M`] (None when it lies inside, or nothing is valid).
+pub fn implausible_units(depth: &DepthFrame) -> Option<String> {
+    // Every k-th pixel is enough for a median, and keeps a 4K frame cheap.
+    let step = (depth.metres.len() / 65_536).max(1);
+    let mut z: Vec<f32> = depth.metres.iter().step_by(step).copied().filter(|v| v.is_finite()).collect();
+    if z.is_empty() {
+        return None;
+    }
+    let mid = z.len() / 2;
+    let median = *z.select_nth_unstable_by(mid, f32::total_cmp).1;
+    let (near, far) = PLAUSIBLE_DEPTH_M;
+    if median < near {
+        Some(format!(
+            "the depth frame's median valid depth is {median:.3} m, nearer than any camera sees a scene ({near}-{far} m): its units are likely wrong. A float TIFF holds metres (leave depth_scale out, or send 1); a 16-bit PNG is read as millimetres unless depth_scale gives its units per metre; a mask or an 8-bit image is not depth"
+        ))
+    } else if median > far {
+        Some(format!(
+            "the depth frame's median valid depth is {median:.1} m, farther than the scenes grounding is for ({near}-{far} m): its units are likely wrong. 16-bit millimetres need depth_scale=1000 (the default for a PNG; 1 reads them as metres), other units their count per metre (e.g. 5000 for a TUM-style depth PNG)"
+        ))
+    } else {
+        None
+    }
+}
+
 /// Axial noise of a Kinect-class sensor at depth z (metres), for distance-aware thresholds.
 fn sigma(z: f32) -> f32 {
     0.0012 + 0.0019 * (z - 0.4).powi(2)

@@ -76,6 +76,9 @@ pub struct Grounding {
     pub boxes: Vec<ScoredBox>,
     /// With depth: each box's cloud, or why it has none.
     pub clouds: Option<Vec<Result<Cloud, NoCloud>>>,
+    /// With depth in implausible units (a median outside the depths cameras see): what the
+    /// mistake likely is. The clouds are still made, from the depths as read.
+    pub depth_warning: Option<String>,
     /// Whether any box passed the confidence threshold.
     pub found: bool,
     /// The best box's confidence before the threshold (calibrated bundles only).
@@ -195,17 +198,17 @@ impl Grounder {
         let boxes = model.decoder.boxes(&done.output, options.top_k, options.min_score, frame.width, frame.height);
         let answer = model.decoder.threshold(boxes, options.min_confidence).map_err(|e| GroundError::Option { field: "min_confidence", problem: e.to_string() })?;
         let image = (frame.width, frame.height);
-        let (boxes, clouds) = match depth {
+        let (boxes, clouds, depth_warning) = match depth {
             Some((d, k)) => {
                 let boxes = answer.boxes;
                 self.cpu
                     .run(move || {
                         let clouds = geometry::clouds(&d, &k, &frame.pixels, frame.width, frame.height, boxes.iter().map(|b| b.parts()));
-                        (boxes, Some(clouds))
+                        (boxes, Some(clouds), geometry::implausible_units(&d))
                     })
                     .await?
             }
-            None => (answer.boxes, None),
+            None => (answer.boxes, None, None),
         };
         Ok(Grounding {
             query,
@@ -214,6 +217,7 @@ impl Grounder {
             image,
             boxes,
             clouds,
+            depth_warning,
             found: answer.found,
             best_confidence: answer.best_confidence,
             model: model.name.clone(),

@@ -380,3 +380,32 @@ def test_a_capture_message_records_the_newest_frame_as_a_sample(zsg, tmp_path) -
     finally:
         p.terminate()
         p.wait(timeout=10)
+
+
+def test_a_stream_reports_depth_in_implausible_units_as_http_does(server, data) -> None:
+    """Millimetre depth with `depth_scale: 1` puts the scene a kilometre away: the result says
+    the units are likely wrong, as POST /ground's answer does."""
+    rgb = sorted((data / "rgb").glob("*.png"))[0]
+    depth = (data / "depth" / rgb.name).read_bytes()
+
+    async def go() -> list[dict]:
+        async with websockets.connect(f"ws://{server}/ws", max_size=None) as ws:
+            await ws.recv()
+            out = []
+            for scale in (1000, 1):
+                await ws.send(json.dumps({"type": "config", "query": "the mug", "mode": "on_query", "depth_scale": scale}))
+                cfg = json.loads(await ws.recv())
+                assert cfg["type"] == "config" and cfg["depth_scale"] == scale, cfg
+                await ws.send(stream_client.frame_message(scale, rgb.read_bytes(), 1, depth, 1))
+                await asyncio.sleep(0.2)
+                await ws.send(json.dumps({"type": "query", "query": "the mug"}))
+                msg = json.loads(await asyncio.wait_for(ws.recv(), 10))
+                while msg["type"] == "config":  # the query's own settings answer comes first
+                    msg = json.loads(await asyncio.wait_for(ws.recv(), 10))
+                assert msg["type"] == "result", msg
+                out.append(msg)
+            return out
+
+    plausible, metres_as_units = asyncio.run(go())
+    assert "warnings" not in plausible, plausible
+    assert any("units are likely wrong" in w for w in metres_as_units["warnings"]), metres_as_units
