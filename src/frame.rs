@@ -10,6 +10,9 @@ pub struct RgbFrame {
     pub height: u32,
     /// Interleaved RGB bytes, row-major.
     pub pixels: Vec<u8>,
+    /// The EXIF orientation (1-8) the stored image carried, already applied: the pixels are
+    /// upright as a viewer shows them (1: stored upright, or no orientation said).
+    pub orientation: u8,
 }
 
 /// A depth frame in metres; NaN marks invalid pixels.

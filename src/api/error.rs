@@ -227,7 +227,7 @@ impl ApiError {
                 I::EmptyQuery => T::EmptyQuery,
                 I::QueryTooLong { .. } => T::QueryTooLong,
                 I::InvalidDepth(_) => T::InvalidDepth,
-                I::DepthSize { .. } => T::DepthSizeMismatch,
+                I::DepthSize { .. } | I::RotatedWithDepth(_) => T::DepthSizeMismatch,
                 I::NeedsDepth(_) => T::NeedsDepth,
             },
             ApiError::NoCloud(_) => T::NoCloud,

@@ -68,10 +68,16 @@ pub struct CloudOut {
 /// Size of the uploaded image.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct ImageSize {
-    /// Width in pixels.
+    /// Width in pixels (of the upright image, when `exif_orientation` is given).
     pub width: u32,
-    /// Height in pixels.
+    /// Height in pixels (likewise).
     pub height: u32,
+    /// The EXIF orientation (2-8) the image was stored with and turned upright by on decode, as
+    /// viewers show it: width, height and every box are in the upright image's pixels. Left out
+    /// for images stored upright.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 2, maximum = 8)]
+    pub exif_orientation: Option<u8>,
 }
 
 /// Where the time went, in milliseconds.
@@ -127,7 +133,7 @@ impl GroundResponse {
             query: g.query.clone(),
             tokens: g.tokens.clone(),
             unknown_words: g.unknown_words.clone(),
-            image: ImageSize { width: g.image.0, height: g.image.1 },
+            image: ImageSize { width: g.image.0, height: g.image.1, exif_orientation: (g.orientation != 1).then_some(g.orientation) },
             boxes: g.boxes.iter().enumerate().map(|(i, b)| BoxOut::new(b, g.clouds.as_ref().map(|c| &c[i]), g.depth_warning.is_some())).collect(),
             found: g.found,
             best_confidence: g.best_confidence,

@@ -70,8 +70,10 @@ pub struct Grounding {
     pub tokens: Vec<String>,
     /// Tokens the model has no word vector for.
     pub unknown_words: Vec<String>,
-    /// The RGB frame's width and height.
+    /// The RGB frame's width and height (upright: after its EXIF orientation).
     pub image: (u32, u32),
+    /// The EXIF orientation (1-8) applied to the frame on decode (1: none).
+    pub orientation: u8,
     /// Boxes that passed the thresholds, best first.
     pub boxes: Vec<ScoredBox>,
     /// With depth: each box's cloud, or why it has none.
@@ -197,7 +199,7 @@ impl Grounder {
         let done = model.batcher.infer(ModelInput { image: prepared.image, qvec: prepared.query.vectors }, deadline, timeout_ms).await?;
         let boxes = model.decoder.boxes(&done.output, options.top_k, options.min_score, frame.width, frame.height);
         let answer = model.decoder.threshold(boxes, options.min_confidence).map_err(|e| GroundError::Option { field: "min_confidence", problem: e.to_string() })?;
-        let image = (frame.width, frame.height);
+        let (image, orientation) = ((frame.width, frame.height), frame.orientation);
         let (boxes, clouds, depth_warning) = match depth {
             Some((d, k)) => {
                 let boxes = answer.boxes;
@@ -215,6 +217,7 @@ impl Grounder {
             tokens: prepared.query.tokens,
             unknown_words: prepared.query.unknown,
             image,
+            orientation,
             boxes,
             clouds,
             depth_warning,

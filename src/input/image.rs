@@ -4,7 +4,8 @@
 
 use std::io::Cursor;
 
-use image::{ImageFormat, ImageReader};
+use image::metadata::Orientation;
+use image::{DynamicImage, ImageFormat, ImageReader};
 
 use super::InputError;
 use crate::frame::RgbFrame;
@@ -56,12 +57,17 @@ pub fn header(bytes: &[u8], max_pixels: u64) -> Result<Header, InputError> {
     Ok(Header { width, height, decoded_bytes_per_pixel: image::ImageDecoder::color_type(&decoder).bytes_per_pixel() as u64 })
 }
 
-/// Decodes PNG or JPEG bytes into RGB8, refusing anything over `max_pixels`.
+/// Decodes PNG or JPEG bytes into RGB8, refusing anything over `max_pixels`, and turns it
+/// upright by its EXIF orientation (a phone's JPEG stores its pixels as the sensor read them).
 pub fn decode_rgb(bytes: &[u8], max_pixels: u64) -> Result<RgbFrame, InputError> {
     let Header { width, height, .. } = header(bytes, max_pixels)?;
     let mut reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| InputError::InvalidImage(e.to_string()))?;
     reader.limits(pixel_limits(width, height));
-    let img = reader.decode().map_err(|e| InputError::InvalidImage(e.to_string()))?;
+    let mut decoder = reader.into_decoder().map_err(|e| InputError::InvalidImage(e.to_string()))?;
+    // An unreadable orientation tag is no reason to refuse the pixels: they are taken as stored.
+    let orientation = image::ImageDecoder::orientation(&mut decoder).unwrap_or(Orientation::NoTransforms);
+    let mut img = DynamicImage::from_decoder(decoder).map_err(|e| InputError::InvalidImage(e.to_string()))?;
+    img.apply_orientation(orientation);
     if img.width() == 0 || img.height() == 0 {
         return Err(InputError::InvalidImage("the image has no pixels".into()));
     }
@@ -69,7 +75,7 @@ pub fn decode_rgb(bytes: &[u8], max_pixels: u64) -> Result<RgbFrame, InputError>
         return Err(InputError::InvalidImage("it is a 16-bit single-channel image, as depth frames are: send the colour frame as `image` and this one as `depth`".into()));
     }
     let rgb = img.into_rgb8();
-    Ok(RgbFrame { width: rgb.width(), height: rgb.height(), pixels: rgb.into_raw() })
+    Ok(RgbFrame { width: rgb.width(), height: rgb.height(), pixels: rgb.into_raw(), orientation: orientation.to_exif() })
 }
 
 /// Limits of the pass that only reads an image's header (its dimensions): a little memory, so that

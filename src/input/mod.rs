@@ -51,6 +51,9 @@ pub enum InputError {
     /// Depth and RGB differ in size and no intrinsics say how to read the depth frame.
     #[error("the depth frame is {}×{} but the image is {}×{}; send registered frames of one size, or give fx, fy, cx, cy (or camera_info) for the depth frame", depth.0, depth.1, image.0, image.1)]
     DepthSize { depth: (u32, u32), image: (u32, u32) },
+    /// An image turned upright by its EXIF orientation, sent with depth registered to its stored pixels.
+    #[error("the image carries EXIF orientation {0} (its pixels are turned upright on decode), but a depth frame registers to the pixels as stored: send the image without the orientation tag, as the camera stored it, with its depth")]
+    RotatedWithDepth(u8),
     /// A depth-only option without depth.
     #[error("{0} needs a `depth` field: send the registered depth frame too (with curl, -F depth=@depth.png), or leave {0} out")]
     NeedsDepth(&'static str),
@@ -77,6 +80,8 @@ pub struct Limits {
 pub fn frames(image: &[u8], depth: Option<&[u8]>, depth_scale: Option<f32>, intrinsics: Option<GivenIntrinsics>, limits: &Limits) -> Result<(RgbFrame, Option<(DepthFrame, Intrinsics)>), InputError> {
     let frame = image::decode_rgb(image, limits.image_pixels)?;
     let depth = match depth {
+        // Depth registers to the stored pixels, and those were turned for display.
+        Some(_) if frame.orientation != 1 => return Err(InputError::RotatedWithDepth(frame.orientation)),
         Some(bytes) => {
             let d = depth::decode(bytes, depth_scale, limits.image_pixels)?;
             let k = depth::resolve(&d, frame.width, frame.height, intrinsics)?;

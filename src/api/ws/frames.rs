@@ -31,7 +31,7 @@ pub(super) type Decoded = (RgbFrame, Option<(DepthFrame, Intrinsics)>);
 /// Decodes a frame's RGB and depth, and picks the intrinsics to read its depth with.
 pub(super) fn decode(f: &Frame, st: &Settings, max_pixels: u64) -> Result<Decoded, InputError> {
     let rgb = match f.rgb_encoding {
-        RgbEncoding::Raw => RgbFrame { width: f.width as u32, height: f.height as u32, pixels: f.rgb.clone() },
+        RgbEncoding::Raw => RgbFrame { width: f.width as u32, height: f.height as u32, pixels: f.rgb.clone(), orientation: 1 },
         _ => input::image::decode_rgb(&f.rgb, max_pixels)?,
     };
     let depth = match f.depth_encoding {
