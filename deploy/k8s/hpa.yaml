@@ -1,5 +1,5 @@
 # Scales on CPU and on the batcher's queue depth (zsg_queue_depth, from /metrics through the
-# Prometheus adapter: prometheus-adapter-rules.yaml).
+# Prometheus adapter: prometheus-adapter/rules.yaml).
 apiVersion: autoscaling/v2
 kind: HorizontalPodAutoscaler
 metadata:

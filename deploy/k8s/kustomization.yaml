@@ -1,4 +1,6 @@
-# zsg-serve on Kubernetes: `kubectl apply -k deploy/k8s` (README: "Run on Kubernetes").
+# zsg-serve on Kubernetes: `kubectl apply -k deploy/k8s` (README: "Run on Kubernetes"). The
+# Prometheus adapter's rule (prometheus-adapter/rules.yaml) is not applied here: it belongs in the
+# adapter's own configuration, in the adapter's namespace.
 apiVersion: kustomize.config.k8s.io/v1beta1
 kind: Kustomization
 resources:
@@ -7,4 +9,3 @@ resources:
   - service.yaml
   - hpa.yaml
   - pdb.yaml
-  - prometheus-adapter-rules.yaml

@@ -2,7 +2,8 @@
 the Kubernetes API schemas that the `kubernetes-validate` package ships (offline), and they
 agree with the server: the probes name its health routes, the grace period outlasts the
 preStop pause plus the drain timeout, the adapter rule names a metric the server exports, and
-the kustomization lists every manifest."""
+the kustomization lists every manifest but the adapter's rule (which goes into the adapter's own
+configuration)."""
 
 from __future__ import annotations
 
@@ -25,7 +26,8 @@ def manifests() -> dict[str, dict]:
 
 @pytest.mark.parametrize("version", VERSIONS)
 def test_every_manifest_validates_strictly_against_the_kubernetes_schemas(version: str) -> None:
-    for doc in manifests().values():
+    adapter = yaml.safe_load((K8S / "prometheus-adapter" / "rules.yaml").read_text())
+    for doc in [*manifests().values(), adapter]:
         kubernetes_validate.validate(doc, version, strict=True)
 
 
@@ -53,7 +55,8 @@ def test_the_manifests_agree_with_the_server_and_with_each_other() -> None:
     assert pod["securityContext"]["runAsNonRoot"] and c["securityContext"]["readOnlyRootFilesystem"]
     dockerfile = (ROOT / "Dockerfile").read_text()
     assert f"USER {pod['securityContext']['runAsUser']}:" in dockerfile, "the pod runs as the image's user"
-    rule = yaml.safe_load(m["prometheus-adapter-rules.yaml"]["data"]["config.yaml"])["rules"][0]
+    adapter = yaml.safe_load((K8S / "prometheus-adapter" / "rules.yaml").read_text())
+    rule = yaml.safe_load(adapter["data"]["config.yaml"])["rules"][0]
     metric = re.match(r"(\w+)\{", rule["seriesQuery"]).group(1)
     assert f'"{metric}"' in (ROOT / "src" / "metrics.rs").read_text(), f"the server exports no {metric}"
     hpa_metrics = [x["pods"]["metric"]["name"] for x in m["hpa.yaml"]["spec"]["metrics"] if x["type"] == "Pods"]
@@ -61,6 +64,8 @@ def test_the_manifests_agree_with_the_server_and_with_each_other() -> None:
     listed = set(yaml.safe_load((K8S / "kustomization.yaml").read_text())["resources"])
     applied = {name for name in m if not name.endswith(".example.yaml")}
     assert listed == applied, listed ^ applied
+    # The adapter's rule goes into the adapter's configuration, not into the app's namespace.
+    assert not any("adapter" in r for r in listed), listed
     secret = m["secret.example.yaml"]["metadata"]["name"]
     assert {"secretRef": {"name": secret, "optional": True}} in c["envFrom"], "the key is optional: no Secret, open routes"
     settings = (ROOT / "src" / "config.rs").read_text() + (ROOT / "src" / "main.rs").read_text()

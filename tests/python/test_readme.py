@@ -115,3 +115,15 @@ def test_a_broken_example_fails_the_check(server, zsg, tmp_path) -> None:
             tmp_path,
             zsg,
         )
+
+
+def test_the_ros_command_without_a_workspace_listens_where_the_readme_publishes() -> None:
+    """The no-workspace command must remap `caption` to the topic the README's `rostopic pub`
+    sends to (the launch file does; a bare node listens on its own `caption`)."""
+    text = (ROOT / "README.md").read_text()
+    bash = [b for lang, b in ((m.group(1), m.group(2)) for m in BLOCK.finditer(text)) if lang == "bash"]
+    node = next(b for b in bash if "nodes/zsg_bridge" in b)
+    published = re.findall(r"rostopic pub -1 (\S+) std_msgs/String", text)
+    assert published, "the README no longer shows how to send a caption"
+    for topic in published:
+        assert f"caption:={topic}" in node, f"the no-workspace command does not remap caption to {topic}"

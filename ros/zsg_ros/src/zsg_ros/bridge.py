@@ -36,6 +36,13 @@ KEEP_FRAMES = 90
 
 
 @dataclass
+def nan_point(header) -> PointStamped:
+    """A centroid that says "none": NaN in x, y and z (ROS's convention for no measurement)."""
+    p = PointStamped(header=header)
+    p.point.x = p.point.y = p.point.z = float("nan")
+    return p
+
+
 class Sent:
     """A frame sent to zsg-serve, kept to publish its answer with its own headers and pixels."""
 
@@ -174,8 +181,8 @@ class Bridge:
         res = GroundResult(found=bool(req.result.get("found")), boxes=a.rois, scores=a.scores, confidences=a.confidences, json=json.dumps(req.result))
         if a.cloud is not None:
             res.cloud = a.cloud
-        if a.centroid is not None:
-            res.centroid = a.centroid
+        # No point a client could reach for: NaN, not the camera's origin, when there is no cloud.
+        res.centroid = a.centroid if a.centroid is not None else nan_point(res.cloud.header)
         self.action.set_succeeded(res)
 
     # ------------------------------------------------------------------ answers out
