@@ -181,6 +181,44 @@ struct SynthArgs {
     /// Print every word queries can use, one per line, and exit.
     #[arg(long)]
     print_vocab: bool,
+    /// Clear --out first when it is not empty (without it, a non-empty --out is refused: new
+    /// frames would mix with old ones whose records are gone).
+    #[arg(long, env = "ZSG_SYNTH_FORCE")]
+    force: bool,
+}
+
+/// Writes a line to stdout; a reader that has gone (`zsg ground ... | head`) is no error.
+fn print_out(text: &str) -> anyhow::Result<()> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match writeln!(out, "{text}").and_then(|()| out.flush()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
+        _ => Ok(()),
+    }
+}
+
+/// The form's field names in an input error, as the command line spells them.
+fn for_cli(e: input::InputError) -> anyhow::Error {
+    let mut msg = e.to_string();
+    for (field, flag) in [
+        ("the `query` field", "--query"),
+        ("the `image` field", "--image"),
+        ("the `depth` field", "--depth"),
+        ("`query`", "--query"),
+        ("`image`", "--image"),
+        ("`depth_scale`", "--depth-scale"),
+        ("`depth`", "--depth"),
+        ("`top_k`", "--top-k"),
+        ("`min_score`", "--min-score"),
+        ("`min_confidence`", "--min-confidence"),
+        ("`intrinsics`", "--intrinsics"),
+        ("`camera_info`", "--camera-info"),
+        ("`fx`", "--intrinsics"),
+        ("(with curl, -F depth=@depth.png)", "(--depth depth.png)"),
+    ] {
+        msg = msg.replace(field, flag);
+    }
+    anyhow::anyhow!(msg)
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
@@ -195,10 +233,7 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
 
 fn synth_cmd(a: SynthArgs) -> anyhow::Result<()> {
     if a.print_vocab {
-        for w in synth::expressions::vocabulary() {
-            println!("{w}");
-        }
-        return Ok(());
+        return print_out(&synth::expressions::vocabulary().join("\n"));
     }
     anyhow::ensure!((0.0..=1.0).contains(&a.disambiguation), "--disambiguation must be within 0..=1");
     anyhow::ensure!((1..=10).contains(&a.queries), "--queries must be within 1..=10");
@@ -208,6 +243,10 @@ fn synth_cmd(a: SynthArgs) -> anyhow::Result<()> {
         rayon::ThreadPoolBuilder::new().num_threads(t).build_global()?;
     }
     let out = a.out.expect("clap requires --out");
+    if std::fs::read_dir(&out).is_ok_and(|mut d| d.next().is_some()) {
+        anyhow::ensure!(a.force, "{} is not empty: its frames would mix with the new ones; choose an empty directory, or pass --force to clear it first", out.display());
+        std::fs::remove_dir_all(&out)?;
+    }
     let cfg = SynthConfig {
         scenes: a.scenes,
         seed: a.seed,
@@ -246,23 +285,26 @@ fn read(path: &std::path::Path) -> anyhow::Result<Vec<u8>> {
 fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
     let start = Instant::now();
     let limits = Limits::default();
-    check::query(&a.query, &limits)?;
+    check::query(&a.query, &limits).map_err(for_cli)?;
     let options = Options {
-        top_k: check::top_k(a.top_k, &limits)?,
-        min_score: check::unit_interval("min_score", a.min_score)?,
-        min_confidence: a.min_confidence.map(|v| check::unit_interval("min_confidence", v)).transpose()?,
+        top_k: check::top_k(a.top_k, &limits).map_err(for_cli)?,
+        min_score: check::unit_interval("min_score", a.min_score).map_err(for_cli)?,
+        min_confidence: a.min_confidence.map(|v| check::unit_interval("min_confidence", v)).transpose().map_err(for_cli)?,
         clahe: a.clahe,
     };
-    let depth_scale = a.depth_scale.map(check::depth_scale).transpose()?;
+    let depth_scale = a.depth_scale.map(check::depth_scale).transpose().map_err(for_cli)?;
     let intrinsics = match (&a.intrinsics, &a.camera_info) {
-        (Some(k), _) => Some(input::depth::check(*k, "intrinsics")?.into()),
-        (None, Some(path)) => Some(input::depth::from_camera_info(&std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("cannot read --camera-info {}: {e}", path.display()))?)?),
+        (Some(k), _) => Some(input::depth::check(*k, "intrinsics").map_err(for_cli)?.into()),
+        (None, Some(path)) => {
+            let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("cannot read --camera-info {}: {e}", path.display()))?;
+            Some(input::depth::from_camera_info(&text).map_err(for_cli)?)
+        }
         (None, None) => None,
     };
     anyhow::ensure!(a.depth.is_some() || (a.ply.is_none() && depth_scale.is_none() && intrinsics.is_none()), "--ply, --depth-scale, --intrinsics and --camera-info need --depth");
     let bundle = Bundle::load(&a.model.model, &a.model.ort_lib, a.model.lone_threads()).map_err(|e| anyhow::anyhow!(zsg_serve::server::missing_model_help(&e, &a.model.model)))?;
     let (image, depth) = (read(&a.image)?, a.depth.as_deref().map(read).transpose()?);
-    let (frame, depth) = input::frames(&image, depth.as_deref(), depth_scale, intrinsics, &limits)?;
+    let (frame, depth) = input::frames(&image, depth.as_deref(), depth_scale, intrinsics, &limits).map_err(for_cli)?;
     // The same core as the server, on a batcher of one, answering with the same version name.
     let version = zsg_serve::models::version(&bundle.dir, &bundle.manifest)?;
     let runtime = tokio::runtime::Builder::new_current_thread().enable_time().build()?;
@@ -281,7 +323,7 @@ fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
         }
     }
     let response = GroundResponse::from_grounding(&grounding).with_warnings(input::image::colour_warning(&image).into_iter().collect());
-    println!("{}", if a.pretty { serde_json::to_string_pretty(&response)? } else { serde_json::to_string(&response)? });
+    print_out(&if a.pretty { serde_json::to_string_pretty(&response)? } else { serde_json::to_string(&response)? })?;
     Ok(())
 }
 
@@ -303,7 +345,7 @@ fn tokenize_cmd(dir: PathBuf, texts: Vec<String>) -> anyhow::Result<()> {
     for text in texts {
         let tokens = zsg_serve::preprocess::words::tokenize(&text);
         let indices: Vec<Option<usize>> = tokens.iter().map(|t| pre.words.lookup(t)).collect();
-        println!("{}", serde_json::json!({ "text": text, "tokens": tokens, "indices": indices }));
+        print_out(&serde_json::json!({ "text": text, "tokens": tokens, "indices": indices }).to_string())?;
     }
     Ok(())
 }
@@ -325,7 +367,7 @@ fn main() -> anyhow::Result<()> {
             runtime.block_on(zsg_serve::remote::probe(&url, Duration::from_secs_f64(timeout_s)))
         }
         Command::Openapi => {
-            print!("{}", zsg_serve::api::openapi::json());
+            print_out(zsg_serve::api::openapi::json().trim_end())?;
             Ok(())
         }
         Command::Tokenize { model, texts } => tokenize_cmd(model, texts),

@@ -135,6 +135,9 @@ pub(crate) enum ApiError {
     /// A WebSocket text message that is not a control message.
     #[error("not a control message ({0}): send JSON such as {{\"type\":\"config\",\"query\":\"the red mug\"}}; see docs/websocket.md")]
     InvalidMessage(String),
+    /// A well-formed control message that cannot be acted on now (a capture before any frame).
+    #[error("{0}")]
+    OutOfTurn(String),
     /// Stream frames arrive before any query.
     #[error("frames are arriving but no query is set: send {{\"type\":\"config\",\"query\":\"the red mug\"}} (the newest frame waits for it)")]
     NeedsQuery,
@@ -183,9 +186,14 @@ impl ApiError {
         match self {
             ApiError::Input(I::InvalidMultipart(_) | I::MissingField(_) | I::NotUtf8(_)) => StatusCode::BAD_REQUEST,
             ApiError::Input(I::PayloadTooLarge { .. } | I::ImageTooLarge { .. }) => StatusCode::PAYLOAD_TOO_LARGE,
-            ApiError::Input(_) | ApiError::Preprocess(_) | ApiError::NoCloud(_) | ApiError::InvalidFrame(_) | ApiError::InvalidMessage(_) | ApiError::NeedsQuery | ApiError::CloudsNeedDepth(_) => {
-                StatusCode::UNPROCESSABLE_ENTITY
-            }
+            ApiError::Input(_)
+            | ApiError::Preprocess(_)
+            | ApiError::NoCloud(_)
+            | ApiError::InvalidFrame(_)
+            | ApiError::InvalidMessage(_)
+            | ApiError::OutOfTurn(_)
+            | ApiError::NeedsQuery
+            | ApiError::CloudsNeedDepth(_) => StatusCode::UNPROCESSABLE_ENTITY,
             ApiError::Batch(BatchError::QueueFull { .. }) => StatusCode::TOO_MANY_REQUESTS,
             ApiError::Batch(BatchError::Timeout { .. }) => StatusCode::GATEWAY_TIMEOUT,
             ApiError::Batch(BatchError::Closed) | ApiError::NotReady | ApiError::TooManyStreams(_) => StatusCode::SERVICE_UNAVAILABLE,
@@ -233,7 +241,7 @@ impl ApiError {
             ApiError::NoCloud(_) => T::NoCloud,
             ApiError::TooManyStreams(_) => T::TooManyStreams,
             ApiError::InvalidFrame(_) => T::InvalidFrame,
-            ApiError::InvalidMessage(_) => T::InvalidMessage,
+            ApiError::InvalidMessage(_) | ApiError::OutOfTurn(_) => T::InvalidMessage,
             ApiError::NeedsQuery => T::NeedsQuery,
             ApiError::CloudsNeedDepth(_) => T::NeedsDepth,
             ApiError::Preprocess(PreprocessError::QueryTooLong { .. }) => T::QueryTooLong,

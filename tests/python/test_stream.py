@@ -359,6 +359,8 @@ def test_a_capture_message_records_the_newest_frame_as_a_sample(zsg, tmp_path) -
                 await ws.send(json.dumps({"type": "capture", "boxes": [[10, 10, 50, 50]]}))
                 e = json.loads(await asyncio.wait_for(ws.recv(), 5))
                 assert e["type"] == "error" and "no frame" in e["error"], e
+                # A valid message at the wrong moment is not called malformed.
+                assert e["error_type"] == "invalid_message" and "not a control message" not in e["error"], e
                 await ws.send(json.dumps({"type": "config", "query": "the mug", "mode": "on_query"}))
                 await ws.recv()
                 await ws.send(stream_client.frame_message(7, frame, 1, b"", 0))

@@ -100,7 +100,7 @@ REPLAY_STYLES = "desk,kitchen,meeting-room,small-table"
 def render_replay(out: Path, scenes: int, seed: int = 1002) -> Path:
     """`zsg synth` scenes of the trained styles (ZSG_BIN, or the repository's release binary)."""
     zsg = os.environ.get("ZSG_BIN", str(Path(__file__).resolve().parents[2] / "target" / "release" / "zsg"))
-    args = [zsg, "synth", "--out", str(out), "--scenes", str(scenes), "--seed", str(seed), "--styles", REPLAY_STYLES, "--disambiguation", "0.5", "--split", "train"]
+    args = [zsg, "synth", "--out", str(out), "--scenes", str(scenes), "--seed", str(seed), "--styles", REPLAY_STYLES, "--disambiguation", "0.5", "--split", "train", "--force"]
     subprocess.run(args, check=True, capture_output=True)
     return out
 

@@ -14,7 +14,7 @@ use crate::input::{options as check, InputError};
 
 /// Records `frame` with `boxes` and the phrase (`query`, or the stream's); what was stored.
 pub(super) async fn capture(app: &AppState, frame: Option<Frame>, st: Settings, query: Option<String>, boxes: Vec<[f32; 4]>) -> Result<Sample, ApiError> {
-    let frame = frame.ok_or_else(|| ApiError::InvalidMessage("there is no frame to capture yet: send a frame first, then the capture message".into()))?;
+    let frame = frame.ok_or_else(|| ApiError::OutOfTurn("there is no frame to capture yet: send a frame first, then the capture message".into()))?;
     let query = query.or(st.query.clone()).ok_or(ApiError::NeedsQuery)?;
     check::query(&query, &app.limits)?;
     check::boxes_valid(&boxes)?;

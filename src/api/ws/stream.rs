@@ -157,7 +157,7 @@ pub(super) fn update(s: &mut Slot, c: Control, calibrated: bool, limits: &Limits
                 s.triggered = true;
             }
         }
-        Control::Capture { .. } => return Err(ApiError::InvalidMessage("a capture changes no settings; the session records it".into())),
+        Control::Capture { .. } => return Err(ApiError::OutOfTurn("a capture changes no settings; the session records it".into())),
         Control::Config { query, mode, top_k, min_score, min_confidence, clahe, intrinsics, camera_info, depth_scale, clouds } => {
             if let Some(q) = &query {
                 check::query(q, limits)?;
