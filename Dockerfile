@@ -36,13 +36,15 @@ COPY --from=build /src/target/release/zsg /usr/local/bin/zsg
 COPY --from=build /opt/ort/libonnxruntime.so.1.32.0 /usr/local/lib/zsg/libonnxruntime.so.1.32.0
 COPY models/zsg-lite-synth/manifest.json models/zsg-lite-synth/model.onnx models/zsg-lite-synth/vectors.i8 models/zsg-lite-synth/vocab.txt models/zsg-lite-synth/README.md /usr/share/zsg/models/zsg-lite-synth/
 # The root filesystem may be read-only: the server writes only under /var/lib/zsg (captured
-# samples and fine-tuning jobs; mount a volume there to keep them), and only when asked to.
+# samples; mount a volume there to keep them), and only when asked to. The image serves: it
+# holds no training environment, so POST /finetune answers how to fine-tune outside it.
 ENV ZSG_HOST=0.0.0.0 \
     ZSG_PORT=8080 \
     ZSG_MODEL=/usr/share/zsg/models/zsg-lite-synth \
     ZSG_ORT_LIB=/usr/local/lib/zsg/libonnxruntime.so.1.32.0 \
     ZSG_CAPTURE_DIR=/var/lib/zsg/captures \
     ZSG_FINETUNE_DIR=/var/lib/zsg/finetune \
+    ZSG_SERVING_IMAGE=true \
     HOME=/var/lib/zsg
 USER 10001:10001
 WORKDIR /var/lib/zsg

@@ -10,7 +10,7 @@ services:
       # ZSG_API_KEY: change-me   # require a bearer token on the inference routes
     read_only: true
     volumes:
-      - zsg-data:/var/lib/zsg   # captured samples and fine-tuning jobs
+      - zsg-data:/var/lib/zsg   # captured samples (the image serves; it does not fine-tune: README)
     stop_grace_period: 20s      # longer than ZSG_SHUTDOWN_TIMEOUT_S (10 s): requests in flight finish
     restart: unless-stopped
 volumes:

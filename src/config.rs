@@ -163,6 +163,10 @@ pub struct ServeArgs {
     /// `~/.cache/zsg-serve/venv-train-*`, which `make finetune-env` installs).
     #[arg(long, env = "ZSG_TRAIN_PYTHON")]
     pub train_python: Option<std::path::PathBuf>,
+    /// This server runs from the container image, which serves but holds no training
+    /// environment (the Dockerfile sets it): fine-tuning requests are told how to fine-tune elsewhere.
+    #[arg(long, env = "ZSG_SERVING_IMAGE")]
+    pub serving_image: bool,
     /// The directory holding the `zsg_train` package (default: the repository's `training/`).
     #[arg(long, env = "ZSG_TRAINING_DIR", default_value_os_t = default_training_dir())]
     pub training_dir: std::path::PathBuf,

@@ -18,8 +18,11 @@ use crate::models::Models;
 /// Where and how jobs run.
 #[derive(Clone, Debug)]
 pub struct FinetuneSettings {
-    /// The training environment's Python (None: not installed).
+    /// The training environment's Python as set (None: the newest `make finetune-env`
+    /// installed, looked up again for each job, so installing one needs no restart).
     pub python: Option<PathBuf>,
+    /// The server runs from the serving container image, which has no training environment.
+    pub serving_image: bool,
     /// The directory holding the `zsg_train` package.
     pub training_dir: PathBuf,
     /// Where each job gets its directory.
@@ -71,6 +74,10 @@ pub struct JobStatus {
     /// and lost, the McNemar p-value).
     #[schema(value_type = Object)]
     pub progress: serde_json::Value,
+    /// What the job was asked that will limit what it can show (a check set too small to tell
+    /// a few points from noise); left out when there is nothing to say.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
     /// What happened, in words.
     pub message: String,
     /// The version put in service, when deployed.
@@ -87,8 +94,14 @@ pub enum JobError {
     #[error("a fine-tuning job is running (job {0}); wait for it or stop it (DELETE /finetune)")]
     Running(u64),
     /// The training environment is not installed.
-    #[error("the training environment is not installed: run `make finetune-env` and start the server with ZSG_TRAIN_PYTHON=$(make -s train-python)")]
+    #[error("the training environment is not installed: run `make finetune-env` (the next job finds it), or point ZSG_TRAIN_PYTHON at its Python ($(make -s train-python)) and restart the server")]
     NoTrainingEnv,
+    /// The set training Python does not exist.
+    #[error("ZSG_TRAIN_PYTHON (--train-python) is {0}, which does not exist: point it at the training environment's Python ($(make -s train-python) after `make finetune-env`), or unset it to use the newest one installed")]
+    NoSuchPython(PathBuf),
+    /// The serving image holds no training environment.
+    #[error("this container image serves but cannot fine-tune (it holds no training environment): keep capturing here (the samples stay under /var/lib/zsg/captures), fine-tune where the repository's training environment is (`make finetune-env`, then POST /finetune on a server run there, or `python -m zsg_train fewshot --captures DIR`), and put the new bundle in service here with POST /model/reload")]
+    ServingImage,
     /// No job has run since the server started.
     #[error("no fine-tuning job has run since the server started; start one with POST /finetune")]
     NoJob,
@@ -119,8 +132,26 @@ struct Job {
     cancel: Option<tokio::sync::oneshot::Sender<()>>,
 }
 
+/// A job's progress: its file's report, or, before the job wrote one, that it is starting
+/// (always an object, as the API's schema says).
 fn read_progress(path: &Path) -> serde_json::Value {
-    std::fs::read(path).ok().and_then(|b| serde_json::from_slice(&b).ok()).unwrap_or(serde_json::Value::Null)
+    std::fs::read(path).ok().and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok()).filter(|v| v.is_object()).unwrap_or_else(starting)
+}
+
+fn starting() -> serde_json::Value {
+    serde_json::json!({ "stage": "starting" })
+}
+
+/// Fewer queries than this in a job's check set cannot tell a gain of a few points from noise.
+pub const SMALL_CHECK_SET: usize = 20;
+
+/// The warning for a check set of `n` queries, if it is small.
+fn check_set_warning(n: usize) -> Option<String> {
+    (n < SMALL_CHECK_SET).then(|| {
+        format!(
+            "the check set holds {n} queries, fewer than {SMALL_CHECK_SET}: it can show only large changes, not a gain of a few points, so a deployed job may be no better and a rejected one no worse; name a larger check set from the same domain with `holdout` (100 queries or more)"
+        )
+    })
 }
 
 impl Jobs {
@@ -142,7 +173,12 @@ impl Jobs {
 
     /// Starts a job on the serving bundle and the capture set.
     pub fn start(self: &Arc<Self>, req: JobRequest) -> Result<JobStatus, JobError> {
-        let python = self.settings.python.clone().filter(|p| p.exists()).ok_or(JobError::NoTrainingEnv)?;
+        let python = match &self.settings.python {
+            Some(p) if p.exists() => p.clone(),
+            Some(p) => return Err(JobError::NoSuchPython(p.clone())),
+            None if self.settings.serving_image => return Err(JobError::ServingImage),
+            None => crate::config::default_train_python().ok_or(JobError::NoTrainingEnv)?,
+        };
         let mut guard = self.lock();
         if let Some(j) = guard.as_ref().filter(|j| j.status.state == JobState::Running) {
             return Err(JobError::Running(j.status.id));
@@ -183,7 +219,12 @@ impl Jobs {
         }
         let child = cmd.spawn().map_err(|e| JobError::Start(format!("{}: {e}", python.display())))?;
         let (tx, rx) = tokio::sync::oneshot::channel();
-        let status = JobStatus { id, state: JobState::Running, progress: serde_json::Value::Null, message: "started".into(), new_model: None, dir: dir.display().to_string() };
+        let checked = match &req.holdout {
+            Some(h) => std::fs::read_to_string(h.join("samples.jsonl")).map_or(0, |t| t.lines().filter(|l| !l.trim().is_empty()).count()),
+            None => self.captures.list().map_or(0, |(samples, _)| samples.len() / req.holdout_every),
+        };
+        let warnings = check_set_warning(checked).into_iter().collect();
+        let status = JobStatus { id, state: JobState::Running, progress: starting(), warnings, message: "started".into(), new_model: None, dir: dir.display().to_string() };
         *guard = Some(Job { status: status.clone(), progress_file: progress_file.clone(), cancel: Some(tx) });
         drop(guard);
         let jobs = self.clone();

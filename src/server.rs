@@ -62,7 +62,8 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
         models: models.clone(),
         jobs: Arc::new(Jobs::new(
             FinetuneSettings {
-                python: args.train_python.clone().or_else(crate::config::default_train_python),
+                python: args.train_python.clone(),
+                serving_image: args.serving_image,
                 training_dir: args.training_dir.clone(),
                 work_dir: args.finetune_dir.clone(),
                 threads: crate::config::cores(),

@@ -127,7 +127,34 @@ async fn a_running_job_can_be_stopped_and_a_missing_training_environment_is_name
     assert_eq!(r.status().as_u16(), 503);
     let body: Value = r.json().await.unwrap();
     assert_eq!(body["error_type"], "training_unavailable");
-    assert!(body["error"].as_str().unwrap().contains("make finetune-env"), "{body}");
+    let msg = body["error"].as_str().unwrap();
+    assert!(msg.contains("make finetune-env") && msg.contains("/nonexistent/python"), "the set path is named: {body}");
+    // The serving image: told how to fine-tune outside it.
+    let image = Server::start(&["--serving-image"]);
+    let body: Value = client().post(image.url("/finetune")).json(&json!({})).send().await.unwrap().json().await.unwrap();
+    assert!(body["error"].as_str().unwrap().contains("/model/reload"), "{body}");
+}
+
+#[tokio::test]
+async fn a_job_starts_with_no_body_its_progress_is_always_an_object_and_a_small_check_set_is_warned_about() {
+    let tmp = tempfile::tempdir().unwrap();
+    let trainer = fake_trainer(tmp.path(), true, tmp.path(), 30.0);
+    let s = Server::start(&["--train-python", trainer.to_str().unwrap(), "--finetune-dir", tmp.path().join("jobs").to_str().unwrap(), "--capture-dir", tmp.path().join("c").to_str().unwrap()]);
+    // No body (and so no content type) means the defaults, as `{}` does.
+    let r = client().post(s.url("/finetune")).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 202);
+    let started: Value = r.json().await.unwrap();
+    // Before the job writes its first progress the answer's progress is still an object.
+    assert!(started["progress"].is_object(), "{started}");
+    // No captures: a check set of 0 queries cannot show a few points.
+    let w = started["warnings"][0].as_str().unwrap_or_else(|| panic!("no warning: {started}"));
+    assert!(w.contains("0 queries") && w.contains("holdout"), "{started}");
+    assert_eq!(client().delete(s.url("/finetune")).send().await.unwrap().status().as_u16(), 200);
+    until_done(&s).await;
+    // A body that is not JSON: refused, saying to send JSON or nothing.
+    let r = client().post(s.url("/finetune")).body("steps=3").send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 422);
+    assert!(r.json::<Value>().await.unwrap()["error"].as_str().unwrap().contains("no body"));
 }
 
 /// `zsg finetune` with `args`, against `s`: exit code, stdout, stderr.

@@ -3,9 +3,10 @@
 
 use std::sync::Arc;
 
+use axum::body::Bytes;
 use axum::extract::rejection::JsonRejection;
 use axum::extract::State;
-use axum::http::StatusCode;
+use axum::http::{header, HeaderMap, StatusCode};
 use axum::Json;
 use serde::Deserialize;
 use utoipa::ToSchema;
@@ -36,15 +37,16 @@ pub(crate) struct StartJob {
 }
 
 /// Start fine-tuning the serving bundle on the captured samples.
-#[utoipa::path(post, path = "/finetune", tag = "few-shot", request_body(content = StartJob, description = "`{}` for the defaults"), responses(
+#[utoipa::path(post, path = "/finetune", tag = "few-shot", request_body(content = StartJob, description = "`{}` or no body for the defaults"), responses(
     (status = 202, description = "Started; follow it with GET /finetune", body = JobStatus),
     (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
     (status = 409, description = "A job is running", body = ErrorBody),
     (status = 422, description = "A bad setting", body = ErrorBody),
     (status = 503, description = "The training environment is not installed", body = ErrorBody),
 ), security((), ("bearer" = [])))]
-pub(crate) async fn start(State(app): State<Arc<AppState>>, body: Result<Json<StartJob>, JsonRejection>) -> Result<(StatusCode, Json<JobStatus>), ApiError> {
-    let Json(req) = body?;
+pub(crate) async fn start(State(app): State<Arc<AppState>>, headers: HeaderMap, body: Bytes) -> Result<(StatusCode, Json<JobStatus>), ApiError> {
+    // No body at all means the defaults, as `{}` does; a body is JSON.
+    let req = if body.iter().all(u8::is_ascii_whitespace) { StartJob::default() } else { Json::<StartJob>::from_bytes(&body).map_err(|e| json_problem(&headers, e))?.0 };
     let steps = check::count("steps", req.steps.unwrap_or(120), 1..=100_000)?;
     let holdout_every = check::count("holdout_every", req.holdout_every.unwrap_or(4), 2..=100)?;
     let replay_scenes = check::count("replay_scenes", req.replay_scenes.unwrap_or(300), 0..=5000)?;
@@ -54,6 +56,16 @@ pub(crate) async fn start(State(app): State<Arc<AppState>>, body: Result<Json<St
         return Err(InputError::InvalidField { field: "holdout", problem }.into());
     }
     Ok((StatusCode::ACCEPTED, Json(app.jobs.start(JobRequest { steps, holdout_every, replay_scenes, holdout })?)))
+}
+
+/// A refused JSON body, said as the JSON extractor says it (a missing content type named first).
+fn json_problem(headers: &HeaderMap, e: JsonRejection) -> ApiError {
+    let typed = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).is_some_and(|t| t.starts_with("application/json"));
+    if typed {
+        e.into()
+    } else {
+        InputError::InvalidField { field: "body", problem: format!("send the settings as JSON (Content-Type: application/json), or no body for the defaults: {}", e.body_text()) }.into()
+    }
 }
 
 /// The current or last fine-tuning job: stage, step, loss, rate, ETA, and the report at the end.
