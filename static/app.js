@@ -26,21 +26,29 @@ async function errorText(resp) {
 
 // ---------------------------------------------------------------- inputs
 
+// A new image comes with its own depth or none: a depth frame belongs to the image it was
+// loaded with, and the teaching buttons to the answer that image got.
 async function setImage(blob, depth) {
   state.image = blob;
   state.depth = depth || null;
   state.bitmap = await createImageBitmap(blob);
   window.zsgDemo.answer = null;
+  teachReset();
   draw([]);
   $("summary").textContent = depth ? "Image and depth loaded." : "Image loaded.";
   $("cloud-panel").hidden = true;
 }
 
 $("image-file").addEventListener("change", async (e) => {
-  if (e.target.files[0]) await setImage(e.target.files[0], state.depth);
+  if (!e.target.files[0]) return;
+  $("depth-file").value = "";
+  await setImage(e.target.files[0], null);
 });
 $("depth-file").addEventListener("change", (e) => {
   state.depth = e.target.files[0] || null;
+  window.zsgDemo.answer = null;
+  teachReset();
+  if (state.image) $("summary").textContent = state.depth ? "Image and depth loaded." : "Image loaded.";
 });
 const drop = $("drop");
 drop.addEventListener("dragover", (e) => { e.preventDefault(); drop.classList.add("over"); });
@@ -114,6 +122,9 @@ $("query-form").addEventListener("submit", async (e) => {
   const query = $("query").value.trim();
   remember(query);
   $("go").disabled = true;
+  // The buttons that teach from an answer go with it: none while asking, none after a failure.
+  window.zsgDemo.answer = null;
+  teachReset();
   try {
     const resp = await fetch("/ground", { method: "POST", body: form(), headers: auth() });
     if (!resp.ok) return showError(await errorText(resp));
@@ -376,9 +387,12 @@ function teachReset() {
 }
 
 async function saveSample(boxes) {
+  const answer = window.zsgDemo.answer;
+  if (!answer) return showError("Ask about this image first: a sample is an answered frame and its box.");
   const f = new FormData();
   f.append("image", state.image, "image.png");
-  f.append("query", $("query").value.trim());
+  // The phrase that was answered, not whatever the box holds now.
+  f.append("query", answer.query);
   f.append("boxes", JSON.stringify(boxes));
   if (state.depth) f.append("depth", state.depth, "depth.png");
   const resp = await fetch("/captures", { method: "POST", body: f, headers: auth() });

@@ -226,6 +226,38 @@ test("correct a wrong box by dragging, save it, see the count rise, fine-tune, a
   await page.close();
 });
 
+test("a sample scene's depth does not follow the user's own photo, and the teaching buttons go with the answer they teach from", async () => {
+  const page = await browser.newPage({ viewport: { width: 1400, height: 1000 } });
+  const errors = [];
+  page.on("pageerror", (e) => errors.push(String(e)));
+  const sent = [];
+  page.on("request", (r) => r.url().endsWith("/ground") && sent.push(r.postData() || ""));
+  await page.goto(base + "/");
+  await page.getByRole("button", { name: /^1\./ }).click();
+  await page.waitForFunction(() => document.getElementById("summary").textContent.includes("depth loaded"));
+  await page.getByLabel("Phrase").fill("the bowl");
+  await page.getByLabel("Phrase").press("Enter");
+  await page.waitForFunction(() => window.zsgDemo.answer !== null, null, { timeout: 20000 });
+  assert.ok(await page.locator("#teach").isVisible(), "an answered frame can be taught from");
+  // The user's own photo (another size than the sample's depth): loaded without that depth.
+  await page.locator("#image-file").setInputFiles(`${root}tests/data/clahe/scene_320x240_in.png`);
+  await page.waitForFunction(() => document.getElementById("summary").textContent === "Image loaded.");
+  assert.ok(!(await page.locator("#teach").isVisible()), "the old answer's buttons left with it");
+  await page.getByLabel("Phrase").press("Enter");
+  await page.waitForFunction(() => window.zsgDemo.answer !== null, null, { timeout: 20000 });
+  assert.ok(!sent.at(-1).includes('name="depth"'), "the sample's depth went along with the user's photo");
+  assert.equal(await page.locator("#error").textContent(), "", "no depth_size_mismatch");
+  assert.equal(await page.evaluate(() => window.zsgDemo.answer.image.width), 320);
+  // A request that fails leaves nothing to teach from: the buttons are gone, not saving the old box.
+  await page.getByLabel("Phrase").fill("?!");
+  await page.getByLabel("Phrase").press("Enter");
+  await page.waitForFunction(() => document.getElementById("error").textContent.length > 0);
+  assert.ok(!(await page.locator("#teach").isVisible()), "the buttons outlived a failed request");
+  assert.equal(await page.evaluate(() => window.zsgDemo.answer), null);
+  assert.deepEqual(errors, []);
+  await page.close();
+});
+
 test("live webcam, from Chromium's fake camera playing rendered frames: boxes drawn, the rate shown, a capture taken from the stream", async () => {
   const tmp = mkdtempSync(`${tmpdir()}/zsg-camera-`);
   execFileSync(`${root}target/release/zsg`, ["synth", "--out", `${tmp}/frames`, "--scenes", "4", "--seed", "7"]);
