@@ -134,11 +134,18 @@ impl Decoder {
         boxes
     }
 
+    /// The confidence of the model's best candidate in `out` (its strongest anchor), whatever
+    /// `min_score` or `top_k` later keep; None for uncalibrated bundles.
+    pub fn best_confidence(&self, out: &session::RawOutput) -> Option<f32> {
+        let top = out.logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        self.confidence.filter(|_| top.is_finite()).map(|c| c.of_score(1.0 / (1.0 + (-top).exp())))
+    }
+
     /// Keeps the boxes whose confidence reaches `min_confidence`, or else the bundle's own
     /// threshold: none left means the phrase names nothing the model can find in the image.
-    /// Uncalibrated bundles keep every box (and refuse an explicit threshold).
-    pub fn threshold(&self, mut boxes: Vec<ScoredBox>, min_confidence: Option<f32>) -> Result<Answer, NotCalibrated> {
-        let best_confidence = boxes.first().and_then(|b| b.confidence);
+    /// Uncalibrated bundles keep every box (and refuse an explicit threshold). `best_confidence`
+    /// (from [`Decoder::best_confidence`]) is reported whatever was kept.
+    pub fn threshold(&self, mut boxes: Vec<ScoredBox>, min_confidence: Option<f32>, best_confidence: Option<f32>) -> Result<Answer, NotCalibrated> {
         let Some(rule) = self.confidence else {
             return match min_confidence {
                 Some(_) => Err(NotCalibrated),
@@ -229,17 +236,23 @@ mod tests {
         let d = Decoder { anchors: anchors.clone(), voting: None, plural: None, confidence: Some(rule) };
         let boxes = d.boxes(&out, 2, 0.0, 100, 100);
         assert!((boxes[0].confidence.unwrap() - 0.9).abs() < 1e-5);
-        let a = d.threshold(boxes.clone(), None).unwrap();
+        let best = d.best_confidence(&out);
+        assert_eq!(best, boxes[0].confidence);
+        let a = d.threshold(boxes.clone(), None, best).unwrap();
         assert!(a.found && a.boxes.len() == 2 && a.best_confidence == boxes[0].confidence);
-        let a = d.threshold(boxes.clone(), Some(0.7)).unwrap();
+        let a = d.threshold(boxes.clone(), Some(0.7), best).unwrap();
         assert_eq!(a.boxes.len(), 1);
-        let a = d.threshold(boxes.clone(), Some(0.95)).unwrap();
+        let a = d.threshold(boxes.clone(), Some(0.95), best).unwrap();
         assert!(!a.found && a.boxes.is_empty() && (a.best_confidence.unwrap() - 0.9).abs() < 1e-5);
+        // A min_score that no box reaches still leaves the best candidate's confidence to report.
+        let none = d.boxes(&out, 2, 0.95, 100, 100);
+        let a = d.threshold(none, None, d.best_confidence(&out)).unwrap();
+        assert!(!a.found && (a.best_confidence.unwrap() - 0.9).abs() < 1e-5);
         // Without calibration every box is kept, and an explicit threshold is refused.
         let plain = Decoder { anchors, voting: None, plural: None, confidence: None };
         let boxes = plain.boxes(&out, 2, 0.0, 100, 100);
         assert!(boxes[0].confidence.is_none());
-        assert!(plain.threshold(boxes.clone(), None).unwrap().found);
-        assert!(plain.threshold(boxes, Some(0.5)).is_err());
+        assert!(plain.threshold(boxes.clone(), None, None).unwrap().found);
+        assert!(plain.threshold(boxes, Some(0.5), None).is_err());
     }
 }

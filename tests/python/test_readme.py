@@ -127,3 +127,58 @@ def test_the_ros_command_without_a_workspace_listens_where_the_readme_publishes(
     assert published, "the README no longer shows how to send a caption"
     for topic in published:
         assert f"caption:={topic}" in node, f"the no-workspace command does not remap caption to {topic}"
+
+
+# What each example of the README claims, on the scenes its first block renders: the phrase's
+# first box lies on the named object (IoU >= 0.5 with its ground-truth box), with depth it has a
+# cloud, and a phrase naming nothing there is not found.
+CLAIMS = {
+    ("000000", "the blue flashlight"): ("flashlight", "blue"),
+    ("000001", "the box left of the book"): ("box", "white"),
+    ("000002", "the blue bowl"): ("bowl", "blue"),
+    ("000002", "bowl"): ("bowl", "blue"),
+    ("000003", "the red plate"): ("plate", "red"),
+}
+
+
+def _iou(a: list[float], b: list[float]) -> float:
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    return inter / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter)
+
+
+def test_every_readme_example_shows_what_it_says(server, zsg, tmp_path) -> None:
+    env = {**os.environ, "ZSG_API_KEY": ""}
+    checked = set()
+    for block, _ in blocks((ROOT / "README.md").read_text()):
+        for cmd in commands(block):
+            if cmd.startswith("make "):
+                break
+            shell = rewrite(cmd, server, tmp_path, zsg)
+            if shell.startswith("curl "):
+                shell = "curl -sS --fail-with-body " + shell[5:]
+            out = subprocess.run(shell, shell=True, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300).stdout
+            scene = re.search(r"rgb/(\d{6})\.png", cmd)
+            query = re.search(r'query[= ](?:"([^"]+)"|(\S+))', cmd)
+            if not (scene and query and out.lstrip().startswith("{")):
+                continue
+            answer, key = json.loads(out), (scene.group(1), query.group(1) or query.group(2))
+            if key in CLAIMS:
+                category, colour = CLAIMS[key]
+                record = next(json.loads(line) for line in (tmp_path / "scenes" / "scenes.jsonl").read_text().splitlines() if json.loads(line)["scene"] == key[0])
+                truth = next(o["bbox"] for o in record["objects"] if o["category"] == category and o["colour"] == colour)
+                box = answer["boxes"][0]
+                assert _iou([box["x1"], box["y1"], box["x2"], box["y2"]], truth) >= 0.5, f"{cmd}: the box is not on the {colour} {category}: {answer}"
+                if "depth=@" in cmd:
+                    assert box.get("cloud", {}).get("points", 0) > 100, f"{cmd}: no cloud to show: {answer}"
+                checked.add(key)
+    assert checked == set(CLAIMS), f"examples no longer in the README: {set(CLAIMS) - checked}"
+    # The text's claim about a phrase naming nothing there.
+    text = (ROOT / "README.md").read_text()
+    assert '`query="the bowl"` (there is no bowl)' in text
+    shown = subprocess.run(
+        ["curl", "-sS", "-F", f"image=@{tmp_path}/scenes/rgb/000000.png", "-F", "query=the bowl", "-F", "min_score=0.99", f"http://{server}/ground"], capture_output=True, text=True
+    ).stdout
+    answer = json.loads(shown)
+    assert answer["found"] is False and "best_confidence" in answer, answer
