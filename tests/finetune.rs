@@ -194,3 +194,26 @@ fn zsg_finetune_follows_a_job_to_its_end_and_exits_by_what_became_of_it() {
     assert_eq!(code, Some(1));
     assert!(stderr.contains("422") && stderr.contains("holds no samples.jsonl"), "{stderr}");
 }
+
+#[tokio::test]
+async fn a_training_environment_installed_after_the_server_started_is_found_by_the_next_job() {
+    let tmp = tempfile::tempdir().unwrap();
+    let home = tmp.path().join("home");
+    std::fs::create_dir_all(&home).unwrap();
+    // The ONNX Runtime library stays where the real home's cache has it.
+    let ort = std::env::var_os("ZSG_ORT_LIB").unwrap_or_else(|| zsg_serve::config::default_ort_library().into_os_string());
+    let env = [("HOME", home.as_os_str()), ("ZSG_ORT_LIB", ort.as_os_str())];
+    let s = Server::start_env(&common::fixture_bundle(), &["--finetune-dir", tmp.path().join("jobs").to_str().unwrap()], &env, true);
+    let r = client().post(s.url("/finetune")).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 503, "no environment yet");
+    // `make finetune-env` now: a venv-train-* with its .ok mark under ~/.cache/zsg-serve.
+    let venv = home.join(".cache/zsg-serve/venv-train-0123456789abcdef");
+    std::fs::create_dir_all(venv.join("bin")).unwrap();
+    let trainer = fake_trainer(tmp.path(), true, tmp.path(), 30.0);
+    std::fs::copy(&trainer, venv.join("bin/python")).unwrap();
+    std::fs::write(venv.join(".ok"), b"").unwrap();
+    let r = client().post(s.url("/finetune")).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 202, "the new environment was not found: {}", r.text().await.unwrap());
+    assert_eq!(client().delete(s.url("/finetune")).send().await.unwrap().status().as_u16(), 200);
+    until_done(&s).await;
+}

@@ -198,7 +198,8 @@ impl Grounder {
         self.metrics.preprocess_seconds.observe(prepared.millis / 1e3);
         let done = model.batcher.infer(ModelInput { image: prepared.image, qvec: prepared.query.vectors }, deadline, timeout_ms).await?;
         let boxes = model.decoder.boxes(&done.output, options.top_k, options.min_score, frame.width, frame.height);
-        let answer = model.decoder.threshold(boxes, options.min_confidence, model.decoder.best_confidence(&done.output)).map_err(|e| GroundError::Option { field: "min_confidence", problem: e.to_string() })?;
+        let answer =
+            model.decoder.threshold(boxes, options.min_confidence, model.decoder.best_confidence(&done.output)).map_err(|e| GroundError::Option { field: "min_confidence", problem: e.to_string() })?;
         let (image, orientation) = ((frame.width, frame.height), frame.orientation);
         let (boxes, clouds, depth_warning) = match depth {
             Some((d, k)) => {

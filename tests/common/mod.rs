@@ -50,10 +50,16 @@ impl Server {
 
     /// As [`Server::start_with`], serving the bundle in `bundle`.
     pub(crate) fn start_bundle(bundle: &std::path::Path, extra: &[&str], wait_ready: bool) -> Server {
+        Self::start_env(bundle, extra, &[], wait_ready)
+    }
+
+    /// As [`Server::start_bundle`], with these environment variables set for the server.
+    pub(crate) fn start_env(bundle: &std::path::Path, extra: &[&str], env: &[(&str, &std::ffi::OsStr)], wait_ready: bool) -> Server {
         let mut child = Command::new(env!("CARGO_BIN_EXE_zsg"))
             .args(["serve", "--host", "127.0.0.1", "--port", "0", "--model"])
             .arg(bundle)
             .args(extra)
+            .envs(env.iter().copied())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
             .spawn()
