@@ -291,6 +291,8 @@ def main(argv: list[str] | None = None) -> None:
         elif a.checkpoint:
             model, _ = checkpoint.load_model(a.checkpoint)
             words = WordVectors.load(a.checkpoint.parent / "words", model.cfg.word_dim)
+            if model.cfg.image_size != pre.size:
+                pre = Preprocess(size=model.cfg.image_size, clahe_at="model_input")
         else:
             sys.exit("eval needs --bundle or --checkpoint")
         report = evaluate(model, GroundingData(a.data, pre, words), a.out, voting, plural, confidence)
