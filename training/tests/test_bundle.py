@@ -22,12 +22,13 @@ BUNDLE = ROOT / "models" / "zsg-lite-synth"
 # Measured 96.7% (116/120) on 2026-12-15 for the stage-5 bundle (stages 3 and 4: 92.5%; earlier
 # 75.8%, 85.0%); the floor catches a broken, swapped or stale bundle, not small drifts.
 FLOOR_OVERALL = 0.85
-# Real photographs (tests/data/real_photos/val, 24 present-object queries, 13 absent-object ones):
-# the committed stage-6 bundle measured 4 right and 7 "not found" on 2026-12-16 (stage 5: 5 right);
-# the floors sit a little under, so that a bundle that stopped seeing real photos, or lost its
-# calibration, fails.
-REAL_VAL_HITS = 4
-REAL_VAL_NOT_FOUND = 7
+# Real photographs (tests/data/real_photos/val, grown for issue 31 to 59 present-object queries
+# and 21 absent-object ones): the committed stage-6 bundle measured 9 right and 11 "not found"
+# on 2026-12-20 (on the 24 + 13 queries before: 4 and 7); the floors sit a little under, so that
+# a bundle that stopped seeing real photos, or lost its calibration, fails.
+REAL_VAL_PRESENT, REAL_VAL_ABSENT = 59, 21
+REAL_VAL_HITS = 9
+REAL_VAL_NOT_FOUND = 11
 
 
 def test_default_bundle_accuracy_floor(tmp_path) -> None:
@@ -58,11 +59,11 @@ def test_default_bundle_real_photo_floor_and_its_not_found_threshold() -> None:
     real = GroundingData(ROOT / "tests" / "data" / "real_photos" / "val", Preprocess.from_manifest(m), words, workers=1)
     report = evaluate(OnnxModel(BUNDLE), real, None, voting, plural, confidence_rule(m))
     print(json.dumps(report, indent=1))
-    assert report["overall"]["n"] == 24
-    assert round(report["overall"]["accuracy"] * 24) >= REAL_VAL_HITS - 1, report["overall"]
+    assert report["overall"]["n"] == REAL_VAL_PRESENT
+    assert round(report["overall"]["accuracy"] * REAL_VAL_PRESENT) >= REAL_VAL_HITS - 1, report["overall"]
     assert confidence_rule(m) is not None, "the default bundle is calibrated (boxes.confidence)"
     absent = report["confidence/absent_not_found"]
-    assert absent["n"] == 13 and round(absent["accuracy"] * 13) >= REAL_VAL_NOT_FOUND - 2, absent
+    assert absent["n"] == REAL_VAL_ABSENT and round(absent["accuracy"] * REAL_VAL_ABSENT) >= REAL_VAL_NOT_FOUND - 2, absent
 
 
 def test_the_server_answers_plural_queries_as_the_evaluation_does(tmp_path) -> None:
