@@ -35,7 +35,6 @@ from zsg_ros.msg import GroundAction, GroundFeedback, GroundResult
 KEEP_FRAMES = 90
 
 
-@dataclass
 def nan_point(header) -> PointStamped:
     """A centroid that says "none": NaN in x, y and z (ROS's convention for no measurement)."""
     p = PointStamped(header=header)
@@ -43,6 +42,7 @@ def nan_point(header) -> PointStamped:
     return p
 
 
+@dataclass
 class Sent:
     """A frame sent to zsg-serve, kept to publish its answer with its own headers and pixels."""
 
