@@ -49,3 +49,26 @@ fn ground_into_a_closed_pipe_exits_quietly_and_its_errors_name_flags() {
     let msg = String::from_utf8_lossy(&empty.stderr);
     assert!(!empty.status.success() && msg.contains("--query") && !msg.contains("field"), "{msg}");
 }
+
+#[test]
+fn ground_reads_a_camera_info_for_another_size_scaled_as_the_server_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let (image, depth, info) = (dir.path().join("frame.png"), dir.path().join("depth.png"), dir.path().join("info.json"));
+    image::RgbImage::from_fn(640, 480, |x, y| if (280..360).contains(&x) && (200..280).contains(&y) { image::Rgb([220, 30, 30]) } else { image::Rgb([90, 90, 90]) }).save(&image).unwrap();
+    image::ImageBuffer::from_fn(640, 480, |x, y| image::Luma([if (280..360).contains(&x) && (200..280).contains(&y) { 900u16 } else { 1000u16 }])).save(&depth).unwrap();
+    std::fs::write(&info, r#"{"width": 1280, "height": 960, "K": [1140.6, 0, 640, 0, 1140.6, 480, 0, 0, 1]}"#).unwrap();
+    let model = fixture_bundle().display().to_string();
+    let base = ["ground", "--model", &model, "--image", image.to_str().unwrap(), "--depth", depth.to_str().unwrap(), "--query", "the red square"];
+    let answer = |extra: &[&str]| -> serde_json::Value {
+        let out = zsg(&[&base[..], extra].concat());
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let native = answer(&["--intrinsics", "570.3,570.3,320,240"]);
+    let scaled = answer(&["--camera-info", info.to_str().unwrap()]);
+    let c = |a: &serde_json::Value| a["boxes"][0]["cloud"]["centroid"].clone();
+    assert!(c(&native).is_array(), "no cloud: {native}");
+    for k in 0..3 {
+        assert!((c(&native)[k].as_f64().unwrap() - c(&scaled)[k].as_f64().unwrap()).abs() < 1e-4, "{native} vs {scaled}");
+    }
+}
