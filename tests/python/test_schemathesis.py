@@ -8,6 +8,7 @@ operation (default 100)."""
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -40,10 +41,24 @@ def test_schemathesis_finds_nothing_against_the_served_spec(zsg, tmp_path) -> No
         st = Path(sys.executable).parent / "st"
         examples = os.environ.get("ZSG_SCHEMATHESIS_EXAMPLES", "100")
         config = ROOT / "tests" / "schemathesis" / "schemathesis.toml"
-        args = [str(st), "--no-color", "--config-file", str(config), "run", f"http://{addr}/openapi.json", "--checks", "all", "--max-examples", examples, "--seed", "1"]
-        run = subprocess.run(args, capture_output=True, text=True, timeout=600)
-        assert run.returncode == 0, run.stdout[-6000:] + run.stderr[-2000:]
-        assert "Tested: 16" in run.stdout, run.stdout[-2000:]
+        base = [str(st), "--no-color", "--config-file", str(config), "run", f"http://{addr}/openapi.json", "--max-examples", examples, "--seed", "1"]
+        # Every check on every operation, but negative-data rejection, which runs apart without the
+        # two multipart forms: there a field made an empty array is an absent field on the wire, so
+        # the request left is valid (schemathesis.toml says more). Checks named on the command line
+        # override the configuration file's per-operation switches, hence two runs.
+        runs = [
+            [*base, "--checks", "all", "--exclude-checks", "negative_data_rejection"],
+            [*base, "--checks", "negative_data_rejection", "--exclude-path", "/ground", "--exclude-path", "/captures"],
+        ]
+        outputs = []
+        for args in runs:
+            run = subprocess.run(args, capture_output=True, text=True, timeout=600)
+            assert run.returncode == 0, run.stdout[-6000:] + run.stderr[-2000:]
+            outputs.append(run.stdout)
+        assert "Tested: 16" in outputs[0], outputs[0][-2000:]
+        selected = re.search(r"Operations:\s+(\d+) selected", outputs[1])
+        tested = re.search(r"Tested: (\d+)", outputs[1])
+        assert selected and tested and int(tested.group(1)) == int(selected.group(1)) >= 10, outputs[1][-2000:]
     finally:
         p.terminate()
         p.wait(timeout=10)
