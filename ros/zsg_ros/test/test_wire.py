@@ -75,3 +75,12 @@ def test_boxes_become_whole_pixel_regions_within_the_image_and_are_drawn() -> No
     assert tuple(out[4, 10]) == wire.COLOURS[0] and tuple(out[10, 5]) == wire.COLOURS[0]
     assert tuple(out[10, 15]) == (0, 0, 0), "inside the box stays as it was"
     assert frame.sum() == 0, "the frame itself is not drawn on"
+
+
+def test_an_answer_without_a_cloud_carries_a_nan_centroid_not_the_origin() -> None:
+    from std_msgs.msg import Header
+    from zsg_ros.bridge import nan_point
+
+    p = nan_point(Header(frame_id="camera_depth_optical_frame"))
+    assert p.header.frame_id == "camera_depth_optical_frame"
+    assert all(np.isnan(v) for v in (p.point.x, p.point.y, p.point.z))
