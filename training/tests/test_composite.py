@@ -121,3 +121,18 @@ def test_composites_from_the_package_carry_boxes_their_label_maps_agree_with(tmp
         assert s["boxes"] == [objects[i]["bbox"] for i in s["target_ids"]]
         for x1, y1, x2, y2 in s["boxes"]:
             assert 0 <= x1 < x2 <= s["width"] and 0 <= y1 < y2 <= s["height"]
+
+
+def test_no_photograph_of_the_real_photo_set_is_a_composite_background() -> None:
+    """Backgrounds come from wallpaper packages only; the evaluation photographs from others. A
+    photograph in both would let training see an evaluation image."""
+    from conftest import ROOT
+
+    backgrounds = json.loads((ROOT / "training" / "zsg_train" / "backgrounds.json").read_text())["packages"]
+    sources = json.loads((ROOT / "tests" / "data" / "real_photos" / "sources.json").read_text())
+    background_packages = {k.split("=")[0] for k in backgrounds}
+    photo_packages = {im["package"] for im in sources["images"]}
+    assert background_packages and photo_packages and not background_packages & photo_packages
+    background_files = {p.rsplit("/", 1)[-1].lower() for files in backgrounds.values() for p in files}
+    photo_files = {im["path"].rsplit("/", 1)[-1].lower() for im in sources["images"]}
+    assert not background_files & photo_files, background_files & photo_files
