@@ -78,6 +78,11 @@ def main(argv: list[str] | None = None) -> None:
         choices=["efficientnet_lite0", "dinov2_vits14", "centernet_mnv3", "centernet_mnv3_cues"],
         help="the visual backbone (default: efficientnet_lite0 for new models; with --init, as the bundle, and another one is put in its place, the rest of the bundle's weights kept)",
     )
+    t.add_argument(
+        "--class-cues",
+        action=argparse.BooleanOptionalAction,
+        help="the COCO detector's class heat-maps as a cue each query selects by its words (default: off; with --init, as the bundle, and --class-cues grows it in)",
+    )
     t.add_argument("--freeze-backbone", action="store_true", help="train everything but the backbone (about 2x faster on a CPU)")
     t.add_argument(
         "--plural-weight",
@@ -224,13 +229,19 @@ def main(argv: list[str] | None = None) -> None:
         if a.init:
             model = checkpoint.load_model(a.init / "weights.pt")[0]
             keep = lambda flag, current: current if flag is None else flag
-            grown = replace(model.cfg, relations=keep(a.relations, model.cfg.relations), levels=a.levels or model.cfg.levels, plural_instances=keep(a.plural_instances, model.cfg.plural_instances))
+            grown = replace(
+                model.cfg,
+                relations=keep(a.relations, model.cfg.relations),
+                levels=a.levels or model.cfg.levels,
+                plural_instances=keep(a.plural_instances, model.cfg.plural_instances),
+                class_cues=keep(a.class_cues, model.cfg.class_cues),
+            )
             if grown != model.cfg:
                 model = grow(model, grown)
             if a.backbone and a.backbone != model.cfg.backbone:
                 model = transplant(model, replace(model.cfg, backbone=a.backbone))
         else:
-            model = new_model(a.config, a.language, a.relations, a.levels, bool(a.plural_instances), a.backbone)
+            model = new_model(a.config, a.language, a.relations, a.levels, bool(a.plural_instances), a.backbone, bool(a.class_cues))
         # Every word the training queries use gets its vector (cut-outs bring rare names).
         said = sorted({t for d in a.data for s in GroundingData.read(d) for t in tokenize(s["query"])})
         words = WordVectors.load(a.init, model.cfg.word_dim) if a.init else glove_subset(a.vocab_size, synth_vocabulary() + said)
@@ -239,10 +250,11 @@ def main(argv: list[str] | None = None) -> None:
             pre = Preprocess(size=model.cfg.image_size, clahe_at="model_input")
         data = GroundingData(a.data, pre, words)
         val = {v.name: GroundingData(v, pre, words) for v in a.val or []}
-        if model.cfg.backbone.startswith("dinov2"):
-            key = f"{pre.key()}_{model.cfg.backbone}_bf16"
-            for d in [data, *val.values()]:
-                d.attach_tokens(model.backbone, key)
+        for d in [data, *val.values()]:
+            if model.cfg.backbone.startswith("dinov2"):
+                d.attach_tokens("tokens", model.backbone.eval().tokens, f"{pre.key()}_{model.cfg.backbone}_bf16")
+            if model.class_heat is not None:
+                d.attach_tokens("heat", model.class_heat.eval(), f"{pre.key()}_centernet_heat{model.class_heat.grid}_bf16")
         a.run.mkdir(parents=True, exist_ok=True)
         words.save(a.run / "words")
         cfg = TrainConfig(steps=a.steps, images_per_batch=a.images_per_batch, lr=a.lr, backbone_lr=a.lr / 10, eval_every=a.eval_every, freeze_backbone=a.freeze_backbone, plural_weight=a.plural_weight)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import random
+from collections.abc import Callable
 from dataclasses import dataclass
 from multiprocessing import Pool
 from pathlib import Path
@@ -115,18 +116,18 @@ def _pixel_cache(directory: Path, images: list[str], pre: Preprocess, workers: i
     return np.load(cache, mmap_mode="r")
 
 
-def _token_cache(directory: Path, images: list[str], pixels: np.ndarray, backbone: torch.nn.Module, key: str, chunk: int = 16) -> np.ndarray:
-    """A frozen trunk's tokens for every image of a directory, computed once (bfloat16 on a CPU,
-    about twice as fast as float32 there) into `.tokens_<key>.npy` (float16) beside it."""
+def _token_cache(directory: Path, images: list[str], pixels: np.ndarray, frozen: Callable[[torch.Tensor], torch.Tensor], key: str, what: str, chunk: int = 16) -> np.ndarray:
+    """A frozen part's output (a trunk's tokens, a detector's class heat-maps) for every image of a
+    directory, computed once (bfloat16 on a CPU, about twice as fast as float32 there) into
+    `.tokens_<key>.npy` (float16) beside it."""
     cache = directory / f".tokens_{key}.npy"
     if cache.exists() and np.load(cache, mmap_mode="r").shape[0] == len(images):
         return np.load(cache, mmap_mode="r")
     tmp = cache.with_suffix(".tmp.npy")
     out = None
-    backbone.eval()
     with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
-        for start in tqdm(range(0, len(images), chunk), desc=f"trunk tokens of {directory.name}", mininterval=10):
-            t = backbone.tokens(to_tensor(np.asarray(pixels[start : start + chunk]))).float().numpy().astype(np.float16)
+        for start in tqdm(range(0, len(images), chunk), desc=f"{what} of {directory.name}", mininterval=10):
+            t = frozen(to_tensor(np.asarray(pixels[start : start + chunk]))).float().numpy().astype(np.float16)
             if out is None:
                 out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float16, shape=(len(images), *t.shape[1:]))
             out[start : start + len(t)] = t
@@ -148,8 +149,9 @@ class GroundingData:
         self.by_image: dict[int, list[int]] = {}
         self._pixels: list[tuple[np.ndarray, int]] = []  # (cache of the image's directory, row in it)
         self._dirs: list[tuple[Path, list[str], np.ndarray]] = []
-        # A frozen trunk's output per image (`attach_tokens`), as (cache, row) like the pixels.
-        self._tokens: list[tuple[np.ndarray, int]] = []
+        # Frozen parts' outputs per image (`attach_tokens`: "tokens" of a ViT trunk, "heat" of the
+        # class-cue detector), each as (cache, row) like the pixels.
+        self._frozen: dict[str, list[tuple[np.ndarray, int]]] = {}
         for directory in dirs:
             samples = read_samples(directory)
             images = sorted({s["image"] for s in samples})
@@ -172,21 +174,26 @@ class GroundingData:
     def image_count(self) -> int:
         return len(self._pixels)
 
-    def attach_tokens(self, backbone: torch.nn.Module, key: str) -> None:
-        """Use a frozen trunk's tokens, cached per directory, instead of running it per batch (the
-        images are then not augmented: their tokens are fixed)."""
-        self._tokens = []
+    def attach_tokens(self, name: str, frozen: Callable[[torch.Tensor], torch.Tensor], key: str) -> None:
+        """Use a frozen part's output (`name`: "tokens" or "heat"; `frozen` in eval mode), cached per
+        directory, instead of running it per batch (the images are then not augmented: that output
+        is fixed)."""
+        rows: list[tuple[np.ndarray, int]] = []
         for directory, images, pixels in self._dirs:
-            cache = _token_cache(directory, images, pixels, backbone, key)
-            self._tokens += [(cache, i) for i in range(len(images))]
+            cache = _token_cache(directory, images, pixels, frozen, key, name)
+            rows += [(cache, i) for i in range(len(images))]
+        self._frozen[name] = rows
 
     @property
     def has_tokens(self) -> bool:
-        return bool(self._tokens)
+        return bool(self._frozen)
 
-    def tokens(self, image: int) -> np.ndarray:
-        """The trunk's cached tokens of an image (float16)."""
-        cache, row = self._tokens[image]
+    def frozen(self, name: str, image: int) -> np.ndarray | None:
+        """A frozen part's cached output for an image (float16), or None where none is attached."""
+        rows = self._frozen.get(name)
+        if rows is None:
+            return None
+        cache, row = rows[image]
         return np.asarray(cache[row])
 
     def pixels(self, image: int) -> np.ndarray:
@@ -244,6 +251,8 @@ class Batch:
     plural: torch.Tensor
     # A frozen trunk's cached tokens per image, [B, T, C], where the data has them.
     tokens: torch.Tensor | None = None
+    # The class-cue detector's cached heat-maps per image, [B, classes, h, w], where the data has them.
+    heat: torch.Tensor | None = None
 
     def instance_mask(self) -> torch.Tensor:
         """[Q, K]: which of `instances` are real boxes (the padding is empty)."""
@@ -273,6 +282,7 @@ def concat(a: Batch, b: Batch) -> Batch:
         torch.cat([pad_k(a.instances), pad_k(b.instances)]),
         torch.cat([a.plural, b.plural]),
         torch.cat([a.tokens, b.tokens]) if a.tokens is not None and b.tokens is not None else None,
+        torch.cat([a.heat, b.heat]) if a.heat is not None and b.heat is not None else None,
     )
 
 
@@ -330,7 +340,8 @@ def batches(data: GroundingData, images_per_batch: int, rng: random.Random, augm
         elif augment:
             rng.shuffle(order)
         for start in range(0, len(order), images_per_batch):
-            imgs, vecs, owner, instances, ids, toks = [], [], [], [], [], []
+            imgs, vecs, owner, instances, ids = [], [], [], [], []
+            frozen: dict[str, list[np.ndarray]] = {"tokens": [], "heat": []}
             for img_idx in order[start : start + images_per_batch]:
                 sids = data.by_image[img_idx]
                 if augment:
@@ -350,12 +361,14 @@ def batches(data: GroundingData, images_per_batch: int, rng: random.Random, augm
                     instances.append(b)
                     ids.append(s)
                 imgs.append(img)
-                if data.has_tokens:
-                    toks.append(data.tokens(img_idx))
+                for name, got in frozen.items():
+                    out = data.frozen(name, img_idx)
+                    if out is not None:
+                        got.append(out)
             qvec, qlens = pad_queries(vecs)
             targets = torch.tensor([union(b) for b in instances], dtype=torch.float32)
             plural = torch.tensor([is_plural(data.samples[s]) for s in ids])
-            tokens = torch.from_numpy(np.stack(toks)).float() if toks else None
-            yield Batch(to_tensor(np.stack(imgs)), qvec, qlens, torch.tensor(owner), targets, ids, pad_instances(instances), plural, tokens)
+            tokens, heat = (torch.from_numpy(np.stack(frozen[n])).float() if frozen[n] else None for n in ("tokens", "heat"))
+            yield Batch(to_tensor(np.stack(imgs)), qvec, qlens, torch.tensor(owner), targets, ids, pad_instances(instances), plural, tokens, heat)
         if not augment:
             return

@@ -24,9 +24,9 @@ def scores(model: ZSGNet | OnnxModel, b: Batch) -> tuple[torch.Tensor, torch.Ten
     PyTorch network or a bundle's ONNX graph."""
     if isinstance(model, OnnxModel):
         return model.scores(b)
-    feats = [f[b.owner] for f in model.visual(b.images, b.tokens)]
+    feats = [f[b.owner] for f in model.visual(b.images, b.tokens, b.heat)]
     lang = model.sentence(b.qvec, b.qlens)
-    att, reg = model.fuse_and_score(feats, lang)
+    att, reg = model.fuse_and_score(feats, lang, model.class_weights(b.qvec))
     plural = model.plural_logit(lang) >= 0 if model.plurality is not None else torch.zeros(len(b.sample_ids), dtype=torch.bool)
     return att, reg, plural
 

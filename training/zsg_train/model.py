@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 
+import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
@@ -44,6 +45,11 @@ class ModelConfig:
     # plurality output (from the sentence vector) says when to answer with the union of the boxes
     # found. Off: the union box is the one positive target, as upstream (and older bundles).
     plural_instances: bool = False
+    # The COCO detector's class heat-maps (centernet.py's ClassHeat) as a cue the query selects:
+    # each query word's vector against each class's name gives the classes it names, their maps
+    # the evidence where such an object is (learnt on real photographs), with its relational
+    # context. Off for bundles made before it existed.
+    class_cues: bool = False
 
     def feature_sizes(self) -> list[tuple[int, int]]:
         s = self.image_size
@@ -296,17 +302,71 @@ class Relations(nn.Module):
         sel = self.select(lang).view(b, self.maps, c)
         # A per-sample 1x1 convolution, as a batched matrix product (ONNX Runtime's Einsum is slow).
         logits = torch.bmm(sel * math.sqrt(c), vis.flatten(2)).view(b, self.maps, h, w) + self.bias(lang).view(b, self.maps, 1, 1)
-        m = torch.sigmoid(logits)  # [B, K, H, W]
-        total = m.sum((2, 3), keepdim=True) + 1e-3
-        cols = m.sum(2, keepdim=True)  # [B, K, 1, W]
-        rows = m.sum(3, keepdim=True)  # [B, K, H, 1]
-        left = torch.cumsum(cols, 3) - cols
-        right = cols.sum(3, keepdim=True) - torch.cumsum(cols, 3)
-        above = torch.cumsum(rows, 2) - rows
-        below = rows.sum(2, keepdim=True) - torch.cumsum(rows, 2)
-        near = F.avg_pool2d(m, 5, 1, 2, count_include_pad=True) * 25 - m
-        feats = [left.expand(b, self.maps, h, w), right.expand(b, self.maps, h, w), above.expand(b, self.maps, h, w), below.expand(b, self.maps, h, w), near]
-        return torch.cat([f / total for f in feats] + [m], 1)
+        return spatial_context(torch.sigmoid(logits))
+
+
+def spatial_context(m: torch.Tensor) -> torch.Tensor:
+    """Object maps [B, K, H, W] in [0, 1] -> [B, K * 6, H, W]: per map and cell, the share of the
+    map's mass to the left, right, above and below the cell and in its neighbourhood, and the map."""
+    b, k, h, w = m.shape
+    total = m.sum((2, 3), keepdim=True) + 1e-3
+    cols = m.sum(2, keepdim=True)  # [B, K, 1, W]
+    rows = m.sum(3, keepdim=True)  # [B, K, H, 1]
+    left = torch.cumsum(cols, 3) - cols
+    right = cols.sum(3, keepdim=True) - torch.cumsum(cols, 3)
+    above = torch.cumsum(rows, 2) - rows
+    below = rows.sum(2, keepdim=True) - torch.cumsum(rows, 2)
+    near = F.avg_pool2d(m, 5, 1, 2, count_include_pad=True) * 25 - m
+    feats = [left.expand(b, k, h, w), right.expand(b, k, h, w), above.expand(b, k, h, w), below.expand(b, k, h, w), near]
+    return torch.cat([f / total for f in feats] + [m], 1)
+
+
+class ClassCues(nn.Module):
+    """Which of the detector's classes a query names, and the evidence map that makes of its heat.
+
+    A query word's vector is compared with each class's name vector (cosine; the padding and
+    unknown words are zero vectors, so they name nothing); a learnt slope and threshold turn that
+    into a score, a learnt per-word term lets words that name nothing ("the", "left": GloVe puts
+    them near some class names) count less, and the best word per class gives its weight. The cue at a cell is the strongest
+    weighted class heat there; with it go its spatial context (as for `Relations`), the heat of
+    any class (objectness) and how strongly the query names a class at all."""
+
+    out_channels = 6 + 2
+
+    def __init__(self, class_words: torch.Tensor):
+        super().__init__()
+        self.register_buffer("class_words", F.normalize(class_words, dim=1))
+        self.slope = nn.Parameter(torch.tensor(10.0))
+        self.threshold = nn.Parameter(torch.tensor(0.75))
+        self.naming = nn.Linear(class_words.shape[1], 1)
+        nn.init.zeros_(self.naming.weight)
+        nn.init.zeros_(self.naming.bias)
+
+    def weights(self, qvec: torch.Tensor) -> torch.Tensor:
+        """Query word vectors [B, T, D] -> class weights [B, classes] in (0, 1)."""
+        sim = torch.matmul(F.normalize(qvec, dim=2), self.class_words.t())  # [B, T, classes]
+        score = self.slope * (sim - self.threshold) + self.naming(qvec)
+        return torch.sigmoid(score.amax(1))
+
+    def forward(self, heat: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+        """heat [B, classes, H, W], weights [B, classes] -> [B, 8, H, W]."""
+        b, c, h, w = heat.shape
+        cue = (heat * weights.view(b, c, 1, 1)).amax(1, keepdim=True)
+        named = weights.amax(1).view(b, 1, 1, 1).expand(b, 1, h, w)
+        return torch.cat([spatial_context(cue), heat.amax(1, keepdim=True), named], 1)
+
+
+def class_word_vectors(dim: int) -> torch.Tensor:
+    """[classes, dim]: the GloVe vector of each detector class's word (centernet.CLASS_WORDS)."""
+    from .centernet import CLASS_WORDS
+    from .words import glove_subset
+
+    assert dim == 50, "class cues read GloVe 6B 50d, the model's word vectors"
+    words = glove_subset(0, sorted({w for ws in CLASS_WORDS for w in ws}))
+    row = words.index()
+    missing = [w for ws in CLASS_WORDS for w in ws if w not in row]
+    assert not missing, f"class words missing from GloVe: {missing}"
+    return torch.tensor(np.stack([np.mean([words.vectors[row[w]] for w in ws], 0) for ws in CLASS_WORDS]), dtype=torch.float32)
 
 
 def make_backbone(name: str, image_size: int = 300) -> nn.Module:
@@ -346,7 +406,13 @@ class ZSGNet(nn.Module):
         self.gate = nn.Linear(ld, ch) if cfg.language_gate else None
         self.relations = Relations(ch, ld) if cfg.relations else None
         self.plurality = nn.Linear(ld, 1) if cfg.plural_instances else None
-        fused = ch + ld + 2 + (3 if cfg.colour_input else 0) + (self.relations.out_channels if self.relations else 0)
+        self.class_heat, self.cues = (None, None)
+        if cfg.class_cues:
+            from .centernet import ClassHeat  # reads the detector from its npm package
+
+            self.class_heat = ClassHeat(cfg.feature_sizes()[0][0])
+            self.cues = ClassCues(class_word_vectors(cfg.word_dim))
+        fused = ch + ld + 2 + (3 if cfg.colour_input else 0) + (self.relations.out_channels if self.relations else 0) + (ClassCues.out_channels if cfg.class_cues else 0)
         a = cfg.anchors_per_cell
         if cfg.head == "light":
             self.head = nn.Sequential(nn.Conv2d(fused, ch, 1), nn.ReLU(), sep_conv(ch), nn.ReLU(), sep_conv(ch), nn.ReLU(), nn.Conv2d(ch, 5 * a, 1))
@@ -362,13 +428,17 @@ class ZSGNet(nn.Module):
             last.bias.view(a, 5)[:, 0] = -math.log(99)
             last.bias.view(a, 5)[:, 1:] = 0
 
-    def visual(self, image: torch.Tensor, tokens: torch.Tensor | None = None) -> list[torch.Tensor]:
+    def visual(self, image: torch.Tensor, tokens: torch.Tensor | None = None, heat: torch.Tensor | None = None) -> list[torch.Tensor]:
         """Per-level visual features (before fusion): the part shared by all queries on an image.
-        `tokens`: a frozen ViT trunk's output for `image`, computed beforehand (training caches it)."""
+        `tokens`, `heat`: a frozen ViT trunk's output and the class-cue detector's heat-maps for
+        `image`, computed beforehand (training caches them)."""
         c = self.backbone(image) if tokens is None else self.backbone.pyramid(tokens)
         feats = [F.normalize(p, dim=1) for p in self.fpn(c)]
         if self.cfg.colour_input:
             feats = [torch.cat([f, F.avg_pool2d(image, k, k, ceil_mode=True)], 1) for f, k in zip(feats, self.cfg.pool_kernels())]
+        if self.class_heat is not None:
+            h0 = self.class_heat(image) if heat is None else heat
+            feats = [torch.cat([f, h0 if i == 0 else F.max_pool2d(h0, 2**i, 2**i, ceil_mode=True)], 1) for i, f in enumerate(feats)]
         return feats
 
     def sentence(self, qvec: torch.Tensor, qlens: torch.Tensor) -> torch.Tensor:
@@ -380,15 +450,25 @@ class ZSGNet(nn.Module):
         assert self.plurality is not None, "this model has no plurality output"
         return self.plurality(lang)[:, 0]
 
-    def fuse_and_score(self, feats: list[torch.Tensor], lang: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Scores and regression of every anchor from a query's image features and its sentence vector."""
+    def class_weights(self, qvec: torch.Tensor) -> torch.Tensor | None:
+        """Which detector classes each query names [B, classes] (None without class cues)."""
+        return self.cues.weights(qvec) if self.cues is not None else None
+
+    def fuse_and_score(self, feats: list[torch.Tensor], lang: torch.Tensor, classes: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Scores and regression of every anchor from a query's image features, its sentence
+        vector and (with class cues) its `class_weights`."""
         ch = self.cfg.fpn_channels
+        heat_ch = self.cues.class_words.shape[0] if self.cues is not None else 0
         # Computed once on the finest level, average-pooled to the coarser ones.
         rel = self.relations(feats[0][:, :ch], lang) if self.relations is not None else None
+        if self.cues is not None:
+            assert classes is not None, "a model with class cues needs the queries' class_weights"
+            cue = self.cues(feats[0][:, -heat_ch:], classes)
+            rel = cue if rel is None else torch.cat([rel, cue], 1)
         outs = []
         for i, f in enumerate(feats):
             b, _, h, w = f.shape
-            vis, extra = f[:, :ch], f[:, ch:]
+            vis, extra = f[:, :ch], f[:, ch : f.shape[1] - heat_ch]
             if rel is not None:
                 k = 2 ** (self.cfg.levels[i] - self.cfg.levels[0])
                 extra = torch.cat([extra, rel if k == 1 else F.avg_pool2d(rel, k, k, ceil_mode=True)], 1)
@@ -406,7 +486,7 @@ class ZSGNet(nn.Module):
     def forward(self, image: torch.Tensor, qvec: torch.Tensor, qlens: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """(att_out, bbx_out), and plural_out [B] (logits) with `plural_instances`."""
         lang = self.sentence(qvec, qlens)
-        att, reg = self.fuse_and_score(self.visual(image), lang)
+        att, reg = self.fuse_and_score(self.visual(image), lang, self.class_weights(qvec))
         return (att, reg) if self.plurality is None else (att, reg, self.plural_logit(lang))
 
     def trainable_groups(self, lr: float, backbone_lr: float) -> list[dict]:

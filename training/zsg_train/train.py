@@ -104,9 +104,10 @@ def train(
                 g["lr"] = base * lr_factor(step, cfg)
             images = b.images.to(device).contiguous(memory_format=memory_format)
             tokens = b.tokens.to(device) if b.tokens is not None else None
-            feats = [f[b.owner.to(device)] for f in model.visual(images, tokens)]
+            heat = b.heat.to(device) if b.heat is not None else None
+            feats = [f[b.owner.to(device)] for f in model.visual(images, tokens, heat)]
             lang = model.sentence(b.qvec.to(device), b.qlens.to(device))
-            att, reg = model.fuse_and_score(feats, lang)
+            att, reg = model.fuse_and_score(feats, lang, model.class_weights(b.qvec.to(device)))
             if model.plurality is None:
                 loss, parts = zsg_loss(att, reg, anchors, b.targets.to(device))
             else:
@@ -148,12 +149,15 @@ def train(
     return model.eval()
 
 
-def new_model(config: str, language: str = "lstm", relations: bool | None = None, levels: list[int] | None = None, plural_instances: bool = False, backbone: str | None = None) -> ZSGNet:
+def new_model(
+    config: str, language: str = "lstm", relations: bool | None = None, levels: list[int] | None = None, plural_instances: bool = False, backbone: str | None = None, class_cues: bool = False
+) -> ZSGNet:
     cfg = {"lite": ModelConfig.lite, "paper": ModelConfig.paper, "dinov2": ModelConfig.dinov2}[config]()
     if backbone:
         cfg.backbone = backbone
     cfg.language = language
     cfg.plural_instances = plural_instances or cfg.plural_instances
+    cfg.class_cues = class_cues
     if relations is not None:
         cfg.relations = relations
     if levels:
