@@ -11,7 +11,7 @@
 //! `grounding`, `synth` (the renderer, a tool beside the core), `capture` (the fine-tuning
 //! samples) → `input` → `preprocess` → `batcher` → `model` → `dataset`, `geometry` → the leaves
 //! every layer may use: `camera`, `frame`, `hash`, `metrics`, `progress`, `shutdown`, `config`,
-//! `priority`, `allocator`. Beside them all, `remote` (`zsg finetune`) only speaks HTTP to a
+//! `connection`, `priority`, `allocator`. Beside them all, `remote` (`zsg finetune`) only speaks HTTP to a
 //! running server.
 
 pub mod allocator;
@@ -21,6 +21,7 @@ pub mod bundle;
 pub mod camera;
 pub mod capture;
 pub mod config;
+pub mod connection;
 pub mod dataset;
 pub mod finetune;
 pub mod frame;

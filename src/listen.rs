@@ -13,6 +13,8 @@ use tokio::net::TcpListener;
 use tokio::sync::{watch, Semaphore};
 use tower::ServiceExt;
 
+use crate::connection::ConnectionSocket;
+
 /// What a connection may hold.
 #[derive(Clone, Copy, Debug)]
 pub struct ConnectionLimits {
@@ -64,8 +66,13 @@ pub async fn serve(listener: TcpListener, app: Router, limits: ConnectionLimits,
             continue;
         };
         let _ = stream.set_nodelay(true);
+        // The streams read the kernel's view of their connection from it (api/ws/session.rs).
+        let socket = ConnectionSocket::of(&stream);
         let (app, mut closing) = (app.clone(), closing_rx.clone());
-        let service = hyper::service::service_fn(move |req: hyper::Request<hyper::body::Incoming>| app.clone().oneshot(req.map(axum::body::Body::new)));
+        let service = hyper::service::service_fn(move |mut req: hyper::Request<hyper::body::Incoming>| {
+            req.extensions_mut().insert(socket);
+            app.clone().oneshot(req.map(axum::body::Body::new))
+        });
         tokio::spawn(async move {
             let _slot = slot;
             let mut http = hyper::server::conn::http1::Builder::new();

@@ -92,3 +92,25 @@ fn depth_in_the_wrong_units_is_named_and_plausible_depth_is_not() {
     assert_eq!(geometry::implausible_units(&frame(0.85)), None);
     assert_eq!(geometry::implausible_units(&DepthFrame { width: 2, height: 1, metres: vec![f32::NAN; 2] }), None);
 }
+
+#[test]
+fn a_box_over_millions_of_depth_pixels_is_read_on_a_grid_with_the_same_object_and_centre() {
+    // A 4000x3000 frame: a wall at 1 m and, in front of it at 0.8 m, a 1000x1000-pixel block.
+    let (w, h) = (4000u32, 3000u32);
+    let inside = |u: u32, v: u32| (1500..2500).contains(&u) && (1000..2000).contains(&v);
+    let metres = (0..h).flat_map(|v| (0..w).map(move |u| if inside(u, v) { 0.8 } else { 1.0 })).collect();
+    let depth = DepthFrame { width: w, height: h, metres };
+    let rgb = vec![128u8; (w * h * 3) as usize];
+    let k = zsg_serve::camera::Intrinsics { fx: 3000.0, fy: 3000.0, cx: 2000.0, cy: 1500.0 };
+    let bbox = [1400.0, 900.0, 2600.0, 2100.0]; // 1.44 million depth pixels
+    let cloud = extract(&depth, &k, &rgb, w, h, bbox).unwrap();
+    let n = cloud.points.len();
+    assert!(n <= geometry::MAX_CLOUD_PIXELS && n >= geometry::MAX_CLOUD_PIXELS / 3, "{n} points");
+    assert!(cloud.pixels.iter().all(|&p| inside(p % w, p / w)), "a point off the block");
+    assert!(cloud.points.iter().all(|p| (p[2] - 0.8).abs() < 1e-4));
+    let c = geometry::summary(&cloud).0;
+    assert!(c[0].abs() < 0.005 && c[1].abs() < 0.005 && (c[2] - 0.8).abs() < 1e-3, "centroid {c:?}");
+    // A box within the limit is read pixel by pixel, as before.
+    assert_eq!(geometry::cloud_step(512, 512), 1);
+    assert_eq!(geometry::cloud_step(1200, 1200), 3);
+}

@@ -7,7 +7,7 @@ use std::path::Path;
 
 /// Layers, lowest first; a module may use only modules of lower layers.
 const LAYERS: &[&[&str]] = &[
-    &["hash", "camera", "frame", "metrics", "progress", "shutdown", "config", "priority", "fuzz", "allocator"],
+    &["hash", "camera", "frame", "metrics", "progress", "shutdown", "config", "connection", "priority", "fuzz", "allocator"],
     &["dataset", "geometry"],
     &["model"],
     &["batcher"],

@@ -138,12 +138,9 @@ pub(crate) enum ApiError {
     /// A well-formed control message that cannot be acted on now (a capture before any frame).
     #[error("{0}")]
     OutOfTurn(String),
-    /// Stream frames arrive before any query.
-    #[error("frames are arriving but no query is set: send {{\"type\":\"config\",\"query\":\"the red mug\"}} (the newest frame waits for it)")]
+    /// A stream's capture names no phrase and the stream has none set.
+    #[error("no query is set: name the phrase in the capture or send {{\"type\":\"config\",\"query\":\"the red mug\"}} first")]
     NeedsQuery,
-    /// A stream asked for clouds but its frames carry no depth.
-    #[error("clouds are on but frame {0} has no depth: send depth in the frame (depth encoding 1 or 2) to get each result's PLY")]
-    CloudsNeedDepth(u64),
     /// Missing or wrong bearer token.
     #[error("missing or wrong API key: send the header `Authorization: Bearer <key>` (the server's ZSG_API_KEY)")]
     Unauthorized,
@@ -186,14 +183,9 @@ impl ApiError {
         match self {
             ApiError::Input(I::InvalidMultipart(_) | I::MissingField(_) | I::NotUtf8(_)) => StatusCode::BAD_REQUEST,
             ApiError::Input(I::PayloadTooLarge { .. } | I::ImageTooLarge { .. }) => StatusCode::PAYLOAD_TOO_LARGE,
-            ApiError::Input(_)
-            | ApiError::Preprocess(_)
-            | ApiError::NoCloud(_)
-            | ApiError::InvalidFrame(_)
-            | ApiError::InvalidMessage(_)
-            | ApiError::OutOfTurn(_)
-            | ApiError::NeedsQuery
-            | ApiError::CloudsNeedDepth(_) => StatusCode::UNPROCESSABLE_ENTITY,
+            ApiError::Input(_) | ApiError::Preprocess(_) | ApiError::NoCloud(_) | ApiError::InvalidFrame(_) | ApiError::InvalidMessage(_) | ApiError::OutOfTurn(_) | ApiError::NeedsQuery => {
+                StatusCode::UNPROCESSABLE_ENTITY
+            }
             ApiError::Batch(BatchError::QueueFull { .. }) => StatusCode::TOO_MANY_REQUESTS,
             ApiError::Batch(BatchError::Timeout { .. }) => StatusCode::GATEWAY_TIMEOUT,
             ApiError::Batch(BatchError::Closed) | ApiError::NotReady | ApiError::TooManyStreams(_) => StatusCode::SERVICE_UNAVAILABLE,
@@ -243,7 +235,6 @@ impl ApiError {
             ApiError::InvalidFrame(_) => T::InvalidFrame,
             ApiError::InvalidMessage(_) | ApiError::OutOfTurn(_) => T::InvalidMessage,
             ApiError::NeedsQuery => T::NeedsQuery,
-            ApiError::CloudsNeedDepth(_) => T::NeedsDepth,
             ApiError::Preprocess(PreprocessError::QueryTooLong { .. }) => T::QueryTooLong,
             ApiError::Preprocess(PreprocessError::NoWords) => T::EmptyQuery,
             ApiError::Batch(BatchError::QueueFull { .. }) => T::QueueFull,

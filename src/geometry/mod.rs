@@ -66,8 +66,23 @@ fn sigma(z: f32) -> f32 {
     0.0012 + 0.0019 * (z - 0.4).powi(2)
 }
 
+/// Most depth pixels a cloud is extracted from: a larger box is read on a regular grid (every
+/// `step`-th pixel each way), so that one cloud's buffers stay a few megabytes whatever the
+/// frame's size (a 4096² frame's full-frame box alone would take hundreds).
+pub const MAX_CLOUD_PIXELS: usize = 1 << 18;
+
+/// The grid step that brings a `w`×`h` box within [`MAX_CLOUD_PIXELS`].
+pub fn cloud_step(w: usize, h: usize) -> usize {
+    let mut step = 1;
+    while w.div_ceil(step) * h.div_ceil(step) > MAX_CLOUD_PIXELS {
+        step += 1;
+    }
+    step
+}
+
 /// Extracts the object's cloud inside `bbox` (x1, y1, x2, y2 in RGB pixels). `k` are the depth
-/// frame's intrinsics; `rgb` (row-major RGB8, `rgb_w`×`rgb_h`) supplies colours.
+/// frame's intrinsics; `rgb` (row-major RGB8, `rgb_w`×`rgb_h`) supplies colours. A box of more
+/// than [`MAX_CLOUD_PIXELS`] depth pixels is read on the grid of [`cloud_step`].
 pub fn extract(depth: &DepthFrame, k: &Intrinsics, rgb: &[u8], rgb_w: u32, rgb_h: u32, bbox: [f32; 4]) -> Result<Cloud, NoCloud> {
     let (dw, dh) = (depth.width as usize, depth.height as usize);
     let (sx, sy) = (dw as f32 / rgb_w as f32, dh as f32 / rgb_h as f32);
@@ -77,17 +92,17 @@ pub fn extract(depth: &DepthFrame, k: &Intrinsics, rgb: &[u8], rgb_w: u32, rgb_h
     if x1 <= x0 || y1 <= y0 {
         return Err(NoCloud::NoValidDepth);
     }
+    let step = cloud_step(x1 - x0, y1 - y0);
     let z_at = |u: usize, v: usize| {
         let z = depth.metres[v * dw + u];
         (z.is_finite() && z > 0.0).then_some(z)
     };
     // Support plane from a ring around the box.
-    let (bw, bh) = (x1 - x0, y1 - y0);
-    let (mx, my) = ((bw * 15 / 100).max(6), (bh * 15 / 100).max(6));
+    let (mx, my) = (((x1 - x0) * 15 / 100).max(6), ((y1 - y0) * 15 / 100).max(6));
     let (rx0, ry0, rx1, ry1) = (x0.saturating_sub(mx), y0.saturating_sub(my), (x1 + mx).min(dw), (y1 + my).min(dh));
     let mut ring = Vec::new();
-    for v in (ry0..ry1).step_by(2) {
-        for u in (rx0..rx1).step_by(2) {
+    for v in (ry0..ry1).step_by(2 * step) {
+        for u in (rx0..rx1).step_by(2 * step) {
             let inside = u >= x0 && u < x1 && v >= y0 && v < y1;
             if !inside {
                 if let Some(z) = z_at(u, v) {
@@ -97,17 +112,19 @@ pub fn extract(depth: &DepthFrame, k: &Intrinsics, rgb: &[u8], rgb_w: u32, rgb_h
         }
     }
     let support = plane::ransac(&ring, 0.008, 80, 0x5eed).filter(|(_, inliers)| *inliers * 10 >= ring.len() * 3).map(|(p, _)| plane::refine(&ring, p, 0.008).facing_origin());
-    // Points above the plane, in a grid so clusters can be grown.
+    // Points above the plane, in a grid (of the box's pixels, or every step-th) so clusters can
+    // be grown.
+    let (bw, bh) = ((x1 - x0).div_ceil(step), (y1 - y0).div_ceil(step));
     let mut kept = vec![f32::NAN; bw * bh];
     let mut any_valid = false;
-    for v in y0..y1 {
-        for u in x0..x1 {
+    for (gy, v) in (y0..y1).step_by(step).enumerate() {
+        for (gx, u) in (x0..x1).step_by(step).enumerate() {
             let Some(z) = z_at(u, v) else { continue };
             any_valid = true;
             let p = k.backproject(u as f32, v as f32, z);
             let above = support.as_ref().is_none_or(|pl: &Plane| pl.distance(p) > (2.5 * sigma(z)).max(0.004));
             if above {
-                kept[(v - y0) * bw + (u - x0)] = z;
+                kept[gy * bw + gx] = z;
             }
         }
     }
@@ -117,7 +134,7 @@ pub fn extract(depth: &DepthFrame, k: &Intrinsics, rgb: &[u8], rgb_w: u32, rgb_h
     let component = central_cluster(&kept, bw, bh).ok_or(NoCloud::OnlySupport)?;
     let mut cloud = Cloud::default();
     for i in component {
-        let (u, v) = (x0 + i % bw, y0 + i / bw);
+        let (u, v) = (x0 + (i % bw) * step, y0 + (i / bw) * step);
         let z = kept[i];
         cloud.points.push(k.backproject(u as f32, v as f32, z));
         let (ru, rv) = (((u as f32 + 0.5) / sx) as usize, ((v as f32 + 0.5) / sy) as usize);

@@ -23,6 +23,7 @@ pub fn decode(bytes: &[u8], scale: Option<f32>, max_pixels: u64) -> Result<Depth
         return decode_tiff(bytes, scale.unwrap_or(1.0), max_pixels);
     }
     let (w, h) = png_size(bytes, max_pixels)?;
+    let bytes = &*super::image::without_compressed_metadata(bytes);
     let mut reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| invalid(e.to_string()))?;
     reader.limits(super::image::pixel_limits(w, h));
     let img = reader.decode().map_err(|e| invalid(format!("unreadable depth PNG: {e}")))?;
@@ -39,6 +40,7 @@ pub fn is_tiff(bytes: &[u8]) -> bool {
 
 /// A depth PNG's size from its header (under the header pass's memory limit), within `max_pixels`.
 fn png_size(bytes: &[u8], max_pixels: u64) -> Result<(u32, u32), InputError> {
+    let bytes = &*super::image::without_compressed_metadata(bytes);
     let mut reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| invalid(e.to_string()))?;
     reader.limits(super::image::header_limits());
     if reader.format() != Some(ImageFormat::Png) {
@@ -117,6 +119,12 @@ fn decode_tiff(bytes: &[u8], scale: f32, max_pixels: u64) -> Result<DepthFrame, 
         DecodingResult::F32(v) if v.len() == (w * h) as usize => Ok(DepthFrame { width: w, height: h, metres: v.into_iter().map(|z| metres_or_invalid(z / scale)).collect() }),
         _ => Err(invalid("the depth TIFF is not 32-bit float; send 32FC1 metres")),
     }
+}
+
+/// The warning for a `camera_info` whose distortion back-projection does not apply, if it has one.
+pub fn distortion_warning(camera_info: &str) -> Option<String> {
+    Intrinsics::camera_info_distorts(camera_info)
+        .then(|| "camera_info's distortion (D) is not applied: the cloud is back-projected with K alone; rectify the depth frame first for exact points".to_string())
 }
 
 /// Intrinsics from a ROS-style `camera_info` JSON field (with the frame size they are for, when it says).

@@ -159,10 +159,7 @@ fn depth_fields(f: &mut Fields) -> Result<DepthFields, InputError> {
     let fxyz = [f.text("fx")?, f.text("fy")?, f.text("cx")?, f.text("cy")?];
     let camera_info = f.text("camera_info")?;
     let (scale, intrinsics) = depth_options(depth.is_some(), scale.as_deref(), fxyz.each_ref().map(|v| v.as_deref()), camera_info.as_deref())?;
-    let warning = camera_info
-        .as_deref()
-        .is_some_and(Intrinsics::camera_info_distorts)
-        .then(|| "camera_info's distortion (D) is not applied: the cloud is back-projected with K alone; rectify the depth frame first for exact points".to_string());
+    let warning = camera_info.as_deref().and_then(super::depth::distortion_warning);
     Ok(DepthFields { depth, scale, intrinsics, warning })
 }
 

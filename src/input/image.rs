@@ -2,6 +2,7 @@
 //! header's dimensions are checked against the pixel limit before any pixel is decoded, so a
 //! decompression bomb is refused without allocating it.
 
+use std::borrow::Cow;
 use std::io::Cursor;
 
 use image::metadata::Orientation;
@@ -35,12 +36,56 @@ impl Header {
     }
 }
 
+/// PNG chunks that hold zlib-compressed metadata (an ICC profile, compressed and international
+/// text): nothing here reads them, and a few kilobytes of one can inflate to gigabytes.
+const COMPRESSED_METADATA: [&[u8; 4]; 3] = [b"iCCP", b"zTXt", b"iTXt"];
+
+/// The PNG without its compressed metadata chunks (borrowed as it is when it has none, and for
+/// anything that is not a well-formed PNG chunk sequence, which the decoder then refuses), so
+/// that no decoding pass can inflate a metadata bomb, whatever its memory limit.
+pub fn without_compressed_metadata(bytes: &[u8]) -> Cow<'_, [u8]> {
+    const SIGNATURE: &[u8] = b"\x89PNG\r\n\x1a\n";
+    if !bytes.starts_with(SIGNATURE) {
+        return Cow::Borrowed(bytes);
+    }
+    // Every chunk as (start, end, dropped): length, type, data, CRC.
+    let mut chunks = Vec::new();
+    let mut at = SIGNATURE.len();
+    while at + 12 <= bytes.len() {
+        let len = u32::from_be_bytes([bytes[at], bytes[at + 1], bytes[at + 2], bytes[at + 3]]) as usize;
+        let Some(end) = at.checked_add(12 + len).filter(|&e| e <= bytes.len()) else { break };
+        let kind = &bytes[at + 4..at + 8];
+        chunks.push((at, end, COMPRESSED_METADATA.iter().any(|m| kind == &m[..])));
+        at = end;
+        if kind == b"IEND" {
+            break;
+        }
+    }
+    // What follows the last whole chunk: a truncated chunk, dropped too if it is one of those.
+    let tail_dropped = bytes.get(at + 4..at + 8).is_some_and(|kind| COMPRESSED_METADATA.iter().any(|m| kind == &m[..]));
+    if !tail_dropped && !chunks.iter().any(|c| c.2) {
+        return Cow::Borrowed(bytes);
+    }
+    let mut out = Vec::with_capacity(bytes.len());
+    out.extend_from_slice(&bytes[..SIGNATURE.len()]);
+    for &(start, end, dropped) in &chunks {
+        if !dropped {
+            out.extend_from_slice(&bytes[start..end]);
+        }
+    }
+    if !tail_dropped {
+        out.extend_from_slice(&bytes[at.min(bytes.len())..]);
+    }
+    Cow::Owned(out)
+}
+
 /// Reads a PNG or JPEG header (under the header pass's small memory limit) and refuses anything
 /// that is not PNG or JPEG or has more than `max_pixels`.
 pub fn header(bytes: &[u8], max_pixels: u64) -> Result<Header, InputError> {
     if bytes.is_empty() {
         return Err(InputError::EmptyImage);
     }
+    let bytes = &*without_compressed_metadata(bytes);
     let mut reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| InputError::InvalidImage(e.to_string()))?;
     reader.limits(header_limits());
     match reader.format() {
@@ -61,6 +106,7 @@ pub fn header(bytes: &[u8], max_pixels: u64) -> Result<Header, InputError> {
 /// upright by its EXIF orientation (a phone's JPEG stores its pixels as the sensor read them).
 pub fn decode_rgb(bytes: &[u8], max_pixels: u64) -> Result<RgbFrame, InputError> {
     let Header { width, height, .. } = header(bytes, max_pixels)?;
+    let bytes = &*without_compressed_metadata(bytes);
     let mut reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| InputError::InvalidImage(e.to_string()))?;
     reader.limits(pixel_limits(width, height));
     let mut decoder = reader.into_decoder().map_err(|e| InputError::InvalidImage(e.to_string()))?;
@@ -99,7 +145,9 @@ pub(crate) fn pixel_limits(width: u32, height: u32) -> image::Limits {
 /// A warning for an image the model will read but probably should not: a single-channel (grey)
 /// image, which is what masks and some depth exports look like. None for colour images.
 pub fn colour_warning(bytes: &[u8]) -> Option<String> {
-    let reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().ok()?;
+    let bytes = &*without_compressed_metadata(bytes);
+    let mut reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().ok()?;
+    reader.limits(header_limits());
     let colour = image::ImageDecoder::color_type(&reader.into_decoder().ok()?);
     matches!(colour, image::ColorType::L8 | image::ColorType::La8)
         .then(|| "the image has one channel (grey): the model was trained on colour frames; if this is a mask or a depth map, send the colour frame as `image`".to_string())
@@ -159,6 +207,25 @@ mod tests {
         assert_eq!(profile_under(&png_with_icc(3000), header_limits()), Some(3000), "a real-sized profile is kept");
         let frame = decode_rgb(&bomb, 1 << 20).unwrap();
         assert_eq!((frame.width, frame.height, frame.pixels[0]), (4, 4, 7));
+    }
+
+    #[test]
+    fn compressed_metadata_chunks_are_dropped_before_any_decoder_sees_them_and_nothing_else_is() {
+        let bomb = png_with_icc(64 << 20);
+        let stripped = without_compressed_metadata(&bomb);
+        assert!(matches!(stripped, Cow::Owned(_)) && stripped.len() < bomb.len());
+        let mut unlimited = image::Limits::default();
+        unlimited.max_alloc = None;
+        assert_eq!(profile_under(&stripped, unlimited), None, "no profile left to inflate, under any limit");
+        let frame = decode_rgb(&stripped, 1 << 20).unwrap();
+        assert_eq!((frame.width, frame.height, frame.pixels[0]), (4, 4, 7));
+        // A bomb cut inside its profile loses the partial chunk; a PNG without such chunks and a
+        // JPEG pass through untouched.
+        let plain = png(8, 8);
+        assert!(matches!(without_compressed_metadata(&plain), Cow::Borrowed(b) if b == &plain[..]));
+        assert!(matches!(without_compressed_metadata(&bomb[..bomb.len() / 2]), Cow::Owned(b) if b.len() < 100));
+        let jpeg = b"\xff\xd8\xff\xe0 a JPEG";
+        assert!(matches!(without_compressed_metadata(jpeg), Cow::Borrowed(_)));
     }
 
     #[test]

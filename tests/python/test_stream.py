@@ -5,10 +5,16 @@ the same frame; and misbehaving clients that must not disturb anyone else."""
 from __future__ import annotations
 
 import asyncio
+import base64
 import json
+import os
+import socket
+import struct
 import subprocess
 import sys
+import time
 
+import numpy as np
 import pytest
 import websockets
 from conftest import ROOT, run
@@ -144,6 +150,50 @@ def test_on_query_mode_grounds_the_newest_frame_once(server) -> None:
     asyncio.run(go())
 
 
+def test_waiting_for_a_query_is_not_an_error_and_a_missing_depth_is_said_once(server, data) -> None:
+    frame = (ROOT / "tests" / "data" / "clahe" / "scene_320x240_in.png").read_bytes()
+
+    async def quiet(ws, seconds: float = 0.5) -> None:
+        with pytest.raises(asyncio.TimeoutError):
+            m = await asyncio.wait_for(ws.recv(), seconds)
+            pytest.fail(f"unexpected message {m}")
+
+    async def go() -> None:
+        # on_query, the paper's way: frames before the first query are the normal state.
+        async with websockets.connect(f"ws://{server}/ws") as ws:
+            await ws.recv()
+            await ws.send(json.dumps({"type": "config", "mode": "on_query"}))
+            assert json.loads(await ws.recv())["type"] == "config"
+            for i in range(5):
+                await ws.send(stream_client.frame_message(i, frame, 1, b"", 0))
+            await quiet(ws)
+            await ws.send(json.dumps({"type": "query", "query": "the mug"}))
+            answers = [json.loads(await asyncio.wait_for(ws.recv(), 5))["type"] for _ in range(2)]
+            assert sorted(answers) == ["config", "result"], answers
+        # continuous: one notice (not an error) that frames wait for a query, then one that
+        # clouds need depth, and results all along.
+        async with websockets.connect(f"ws://{server}/ws", max_size=None) as ws:
+            await ws.recv()
+            for i in range(3):
+                await ws.send(stream_client.frame_message(i, frame, 1, b"", 0))
+            notice = json.loads(await asyncio.wait_for(ws.recv(), 5))
+            assert notice["type"] == "notice" and notice["reason"] == "needs_query" and "config" in notice["message"], notice
+            await quiet(ws)
+            await ws.send(json.dumps({"type": "config", "query": "the mug", "clouds": True}))
+            assert json.loads(await ws.recv())["type"] == "config"
+            got = []
+            for i in range(3, 6):
+                await ws.send(stream_client.frame_message(i, frame, 1, b"", 0))
+                got.append(json.loads(await asyncio.wait_for(ws.recv(), 5)))
+                if got[-1]["type"] == "notice":
+                    got.append(json.loads(await asyncio.wait_for(ws.recv(), 5)))
+            kinds = [(m["type"], m.get("reason")) for m in got]
+            assert kinds.count(("notice", "needs_depth")) == 1 and kinds.count(("result", None)) == 3, kinds
+            assert not any(m["type"] == "error" for m in got), got
+
+    asyncio.run(go())
+
+
 def test_connection_cap(zsg) -> None:
     p, addr = start(zsg, "--max-ws", "1")
     try:
@@ -226,6 +276,71 @@ def test_a_client_that_sends_frames_but_never_reads_loses_its_slot_after_the_wri
 
         asyncio.run(go())
     finally:
+        p.terminate()
+        p.wait(timeout=10)
+
+
+def masked(opcode: int, payload: bytes) -> bytes:
+    """One client-to-server WebSocket frame (FIN set, masked as RFC 6455 requires of clients)."""
+    n = len(payload)
+    size = bytes([0x80 | n]) if n < 126 else bytes([0x80 | 126]) + struct.pack(">H", n) if n < 65536 else bytes([0x80 | 127]) + struct.pack(">Q", n)
+    key = os.urandom(4)
+    body = (np.frombuffer(payload, np.uint8) ^ np.resize(np.frombuffer(key, np.uint8), n)).tobytes()
+    return bytes([0x80 | opcode]) + size + key + body
+
+
+def test_a_raw_client_that_never_reads_nor_closes_gives_its_slot_back_within_the_write_timeout(zsg, data) -> None:
+    """A client as a bad network or a hostile one breaks it: a small receive buffer, frames sent
+    and nothing ever read, the socket never closed. Its slot must come back at most the write
+    timeout after its last frame (plus a grounding and a connect), not when it closes."""
+    timeout_s = 2
+    p, addr = start(zsg, "--max-ws", "1", "--ws-write-timeout-s", str(timeout_s), "--ws-max-message", "3000000")
+    host, port = addr.rsplit(":", 1)
+    frames = stream_client.load_frames(data, "png", with_depth=True)
+    stalled = socket.socket()
+    try:
+        stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        stalled.connect((host, int(port)))
+        stalled.sendall(
+            f"GET /ws HTTP/1.1\r\nHost: {addr}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+            f"Sec-WebSocket-Key: {base64.b64encode(os.urandom(16)).decode()}\r\nSec-WebSocket-Version: 13\r\n\r\n".encode()
+        )
+        assert stalled.recv(12) == b"HTTP/1.1 101"  # the last read: nothing more is read from here on
+        stalled.sendall(masked(1, json.dumps({"type": "config", "query": "the red mug", "clouds": True}).encode()))
+        # Frames with depth and clouds on for 3 s (every result carries a PLY), then silence.
+        stalled.settimeout(1)
+        began = last_frame = time.monotonic()
+        i = 0
+        while last_frame - began < 3:
+            rgb, rc, depth, dc, w, h = frames[i % len(frames)]
+            try:
+                stalled.sendall(masked(2, stream_client.frame_message(i, rgb, rc, depth, dc, w, h)))
+            except (TimeoutError, OSError):
+                break  # the server has stopped reading it, or dropped it
+            last_frame, i = time.monotonic(), i + 1
+            time.sleep(1 / 30)
+
+        async def next_client() -> float:
+            while True:
+                try:
+                    async with websockets.connect(f"ws://{addr}/ws", max_size=None) as ws:
+                        assert json.loads(await asyncio.wait_for(ws.recv(), 5))["type"] == "hello"
+                        await ws.send(json.dumps({"type": "config", "query": "the red mug"}))
+                        assert json.loads(await asyncio.wait_for(ws.recv(), 5))["type"] == "config"
+                        rgb, rc, *_ = frames[0]
+                        await ws.send(stream_client.frame_message(0, rgb, rc, b"", 0))
+                        result = json.loads(await asyncio.wait_for(ws.recv(), 10))
+                        assert result["type"] == "result", result
+                        return time.monotonic() - last_frame
+                except websockets.InvalidStatus as e:
+                    assert e.response.status_code == 503
+                    await asyncio.sleep(0.2)
+
+        served_after = asyncio.run(asyncio.wait_for(next_client(), 30))
+        assert stalled.fileno() != -1, "the stalled client's socket must still be open here"
+        assert served_after <= timeout_s + 2, f"the slot came back {served_after:.1f} s after the stalled client's last frame"
+    finally:
+        stalled.close()
         p.terminate()
         p.wait(timeout=10)
 
@@ -411,3 +526,34 @@ def test_a_stream_reports_depth_in_implausible_units_as_http_does(server, data) 
     plausible, metres_as_units = asyncio.run(go())
     assert "warnings" not in plausible, plausible
     assert any("units are likely wrong" in w for w in metres_as_units["warnings"]), metres_as_units
+
+
+def test_a_stream_reports_a_grey_frame_and_an_unapplied_distortion_as_http_does(server, data) -> None:
+    import cv2
+
+    rgb = sorted((data / "rgb").glob("*.png"))[0]
+    depth = (data / "depth" / rgb.name).read_bytes()
+    grey = cv2.imencode(".png", cv2.imread(str(rgb), cv2.IMREAD_GRAYSCALE))[1].tobytes()
+    distorted = {"width": 640, "height": 480, "K": [570, 0, 320, 0, 570, 240, 0, 0, 1], "D": [0.12, -0.3, 0, 0, 0]}
+
+    async def result(ws, frame_id: int, image: bytes) -> dict:
+        await ws.send(stream_client.frame_message(frame_id, image, 1, depth, 1))
+        msg = json.loads(await asyncio.wait_for(ws.recv(), 10))
+        while msg["type"] != "result":
+            assert msg["type"] in ("config", "notice"), msg
+            msg = json.loads(await asyncio.wait_for(ws.recv(), 10))
+        return msg
+
+    async def go() -> list[dict]:
+        async with websockets.connect(f"ws://{server}/ws", max_size=None) as ws:
+            await ws.recv()
+            await ws.send(json.dumps({"type": "config", "query": "the mug", "camera_info": distorted}))
+            out = [await result(ws, 0, grey), await result(ws, 1, rgb.read_bytes())]
+            await ws.send(json.dumps({"type": "config", "intrinsics": {"fx": 570, "fy": 570, "cx": 320, "cy": 240}}))
+            out.append(await result(ws, 2, rgb.read_bytes()))
+            return out
+
+    grey_distorted, colour_distorted, colour_plain = asyncio.run(go())
+    assert any("one channel" in w for w in grey_distorted["warnings"]) and any("distortion" in w for w in grey_distorted["warnings"]), grey_distorted
+    assert [w for w in colour_distorted["warnings"] if "one channel" in w] == [] and any("distortion" in w for w in colour_distorted["warnings"]), colour_distorted
+    assert "warnings" not in colour_plain, colour_plain

@@ -6,7 +6,13 @@ PNG metadata bombs (iCCP and zTXt chunks inflating to 256 MiB), truncated PNGs a
 header declaring a frame far over the pixel limit, random bytes, and normal requests. Prints the
 answers by case and status, any 5xx other than 503/504, and whether (and how) the server died.
 
-Usage: python tools/soak/soak.py [--minutes 30] [--workers 6] [--seed 0]
+With `--mix memory` it runs instead the mix that once took the server past 1 GiB: near-limit
+RGB PNGs with 16-bit depth and intrinsics (clouds of millions of pixels), twice; a near-limit
+16-bit RGBA PNG; a 64x64 PNG whose iCCP chunk inflates to 2 GiB; a truncated PNG; and a normal
+request with depth answered as PLY. It samples the server's RSS every second and prints the
+peak (VmHWM), the peak within the first 30 s and the README's ceiling beside it.
+
+Usage: python tools/soak/soak.py [--minutes 30] [--workers 6] [--seed 0] [--mix hostile|memory]
 """
 
 from __future__ import annotations
@@ -41,6 +47,45 @@ def png_with(extra: bytes) -> bytes:
     return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + extra + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b"")
 
 
+def png64_with(extra: bytes) -> bytes:
+    """A 64x64 RGB PNG with `extra` chunks before its pixels."""
+    raw = b"".join(b"\0" + bytes([90, 120, 150] * 64) for _ in range(64))
+    ihdr = struct.pack(">IIBBBBB", 64, 64, 8, 2, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + extra + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b"")
+
+
+def zeros_deflated(gib: int) -> bytes:
+    """`gib` GiB of zeros, deflated (about 2 MB a GiB), made in pieces."""
+    c = zlib.compressobj(9)
+    piece = b"\0" * (64 << 20)
+    return b"".join([c.compress(piece) for _ in range(gib * 16)] + [c.flush()])
+
+
+def memory_payloads(rng: np.random.Generator) -> dict[str, dict[str, tuple[str, bytes, str]]]:
+    """The memory mix's cases (see the module's doc)."""
+    side = 4088
+    y, x = np.mgrid[0:side, 0:side]
+    big_rgb = cv2.imencode(".png", np.stack([x % 256, y % 256, (x + y) % 256], -1).astype(np.uint8))[1].tobytes()
+    # A table-top: the frame is a plane a metre away, so every box's cloud holds real points.
+    big_depth = cv2.imencode(".png", (1000 + (y * 300) // side).astype(np.uint16))[1].tobytes()
+    rgba16 = cv2.imencode(".png", np.stack([x * 16, y * 16, (x + y) * 8, np.full_like(x, 65535)], -1).astype(np.uint16))[1].tobytes()
+    small = (rng.random((480, 640, 3)) * 255).astype(np.uint8)
+    png = cv2.imencode(".png", small)[1].tobytes()
+    small_depth = cv2.imencode(".png", np.full((480, 640), 900, np.uint16))[1].tobytes()
+    q = ("", b"the red mug", "text/plain")
+    k = {name: ("", str(v).encode(), "text/plain") for name, v in (("fx", side * 0.9), ("fy", side * 0.9), ("cx", side / 2), ("cy", side / 2))}
+    img = lambda b: ("f.png", b, "image/png")  # noqa: E731
+    near_limit = {"image": img(big_rgb), "depth": ("d.png", big_depth, "image/png"), "query": q, **k}
+    return {
+        "near_limit_rgb_depth_intrinsics_a": near_limit,
+        "near_limit_rgb_depth_intrinsics_b": near_limit,
+        "near_limit_rgba16": {"image": img(rgba16), "query": q},
+        "iccp_bomb_2gib": {"image": img(png64_with(chunk(b"iCCP", b"x\0\0" + zeros_deflated(2)))), "query": q},
+        "truncated_png": {"image": img(png[: len(png) // 3]), "query": q},
+        "normal_as_ply": {"image": img(png), "depth": ("d.png", small_depth, "image/png"), "query": q, "?": ("", b"format=ply", "")},
+    }
+
+
 def payloads(rng: np.random.Generator) -> dict[str, dict[str, tuple[str, bytes, str]]]:
     """Every case's form parts."""
     bomb = zlib.compress(b"\0" * (256 << 20), 9)
@@ -68,14 +113,23 @@ def payloads(rng: np.random.Generator) -> dict[str, dict[str, tuple[str, bytes, 
     }
 
 
+def status_kib(pid: int, field: str) -> int:
+    """A /proc/PID/status field in KiB (-1 when the process is gone)."""
+    try:
+        return next(int(line.split()[1]) for line in Path(f"/proc/{pid}/status").read_text().splitlines() if line.startswith(field + ":"))
+    except (OSError, StopIteration):
+        return -1
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--minutes", type=float, default=30)
     ap.add_argument("--workers", type=int, default=6)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--zsg", type=Path, default=ROOT / "target" / "release" / "zsg", help="the server binary")
+    ap.add_argument("--mix", choices=["hostile", "memory"], default="hostile")
     a = ap.parse_args()
-    cases = payloads(np.random.default_rng(a.seed))
+    cases = (memory_payloads if a.mix == "memory" else payloads)(np.random.default_rng(a.seed))
     zsg = a.zsg
     core_ok = lambda: resource.setrlimit(resource.RLIMIT_CORE, (resource.RLIM_INFINITY, resource.RLIM_INFINITY))  # noqa: E731
     # Run in a directory of its own, outside the repository: a crash's core file lands there.
@@ -93,18 +147,27 @@ def main() -> None:
         rng = random.Random(a.seed * 1000 + k)
         while time.time() < until and p.poll() is None:
             name = rng.choice(list(cases))
-            code = post(url, cases[name])
+            parts = dict(cases[name])
+            query_string = parts.pop("?", None)  # not a form part: the URL's query string
+            code = post(url + ("?" + query_string[1].decode() if query_string else ""), parts)
             with lock:
                 counts[(name, code)] += 1
 
-    threads = [threading.Thread(target=worker, args=(k,)) for k in range(a.workers)]
+    rss: list[tuple[float, int]] = []
+
+    def sample() -> None:
+        while time.time() < until and p.poll() is None:
+            rss.append((time.time() - start, status_kib(p.pid, "VmRSS")))
+            time.sleep(1)
+
+    threads = [threading.Thread(target=worker, args=(k,)) for k in range(a.workers)] + [threading.Thread(target=sample)]
     start = time.time()
     for t in threads:
         t.start()
     for t in threads:
         t.join()
     died = p.poll()
-    peak = next((line.split()[1] for line in Path(f"/proc/{p.pid}/status").read_text().splitlines() if line.startswith("VmHWM:")), "?") if died is None else "?"
+    peak = status_kib(p.pid, "VmHWM") if died is None else -1
     if died is None:
         p.terminate()
         p.wait(timeout=10)
@@ -113,7 +176,8 @@ def main() -> None:
         print(f"  {name:28s} {code:4d}  x{n}")
     bad = {k: n for k, n in counts.items() if k[1] >= 500 and k[1] not in (503, 504) or k[1] == -1}
     print(f"5xx other than 503/504, or no answer: {sum(bad.values())}")
-    print(f"server peak RSS: {int(peak) // 1024 if peak != '?' else '?'} MiB")
+    early = max((kib for t, kib in rss if t <= 30), default=-1)
+    print(f"server peak RSS (VmHWM): {peak // 1024} MiB; highest sampled in the first 30 s {early // 1024} MiB, overall {max((k for _, k in rss), default=-1) // 1024} MiB")
     print(f"core files, if any: {crash_dir}")
     print("server: " + ("died with " + (f"signal {-died}" if died < 0 else f"exit {died}") if died is not None else "alive to the end"))
 

@@ -21,9 +21,11 @@ use axum::extract::ws::rejection::WebSocketUpgradeRejection;
 use axum::extract::ws::WebSocketUpgrade;
 use axum::extract::State;
 use axum::response::{IntoResponse, Response};
+use axum::Extension;
 
 use super::error::ApiError;
 use super::AppState;
+use crate::connection::ConnectionSocket;
 
 /// WebSocket limits.
 #[derive(Clone, Copy, Debug, serde::Serialize, utoipa::ToSchema)]
@@ -47,7 +49,7 @@ pub struct WsConfig {
     (status = 426, description = "Not a WebSocket handshake: connect with a WebSocket client", body = super::error::ErrorBody),
     (status = 503, description = "ZSG_MAX_WS streams already open, or the model is not ready", body = super::error::ErrorBody),
 ))]
-pub(crate) async fn upgrade(State(app): State<Arc<AppState>>, ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>) -> Response {
+pub(crate) async fn upgrade(State(app): State<Arc<AppState>>, socket: Option<Extension<ConnectionSocket>>, ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>) -> Response {
     let ws = match ws {
         Ok(ws) => ws,
         Err(e) => return ApiError::NotAWebsocket(e.body_text()).into_response(),
@@ -60,5 +62,5 @@ pub(crate) async fn upgrade(State(app): State<Arc<AppState>>, ws: Result<WebSock
     };
     let max = app.ws.max_message_bytes;
     // "zsg" is selected when a browser offered it beside its key (see require_key in api/mod.rs).
-    ws.protocols(["zsg"]).max_message_size(max).max_frame_size(max).on_upgrade(move |socket| session::run(app, socket, permit))
+    ws.protocols(["zsg"]).max_message_size(max).max_frame_size(max).on_upgrade(move |ws| session::run(app, ws, socket.map(|Extension(s)| s), permit))
 }

@@ -297,6 +297,13 @@ pub(crate) enum Event {
         /// The sample as stored.
         sample: crate::api::capture::CapturedSample,
     },
+    /// Not an error: why frames get no result or no cloud yet (once per stream).
+    Notice {
+        /// What is missing.
+        reason: NoticeReason,
+        /// What to send to change it.
+        message: String,
+    },
     /// Something was wrong; the connection stays open.
     Error {
         /// Machine-readable kind, as on HTTP.
@@ -307,6 +314,26 @@ pub(crate) enum Event {
         #[serde(skip_serializing_if = "Option::is_none")]
         frame_id: Option<u64>,
     },
+}
+
+/// What a `notice` says is missing.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub(crate) enum NoticeReason {
+    /// Frames arrive in continuous mode before any query: the newest waits for one.
+    NeedsQuery,
+    /// Clouds are on but a frame came without depth: its result has no PLY.
+    NeedsDepth,
+}
+
+impl NoticeReason {
+    /// What the client can do about it.
+    pub(crate) fn message(self) -> &'static str {
+        match self {
+            Self::NeedsQuery => "frames are arriving but no query is set: send {\"type\":\"config\",\"query\":\"the red mug\"} (the newest frame waits for it)",
+            Self::NeedsDepth => "clouds are on but the frames carry no depth: send depth in the frame (depth encoding 1 or 2) to get each result's PLY",
+        }
+    }
 }
 
 #[cfg(test)]

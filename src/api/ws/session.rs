@@ -10,18 +10,23 @@ use futures::{SinkExt, StreamExt};
 use tokio::sync::{mpsc, Mutex, Notify, OwnedSemaphorePermit};
 
 use super::protocol::{self, Control, Event};
-use super::stream::{apply, error_event, event, work, Outgoing, Slot};
+use super::stream::{apply, error_event, event, notice_event, work, Outgoing, Slot};
 use crate::api::error::ApiError;
 use crate::api::AppState;
+use crate::connection::{ConnectionSocket, SendProgress};
 use crate::shutdown::Shutdown;
+
+/// How often the kernel's queue for the client is looked at.
+const STALL_CHECK: Duration = Duration::from_millis(500);
 
 fn close(code: u16, reason: &str) -> Message {
     Message::Close(Some(CloseFrame { code, reason: reason.chars().take(100).collect::<String>().into() }))
 }
 
-/// Writes the queue's messages to the socket in order until a close has gone out, the queue
-/// ends, or a write fails or waits longer than `timeout` (a client that does not read); then
-/// closes the socket, abandoning the close after `timeout` too so the slot is freed.
+/// Writes the queue's messages to the socket in order until a close has gone out or the queue
+/// ends (then closes the socket, abandoning the close after `timeout`), or until a write fails
+/// or waits longer than `timeout` (a client that does not read): then it returns at once, with
+/// no close to wait for, so that the session drops the connection and frees its slot.
 async fn write_queue<S>(mut sink: S, mut queue: mpsc::Receiver<Outgoing>, timeout: Duration)
 where
     S: futures::Sink<Message> + Unpin,
@@ -44,27 +49,29 @@ where
             Ok(Ok(())) if !closing => {}
             Ok(Ok(())) => break,
             Ok(Err(e)) => {
-                tracing::info!(error = %e, "stream write failed; closing");
-                break;
+                tracing::info!(error = %e, "stream write failed; dropping the connection");
+                return;
             }
             Err(_) => {
-                tracing::warn!("stream client has not read for {} s; closing", timeout.as_secs());
-                break;
+                tracing::warn!("stream client has not read for {} s; dropping the connection", timeout.as_secs());
+                return;
             }
         }
     }
     let _ = tokio::time::timeout(timeout, sink.close()).await;
 }
 
-/// Serves one upgraded stream until the client leaves, idles out or the server shuts down.
-pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSemaphorePermit) {
+/// Serves one upgraded stream until the client leaves, idles out, stops reading or the server
+/// shuts down. `tcp`: the connection's socket as the kernel sees it, when the listener gave it.
+pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, tcp: Option<ConnectionSocket>, permit: OwnedSemaphorePermit) {
     let (sink, mut stream) = socket.split();
     // Outgoing messages pass a small bounded queue: a client that stops reading fills it, its
     // results are dropped (latest wins), and a write stuck for long closes the connection.
     let (out, out_rx) = mpsc::channel::<Outgoing>(8);
     let mut writer = tokio::spawn(write_queue(sink, out_rx, Duration::from_secs(app.ws.write_timeout_s.max(1))));
-    // Set when the writer has given up on the client (it stopped reading, or the socket broke):
-    // the stream ends then, whatever the client still sends, and its slot is freed.
+    // Set when the writer has given up on the client (it stopped reading, or the socket broke),
+    // or the kernel's queue says it stopped reading: the stream ends then, whatever the client
+    // still sends, and its slot is freed.
     let mut writer_done = false;
     let slot = Arc::new(Mutex::new(Slot::default()));
     let wake = Arc::new(Notify::new());
@@ -73,6 +80,12 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSem
     let worker = tokio::spawn(work(app.clone(), slot.clone(), wake.clone(), out.clone()));
     let mut ping = tokio::time::interval(Duration::from_secs(app.ws.ping_interval_s.max(1)));
     ping.tick().await;
+    // A client that stops reading is noticed by the kernel's queue for it long before a write
+    // blocks (the buffers on the way take many results first): bytes sent and none acknowledged
+    // for the write timeout end the stream like a blocked write does.
+    let write_timeout = Duration::from_secs(app.ws.write_timeout_s.max(1));
+    let mut progress = tcp.as_ref().map(SendProgress::new);
+    let mut watch = tokio::time::interval(STALL_CHECK);
     let idle = Duration::from_secs(app.ws.idle_timeout_s.max(1));
     let mut last_heard = Instant::now();
     // The close to send once the worker has finished, if the server ends the stream.
@@ -87,6 +100,16 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSem
             _ = shutdown.recv() => {
                 goodbye = Some(close(1001, "server shutting down"));
                 break;
+            }
+            _ = watch.tick() => {
+                if let (Some(p), Some(t)) = (progress.as_mut(), tcp.as_ref()) {
+                    if p.stalled_for(t, Instant::now()).is_some_and(|d| d >= write_timeout) {
+                        tracing::warn!("stream client has taken nothing sent for {} s; dropping the connection", write_timeout.as_secs());
+                        writer_done = true;
+                        break;
+                    }
+                }
+                continue;
             }
             _ = ping.tick() => {
                 if last_heard.elapsed() > idle {
@@ -119,7 +142,7 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSem
             Some(Ok(Message::Binary(b))) => match protocol::parse_frame(&b) {
                 Ok(frame) => {
                     if let Some(hint) = slot.lock().await.offer(frame) {
-                        let _ = out.try_send(error_event(&hint, None).into());
+                        let _ = out.try_send(notice_event(hint).into());
                     }
                     wake.notify_one();
                 }
@@ -156,6 +179,18 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSem
             Some(Ok(_)) => {} // pings are answered by the library; pongs need nothing
         }
     }
+    if writer_done {
+        // Nothing more can reach this client: the slot is free now, the grounding in flight is
+        // abandoned, and returning drops the connection with a reset (no close that waits for a
+        // reader who never reads, no bytes the kernel keeps for it).
+        drop(permit);
+        worker.abort();
+        writer.abort();
+        if let Some(t) = tcp {
+            t.abort_on_close();
+        }
+        return;
+    }
     // The worker finishes the grounding in flight and queues its result before it stops, so the
     // close goes out after it.
     slot.lock().await.closed = true;
@@ -165,9 +200,8 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, _permit: OwnedSem
         let _ = out.send(m.into()).await;
     }
     drop(out);
-    if !writer_done {
-        let _ = writer.await;
-    }
+    let _ = writer.await;
+    drop(permit);
 }
 
 #[cfg(test)]

@@ -9,7 +9,7 @@ use axum::extract::ws::Message;
 use tokio::sync::{mpsc, Mutex, Notify};
 
 use super::frames::Decoded;
-use super::protocol::{Control, DepthEncoding, Event, Frame, Mode};
+use super::protocol::{Control, DepthEncoding, Event, Frame, Mode, NoticeReason, RgbEncoding};
 use crate::api::error::ApiError;
 use crate::api::schema::{round_ms, GroundResponse};
 use crate::api::AppState;
@@ -40,11 +40,14 @@ pub(super) struct Settings {
     pub(super) depth_scale: Option<f32>,
     /// Whether the best box's PLY follows each result.
     pub(super) clouds: bool,
+    /// Said on every result while the intrinsics come from a camera_info whose distortion is
+    /// not applied, as POST /ground says it.
+    pub(super) distortion_warning: Option<String>,
 }
 
 impl Default for Settings {
     fn default() -> Self {
-        Self { query: None, mode: Mode::Continuous, top_k: 1, min_score: 0.0, min_confidence: None, clahe: None, intrinsics: None, depth_scale: None, clouds: false }
+        Self { query: None, mode: Mode::Continuous, top_k: 1, min_score: 0.0, min_confidence: None, clahe: None, intrinsics: None, depth_scale: None, clouds: false, distortion_warning: None }
     }
 }
 
@@ -71,15 +74,16 @@ pub(super) struct Slot {
 
 impl Slot {
     /// Keeps `frame` as the one to ground next (continuous) or on the next query (on_query);
-    /// returns what the client should be told first, once: that frames wait for a query, or that
-    /// clouds need depth.
-    pub(super) fn offer(&mut self, frame: Frame) -> Option<ApiError> {
+    /// returns what the client should be told first, once per stream and not as an error: that
+    /// frames wait for a query (continuous mode only: in on_query mode waiting is the normal
+    /// state), or that clouds need depth.
+    pub(super) fn offer(&mut self, frame: Frame) -> Option<NoticeReason> {
         let hint = if self.settings.query.is_none() && self.settings.mode == Mode::Continuous && !self.told_no_query {
             self.told_no_query = true;
-            Some(ApiError::NeedsQuery)
+            Some(NoticeReason::NeedsQuery)
         } else if self.settings.clouds && frame.depth_encoding == DepthEncoding::None && !self.told_no_depth {
             self.told_no_depth = true;
-            Some(ApiError::CloudsNeedDepth(frame.id))
+            Some(NoticeReason::NeedsDepth)
         } else {
             None
         };
@@ -117,6 +121,11 @@ impl From<Message> for Outgoing {
 pub(super) fn event(e: &Event) -> Message {
     // Events are plain data (strings, numbers, options): serialising them cannot fail.
     Message::Text(serde_json::to_string(e).unwrap_or_default().into())
+}
+
+/// A notice event: not an error.
+pub(super) fn notice_event(reason: NoticeReason) -> Message {
+    event(&Event::Notice { reason, message: reason.message().to_string() })
 }
 
 /// An error event; the stream stays open.
@@ -168,11 +177,11 @@ pub(super) fn update(s: &mut Slot, c: Control, calibrated: bool, limits: &Limits
             if min_confidence.is_some() && !calibrated {
                 return Err(invalid("min_confidence", crate::model::NotCalibrated.to_string()));
             }
-            let intrinsics = match (intrinsics, camera_info) {
+            let (intrinsics, distortion) = match (intrinsics, camera_info) {
                 (Some(_), Some(_)) => return Err(invalid("camera_info", "camera_info and intrinsics are alternatives: give one of them")),
-                (Some(k), None) => Some(input::depth::check(k, "intrinsics")?.into()),
-                (None, Some(ci)) => Some(Intrinsics::from_camera_info_value(&ci).map_err(|e| invalid("camera_info", e.to_string()))?),
-                (None, None) => None,
+                (Some(k), None) => (Some(input::depth::check(k, "intrinsics")?.into()), Some(None)),
+                (None, Some(ci)) => (Some(Intrinsics::from_camera_info_value(&ci).map_err(|e| invalid("camera_info", e.to_string()))?), Some(input::depth::distortion_warning(&ci.to_string()))),
+                (None, None) => (None, None),
             };
             let depth_scale = depth_scale.map(check::depth_scale).transpose()?;
             let st = &mut s.settings;
@@ -181,6 +190,10 @@ pub(super) fn update(s: &mut Slot, c: Control, calibrated: bool, limits: &Limits
             st.min_score = min_score.unwrap_or(st.min_score);
             st.min_confidence = min_confidence.or(st.min_confidence);
             st.intrinsics = intrinsics.or(st.intrinsics);
+            // New intrinsics replace what was said of the old ones.
+            if let Some(d) = distortion {
+                st.distortion_warning = d;
+            }
             st.depth_scale = depth_scale.or(st.depth_scale);
             st.clahe = clahe.or(st.clahe);
             st.clouds = clouds.unwrap_or(st.clouds);
@@ -236,6 +249,9 @@ pub(super) async fn work(app: Arc<AppState>, slot: Arc<Mutex<Slot>>, wake: Arc<N
 /// `skipped`, went out.
 async fn ground(app: &AppState, frame: Frame, arrived: Instant, skipped: u64, st: Settings, out: &mpsc::Sender<Outgoing>) -> bool {
     let (id, ts, max_pixels) = (frame.id, frame.timestamp_us, app.limits.image_pixels);
+    // What the frame and the settings got that they probably did not mean, as POST /ground says.
+    let mut warnings: Vec<String> = if frame.rgb_encoding == RgbEncoding::Raw { None } else { input::image::colour_warning(&frame.rgb) }.into_iter().collect();
+    warnings.extend(st.distortion_warning.clone());
     let settings = st.clone();
     let decoded = decode(app, frame, settings, arrived, max_pixels).await;
     let ((rgb, depth), held) = match decoded {
@@ -258,7 +274,7 @@ async fn ground(app: &AppState, frame: Frame, arrived: Instant, skipped: u64, st
                 latency_ms: round_ms(arrived.elapsed().as_secs_f64() * 1e3),
                 skipped,
                 ply: cloud.is_some(),
-                result: GroundResponse::from_grounding(&g),
+                result: GroundResponse::from_grounding(&g).with_warnings(warnings),
             });
             // Result and PLY are one item of the queue: both go out, back to back, or neither.
             let item = match cloud {
@@ -306,13 +322,23 @@ mod tests {
     #[test]
     fn a_stream_is_told_once_that_frames_wait_for_a_query_and_that_clouds_need_depth() {
         let mut s = Slot::default();
-        assert!(matches!(s.offer(frame(1, DepthEncoding::None)), Some(ApiError::NeedsQuery)));
+        assert_eq!(s.offer(frame(1, DepthEncoding::None)), Some(NoticeReason::NeedsQuery));
         assert!(s.offer(frame(2, DepthEncoding::None)).is_none(), "told once");
         s.settings.query = Some("the mug".into());
         s.settings.clouds = true;
-        assert!(matches!(s.offer(frame(3, DepthEncoding::None)), Some(ApiError::CloudsNeedDepth(3))));
+        assert_eq!(s.offer(frame(3, DepthEncoding::None)), Some(NoticeReason::NeedsDepth));
         assert!(s.offer(frame(4, DepthEncoding::None)).is_none());
         assert_eq!(s.skipped, 3, "frames replaced before being grounded are counted");
+    }
+
+    #[test]
+    fn frames_before_the_first_query_in_on_query_mode_are_the_normal_state_and_say_nothing() {
+        let mut s = Slot::default();
+        s.settings.mode = Mode::OnQuery;
+        for id in 0..5 {
+            assert_eq!(s.offer(frame(id, DepthEncoding::None)), None);
+        }
+        assert!(s.last.is_some(), "the newest frame waits for the query");
     }
 
     #[test]

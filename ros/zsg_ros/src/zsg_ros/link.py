@@ -159,6 +159,9 @@ class Link:
                     self._answer(m, None)
             elif m.get("type") == "error":
                 self._error(m)
+            elif m.get("type") == "notice":
+                # Not an error: why frames get no result or no cloud yet (said once per stream).
+                self.log("info", f"zsg-serve: {m.get('message')}")
 
     def _answer(self, result: dict, ply: bytes | None) -> None:
         with self._cv:
@@ -173,8 +176,6 @@ class Link:
             req.finish(result, ply)
 
     def _error(self, m: dict) -> None:
-        if m.get("error_type") == "needs_query":
-            return  # frames before the first phrase: expected in on_query mode
         with self._cv:
             req, self._inflight = self._inflight, None
             self._cv.notify_all()
