@@ -147,7 +147,7 @@ pub struct ServeArgs {
     pub upload_budget_mib: u64,
     /// MiB that decoded frames (and their decoding) may hold at once, over HTTP and streams; a
     /// request waits for room until its deadline.
-    #[arg(long, env = "ZSG_FRAME_BUDGET_MIB", default_value_t = 512)]
+    #[arg(long, env = "ZSG_FRAME_BUDGET_MIB", default_value_t = 384)]
     pub frame_budget_mib: u64,
     /// Directory of the capture set (fine-tuning samples recorded through `/captures`), in the
     /// dataset format; made when the first sample is recorded.

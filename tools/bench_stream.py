@@ -3,7 +3,12 @@ input, with and without clouds; one stream fed faster than it is answered agains
 `POST /ground` requests of the same JPEG frames (alternating rounds, medians); each of four streams' share; and the server's
 RSS over a long stream and at the end.
 
-Usage: python tools/bench_stream.py --bundle DIR [--seconds 10] [--rounds 3] [--soak 300]
+With `--fleet N` it runs only a fleet: N streams at 30 fps with depth and clouds for
+`--fleet-seconds`, sampling the server's RSS every second; it prints each stream's result rate,
+the farthest from their mean, the slowest, and the peak RSS against the idle one (the fleet's
+share per stream).
+
+Usage: python tools/bench_stream.py --bundle DIR [--seconds 10] [--rounds 3] [--soak 300] [--fleet 16 --fleet-seconds 300]
 """
 
 from __future__ import annotations
@@ -77,6 +82,33 @@ def http_rate(addr: str, frames: list[bytes], seconds: float) -> float:
     return n / (time.perf_counter() - start)
 
 
+def fleet(url: str, data: Path, pid: int, n: int, seconds: float) -> None:
+    """N streams with clouds at 30 fps at once, the server's RSS sampled meanwhile."""
+    idle = rss_kib(pid)
+    samples: list[int] = []
+
+    async def sample(stop: asyncio.Event) -> None:
+        while not stop.is_set():
+            samples.append(rss_kib(pid))
+            await asyncio.sleep(1)
+
+    async def go() -> list[dict]:
+        stop = asyncio.Event()
+        sampler = asyncio.create_task(sample(stop))
+        res = await streams(url, data, n, seconds, True)
+        stop.set()
+        await sampler
+        return res
+
+    res = asyncio.run(go())
+    rates = [r["result_rate_hz"] for r in res]
+    mean = statistics.mean(rates)
+    print(f"{n} streams at 30 fps with clouds for {seconds:.0f} s: {', '.join(f'{x:.2f}' for x in rates)} results/s each")
+    print(f"mean {mean:.2f} results/s, slowest {min(rates):.2f}, the farthest from the mean {max(abs(x / mean - 1) for x in rates):.1%} off it; errors {sum(len(r['errors']) for r in res)}")
+    peak = max(samples)
+    print(f"server RSS idle {idle / 1024:.0f} MiB, peak {peak / 1024:.0f} MiB over the run: {(peak - idle) / 1024 / n:.1f} MiB per stream")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--bundle", type=Path, default=ROOT / "models" / "zsg-lite-synth")
@@ -84,6 +116,8 @@ def main() -> None:
     ap.add_argument("--soak", type=float, default=300.0)
     ap.add_argument("--rounds", type=int, default=3, help="alternating rounds of one stream against HTTP at concurrency 1")
     ap.add_argument("--compare-fps", type=float, default=120.0, help="the compared stream's input rate: above what the server answers, so its result rate is the server's")
+    ap.add_argument("--fleet", type=int, default=0, help="run only a fleet of this many streams with clouds")
+    ap.add_argument("--fleet-seconds", type=float, default=300.0)
     a = ap.parse_args()
     zsg = ROOT / "target" / "release" / "zsg"
     data = Path(tempfile.mkdtemp()) / "frames"
@@ -93,6 +127,11 @@ def main() -> None:
     while p.stdout.readline().strip() != "ready":
         pass
     url = f"ws://{addr}/ws"
+    if a.fleet:
+        fleet(url, data, p.pid, a.fleet, a.fleet_seconds)
+        p.terminate()
+        p.wait(timeout=10)
+        return
     # One stream against HTTP at concurrency 1, the same JPEG frames and query, no depth.
     jpegs = [f[0] for f in stream_client.load_frames(data, "jpeg", False)]
     ratios, ws_rates, http_rates = [], [], []

@@ -12,13 +12,16 @@ RGB PNGs with 16-bit depth and intrinsics (clouds of millions of pixels), twice;
 request with depth answered as PLY. It samples the server's RSS every second and prints the
 peak (VmHWM), the peak within the first 30 s and the README's ceiling beside it.
 
-Usage: python tools/soak/soak.py [--minutes 30] [--workers 6] [--seed 0] [--mix hostile|memory]
+`--mix iccp` sends that iCCP bomb alone from every worker.
+
+Usage: python tools/soak/soak.py [--minutes 30] [--workers 6] [--seed 0] [--mix hostile|memory|iccp]
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import json
 import random
 import resource
 import struct
@@ -61,17 +64,23 @@ def zeros_deflated(gib: int) -> bytes:
     return b"".join([c.compress(piece) for _ in range(gib * 16)] + [c.flush()])
 
 
-def memory_payloads(rng: np.random.Generator) -> dict[str, dict[str, tuple[str, bytes, str]]]:
-    """The memory mix's cases (see the module's doc)."""
+def memory_payloads(rng: np.random.Generator, zsg: Path) -> dict[str, dict[str, tuple[str, bytes, str]]]:
+    """The memory mix's cases (see the module's doc); the normal request is a rendered scene
+    (`zsg synth`), so that its best box has a cloud to send as PLY."""
     side = 4088
     y, x = np.mgrid[0:side, 0:side]
     big_rgb = cv2.imencode(".png", np.stack([x % 256, y % 256, (x + y) % 256], -1).astype(np.uint8))[1].tobytes()
     # A table-top: the frame is a plane a metre away, so every box's cloud holds real points.
     big_depth = cv2.imencode(".png", (1000 + (y * 300) // side).astype(np.uint16))[1].tobytes()
     rgba16 = cv2.imencode(".png", np.stack([x * 16, y * 16, (x + y) * 8, np.full_like(x, 65535)], -1).astype(np.uint16))[1].tobytes()
-    small = (rng.random((480, 640, 3)) * 255).astype(np.uint8)
-    png = cv2.imencode(".png", small)[1].tobytes()
-    small_depth = cv2.imencode(".png", np.full((480, 640), 900, np.uint16))[1].tobytes()
+    scene = Path(tempfile.mkdtemp(prefix="zsg-soak-scene-"))
+    subprocess.run([str(zsg), "synth", "--out", str(scene), "--scenes", "1", "--seed", str(int(rng.integers(1 << 16)))], check=True, capture_output=True)
+    rgb_path = next((scene / "rgb").glob("*.png"))
+    png = rgb_path.read_bytes()
+    small_depth = (scene / "depth" / rgb_path.name).read_bytes()
+    # One of the scene's own phrases with a target, so that the answer has a box and a cloud.
+    samples = [json.loads(line) for line in (scene / "samples.jsonl").read_text().splitlines()]
+    phrase = next(s["query"] for s in samples if s.get("target_ids") or s.get("boxes"))
     q = ("", b"the red mug", "text/plain")
     k = {name: ("", str(v).encode(), "text/plain") for name, v in (("fx", side * 0.9), ("fy", side * 0.9), ("cx", side / 2), ("cy", side / 2))}
     img = lambda b: ("f.png", b, "image/png")  # noqa: E731
@@ -82,7 +91,7 @@ def memory_payloads(rng: np.random.Generator) -> dict[str, dict[str, tuple[str, 
         "near_limit_rgba16": {"image": img(rgba16), "query": q},
         "iccp_bomb_2gib": {"image": img(png64_with(chunk(b"iCCP", b"x\0\0" + zeros_deflated(2)))), "query": q},
         "truncated_png": {"image": img(png[: len(png) // 3]), "query": q},
-        "normal_as_ply": {"image": img(png), "depth": ("d.png", small_depth, "image/png"), "query": q, "?": ("", b"format=ply", "")},
+        "normal_as_ply": {"image": img(png), "depth": ("d.png", small_depth, "image/png"), "query": ("", phrase.encode(), "text/plain"), "?": ("", b"format=ply", "")},
     }
 
 
@@ -127,9 +136,12 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=6)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--zsg", type=Path, default=ROOT / "target" / "release" / "zsg", help="the server binary")
-    ap.add_argument("--mix", choices=["hostile", "memory"], default="hostile")
+    ap.add_argument("--mix", choices=["hostile", "memory", "iccp"], default="hostile", help="iccp: the memory mix's iCCP bomb alone, from every worker")
     a = ap.parse_args()
-    cases = (memory_payloads if a.mix == "memory" else payloads)(np.random.default_rng(a.seed))
+    rng = np.random.default_rng(a.seed)
+    cases = payloads(rng) if a.mix == "hostile" else memory_payloads(rng, a.zsg)
+    if a.mix == "iccp":
+        cases = {"iccp_bomb_2gib": cases["iccp_bomb_2gib"]}
     zsg = a.zsg
     core_ok = lambda: resource.setrlimit(resource.RLIMIT_CORE, (resource.RLIM_INFINITY, resource.RLIM_INFINITY))  # noqa: E731
     # Run in a directory of its own, outside the repository: a crash's core file lands there.

@@ -9,7 +9,7 @@
 #   training/experiments/train_dinov2.sh [DATA] [RUN]
 #
 # About 25 min of data (renders, composites, trunk tokens cached per image) and 30 min of
-# training per 3,600 steps on the 2-core CPU machine (8 images x 3 queries a step, 16-19 images/s).
+# training per 3,600 steps (the second, class-cue stage caches the detector's maps, 15 min more) on the 2-core CPU machine (8 images x 3 queries a step, 16-19 images/s).
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
 DATA=$(realpath -m "${1:-$HOME/.cache/zsg-serve/data-dinov2}")
@@ -31,3 +31,11 @@ cd "$ROOT/training"
 "$PY" -m zsg_train train --config dinov2 --data "$DATA/comp_train" "$DATA/train_r" \
   --val ../tests/data/real_photos/val "$DATA/comp_val" "$DATA/val_natural_absent_s2100" \
   --run "$RUN" --steps "${STEPS:-3600}" --eval-every 500 --images-per-batch 8 --lr 1e-3
+# Second lever: the COCO detector's class heat-maps as a cue the query selects (--class-cues),
+# grown into the head above (zero weights at first) and trained 3,600 more steps on the same data
+# (a fresh schedule; heat-maps cached per image like the tokens). CUES=0 stops after the first.
+if [ "${CUES:-1}" = 1 ]; then
+  "$PY" -m zsg_train train --init "$RUN" --class-cues --data "$DATA/comp_train" "$DATA/train_r" \
+    --val ../tests/data/real_photos/val "$DATA/comp_val" "$DATA/val_natural_absent_s2100" \
+    --run "$RUN-cues" --steps "${STEPS:-3600}" --eval-every 600 --images-per-batch 8 --lr 1e-3
+fi

@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> None:
     t.add_argument("--images-per-batch", type=int, default=8)
     t.add_argument("--lr", type=float, default=1e-3)
     t.add_argument("--eval-every", type=int, default=0)
-    t.add_argument("--init", type=Path, help="start from a bundle's weights.pt (e.g. to continue the default model's training)")
+    t.add_argument("--init", type=Path, help="start from a bundle's weights.pt (e.g. to continue the default model's training), or from a run directory's last checkpoint")
     t.add_argument(
         "--relations", action=argparse.BooleanOptionalAction, help="relational context in the head (default: on for new lite models; with --init, as the bundle, and --relations grows it in)"
     )
@@ -226,8 +226,10 @@ def main(argv: list[str] | None = None) -> None:
     # A bundle's own preprocessing where one is given (evaluation, fine-tuning, quantization).
     pre = Preprocess.from_manifest(json.loads((bundle / "manifest.json").read_text())) if bundle else Preprocess()
     if a.cmd == "train":
+        # A bundle (weights.pt, its words beside) or a run directory (checkpoint.pt, words/).
+        init_run = a.init is not None and not (a.init / "weights.pt").exists()
         if a.init:
-            model = checkpoint.load_model(a.init / "weights.pt")[0]
+            model = checkpoint.load_model(a.init / ("checkpoint.pt" if init_run else "weights.pt"))[0]
             keep = lambda flag, current: current if flag is None else flag
             grown = replace(
                 model.cfg,
@@ -244,7 +246,7 @@ def main(argv: list[str] | None = None) -> None:
             model = new_model(a.config, a.language, a.relations, a.levels, bool(a.plural_instances), a.backbone, bool(a.class_cues))
         # Every word the training queries use gets its vector (cut-outs bring rare names).
         said = sorted({t for d in a.data for s in GroundingData.read(d) for t in tokenize(s["query"])})
-        words = WordVectors.load(a.init, model.cfg.word_dim) if a.init else glove_subset(a.vocab_size, synth_vocabulary() + said)
+        words = WordVectors.load(a.init / "words" if init_run else a.init, model.cfg.word_dim) if a.init else glove_subset(a.vocab_size, synth_vocabulary() + said)
         if model.cfg.image_size != pre.size:
             # A trunk of its own input size; CLAHE after the resize, as the default bundle's.
             pre = Preprocess(size=model.cfg.image_size, clahe_at="model_input")
