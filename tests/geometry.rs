@@ -105,7 +105,7 @@ fn a_box_over_millions_of_depth_pixels_is_read_on_a_grid_with_the_same_object_an
     let bbox = [1400.0, 900.0, 2600.0, 2100.0]; // 1.44 million depth pixels
     let cloud = extract(&depth, &k, &rgb, w, h, bbox).unwrap();
     let n = cloud.points.len();
-    assert!(n <= geometry::MAX_CLOUD_PIXELS && n >= geometry::MAX_CLOUD_PIXELS / 3, "{n} points");
+    assert!((geometry::MAX_CLOUD_PIXELS / 3..=geometry::MAX_CLOUD_PIXELS).contains(&n), "{n} points");
     assert!(cloud.pixels.iter().all(|&p| inside(p % w, p / w)), "a point off the block");
     assert!(cloud.points.iter().all(|p| (p[2] - 0.8).abs() < 1e-4));
     let c = geometry::summary(&cloud).0;

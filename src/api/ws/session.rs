@@ -68,11 +68,12 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, tcp: Option<Conne
     // Outgoing messages pass a small bounded queue: a client that stops reading fills it, its
     // results are dropped (latest wins), and a write stuck for long closes the connection.
     let (out, out_rx) = mpsc::channel::<Outgoing>(8);
-    let mut writer = tokio::spawn(write_queue(sink, out_rx, Duration::from_secs(app.ws.write_timeout_s.max(1))));
+    let write_timeout = Duration::from_secs(app.ws.write_timeout_s.max(1));
+    let mut writer = tokio::spawn(write_queue(sink, out_rx, write_timeout));
     // Set when the writer has given up on the client (it stopped reading, or the socket broke),
     // or the kernel's queue says it stopped reading: the stream ends then, whatever the client
     // still sends, and its slot is freed.
-    let mut writer_done = false;
+    let mut client_gone = false;
     let slot = Arc::new(Mutex::new(Slot::default()));
     let wake = Arc::new(Notify::new());
     let mut shutdown = Shutdown::new(app.shutdown.subscribe());
@@ -83,7 +84,6 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, tcp: Option<Conne
     // A client that stops reading is noticed by the kernel's queue for it long before a write
     // blocks (the buffers on the way take many results first): bytes sent and none acknowledged
     // for the write timeout end the stream like a blocked write does.
-    let write_timeout = Duration::from_secs(app.ws.write_timeout_s.max(1));
     let mut progress = tcp.as_ref().map(SendProgress::new);
     let mut watch = tokio::time::interval(STALL_CHECK);
     let idle = Duration::from_secs(app.ws.idle_timeout_s.max(1));
@@ -94,7 +94,7 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, tcp: Option<Conne
         let msg = tokio::select! {
             m = stream.next() => m,
             _ = &mut writer => {
-                writer_done = true;
+                client_gone = true;
                 break;
             }
             _ = shutdown.recv() => {
@@ -105,7 +105,7 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, tcp: Option<Conne
                 if let (Some(p), Some(t)) = (progress.as_mut(), tcp.as_ref()) {
                     if p.stalled_for(t, Instant::now()).is_some_and(|d| d >= write_timeout) {
                         tracing::warn!("stream client has taken nothing sent for {} s; dropping the connection", write_timeout.as_secs());
-                        writer_done = true;
+                        client_gone = true;
                         break;
                     }
                 }
@@ -179,7 +179,7 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, tcp: Option<Conne
             Some(Ok(_)) => {} // pings are answered by the library; pongs need nothing
         }
     }
-    if writer_done {
+    if client_gone {
         // Nothing more can reach this client: the slot is free now, the grounding in flight is
         // abandoned, and returning drops the connection with a reset (no close that waits for a
         // reader who never reads, no bytes the kernel keeps for it).
@@ -257,15 +257,16 @@ mod tests {
     }
 
     #[tokio::test]
-    async fn a_client_that_never_reads_is_abandoned_after_the_write_timeout_close_included() {
+    async fn a_client_that_never_reads_is_given_up_at_the_write_timeout_without_waiting_for_a_close() {
         let (out, queue) = mpsc::channel::<Outgoing>(8);
         // A socket whose writes never complete.
         let stuck = futures::sink::unfold((), |(), _m: Message| futures::future::pending::<Result<(), std::convert::Infallible>>());
         let start = Instant::now();
-        let writer = tokio::spawn(write_queue(Box::pin(stuck), queue, Duration::from_millis(200)));
+        let writer = tokio::spawn(write_queue(Box::pin(stuck), queue, Duration::from_millis(300)));
         out.send(text("result".into()).into()).await.unwrap();
         out.send(close(1000, "bye").into()).await.unwrap();
         tokio::time::timeout(Duration::from_secs(2), writer).await.expect("the writer must give up").unwrap();
-        assert!(start.elapsed() < Duration::from_secs(1), "took {:?}", start.elapsed());
+        // One timeout, not a second one spent on a close the client will never read.
+        assert!(start.elapsed() < Duration::from_millis(550), "took {:?}", start.elapsed());
     }
 }
