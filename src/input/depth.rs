@@ -22,8 +22,8 @@ pub fn decode(bytes: &[u8], scale: Option<f32>, max_pixels: u64) -> Result<Depth
     if is_tiff(bytes) {
         return decode_tiff(bytes, scale.unwrap_or(1.0), max_pixels);
     }
-    let (w, h) = png_size(bytes, max_pixels)?;
     let bytes = &*super::image::without_compressed_metadata(bytes);
+    let (w, h) = png_size(bytes, max_pixels)?;
     let mut reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| invalid(e.to_string()))?;
     reader.limits(super::image::pixel_limits(w, h));
     let img = reader.decode().map_err(|e| invalid(format!("unreadable depth PNG: {e}")))?;

@@ -105,8 +105,9 @@ pub fn header(bytes: &[u8], max_pixels: u64) -> Result<Header, InputError> {
 /// Decodes PNG or JPEG bytes into RGB8, refusing anything over `max_pixels`, and turns it
 /// upright by its EXIF orientation (a phone's JPEG stores its pixels as the sensor read them).
 pub fn decode_rgb(bytes: &[u8], max_pixels: u64) -> Result<RgbFrame, InputError> {
-    let Header { width, height, .. } = header(bytes, max_pixels)?;
+    // Stripped once here: the header pass then finds nothing left to copy.
     let bytes = &*without_compressed_metadata(bytes);
+    let Header { width, height, .. } = header(bytes, max_pixels)?;
     let mut reader = ImageReader::new(Cursor::new(bytes)).with_guessed_format().map_err(|e| InputError::InvalidImage(e.to_string()))?;
     reader.limits(pixel_limits(width, height));
     let mut decoder = reader.into_decoder().map_err(|e| InputError::InvalidImage(e.to_string()))?;

@@ -133,6 +133,10 @@ def test_no_photograph_of_the_real_photo_set_is_a_composite_background() -> None
     background_packages = {k.split("=")[0] for k in backgrounds}
     photo_packages = {im["package"] for im in sources["images"]}
     assert background_packages and photo_packages and not background_packages & photo_packages
+    # The pasted cut-outs come from a package of their own, none of the photographs' either.
+    from zsg_train.stamps import PACKAGE as STAMPS
+
+    assert STAMPS not in photo_packages
     background_files = {p.rsplit("/", 1)[-1].lower() for files in backgrounds.values() for p in files}
     photo_files = {im["path"].rsplit("/", 1)[-1].lower() for im in sources["images"]}
     assert not background_files & photo_files, background_files & photo_files
