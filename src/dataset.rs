@@ -160,6 +160,32 @@ pub struct ObjectRecord {
     pub center_px: [f32; 2],
     /// Centroid of the visible surface in the camera optical frame, metres.
     pub centroid: [f32; 3],
+    /// The object's true pose and size (rendered scenes; left out where unknown).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pose: Option<PoseRecord>,
+}
+
+/// An object's box in its own frame (z up along the supporting plane's normal, x the length it
+/// was built along), in the camera optical frame.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PoseRecord {
+    /// Centre of the box, metres.
+    pub centre: [f32; 3],
+    /// Full lengths along the object's own x, y and z, metres.
+    pub extents: [f32; 3],
+    /// The object's axes as a unit quaternion (x, y, z, w).
+    pub rotation: [f32; 4],
+    /// Rotation about the supporting plane's normal in the scene's world frame, radians.
+    pub yaw: f32,
+}
+
+/// A plane normal·p + offset = 0 in the camera optical frame, normal pointing up.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PlaneRecord {
+    /// Unit normal.
+    pub normal: [f32; 3],
+    /// Offset, metres (the camera's height above the plane).
+    pub offset: f32,
 }
 
 /// Ground truth of one synthetic scene.
@@ -187,6 +213,9 @@ pub struct SceneRecord {
     pub height: u32,
     /// The objects, visible or not.
     pub objects: Vec<ObjectRecord>,
+    /// The surface the objects stand on (rendered scenes; left out where unknown).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub support_plane: Option<PlaneRecord>,
 }
 
 /// Errors reading a dataset.

@@ -1,5 +1,6 @@
 //! Point-cloud extraction on rendered scenes with ground-truth masks, using the ground-truth box:
-//! precision and recall of the object's visible points and the centroid error, over 200 scenes.
+//! precision and recall of the object's visible points and the centroid error, over 200 scenes;
+//! and each object's oriented box and supporting plane against the renderer's true pose.
 #![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
 
 use zsg_serve::frame::DepthFrame;
@@ -113,4 +114,27 @@ fn a_box_over_millions_of_depth_pixels_is_read_on_a_grid_with_the_same_object_an
     // A box within the limit is read pixel by pixel, as before.
     assert_eq!(geometry::cloud_step(512, 512), 1);
     assert_eq!(geometry::cloud_step(1200, 1200), 3);
+}
+
+#[path = "../examples/grasp_eval/measure.rs"]
+#[allow(dead_code)] // the example reads fields this test does not
+mod measure;
+
+/// The oriented boxes and supporting planes of rendered objects, cut with their true boxes, are
+/// as close to the renderer's true poses as the README says (`examples/grasp_eval` measures the
+/// same on more scenes).
+#[test]
+fn rendered_objects_get_upright_boxes_of_their_true_size_height_and_yaw() {
+    // Seed 77 is neither the example's held-out seed nor a training set's.
+    let mut e = measure::measure(12, 77);
+    assert!(e.objects >= 40, "only {} objects measured", e.objects);
+    assert!(e.no_cloud + e.no_plane <= e.objects / 10, "{} without a cloud, {} without a plane", e.no_cloud, e.no_plane);
+    let up = measure::median(&mut e.up_deg);
+    let height = measure::median(&mut e.height);
+    let across = measure::median(&mut e.across);
+    let yaw = measure::median(&mut e.yaw_deg);
+    assert!(up <= 5.0, "median up-axis error {up}°");
+    assert!(height <= 0.15, "median height error {height}");
+    assert!(across <= 0.15, "median across-view extent error {across}");
+    assert!(e.yaw_deg.len() >= 5 && yaw <= 15.0, "median yaw error {yaw}° over {} elongated objects", e.yaw_deg.len());
 }

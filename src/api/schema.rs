@@ -63,6 +63,41 @@ pub struct CloudOut {
     pub min: [f32; 3],
     /// Component-wise maximum.
     pub max: [f32; 3],
+    /// The object's oriented 3-D box, for grasping (left out for a plural answer's cloud, which
+    /// holds several objects, and for a cloud of fewer than four points).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub oriented_box: Option<OrientedBoxOut>,
+    /// The plane the object stands on, fitted to the depth around its box (left out where that
+    /// is no plane, and with `oriented_box`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub support_plane: Option<SupportPlaneOut>,
+}
+
+/// An object's oriented bounding box, metres in the camera optical frame. Standing on a found
+/// plane, its z axis is the plane's normal (up), x the longer horizontal side, y = z × x, and
+/// it reaches down to the plane; otherwise its axes are the points' principal axes (x the
+/// longest). Its extents come from the points the camera sees: along the view, an object's
+/// hidden back is estimated from what shows of its top (see the README for the measured error).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct OrientedBoxOut {
+    /// Centre of the box.
+    pub centre: [f32; 3],
+    /// Full lengths along the box's x, y and z axes.
+    pub extents: [f32; 3],
+    /// The box's orientation as a unit quaternion (x, y, z, w): its rotation's columns are the
+    /// box's axes in the camera frame.
+    pub rotation: [f32; 4],
+}
+
+/// The surface under an object: the plane normal·p + offset = 0 in the camera optical frame.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SupportPlaneOut {
+    /// Unit normal, pointing up (to the camera's side of the plane).
+    pub normal: [f32; 3],
+    /// Offset: the camera's distance from the plane (metres).
+    pub offset: f32,
+    /// Height of the object's top above the plane (metres).
+    pub height: f32,
 }
 
 /// Size of the uploaded image.
@@ -162,7 +197,9 @@ impl BoxOut {
             Some(Err(why)) => (None, Some(why.to_string())),
             Some(Ok(c)) => {
                 let (centroid, min, max) = geometry::summary(c);
-                (Some(CloudOut { points: c.points.len(), centroid, min, max }), None)
+                let oriented_box = c.grasp.map(|g| OrientedBoxOut { centre: g.oriented_box.centre, extents: g.oriented_box.extents, rotation: g.oriented_box.rotation });
+                let support_plane = c.grasp.and_then(|g| g.support).map(|s| SupportPlaneOut { normal: s.normal, offset: s.offset, height: s.height });
+                (Some(CloudOut { points: c.points.len(), centroid, min, max, oriented_box, support_plane }), None)
             }
         };
         let objects = b.objects.iter().map(|o| ObjectBox { x1: o.xyxy[0], y1: o.xyxy[1], x2: o.xyxy[2], y2: o.xyxy[3], score: o.score }).collect();

@@ -1,14 +1,17 @@
 //! Geometry: the object's 3-D points from the registered depth frame. Inside a predicted box,
 //! back-project valid depth with the intrinsics, remove the supporting plane (RANSAC on a ring
 //! of pixels around the box, which is mostly table), and keep the connected depth cluster at the
-//! box's centre, rejecting background behind and clutter beside it. Clouds are written as PLY.
+//! box's centre, rejecting background behind and clutter beside it. Each object's cloud also
+//! gives its oriented box and the plane it stands on ([`pose`]). Clouds are written as PLY.
 
-pub(crate) mod plane;
+pub mod plane;
 pub mod ply;
+pub mod pose;
 
 use crate::camera::Intrinsics;
 use crate::frame::DepthFrame;
 use plane::Plane;
+use pose::Grasp;
 
 /// The object's points in the camera optical frame (metres) with their colours.
 #[derive(Clone, Debug, Default)]
@@ -19,6 +22,11 @@ pub struct Cloud {
     pub colours: Vec<[u8; 3]>,
     /// Depth-frame pixel index of each point.
     pub pixels: Vec<u32>,
+    /// The plane fitted to the ring of depth around the box (none when the ring is no plane).
+    pub support: Option<Plane>,
+    /// The object's oriented box and supporting plane; none for a plural answer's cloud (several
+    /// objects have no one box to grasp) or a cloud too small to orient.
+    pub grasp: Option<Grasp>,
 }
 
 /// Why a box yielded no points.
@@ -132,7 +140,7 @@ pub fn extract(depth: &DepthFrame, k: &Intrinsics, rgb: &[u8], rgb_w: u32, rgb_h
         return Err(NoCloud::NoValidDepth);
     }
     let component = central_cluster(&kept, bw, bh).ok_or(NoCloud::OnlySupport)?;
-    let mut cloud = Cloud::default();
+    let mut cloud = Cloud { support, ..Cloud::default() };
     for i in component {
         let (u, v) = (x0 + (i % bw) * step, y0 + (i / bw) * step);
         let z = kept[i];
@@ -195,8 +203,20 @@ fn central_cluster(z: &[f32], w: usize, h: usize) -> Option<Vec<usize>> {
 /// Clouds for several answers of one frame. An answer is one box, or the objects' boxes of a
 /// plural answer, whose cloud is their clouds together (one cluster per object: the union box's
 /// centre may well be empty table between them).
+/// A single object's cloud carries its grasp geometry.
 pub fn clouds(depth: &DepthFrame, k: &Intrinsics, rgb: &[u8], rgb_w: u32, rgb_h: u32, answers: impl Iterator<Item = Vec<[f32; 4]>>) -> Vec<Result<Cloud, NoCloud>> {
-    answers.map(|parts| merged(parts.into_iter().map(|b| extract(depth, k, rgb, rgb_w, rgb_h, b)))).collect()
+    answers
+        .map(|parts| match parts.as_slice() {
+            [one] => extract(depth, k, rgb, rgb_w, rgb_h, *one).map(with_grasp),
+            _ => merged(parts.into_iter().map(|b| extract(depth, k, rgb, rgb_w, rgb_h, b))),
+        })
+        .collect()
+}
+
+/// The cloud with its oriented box and supporting plane.
+pub fn with_grasp(mut cloud: Cloud) -> Cloud {
+    cloud.grasp = pose::grasp(&cloud.points, cloud.support.as_ref());
+    cloud
 }
 
 /// The points of every part that has some (each pixel once); the first part's error if none has.

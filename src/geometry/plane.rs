@@ -3,8 +3,8 @@
 use crate::hash::hash32;
 
 /// A plane n·x + d = 0 with unit normal n.
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct Plane {
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Plane {
     /// Unit normal.
     pub n: [f32; 3],
     /// Offset.
@@ -14,10 +14,10 @@ pub(crate) struct Plane {
 fn sub(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
-fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+pub(crate) fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
     [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
-fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
+pub(crate) fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
@@ -32,7 +32,7 @@ impl Plane {
         })
     }
     /// Signed distance.
-    pub(crate) fn distance(&self, p: [f32; 3]) -> f32 {
+    pub fn distance(&self, p: [f32; 3]) -> f32 {
         dot(self.n, p) + self.d
     }
     /// The same plane oriented so the camera (origin) has positive distance.

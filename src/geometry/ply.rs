@@ -45,7 +45,7 @@ mod tests {
 
     #[test]
     fn binary_layout_and_nan_dropping() {
-        let c = Cloud { points: vec![[1.0, 2.0, 3.0], [f32::NAN, 0.0, 1.0]], colours: vec![[9, 8, 7], [1, 1, 1]], pixels: vec![0, 1] };
+        let c = Cloud { points: vec![[1.0, 2.0, 3.0], [f32::NAN, 0.0, 1.0]], colours: vec![[9, 8, 7], [1, 1, 1]], pixels: vec![0, 1], ..Cloud::default() };
         let b = write(&c, PlyFormat::Binary);
         let header_end = b.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
         let header = std::str::from_utf8(&b[..header_end]).unwrap();

@@ -116,6 +116,21 @@ pub struct Object {
     pub bound_center: Vec3,
     /// Radius of that sphere.
     pub bound_radius: f32,
+    /// Its true pose and size, the ground truth of grasp geometry.
+    pub pose: TruePose,
+}
+
+/// Where an object stands and how big it is: the smallest box around its parts above the table,
+/// in the object's own frame (z up, yawed about the table's normal; x is the length the
+/// catalogue builds it along).
+#[derive(Clone, Copy, Debug)]
+pub struct TruePose {
+    /// Centre of the box in the world.
+    pub centre: Vec3,
+    /// Full lengths along the object's own x, y and z.
+    pub extents: Vec3,
+    /// Rotation about the world's z (the table's normal), radians.
+    pub yaw: f32,
 }
 
 fn mat(rgb: Vec3, specular: f32) -> Material {
@@ -235,7 +250,21 @@ pub fn build(cat: &'static Category, colour: Colour, x: f32, y: f32, yaw: f32, r
     });
     let bound_center = (lo_hi.0 + lo_hi.1) * 0.5;
     let bound_radius = parts.iter().map(|p| (p.prim.center - bound_center).length() + p.prim.bound_radius).fold(0.0, f32::max);
-    Object { category: cat, colour, parts, bound_center, bound_radius }
+    let pose = true_pose(&parts, base, yaw);
+    Object { category: cat, colour, parts, bound_center, bound_radius, pose }
+}
+
+/// The box around `parts` above the table (z ≥ 0) in the frame of an object at `base` with `yaw`.
+fn true_pose(parts: &[Part], base: Vec3, yaw: f32) -> TruePose {
+    let rot = Mat3::rot_z(yaw);
+    let (mut lo, mut hi) = (Vec3::new(f32::MAX, f32::MAX, f32::MAX), Vec3::new(f32::MIN, f32::MIN, f32::MIN));
+    for p in parts.iter().flat_map(|p| p.prim.surface_points()) {
+        let l = rot.transpose().apply(p - base);
+        let l = Vec3::new(l.x, l.y, l.z.max(0.0));
+        lo = Vec3::new(lo.x.min(l.x), lo.y.min(l.y), lo.z.min(l.z));
+        hi = Vec3::new(hi.x.max(l.x), hi.y.max(l.y), hi.z.max(l.z));
+    }
+    TruePose { centre: base + rot.apply((lo + hi) * 0.5), extents: hi - lo, yaw }
 }
 
 #[cfg(test)]
@@ -259,5 +288,19 @@ mod tests {
             }
             assert!(o.bound_radius < 0.35, "{} implausibly large", cat.name);
         }
+    }
+
+    #[test]
+    fn a_true_pose_is_the_box_the_catalogue_built() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        let cat = CATEGORIES.iter().find(|c| c.name == "cereal box").unwrap();
+        let o = build(cat, colour(cat.colours[0]), 0.1, -0.2, 0.5, &mut rng);
+        let e = o.pose.extents;
+        // A cereal box is one cube: (0.17-0.21) × (0.06-0.08) × (0.24-0.30), standing at (0.1, -0.2).
+        assert!((0.17..0.21).contains(&e.x) && (0.06..0.08).contains(&e.y) && (0.24..0.30).contains(&e.z), "{e:?}");
+        assert!((o.pose.centre.x - 0.1).abs() < 1e-5 && (o.pose.centre.y + 0.2).abs() < 1e-5 && (o.pose.centre.z - e.z / 2.0).abs() < 1e-5);
+        let ball = CATEGORIES.iter().find(|c| c.name == "ball").unwrap();
+        let b = build(ball, colour(ball.colours[0]), 0.0, 0.0, 1.0, &mut rng);
+        assert!((b.pose.extents.x - b.pose.extents.z).abs() < 1e-3 && (b.pose.extents.x - b.pose.extents.y).abs() < 1e-3, "a sphere is as wide as high: {:?}", b.pose.extents);
     }
 }

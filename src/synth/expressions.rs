@@ -306,7 +306,7 @@ mod tests {
     use super::*;
 
     fn obj(id: u16, cat: &str, colour: &str, u: f32, z: f32) -> ObjectRecord {
-        ObjectRecord { id, category: cat.into(), colour: colour.into(), bbox: [u - 10.0, 100.0, u + 10.0, 140.0], pixels: 800, center_px: [u, 120.0], centroid: [u / 600.0, 0.0, z] }
+        ObjectRecord { id, category: cat.into(), colour: colour.into(), bbox: [u - 10.0, 100.0, u + 10.0, 140.0], pixels: 800, center_px: [u, 120.0], centroid: [u / 600.0, 0.0, z], pose: None }
     }
     fn r(cat: &str, colour: Option<&str>, rel: Option<&str>, lm: Option<&str>, plural: bool) -> Reference {
         Reference { category: cat.into(), colour: colour.map(Into::into), relation: rel.map(Into::into), landmark: lm.map(Into::into), plural }

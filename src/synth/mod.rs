@@ -20,7 +20,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use crate::dataset::{Needs, ObjectRecord, Sample, SceneRecord, TargetKind, FORMAT_VERSION, SAMPLES_FILE, SCENES_FILE};
+use crate::dataset::{Needs, ObjectRecord, PlaneRecord, PoseRecord, Sample, SceneRecord, TargetKind, FORMAT_VERSION, SAMPLES_FILE, SCENES_FILE};
 use scene::{Plan, Style};
 
 /// What to generate.
@@ -131,9 +131,29 @@ fn object_records(r: &render::Render, scene: &scene::Scene) -> Vec<ObjectRecord>
                 pixels: count,
                 center_px: [(center[k].0 / c as f64) as f32, (center[k].1 / c as f64) as f32],
                 centroid: [sum.x / c, sum.y / c, sum.z / c],
+                pose: Some(pose_record(&o.pose, &scene.camera)),
             }
         })
         .collect()
+}
+
+/// An object's true pose in the camera optical frame.
+fn pose_record(p: &catalog::TruePose, camera: &scene::Camera) -> PoseRecord {
+    let to_camera = camera.to_world.transpose();
+    let rot = math::Mat3::rot_z(p.yaw);
+    let [x, y, z] = [math::Vec3::new(1.0, 0.0, 0.0), math::Vec3::new(0.0, 1.0, 0.0), math::Vec3::new(0.0, 0.0, 1.0)].map(|a| {
+        let c = to_camera.apply(rot.apply(a));
+        [c.x, c.y, c.z]
+    });
+    let c = camera.to_camera(p.centre);
+    PoseRecord { centre: [c.x, c.y, c.z], extents: [p.extents.x, p.extents.y, p.extents.z], rotation: crate::geometry::pose::quaternion(x, y, z), yaw: p.yaw }
+}
+
+/// The plane z = 0 the objects stand on, in the camera optical frame.
+fn support_record(camera: &scene::Camera) -> PlaneRecord {
+    let n = camera.to_world.transpose().apply(math::Vec3::new(0.0, 0.0, 1.0));
+    let origin = camera.to_camera(math::Vec3::new(0.0, 0.0, 0.0));
+    PlaneRecord { normal: [n.x, n.y, n.z], offset: -n.dot(origin) }
 }
 
 /// Generates scene `index` of `cfg`: a pure function of (cfg, index).
@@ -184,6 +204,7 @@ pub fn generate_scene(cfg: &SynthConfig, index: usize) -> SceneOutput {
         width: cfg.width,
         height: cfg.height,
         objects: objects.clone(),
+        support_plane: Some(support_record(&sc.camera)),
     };
     // What every query on this scene shares; each query fills in its own phrase and targets.
     let scene_sample = Sample {

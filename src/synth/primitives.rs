@@ -26,6 +26,8 @@ pub struct Primitive {
     pub center: Vec3,
     /// World → local linear map: scale⁻¹ · rotationᵀ.
     to_local: Mat3,
+    /// Local → world linear map (rotation · scale), to place the shape's own points.
+    from_local: Mat3,
     /// Radius of a sphere that encloses the primitive, for cheap culling.
     pub bound_radius: f32,
 }
@@ -47,12 +49,35 @@ impl Primitive {
     pub fn new(shape: Shape, center: Vec3, half: Vec3, rotation: Mat3) -> Self {
         let inv_scale = Mat3::scale(Vec3::new(1.0 / half.x, 1.0 / half.y, 1.0 / half.z));
         let to_local = inv_scale.matmul(rotation.transpose());
+        let from_local = rotation.matmul(Mat3::scale(half));
         let bound_radius = match shape {
             Shape::Sphere | Shape::Bowl => half.max_component(),
             Shape::Cylinder => (half.x.max(half.y).powi(2) + half.z * half.z).sqrt(),
             Shape::Cube => half.length(),
         };
-        Self { shape, center, to_local, bound_radius }
+        Self { shape, center, to_local, from_local, bound_radius }
+    }
+
+    /// World points on the shape's surface dense enough that their extent along any direction
+    /// is the shape's within a fraction of a percent (the true size of an object, for geometry's
+    /// ground truth).
+    pub fn surface_points(&self) -> Vec<Vec3> {
+        let local: Vec<Vec3> = match self.shape {
+            Shape::Cube => (0..8).map(|k| Vec3::new(if k & 1 == 0 { -1.0 } else { 1.0 }, if k & 2 == 0 { -1.0 } else { 1.0 }, if k & 4 == 0 { -1.0 } else { 1.0 })).collect(),
+            Shape::Cylinder => (0..72).flat_map(|k| {
+                let a = (k as f32 * 5.0).to_radians();
+                [Vec3::new(a.cos(), a.sin(), -1.0), Vec3::new(a.cos(), a.sin(), 1.0)]
+            }).collect(),
+            Shape::Sphere | Shape::Bowl => (0..72)
+                .flat_map(|k| (0..=36).map(move |j| (k, j)))
+                .map(|(k, j)| {
+                    let (a, b) = ((k as f32 * 5.0).to_radians(), (j as f32 * 5.0 - 90.0).to_radians());
+                    Vec3::new(a.cos() * b.cos(), a.sin() * b.cos(), b.sin())
+                })
+                .filter(|p| self.shape == Shape::Sphere || p.z <= 0.0)
+                .collect(),
+        };
+        local.into_iter().map(|p| self.center + self.from_local.apply(p)).collect()
     }
 
     /// The nearest hit with `t` in (t_min, t_max), if any. `dir` need not be unit length.

@@ -83,6 +83,12 @@ def main(argv: list[str] | None = None) -> None:
         action=argparse.BooleanOptionalAction,
         help="the COCO detector's class heat-maps as a cue each query selects by its words (default: off; with --init, as the bundle, and --class-cues grows it in)",
     )
+    t.add_argument(
+        "--visual-dropout",
+        type=float,
+        default=0.0,
+        help="withhold the visual features of this share of training queries, so the head also learns to answer from the class cues (modality dropout; default: off)",
+    )
     t.add_argument("--freeze-backbone", action="store_true", help="train everything but the backbone (about 2x faster on a CPU)")
     t.add_argument(
         "--plural-weight",
@@ -259,7 +265,7 @@ def main(argv: list[str] | None = None) -> None:
                 d.attach_tokens("heat", model.class_heat.eval(), f"{pre.key()}_centernet_heat{model.class_heat.grid}_bf16")
         a.run.mkdir(parents=True, exist_ok=True)
         words.save(a.run / "words")
-        cfg = TrainConfig(steps=a.steps, images_per_batch=a.images_per_batch, lr=a.lr, backbone_lr=a.lr / 10, eval_every=a.eval_every, freeze_backbone=a.freeze_backbone, plural_weight=a.plural_weight)
+        cfg = TrainConfig(steps=a.steps, images_per_batch=a.images_per_batch, lr=a.lr, backbone_lr=a.lr / 10, eval_every=a.eval_every, freeze_backbone=a.freeze_backbone, plural_weight=a.plural_weight, visual_dropout=a.visual_dropout)
         start = time.time()
         train(model, data, a.run, cfg, val, device())
         print(f"trained in {time.time() - start:.0f} s")

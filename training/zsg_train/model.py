@@ -406,6 +406,9 @@ class ZSGNet(nn.Module):
         self.gate = nn.Linear(ld, ch) if cfg.language_gate else None
         self.relations = Relations(ch, ld) if cfg.relations else None
         self.plurality = nn.Linear(ld, 1) if cfg.plural_instances else None
+        # Training only: the share of queries whose visual features are withheld (zeroed), so
+        # that the head must also learn to answer from the class cues (modality dropout).
+        self.visual_dropout = 0.0
         self.class_heat, self.cues = (None, None)
         if cfg.class_cues:
             from .centernet import ClassHeat  # reads the detector from its npm package
@@ -474,6 +477,10 @@ class ZSGNet(nn.Module):
                 extra = torch.cat([extra, rel if k == 1 else F.avg_pool2d(rel, k, k, ceil_mode=True)], 1)
             if self.gate is not None:
                 vis = vis * (1 + torch.tanh(self.gate(lang))).view(b, ch, 1, 1)
+            if self.training and self.visual_dropout > 0:
+                if i == 0:
+                    kept = (torch.rand(b, 1, 1, 1, device=f.device) >= self.visual_dropout).to(vis.dtype)
+                vis = vis * kept
             ys = torch.linspace(-1 + 1 / h, 1 - 1 / h, h, device=f.device) if h > 1 else torch.zeros(1, device=f.device)
             xs = torch.linspace(-1 + 1 / w, 1 - 1 / w, w, device=f.device) if w > 1 else torch.zeros(1, device=f.device)
             grid = torch.stack(torch.meshgrid(ys, xs, indexing="ij"), 0).unsqueeze(0).expand(b, 2, h, w)

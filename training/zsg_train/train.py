@@ -40,6 +40,7 @@ class TrainConfig:
     seed: int = 0
     freeze_backbone: bool = False
     plural_weight: float = 1.0  # odds of drawing an image holding a plural query (and the plural in it)
+    visual_dropout: float = 0.0  # share of queries trained with their visual features withheld
 
 
 def lr_factor(step: int, cfg: TrainConfig) -> float:
@@ -92,6 +93,7 @@ def train(
     stream = batches(data, cfg.images_per_batch, rng, augment=True, queries_per_image=cfg.queries_per_image, plural_weight=cfg.plural_weight)
     replayed = batches(replay, cfg.images_per_batch, rng, augment=True, queries_per_image=cfg.queries_per_image, plural_weight=cfg.plural_weight) if replay else None
     model.train()
+    model.visual_dropout = cfg.visual_dropout
     freeze_backbone_bn(model)
     bar = tqdm(total=cfg.steps, initial=step, dynamic_ncols=True, mininterval=5)
     seen, t0, ema = 0, time.time(), None
