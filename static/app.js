@@ -7,7 +7,7 @@ import { OrbitControls } from "/static/OrbitControls.js";
 const $ = (id) => document.getElementById(id);
 const state = { image: null, depth: null, bitmap: null, lastPly: null, live: null };
 // Exposed for tests and curious people: the last answer and the rectangles drawn for it.
-window.zsgDemo = { answer: null, drawn: [], rendered3d: false };
+window.zsgDemo = { answer: null, drawn: [], rendered3d: false, orientedBox: null };
 
 const COLOURS = ["#22d3ee", "#f97316", "#a3e635", "#e879f9", "#facc15"];
 
@@ -135,7 +135,7 @@ $("query-form").addEventListener("submit", async (e) => {
     teachReset();
     if (state.depth && answer.boxes[0]?.cloud) {
       const plyResp = await fetch("/ground?format=ply", { method: "POST", body: form(), headers: auth() });
-      if (plyResp.ok) showCloud(await plyResp.arrayBuffer());
+      if (plyResp.ok) showCloud(await plyResp.arrayBuffer(), answer.boxes[0].cloud.oriented_box);
       else showError(await errorText(plyResp));
     } else {
       $("cloud-panel").hidden = true;
@@ -228,8 +228,20 @@ function parsePly(buf) {
   return { n, pos, col };
 }
 
+// The object's oriented box as a wireframe, in the same flip of the optical frame as the points:
+// a half turn about x, which maps a quaternion (x, y, z, w) to (x, -y, -z, w).
+function orientedBoxLines(box) {
+  const [ex, ey, ez] = box.extents;
+  const lines = new THREE.LineSegments(new THREE.EdgesGeometry(new THREE.BoxGeometry(ex, ey, ez)), new THREE.LineBasicMaterial({ color: 0x35d07f }));
+  const [cx, cy, cz] = box.centre;
+  const [qx, qy, qz, qw] = box.rotation;
+  lines.position.set(cx, -cy, -cz);
+  lines.quaternion.set(qx, -qy, -qz, qw);
+  return lines;
+}
+
 let three = null;
-function showCloud(buf) {
+function showCloud(buf, box) {
   const { n, pos, col } = parsePly(buf);
   const panel = $("cloud-panel");
   panel.hidden = false;
@@ -240,7 +252,7 @@ function showCloud(buf) {
     const controls = new OrbitControls(camera, canvas);
     const scene = new THREE.Scene();
     scene.background = new THREE.Color(0x111111);
-    three = { renderer, camera, controls, scene, points: null };
+    three = { renderer, camera, controls, scene, points: null, box: null };
     controls.addEventListener("change", () => renderer.render(scene, camera));
   }
   const geom = new THREE.BufferGeometry();
@@ -250,6 +262,10 @@ function showCloud(buf) {
   if (three.points) three.scene.remove(three.points);
   three.points = new THREE.Points(geom, new THREE.PointsMaterial({ size: 0.004, vertexColors: true }));
   three.scene.add(three.points);
+  if (three.box) three.scene.remove(three.box);
+  three.box = box ? orientedBoxLines(box) : null;
+  if (three.box) three.scene.add(three.box);
+  window.zsgDemo.orientedBox = box ? { position: three.box.position.toArray(), quaternion: three.box.quaternion.toArray() } : null;
   const { center, radius } = geom.boundingSphere;
   three.controls.target.copy(center);
   three.camera.position.set(center.x, center.y + radius * 0.6, center.z + radius * 3);

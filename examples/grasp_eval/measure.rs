@@ -6,10 +6,10 @@ use zsg_serve::geometry::{self, pose};
 use zsg_serve::synth::{generate_scene, scene::Style, SynthConfig};
 
 /// Objects with fewer visible pixels are too occluded or far to measure a size on.
-pub const MIN_PIXELS: u32 = 400;
+pub(crate) const MIN_PIXELS: u32 = 400;
 
 /// A horizontal extent ratio from which an object's yaw is defined (the "elongated").
-pub const ELONGATED: f32 = 1.5;
+pub(crate) const ELONGATED: f32 = 1.5;
 
 fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
@@ -30,25 +30,25 @@ fn width_along(x: [f32; 3], y: [f32; 3], ex: f32, ey: f32, d: [f32; 3]) -> f32 {
 }
 
 #[derive(Default)]
-pub struct Errors {
+pub(crate) struct Errors {
     /// Angle between the box's z axis and the object's true up (degrees).
-    pub up_deg: Vec<f32>,
+    pub(crate) up_deg: Vec<f32>,
     /// |height above the plane − true height| / true height.
-    pub height: Vec<f32>,
+    pub(crate) height: Vec<f32>,
     /// Relative error of the horizontal extent across the view.
-    pub across: Vec<f32>,
+    pub(crate) across: Vec<f32>,
     /// Relative error of the horizontal extent along the view (|·|), and signed.
-    pub along: Vec<f32>,
-    pub along_signed: Vec<f32>,
+    pub(crate) along: Vec<f32>,
+    pub(crate) along_signed: Vec<f32>,
     /// Angle between the box's x axis and an elongated object's long axis (degrees, mod 180°).
-    pub yaw_deg: Vec<f32>,
+    pub(crate) yaw_deg: Vec<f32>,
     /// Objects measured, and those that gave no cloud or no plane.
-    pub objects: usize,
-    pub no_cloud: usize,
-    pub no_plane: usize,
+    pub(crate) objects: usize,
+    pub(crate) no_cloud: usize,
+    pub(crate) no_plane: usize,
 }
 
-pub fn median(v: &mut [f32]) -> f32 {
+pub(crate) fn median(v: &mut [f32]) -> f32 {
     v.sort_by(f32::total_cmp);
     v.get(v.len() / 2).copied().unwrap_or(f32::NAN)
 }
@@ -83,10 +83,9 @@ impl Errors {
     }
 }
 
-
 /// The errors over every object with at least [`MIN_PIXELS`] visible pixels in `scenes` held-out
 /// tabletop scenes of `seed`, each cut with its ground-truth box.
-pub fn measure(scenes: usize, seed: u64) -> Errors {
+pub(crate) fn measure(scenes: usize, seed: u64) -> Errors {
     let cfg = SynthConfig { scenes, seed, styles: vec![Style::Desk, Style::Kitchen, Style::MeetingRoom, Style::SmallTable], ..SynthConfig::default() };
     let mut e = Errors::default();
     for i in 0..cfg.scenes {

@@ -42,7 +42,7 @@ pub struct Grasp {
 
 /// Points the box is computed from; a larger cloud is thinned evenly (its shape does not change,
 /// and the cost of an answer stays below a millisecond whatever the box's size).
-const MAX_POINTS: usize = 8192;
+const MAX_POINTS: usize = 4096;
 
 /// The outlier filter ranks points by their distance from the cloud's median point and cuts
 /// at the first gap wider than this share of the median distance (or than [`MIN_GAP_M`]) beyond
@@ -120,10 +120,7 @@ fn standing(points: &[[f32; 3]], plane: &Plane) -> Grasp {
     }
     let t = (bottom + top) / 2.0 - plane.d;
     let centre = [0, 1, 2].map(|k| a * e1[k] + b * e2[k] + t * up[k]);
-    Grasp {
-        oriented_box: OrientedBox { centre, extents: [ex, ey, top - bottom], rotation: quaternion(ax, ay, up) },
-        support: Some(Support { normal: up, offset: plane.d, height: top }),
-    }
+    Grasp { oriented_box: OrientedBox { centre, extents: [ex, ey, top - bottom], rotation: quaternion(ax, ay, up) }, support: Some(Support { normal: up, offset: plane.d, height: top }) }
 }
 
 /// `v` with its component along `up` removed, normalised; None when `v` is (nearly) vertical.
@@ -149,8 +146,8 @@ fn smallest_rectangle(flat: &[[f32; 2]]) -> (f32, [f32; 2], [f32; 2]) {
     };
     let degrees = |d: f32| d.to_radians();
     let best_of = |angles: &mut dyn Iterator<Item = f32>| angles.map(|a| (a, span(a))).min_by(|x, y| x.1 .0.total_cmp(&y.1 .0));
-    let Some((coarse, _)) = best_of(&mut (0..30).map(|k| degrees(3.0 * k as f32))) else { return (0.0, [0.0; 2], [0.0; 2]) };
-    let Some((fine, (_, lo, hi))) = best_of(&mut (-6..=6).map(|k| coarse + degrees(0.5 * k as f32))) else { return (0.0, [0.0; 2], [0.0; 2]) };
+    let Some((coarse, _)) = best_of(&mut (0..18).map(|k| degrees(5.0 * k as f32))) else { return (0.0, [0.0; 2], [0.0; 2]) };
+    let Some((fine, (_, lo, hi))) = best_of(&mut (-5..=5).map(|k| coarse + degrees(0.5 * k as f32))) else { return (0.0, [0.0; 2], [0.0; 2]) };
     (fine, lo, hi)
 }
 
@@ -201,16 +198,14 @@ fn eigenvectors(mut a: [[f64; 3]; 3]) -> [[f64; 3]; 3] {
             let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
             let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
             let (c, s) = (1.0 / (t * t + 1.0).sqrt(), t / (t * t + 1.0).sqrt());
-            for k in 0..3 {
-                let (akp, akq) = (a[k][p], a[k][q]);
-                a[k][p] = c * akp - s * akq;
-                a[k][q] = s * akp + c * akq;
+            for row in a.iter_mut() {
+                let (akp, akq) = (row[p], row[q]);
+                row[p] = c * akp - s * akq;
+                row[q] = s * akp + c * akq;
             }
-            for k in 0..3 {
-                let (apk, aqk) = (a[p][k], a[q][k]);
-                a[p][k] = c * apk - s * aqk;
-                a[q][k] = s * apk + c * aqk;
-            }
+            let (rp, rq) = (a[p], a[q]);
+            a[p] = [0, 1, 2].map(|k| c * rp[k] - s * rq[k]);
+            a[q] = [0, 1, 2].map(|k| s * rp[k] + c * rq[k]);
             for row in v.iter_mut() {
                 let (vp, vq) = (row[p], row[q]);
                 row[p] = c * vp - s * vq;
@@ -331,11 +326,13 @@ mod tests {
     fn without_a_plane_the_box_follows_the_points_principal_axes() {
         // A rod along (1, 1, 0)/√2 with a little thickness.
         let d = [std::f32::consts::FRAC_1_SQRT_2, std::f32::consts::FRAC_1_SQRT_2, 0.0];
-        let pts: Vec<[f32; 3]> = (0..2000).map(|i| {
-            let t = i as f32 / 2000.0 * 0.3 - 0.15;
-            let wobble = ((i * 7919) % 13) as f32 / 13.0 * 0.02 - 0.01;
-            [t * d[0] - wobble * d[1], t * d[1] + wobble * d[0], 1.0 + ((i * 104729) % 7) as f32 * 0.002]
-        }).collect();
+        let pts: Vec<[f32; 3]> = (0..2000)
+            .map(|i| {
+                let t = i as f32 / 2000.0 * 0.3 - 0.15;
+                let wobble = ((i * 7919) % 13) as f32 / 13.0 * 0.02 - 0.01;
+                [t * d[0] - wobble * d[1], t * d[1] + wobble * d[0], 1.0 + ((i * 104729) % 7) as f32 * 0.002]
+            })
+            .collect();
         let b = grasp(&pts, None).unwrap().oriented_box;
         let [x, _, _] = axes(b.rotation);
         assert!(dot(x, d).abs() > 0.999, "principal axis {x:?}");

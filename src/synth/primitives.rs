@@ -64,10 +64,12 @@ impl Primitive {
     pub fn surface_points(&self) -> Vec<Vec3> {
         let local: Vec<Vec3> = match self.shape {
             Shape::Cube => (0..8).map(|k| Vec3::new(if k & 1 == 0 { -1.0 } else { 1.0 }, if k & 2 == 0 { -1.0 } else { 1.0 }, if k & 4 == 0 { -1.0 } else { 1.0 })).collect(),
-            Shape::Cylinder => (0..72).flat_map(|k| {
-                let a = (k as f32 * 5.0).to_radians();
-                [Vec3::new(a.cos(), a.sin(), -1.0), Vec3::new(a.cos(), a.sin(), 1.0)]
-            }).collect(),
+            Shape::Cylinder => (0..72)
+                .flat_map(|k| {
+                    let a = (k as f32 * 5.0).to_radians();
+                    [Vec3::new(a.cos(), a.sin(), -1.0), Vec3::new(a.cos(), a.sin(), 1.0)]
+                })
+                .collect(),
             Shape::Sphere | Shape::Bowl => (0..72)
                 .flat_map(|k| (0..=36).map(move |j| (k, j)))
                 .map(|(k, j)| {

@@ -126,6 +126,15 @@ test("upload a sample scene, type a phrase, see the API's box drawn and the 3-D 
     return n;
   });
   assert.ok(lit > 50, `the 3-D view looks blank (${lit} lit pixels)`);
+  // The object's oriented box is drawn where the answer puts it, in the view's flipped frame.
+  const drawnBox = await page.evaluate(() => window.zsgDemo.orientedBox);
+  const ob = api.boxes[0].cloud.oriented_box;
+  assert.ok(ob && drawnBox, "the answer's oriented box is drawn in the 3-D view");
+  const [cx, cy, cz] = ob.centre;
+  const [qx, qy, qz, qw] = ob.rotation;
+  for (const [got, want] of [...drawnBox.position.map((v, i) => [v, [cx, -cy, -cz][i]]), ...drawnBox.quaternion.map((v, i) => [v, [qx, -qy, -qz, qw][i]])]) {
+    assert.ok(Math.abs(got - want) < 1e-5, `drawn box ${JSON.stringify(drawnBox)} vs the answer's ${JSON.stringify(ob)}`);
+  }
   assert.ok((await page.locator("#download").getAttribute("href")).startsWith("blob:"));
   await page.screenshot({ path: `${artifacts}/demo-result.png`, fullPage: true });
   // Server errors appear as readable text on the page.

@@ -265,7 +265,16 @@ def main(argv: list[str] | None = None) -> None:
                 d.attach_tokens("heat", model.class_heat.eval(), f"{pre.key()}_centernet_heat{model.class_heat.grid}_bf16")
         a.run.mkdir(parents=True, exist_ok=True)
         words.save(a.run / "words")
-        cfg = TrainConfig(steps=a.steps, images_per_batch=a.images_per_batch, lr=a.lr, backbone_lr=a.lr / 10, eval_every=a.eval_every, freeze_backbone=a.freeze_backbone, plural_weight=a.plural_weight, visual_dropout=a.visual_dropout)
+        cfg = TrainConfig(
+            steps=a.steps,
+            images_per_batch=a.images_per_batch,
+            lr=a.lr,
+            backbone_lr=a.lr / 10,
+            eval_every=a.eval_every,
+            freeze_backbone=a.freeze_backbone,
+            plural_weight=a.plural_weight,
+            visual_dropout=a.visual_dropout,
+        )
         start = time.time()
         train(model, data, a.run, cfg, val, device())
         print(f"trained in {time.time() - start:.0f} s")

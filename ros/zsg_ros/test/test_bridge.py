@@ -118,15 +118,16 @@ class Listener:
 
     def __init__(self) -> None:
         import rospy
-        from geometry_msgs.msg import PointStamped
+        from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped
         from sensor_msgs.msg import Image, PointCloud2, RegionOfInterest
         from std_msgs.msg import String
 
         self.cv = threading.Condition()
-        self.got: dict[str, list] = {"result": [], "cloud": [], "roi": [], "centroid": [], "annotated": []}
+        self.got: dict[str, list] = {"result": [], "cloud": [], "roi": [], "centroid": [], "pose": [], "extent": [], "annotated": []}
         from rosgraph_msgs.msg import Log
 
-        for name, cls in (("result", String), ("cloud", PointCloud2), ("roi", RegionOfInterest), ("centroid", PointStamped), ("annotated", Image)):
+        topics = (("result", String), ("cloud", PointCloud2), ("roi", RegionOfInterest), ("centroid", PointStamped), ("pose", PoseStamped), ("extent", Vector3Stamped), ("annotated", Image))
+        for name, cls in topics:
             rospy.Subscriber(f"/zsg_bridge/{name}", cls, self.on(name), queue_size=50, buff_size=1 << 24)
         self.got["log"] = []
         rospy.Subscriber("/rosout_agg", Log, lambda m: m.name == "/zsg_bridge" and self.on("log")(m.msg), queue_size=100)
@@ -205,8 +206,8 @@ def test_the_bridge_answers_captions_and_goals_as_post_ground_does_and_survives_
             t, msg = listener.wait("result", n)[n - 1]
             return json.loads(msg.data), t - t0
 
-        def check(result: dict, cloud_msg) -> None:
-            """The node's answer equals POST /ground's on the frame it grounded."""
+        def check(result: dict, cloud_msg) -> dict:
+            """The node's answer equals POST /ground's on the frame it grounded (which it returns)."""
             stamp_ns = result["timestamp_us"] * 1000
             scene = played[player.shown[min(player.shown, key=lambda s: abs(s - stamp_ns))]]
             api = json.loads(post_ground(base, scene["rgb_path"], scene["depth_path"], scene["k"], result["query"], top_k=len(result["boxes"])))
@@ -219,10 +220,21 @@ def test_the_bridge_answers_captions_and_goals_as_post_ground_does_and_survives_
             points = wire.read_cloud_bytes(bytes(cloud_msg.data), cloud_msg.width)
             assert cloud_msg.width == len(ply.xyz) > 0
             assert np.abs(points.xyz - ply.xyz).max() <= 1e-6 and np.array_equal(points.rgb, ply.rgb)
+            return api
+
+        def same_box(pose, extent, box: dict) -> None:
+            """A PoseStamped and Vector3Stamped hold exactly zsg-serve's oriented box."""
+            p, q, v = pose.pose.position, pose.pose.orientation, extent.vector
+            assert np.allclose([p.x, p.y, p.z], box["centre"], atol=1e-6), (p, box)
+            assert np.allclose([q.x, q.y, q.z, q.w], box["rotation"], atol=1e-6), (q, box)
+            assert np.allclose([v.x, v.y, v.z], box["extents"], atol=1e-6), (v, box)
+            assert pose.header.frame_id == extent.header.frame_id == "camera_depth_optical_frame"
 
         first, latency = ask(query, 1)
         assert first["boxes"], first
-        check(first, listener.wait("cloud", 1)[0][1])
+        api = check(first, listener.wait("cloud", 1)[0][1])
+        # ~pose and ~extent are the HTTP answer's oriented box on the same frame.
+        same_box(listener.wait("pose", 1)[0][1], listener.wait("extent", 1)[0][1], api["boxes"][0]["cloud"]["oriented_box"])
         roi = listener.wait("roi", 1)[0][1]
         assert (roi.x_offset, roi.y_offset, roi.width, roi.height) == wire.roi(first["boxes"][0], 640, 480)
         centroid = listener.wait("centroid", 1)[0][1]
@@ -242,7 +254,8 @@ def test_the_bridge_answers_captions_and_goals_as_post_ground_does_and_survives_
         answer = json.loads(res.json)
         assert len(res.boxes) == len(res.scores) == len(answer["boxes"]) >= 1
         assert res.cloud.width > 0 and res.centroid.header.stamp == res.cloud.header.stamp
-        check({**answer, "query": query}, res.cloud)
+        api = check({**answer, "query": query}, res.cloud)
+        same_box(res.pose, res.extent, api["boxes"][0]["cloud"]["oriented_box"])
         # A phrase with no word vector: where the model finds nothing (it may still answer some
         # frame with confidence), the result has no cloud and a centroid no client can mistake for
         # a point (test_wire.py checks that centroid on its own).
@@ -252,6 +265,7 @@ def test_the_bridge_answers_captions_and_goals_as_post_ground_does_and_survives_
         if not res.found:
             assert res.cloud.width == 0, json.loads(res.json)
             assert all(np.isnan(v) for v in (res.centroid.point.x, res.centroid.point.y, res.centroid.point.z)), res.centroid
+            assert np.isnan(res.pose.pose.position.x) and np.isnan(res.pose.pose.orientation.w) and np.isnan(res.extent.vector.x), res.pose
         # Latency from caption to published result, frames at 30 Hz.
         latencies = [latency]
         for i in range(49):

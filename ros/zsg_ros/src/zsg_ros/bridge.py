@@ -9,8 +9,10 @@ zsg-serve over one WebSocket stream (`zsg_ros.link`: newest frame only, reconnec
 `on_query` mode (the default, the paper's) a caption grounds the newest frame; in `continuous`
 mode every frame is grounded with the last caption. Each answer is published on `~result`
 (the answer as JSON), `~roi` (the best box), `~annotated` (the frame with its boxes), `~cloud`
-(the best box's object as x y z rgb, in the depth image's frame and stamp) and `~centroid`. The
-action `~ground` (`zsg_ros/Ground`) answers one phrase with all of these."""
+(the best box's object as x y z rgb, in the depth image's frame and stamp), `~centroid`, `~pose`
+(the object's oriented box: centre and rotation, z up along the plane it stands on) and
+`~extent` (that box's lengths along its own axes). The action `~ground` (`zsg_ros/Ground`)
+answers one phrase with all of these."""
 
 from __future__ import annotations
 
@@ -23,7 +25,7 @@ import actionlib
 import message_filters
 import numpy as np
 import rospy
-from geometry_msgs.msg import PointStamped
+from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2, PointField, RegionOfInterest
 from std_msgs.msg import String
 
@@ -40,6 +42,24 @@ def nan_point(header) -> PointStamped:
     p = PointStamped(header=header)
     p.point.x = p.point.y = p.point.z = float("nan")
     return p
+
+
+def nan_pose(header) -> tuple[PoseStamped, Vector3Stamped]:
+    """A pose and extent that say "none" (NaN everywhere), as `nan_point` does."""
+    pose, extent = PoseStamped(header=header), Vector3Stamped(header=header)
+    o, q, v = pose.pose.position, pose.pose.orientation, extent.vector
+    o.x = o.y = o.z = q.x = q.y = q.z = q.w = v.x = v.y = v.z = float("nan")
+    return pose, extent
+
+
+def oriented_box(header, box: dict) -> tuple[PoseStamped, Vector3Stamped]:
+    """zsg-serve's `oriented_box` (centre, rotation as x y z w, extents) as ROS messages."""
+    pose, extent = PoseStamped(header=header), Vector3Stamped(header=header)
+    o, q, v = pose.pose.position, pose.pose.orientation, extent.vector
+    o.x, o.y, o.z = (float(c) for c in box["centre"])
+    q.x, q.y, q.z, q.w = (float(c) for c in box["rotation"])
+    v.x, v.y, v.z = (float(c) for c in box["extents"])
+    return pose, extent
 
 
 @dataclass
@@ -61,6 +81,8 @@ class Answer:
     confidences: list[float]
     cloud: PointCloud2 | None
     centroid: PointStamped | None
+    pose: PoseStamped | None
+    extent: Vector3Stamped | None
 
 
 class Bridge:
@@ -93,6 +115,8 @@ class Bridge:
         self.pub_annotated = rospy.Publisher("~annotated", Image, queue_size=2)
         self.pub_cloud = rospy.Publisher("~cloud", PointCloud2, queue_size=2)
         self.pub_centroid = rospy.Publisher("~centroid", PointStamped, queue_size=10)
+        self.pub_pose = rospy.Publisher("~pose", PoseStamped, queue_size=10)
+        self.pub_extent = rospy.Publisher("~extent", Vector3Stamped, queue_size=10)
         self.link = Link(self.server, rospy.get_param("~api_key", "") or None, settings, self.on_result, self.log, self.timeout_s)
         rospy.on_shutdown(self.link.close)
         image_type = CompressedImage if self.compressed else Image
@@ -183,6 +207,7 @@ class Bridge:
             res.cloud = a.cloud
         # No point a client could reach for: NaN, not the camera's origin, when there is no cloud.
         res.centroid = a.centroid if a.centroid is not None else nan_point(res.cloud.header)
+        res.pose, res.extent = (a.pose, a.extent) if a.pose is not None and a.extent is not None else nan_pose(res.cloud.header)
         self.action.set_succeeded(res)
 
     # ------------------------------------------------------------------ answers out
@@ -197,7 +222,7 @@ class Bridge:
         rois = [region(*wire.roi(b, w, h)) for b in boxes]
         scores = [float(b["score"]) for b in boxes]
         confidences = [float(b["confidence"]) for b in boxes if b.get("confidence") is not None]
-        cloud = centroid = None
+        cloud = centroid = pose = extent = None
         header = (sent.depth_header or sent.rgb_header) if sent is not None else None
         if ply is not None and header is not None:
             c = wire.parse_ply(ply)
@@ -206,7 +231,9 @@ class Bridge:
         if boxes and boxes[0].get("cloud") and header is not None:
             centroid = PointStamped(header=header)
             centroid.point.x, centroid.point.y, centroid.point.z = (float(v) for v in boxes[0]["cloud"]["centroid"])
-        return Answer(rois, scores, confidences, cloud, centroid)
+            if boxes[0]["cloud"].get("oriented_box"):
+                pose, extent = oriented_box(header, boxes[0]["cloud"]["oriented_box"])
+        return Answer(rois, scores, confidences, cloud, centroid, pose, extent)
 
     def on_result(self, result: dict, ply: bytes | None, _req: Request | None) -> None:
         """Publishes every answer, whether a caption, a goal or continuous mode asked for it."""
@@ -218,6 +245,9 @@ class Bridge:
             self.pub_cloud.publish(a.cloud)
         if a.centroid is not None:
             self.pub_centroid.publish(a.centroid)
+        if a.pose is not None and a.extent is not None:
+            self.pub_pose.publish(a.pose)
+            self.pub_extent.publish(a.extent)
         if self.pub_annotated.get_num_connections() > 0:
             self.publish_annotated(result)
 
