@@ -7,7 +7,12 @@ services:
       - "8080:8080"
     environment:
       ZSG_LOG: info
-      # ZSG_API_KEY: change-me   # require a bearer token on the inference routes
+      # The grounding key (give it to robots and the ROS node) and the admin key (fine-tuning,
+      # reloading, rolling back, writing captures: operators only), from the shell or a .env file
+      # kept out of git. The container listens beyond loopback: without an admin key,
+      # administration is off (403).
+      ZSG_API_KEY: ${ZSG_API_KEY:-}
+      ZSG_ADMIN_KEY: ${ZSG_ADMIN_KEY:-}
     read_only: true
     volumes:
       - zsg-data:/var/lib/zsg   # captured samples (the image serves; it does not fine-tune: README)

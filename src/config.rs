@@ -176,9 +176,22 @@ pub struct ServeArgs {
     /// Origins allowed by CORS, comma-separated (`*` for any); empty keeps CORS closed.
     #[arg(long, env = "ZSG_CORS_ORIGINS", value_delimiter = ',', default_value = "")]
     pub cors_origins: Vec<String>,
-    /// Bearer token required on inference routes (unset: open).
+    /// Bearer token of grounding: `/ground`, `/ws`, reading `/captures` (unset: open).
     #[arg(long, env = "ZSG_API_KEY", hide_env_values = true)]
     pub api_key: Option<String>,
+    /// Bearer token of administration: writing and deleting captures, `/finetune`,
+    /// `/model/reload`, `/model/rollback` (it opens grounding too). Unset on a server that listens
+    /// beyond loopback: administration is off (403); on loopback it is as open as grounding.
+    #[arg(long, env = "ZSG_ADMIN_KEY", hide_env_values = true)]
+    pub admin_key: Option<String>,
+    /// Directories whose bundles `/model/reload` may load, `:`-separated (default: the serving
+    /// bundle's parent and ZSG_FINETUNE_DIR).
+    #[arg(long, env = "ZSG_BUNDLE_ROOTS", value_delimiter = ':')]
+    pub bundle_roots: Vec<std::path::PathBuf>,
+    /// Directories whose datasets `/finetune` may name as its `holdout`, `:`-separated
+    /// (default: ZSG_CAPTURE_DIR).
+    #[arg(long, env = "ZSG_DATASET_ROOTS", value_delimiter = ':')]
+    pub dataset_roots: Vec<std::path::PathBuf>,
     /// Seconds in-flight requests get to finish after SIGTERM/SIGINT.
     #[arg(long, env = "ZSG_SHUTDOWN_TIMEOUT_S", default_value_t = 10)]
     pub shutdown_timeout_s: u64,

@@ -29,7 +29,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Serve the HTTP API (POST /ground, /docs, /metrics, ...).
-    Serve(ServeArgs),
+    Serve(Box<ServeArgs>),
     /// Ground one phrase in one image file and print the same JSON as POST /ground.
     Ground(GroundArgs),
     /// Render a synthetic RGB-D tabletop dataset with referring expressions.
@@ -114,9 +114,10 @@ struct FinetuneArgs {
     /// The server's base URL.
     #[arg(long, env = "ZSG_SERVER", default_value = "http://127.0.0.1:8080")]
     server: String,
-    /// The server's bearer token (its ZSG_API_KEY), when it has one.
-    #[arg(long, env = "ZSG_API_KEY", hide_env_values = true)]
-    api_key: Option<String>,
+    /// The server's administration token (its ZSG_ADMIN_KEY), when it has one: fine-tuning is
+    /// administration.
+    #[arg(long, env = "ZSG_ADMIN_KEY", hide_env_values = true)]
+    admin_key: Option<String>,
     /// Fine-tuning steps (default: the server's).
     #[arg(long)]
     steps: Option<usize>,
@@ -330,7 +331,7 @@ fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
 fn finetune_cmd(a: FinetuneArgs) -> anyhow::Result<()> {
     use zsg_serve::remote::{self, JobOptions, Outcome, Remote};
     anyhow::ensure!(a.poll_s.is_finite() && a.poll_s > 0.0, "--poll-s must be a positive number of seconds");
-    let remote = Remote::new(&a.server, a.api_key)?;
+    let remote = Remote::new(&a.server, a.admin_key)?;
     let opts = JobOptions { steps: a.steps, holdout_every: a.holdout_every, replay_scenes: a.replay_scenes, holdout: a.holdout };
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     match runtime.block_on(remote::finetune(&remote, &opts, a.detach, Duration::from_secs_f64(a.poll_s)))? {
@@ -355,7 +356,7 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Serve(a) => {
             zsg_serve::allocator::tune_and_reexec();
-            tokio::runtime::Runtime::new()?.block_on(zsg_serve::server::run(a))
+            tokio::runtime::Runtime::new()?.block_on(zsg_serve::server::run(*a))
         }
         Command::Ground(a) => ground_cmd(a),
         Command::Synth(a) => synth_cmd(a),

@@ -83,7 +83,7 @@ impl Remote {
             return Ok(value);
         }
         let said = value["error"].as_str().map(str::to_string).unwrap_or_else(|| value.to_string());
-        let hint = if status == reqwest::StatusCode::UNAUTHORIZED { " (give the server's ZSG_API_KEY with --api-key)" } else { "" };
+        let hint = if status == reqwest::StatusCode::UNAUTHORIZED { " (give the server's ZSG_ADMIN_KEY with --admin-key, or set ZSG_ADMIN_KEY)" } else { "" };
         anyhow::bail!("{method} {path}: {status}: {said}{hint}")
     }
 

@@ -8,6 +8,8 @@ use std::time::Duration;
 
 use anyhow::Context;
 
+use crate::api::access::{Access, Administration};
+use crate::api::roots::Roots;
 use crate::api::{self, AppState};
 use crate::batcher::BatchConfig;
 use crate::bundle::BundleError;
@@ -57,6 +59,18 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
     let models = Arc::new(Models::new(handle.clone(), bundle.clone(), settings, metrics.clone()));
     let captures = Arc::new(CaptureStore::new(args.capture_dir.clone(), CaptureLimits { max_samples: args.capture_max_samples, max_bytes: args.capture_max_mib << 20 }));
     let ready = Arc::new(AtomicBool::new(false));
+    let listener = tokio::net::TcpListener::bind((args.host.as_str(), args.port)).await.with_context(|| format!("cannot bind {}:{}", args.host, args.port))?;
+    let addr = listener.local_addr()?;
+    let access = Access::new(args.api_key.clone(), args.admin_key.clone(), !addr.ip().is_loopback());
+    if access.administration() == Administration::Off {
+        tracing::warn!(
+            "administration is off: the server listens on {addr}, beyond loopback, and ZSG_ADMIN_KEY is not set; captures cannot be written or deleted, nor models fine-tuned, reloaded or rolled back"
+        );
+        eprintln!("zsg: administration is off (listening on {addr} without ZSG_ADMIN_KEY): set ZSG_ADMIN_KEY to fine-tune, reload or roll back models and to write captures");
+    }
+    let non_empty = |dirs: &[std::path::PathBuf], default: Vec<std::path::PathBuf>| if dirs.iter().all(|d| d.as_os_str().is_empty()) { default } else { dirs.to_vec() };
+    let bundle_roots = non_empty(&args.bundle_roots, vec![bundle.dir.parent().map(std::path::Path::to_path_buf).unwrap_or_default(), args.finetune_dir.clone()]);
+    let dataset_roots = non_empty(&args.dataset_roots, vec![args.capture_dir.clone()]);
     let state = Arc::new(AppState {
         ready: ready.clone(),
         models: models.clone(),
@@ -83,7 +97,9 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
         captures,
         uploads: MemoryBudget::new(args.upload_budget_mib << 20, "ZSG_UPLOAD_BUDGET_MIB"),
         limits: Limits { body_bytes: args.body_limit, image_pixels: args.max_pixels, ..Limits::default() },
-        api_key: args.api_key.clone().filter(|k| !k.is_empty()),
+        access,
+        bundle_roots: Roots::new(&bundle_roots, "ZSG_BUNDLE_ROOTS"),
+        dataset_roots: Roots::new(&dataset_roots, "ZSG_DATASET_ROOTS"),
         ws: crate::api::ws::WsConfig {
             max_connections: args.max_ws.max(1),
             max_message_bytes: args.ws_max_message,
@@ -94,8 +110,6 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
         ws_slots: Arc::new(tokio::sync::Semaphore::new(args.max_ws.max(1))),
         shutdown: tokio::sync::broadcast::channel(1).0,
     });
-    let listener = tokio::net::TcpListener::bind((args.host.as_str(), args.port)).await.with_context(|| format!("cannot bind {}:{}", args.host, args.port))?;
-    let addr = listener.local_addr()?;
     println!("zsg serving {} on http://{addr} (docs at http://{addr}/docs)", bundle.version);
 
     // Warm-up: one real inference through the batcher before reporting ready.

@@ -394,8 +394,11 @@ $("live").addEventListener("click", () => (state.live ? stopLive() : startLive()
 // After an answer: keep it as a sample when it is right, or drag the right box when it is not.
 let dragBox = null;
 
+// Set from /info: a server beyond loopback without an admin key refuses every teaching route.
+let teachingOff = false;
+
 function teachReset() {
-  $("teach").hidden = !window.zsgDemo.answer;
+  $("teach").hidden = !window.zsgDemo.answer || teachingOff;
   $("save-box").hidden = true;
   $("view").classList.remove("drawing");
   $("teach-status").textContent = "";
@@ -480,6 +483,7 @@ async function loadCaptures() {
     const del = document.createElement("button");
     del.textContent = "Delete";
     del.setAttribute("aria-label", `Delete sample ${s.id}`);
+    del.disabled = teachingOff;
     del.addEventListener("click", async () => {
       await fetch(`/captures/${s.id}`, { method: "DELETE", headers: auth() });
       await loadCaptures();
@@ -525,6 +529,12 @@ $("finetune").addEventListener("click", async () => {
 async function loadInfo() {
   try {
     const info = await (await fetch("/info")).json();
+    teachingOff = info.administration === "off";
+    window.zsgDemo.teachingOff = teachingOff;
+    $("teach-off").hidden = !teachingOff;
+    $("finetune").disabled = teachingOff;
+    $("live-capture").disabled = teachingOff;
+    if (teachingOff) teachReset();
     $("model").textContent = `model ${info.model} · ${info.input_size.join("×")} input · CLAHE ${info.clahe ? "on" : "off"}`;
   } catch {
     $("model").textContent = "model info unavailable";

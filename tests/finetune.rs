@@ -171,7 +171,16 @@ fn zsg_finetune_follows_a_job_to_its_end_and_exits_by_what_became_of_it() {
     let check = tmp.path().join("check");
     std::fs::create_dir_all(&check).unwrap();
     std::fs::write(check.join("samples.jsonl"), "").unwrap();
-    let s = Server::start(&["--train-python", trainer.to_str().unwrap(), "--capture-dir", tmp.path().join("c").to_str().unwrap(), "--finetune-dir", tmp.path().join("jobs").to_str().unwrap()]);
+    let s = Server::start(&[
+        "--train-python",
+        trainer.to_str().unwrap(),
+        "--capture-dir",
+        tmp.path().join("c").to_str().unwrap(),
+        "--finetune-dir",
+        tmp.path().join("jobs").to_str().unwrap(),
+        "--dataset-roots",
+        check.to_str().unwrap(),
+    ]);
     let (code, stdout, stderr) = finetune_cli(&s, &["--steps", "7", "--holdout", check.to_str().unwrap()]);
     assert_eq!(code, Some(0), "{stderr}");
     let end: Value = serde_json::from_str(stdout.trim()).unwrap();
@@ -189,8 +198,13 @@ fn zsg_finetune_follows_a_job_to_its_end_and_exits_by_what_became_of_it() {
     let started: Value = serde_json::from_str(stdout.trim()).unwrap();
     assert_eq!(started["state"], "running", "{started}");
     std::thread::sleep(Duration::from_millis(500));
-    // A check set that is not a dataset is refused before anything starts, with the reason.
+    // A check set outside the dataset roots, or not a dataset, is refused before anything
+    // starts, with the reason.
     let (code, _, stderr) = finetune_cli(&s, &["--holdout", "/nonexistent"]);
+    assert_eq!(code, Some(1));
+    assert!(stderr.contains("422") && stderr.contains("must lie inside") && stderr.contains("ZSG_DATASET_ROOTS"), "{stderr}");
+    std::fs::create_dir_all(check.join("empty")).unwrap();
+    let (code, _, stderr) = finetune_cli(&s, &["--holdout", check.join("empty").to_str().unwrap()]);
     assert_eq!(code, Some(1));
     assert!(stderr.contains("422") && stderr.contains("holds no samples.jsonl"), "{stderr}");
 }

@@ -559,3 +559,88 @@ async fn an_option_sent_in_the_query_string_is_refused_saying_it_is_a_form_field
     let r = client().post(s.url("/ground?format=json&box=0")).multipart(form(square(), "mug")).send().await.unwrap();
     assert_eq!(r.status().as_u16(), 200);
 }
+
+/// Every guarded route with a request that changes nothing: (method, path, body, administration?).
+const GUARDED: &[(&str, &str, &str, bool)] = &[
+    ("POST", "/ground", "", false),
+    ("GET", "/ws", "", false),
+    ("GET", "/captures", "", false),
+    ("GET", "/captures/nope", "", false),
+    ("GET", "/captures/nope/image", "", false),
+    ("POST", "/captures", "", true),
+    ("DELETE", "/captures/nope", "", true),
+    ("POST", "/finetune", r#"{"steps":0}"#, true),
+    ("GET", "/finetune", "", true),
+    ("DELETE", "/finetune", "", true),
+    ("POST", "/model/reload", r#"{"dir":"/no/such/bundle"}"#, true),
+    ("POST", "/model/rollback", "", true),
+];
+
+/// The status and error type of each guarded route asked with `key`.
+async fn guarded(s: &Server, key: Option<&str>) -> Vec<(&'static str, &'static str, u16, String)> {
+    let mut out = Vec::new();
+    for &(method, path, body, _) in GUARDED {
+        let mut r = client().request(method.parse().unwrap(), s.url(path)).header("content-type", "application/json").body(body);
+        if let Some(k) = key {
+            r = r.bearer_auth(k);
+        }
+        let r = r.send().await.unwrap();
+        let status = r.status().as_u16();
+        let kind = r.json::<Value>().await.ok().and_then(|v| v["error_type"].as_str().map(str::to_string)).unwrap_or_default();
+        out.push((method, path, status, kind));
+    }
+    out
+}
+
+/// Whether each answer is what `want` (given the route's role) says: "open" = past the guard.
+fn roles_hold(answers: &[(&str, &str, u16, String)], want: impl Fn(bool) -> &'static str) {
+    for ((method, path, status, kind), &(.., admin)) in answers.iter().zip(GUARDED) {
+        let got = match (*status, kind.as_str()) {
+            (401, "unauthorized") => "401",
+            (403, "forbidden") => "403 forbidden",
+            (403, "administration_off") => "403 off",
+            (401 | 403, other) => panic!("{method} {path}: {status} {other}"),
+            _ => "open",
+        };
+        assert_eq!(got, want(admin), "{method} {path} answered {status} {kind}");
+    }
+}
+
+#[tokio::test]
+async fn each_role_opens_its_own_routes_and_the_grounding_key_opens_no_administration() {
+    let s = Server::start(&["--api-key", "ground-key", "--admin-key", "admin-key"]);
+    roles_hold(&guarded(&s, None).await, |_| "401");
+    roles_hold(&guarded(&s, Some("wrong")).await, |_| "401");
+    roles_hold(&guarded(&s, Some("ground-key")).await, |admin| if admin { "403 forbidden" } else { "open" });
+    roles_hold(&guarded(&s, Some("admin-key")).await, |_| "open");
+    let metrics = client().get(s.url("/metrics")).send().await.unwrap().text().await.unwrap();
+    assert!(metrics.contains(r#"zsg_requests_total{outcome="forbidden",route="model/reload"} 1"#), "{metrics}");
+}
+
+#[tokio::test]
+async fn beyond_loopback_without_an_admin_key_administration_is_off_and_grounding_is_not() {
+    let s = Server::start(&["--host", "0.0.0.0"]);
+    roles_hold(&guarded(&s, None).await, |admin| if admin { "403 off" } else { "open" });
+    roles_hold(&guarded(&s, Some("anything")).await, |admin| if admin { "403 off" } else { "open" });
+    let info: Value = client().get(s.url("/info")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(info["administration"], "off");
+    let r = client().post(s.url("/model/rollback")).send().await.unwrap();
+    assert!(r.json::<Value>().await.unwrap()["error"].as_str().unwrap().contains("ZSG_ADMIN_KEY"));
+}
+
+#[tokio::test]
+async fn beyond_loopback_the_admin_key_opens_administration() {
+    let s = Server::start(&["--host", "0.0.0.0", "--admin-key", "admin-key"]);
+    roles_hold(&guarded(&s, None).await, |admin| if admin { "401" } else { "open" });
+    roles_hold(&guarded(&s, Some("admin-key")).await, |_| "open");
+    let info: Value = client().get(s.url("/info")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(info["administration"], "key");
+}
+
+#[tokio::test]
+async fn on_loopback_without_keys_everything_is_open_as_before() {
+    let s = Server::start(&[]);
+    roles_hold(&guarded(&s, None).await, |_| "open");
+    let info: Value = client().get(s.url("/info")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(info["administration"], "open");
+}

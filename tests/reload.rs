@@ -27,7 +27,7 @@ async fn info(s: &Server) -> Value {
 
 #[tokio::test]
 async fn a_new_bundle_goes_into_service_under_load_without_a_failed_request_and_rolls_back() {
-    let s = Server::start(&[]);
+    let s = Server::start(&["--bundle-roots", std::env::temp_dir().to_str().unwrap()]);
     let old = info(&s).await["model"].as_str().unwrap().to_string();
     assert!(old.starts_with("zsg-fixture@"), "{old}");
     let renamed = edited_fixture(|m| m["name"] = "zsg-fixture-tuned".into());
@@ -68,7 +68,7 @@ async fn a_new_bundle_goes_into_service_under_load_without_a_failed_request_and_
 
 #[tokio::test]
 async fn a_bundle_that_cannot_serve_is_refused_with_the_reason_and_the_old_model_answers_on() {
-    let s = Server::start(&[]);
+    let s = Server::start(&["--bundle-roots", std::env::temp_dir().to_str().unwrap()]);
     let old = info(&s).await["model"].as_str().unwrap().to_string();
     let truncated = edited_fixture(|_| {});
     let graph = truncated.path().join("model.onnx");
@@ -93,4 +93,36 @@ async fn a_bundle_that_cannot_serve_is_refused_with_the_reason_and_the_old_model
     let r = client().post(s.url("/model/rollback")).send().await.unwrap();
     assert_eq!(r.status().as_u16(), 409, "nothing to roll back to");
     assert_eq!(r.json::<Value>().await.unwrap()["error_type"], "no_previous_model");
+}
+
+#[tokio::test]
+async fn reload_names_only_bundles_inside_the_bundle_roots_and_says_nothing_of_what_lies_outside() {
+    let roots = tempfile::tempdir().unwrap();
+    let good = roots.path().join("good");
+    let renamed = edited_fixture(|m| m["name"] = "zsg-fixture-inside".into());
+    std::fs::rename(renamed.path(), &good).unwrap(); // both under the temporary directory
+    let outside = edited_fixture(|m| m["name"] = "zsg-fixture-outside".into());
+    std::os::unix::fs::symlink(outside.path(), roots.path().join("link")).unwrap();
+    let s = Server::start(&["--bundle-roots", roots.path().to_str().unwrap()]);
+    let old = info(&s).await["model"].as_str().unwrap().to_string();
+    let escapes = [
+        format!("{}/../{}", roots.path().display(), outside.path().file_name().unwrap().to_string_lossy()),
+        outside.path().display().to_string(),
+        "/etc".into(),
+        "/no/such/place".into(),
+        roots.path().join("link").display().to_string(),
+    ];
+    let mut said = Vec::new();
+    for dir in &escapes {
+        let (st, body) = reload(&s, json!({ "dir": dir })).await;
+        assert_eq!((st, body["error_type"].as_str()), (422, Some("invalid_field")), "{dir}: {body}");
+        said.push(body["error"].as_str().unwrap().to_string());
+    }
+    // A real bundle, /etc, a missing path and a symlink out all get the same words: nothing
+    // tells a client what exists outside the roots.
+    assert!(said.iter().all(|w| w == &said[0] && w.contains("ZSG_BUNDLE_ROOTS")), "{said:#?}");
+    assert_eq!(info(&s).await["model"].as_str(), Some(old.as_str()), "no refused path was loaded");
+    let (st, body) = reload(&s, json!({ "dir": good })).await;
+    assert_eq!(st, 200, "{body}");
+    assert!(body["model"].as_str().unwrap().starts_with("zsg-fixture-inside@"), "{body}");
 }

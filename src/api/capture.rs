@@ -77,7 +77,8 @@ pub(crate) async fn on_disk<T: Send + 'static>(store: &Arc<CaptureStore>, f: imp
     responses(
         (status = 201, description = "Stored; the sample as recorded", body = CapturedSample),
         (status = 400, description = "Malformed form", body = ErrorBody),
-        (status = 401, description = "Missing or wrong bearer token (when ZSG_API_KEY is set)", body = ErrorBody),
+        (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+        (status = 403, description = "Not an administrator's key, or administration is off (a server beyond loopback without ZSG_ADMIN_KEY)", body = ErrorBody),
         (status = 409, description = "The capture set is at its limit (ZSG_CAPTURE_MAX_SAMPLES, ZSG_CAPTURE_MAX_MIB)", body = ErrorBody),
         (status = 413, description = "Body or frame over its limit", body = ErrorBody),
         (status = 422, description = "Unreadable frame, boxes outside it, depth that is not a registered 16-bit PNG, bad query", body = ErrorBody),
@@ -167,6 +168,7 @@ pub(crate) async fn image(State(app): State<Arc<AppState>>, id: Result<Path<Stri
 #[utoipa::path(delete, path = "/captures/{id}", tag = "few-shot", params(("id" = String, Path, description = "The sample's id")), responses(
     (status = 204, description = "Deleted"),
     (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+    (status = 403, description = "Not an administrator's key, or administration is off (a server beyond loopback without ZSG_ADMIN_KEY)", body = ErrorBody),
     (status = 404, description = "No such sample", body = ErrorBody),
     (status = 503, description = "The capture directory cannot be written", body = ErrorBody),
 ), security((), ("bearer" = [])))]

@@ -53,6 +53,8 @@ pub(crate) enum ErrorType {
     NotReady,
     InferenceFailed,
     Unauthorized,
+    Forbidden,
+    AdministrationOff,
     NotFound,
     MethodNotAllowed,
     NotAWebsocket,
@@ -95,6 +97,8 @@ impl ErrorType {
             Self::NotReady => "not_ready",
             Self::InferenceFailed => "inference_failed",
             Self::Unauthorized => "unauthorized",
+            Self::Forbidden => "forbidden",
+            Self::AdministrationOff => "administration_off",
             Self::NotFound => "not_found",
             Self::MethodNotAllowed => "method_not_allowed",
             Self::NotAWebsocket => "not_a_websocket",
@@ -142,8 +146,14 @@ pub(crate) enum ApiError {
     #[error("no query is set: name the phrase in the capture or send {{\"type\":\"config\",\"query\":\"the red mug\"}} first")]
     NeedsQuery,
     /// Missing or wrong bearer token.
-    #[error("missing or wrong API key: send the header `Authorization: Bearer <key>` (the server's ZSG_API_KEY)")]
+    #[error("missing or wrong API key: send the header `Authorization: Bearer <key>` (the server's ZSG_API_KEY to ground, its ZSG_ADMIN_KEY to administer)")]
     Unauthorized,
+    /// The grounding key on an administration route.
+    #[error("this key may ground but not administer: administration (captures written or deleted, /finetune, /model/reload, /model/rollback) takes the server's ZSG_ADMIN_KEY as `Authorization: Bearer <key>`")]
+    NotAdministrator,
+    /// An administration route on a server reachable beyond loopback that has no admin key.
+    #[error("administration is off: this server listens beyond loopback and has no ZSG_ADMIN_KEY, so nobody may change its model, captures or training; set ZSG_ADMIN_KEY on the server and send it as `Authorization: Bearer <key>`")]
+    AdministrationOff,
     /// Model not loaded yet, or shutting down.
     #[error("the model is not ready (starting up or shutting down); retry shortly")]
     NotReady,
@@ -191,6 +201,7 @@ impl ApiError {
             ApiError::Batch(BatchError::Closed) | ApiError::NotReady | ApiError::TooManyStreams(_) => StatusCode::SERVICE_UNAVAILABLE,
             ApiError::Batch(BatchError::Model(_) | BatchError::Panicked(_)) | ApiError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
             ApiError::Unauthorized => StatusCode::UNAUTHORIZED,
+            ApiError::NotAdministrator | ApiError::AdministrationOff => StatusCode::FORBIDDEN,
             ApiError::NotFound => StatusCode::NOT_FOUND,
             ApiError::MethodNotAllowed(_) => StatusCode::METHOD_NOT_ALLOWED,
             ApiError::NotAWebsocket(_) => StatusCode::UPGRADE_REQUIRED,
@@ -242,6 +253,8 @@ impl ApiError {
             ApiError::Batch(BatchError::Closed) | ApiError::NotReady => T::NotReady,
             ApiError::Batch(BatchError::Model(_)) => T::InferenceFailed,
             ApiError::Unauthorized => T::Unauthorized,
+            ApiError::NotAdministrator => T::Forbidden,
+            ApiError::AdministrationOff => T::AdministrationOff,
             ApiError::NotFound => T::NotFound,
             ApiError::MethodNotAllowed(_) => T::MethodNotAllowed,
             ApiError::NotAWebsocket(_) => T::NotAWebsocket,
@@ -274,6 +287,7 @@ impl ApiError {
             ApiError::Input(InputError::PayloadTooLarge { limit: 32 * 1024 * 1024 }),
             ApiError::Input(InputError::InvalidImage("unrecognised format; send PNG or JPEG".into())),
             ApiError::Unauthorized,
+            ApiError::AdministrationOff,
             ApiError::NotFound,
             ApiError::MethodNotAllowed("PUT".into()),
             ApiError::Batch(BatchError::QueueFull { capacity: 64, retry_after_s: 1 }),

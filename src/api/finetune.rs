@@ -31,7 +31,7 @@ pub(crate) struct StartJob {
     #[schema(minimum = 0, maximum = 5000)]
     pub replay_scenes: Option<usize>,
     /// A dataset directory on the server (format v1, e.g. samples kept aside from the same
-    /// domain) to check the result on; every captured sample then trains. Default: held-out
+    /// domain), inside one of its dataset roots (`ZSG_DATASET_ROOTS`), to check the result on; every captured sample then trains. Default: held-out
     /// captures, which with few samples can only show large changes.
     pub holdout: Option<String>,
 }
@@ -40,6 +40,7 @@ pub(crate) struct StartJob {
 #[utoipa::path(post, path = "/finetune", tag = "few-shot", request_body(content = StartJob, description = "`{}` or no body for the defaults"), responses(
     (status = 202, description = "Started; follow it with GET /finetune", body = JobStatus),
     (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+    (status = 403, description = "Not an administrator's key, or administration is off (a server beyond loopback without ZSG_ADMIN_KEY)", body = ErrorBody),
     (status = 409, description = "A job is running", body = ErrorBody),
     (status = 422, description = "A bad setting", body = ErrorBody),
     (status = 503, description = "The training environment is not installed", body = ErrorBody),
@@ -50,7 +51,7 @@ pub(crate) async fn start(State(app): State<Arc<AppState>>, headers: HeaderMap, 
     let steps = check::count("steps", req.steps.unwrap_or(120), 1..=100_000)?;
     let holdout_every = check::count("holdout_every", req.holdout_every.unwrap_or(4), 2..=100)?;
     let replay_scenes = check::count("replay_scenes", req.replay_scenes.unwrap_or(300), 0..=5000)?;
-    let holdout = req.holdout.map(std::path::PathBuf::from);
+    let holdout = req.holdout.map(|h| app.dataset_roots.confine("holdout", &h)).transpose()?;
     if let Some(h) = holdout.as_ref().filter(|h| !h.join("samples.jsonl").is_file()) {
         let problem = format!("{} holds no samples.jsonl: name a dataset directory (format v1) on the server", h.display());
         return Err(InputError::InvalidField { field: "holdout", problem }.into());
@@ -72,6 +73,7 @@ fn json_problem(headers: &HeaderMap, e: JsonRejection) -> ApiError {
 #[utoipa::path(get, path = "/finetune", tag = "few-shot", responses(
     (status = 200, body = JobStatus),
     (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+    (status = 403, description = "Not an administrator's key, or administration is off (a server beyond loopback without ZSG_ADMIN_KEY)", body = ErrorBody),
     (status = 404, description = "No job has run since the server started", body = ErrorBody),
 ), security((), ("bearer" = [])))]
 pub(crate) async fn status(State(app): State<Arc<AppState>>) -> Result<Json<JobStatus>, ApiError> {
@@ -82,6 +84,7 @@ pub(crate) async fn status(State(app): State<Arc<AppState>>) -> Result<Json<JobS
 #[utoipa::path(delete, path = "/finetune", tag = "few-shot", responses(
     (status = 200, description = "Stopping; the job's state turns to cancelled", body = JobStatus),
     (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+    (status = 403, description = "Not an administrator's key, or administration is off (a server beyond loopback without ZSG_ADMIN_KEY)", body = ErrorBody),
     (status = 404, description = "No job has run since the server started", body = ErrorBody),
 ), security((), ("bearer" = [])))]
 pub(crate) async fn cancel(State(app): State<Arc<AppState>>) -> Result<Json<JobStatus>, ApiError> {

@@ -94,6 +94,9 @@ pub(crate) struct Info {
     pub websocket: super::ws::WsConfig,
     /// Request deadline in milliseconds.
     pub request_timeout_ms: u64,
+    /// How the administration routes are guarded: `key` (ZSG_ADMIN_KEY), `open` (loopback
+    /// without an admin key: as open as grounding) or `off` (beyond loopback without one: 403).
+    pub administration: super::access::Administration,
 }
 
 /// Model and limits in force.
@@ -107,6 +110,7 @@ pub(crate) async fn info(State(app): State<Arc<AppState>>) -> Json<Info> {
         batching: app.grounder.model().current().batcher.config(),
         websocket: app.ws,
         request_timeout_ms: app.grounder.timeout().as_millis() as u64,
+        administration: app.access.administration(),
     })
 }
 

@@ -1,5 +1,6 @@
-//! The HTTP API: routes, shared state, authentication, CORS, and the docs.
+//! The HTTP API: routes, shared state, who may call which (`access`), CORS, and the docs.
 
+pub(crate) mod access;
 pub(crate) mod capture;
 pub(crate) mod demo;
 pub(crate) mod error;
@@ -8,17 +9,18 @@ pub(crate) mod ground;
 pub(crate) mod health;
 mod model;
 pub mod openapi;
+pub(crate) mod roots;
 pub mod schema;
 pub(crate) mod ws;
 
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
-use axum::extract::{DefaultBodyLimit, Request, State};
+use axum::extract::{DefaultBodyLimit, MatchedPath, Request, State};
 use axum::http::{header, HeaderValue, Method};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post};
+use axum::routing::{delete, get, post};
 use axum::Router;
 use tower_http::cors::{AllowOrigin, CorsLayer};
 use utoipa::OpenApi;
@@ -47,8 +49,12 @@ pub struct AppState {
     pub uploads: crate::grounding::MemoryBudget,
     /// The bundles in service: the serving one's version and files, swaps and rollback.
     pub models: Arc<crate::models::Models>,
-    /// Bearer token required on inference routes, if set.
-    pub api_key: Option<String>,
+    /// Who may ground and who may administer.
+    pub(crate) access: access::Access,
+    /// Where the bundles `/model/reload` may name live.
+    pub(crate) bundle_roots: roots::Roots,
+    /// Where the datasets `/finetune` may name as its holdout live.
+    pub(crate) dataset_roots: roots::Roots,
     /// WebSocket limits.
     pub ws: ws::WsConfig,
     /// One permit per open stream.
@@ -64,32 +70,24 @@ impl AppState {
     }
 }
 
-async fn require_key(State(app): State<Arc<AppState>>, req: Request, next: Next) -> Response {
-    if let Some(key) = &app.api_key {
-        // The scheme's name is case-insensitive (RFC 9110, section 11.1).
-        let bearer = req
-            .headers()
-            .get(header::AUTHORIZATION)
-            .and_then(|v| v.to_str().ok())
-            .and_then(|v| v.split_once(' '))
-            .filter(|(scheme, _)| scheme.eq_ignore_ascii_case("bearer"))
-            .map(|(_, t)| t.trim().to_string());
-        // Browsers cannot set headers on a WebSocket: the demo page offers the key as a subprotocol.
-        let offered =
-            req.headers().get(header::SEC_WEBSOCKET_PROTOCOL).and_then(|v| v.to_str().ok()).and_then(|v| v.split(',').map(str::trim).find_map(|p| p.strip_prefix("bearer.")).map(str::to_string));
-        let ok = bearer.or(offered).is_some_and(|t| constant_time_eq(t.as_bytes(), key.as_bytes()));
-        if !ok {
-            // Counted under the route asked for: "ground", or "ws" for a refused stream upgrade.
-            let route = req.uri().path().trim_start_matches('/');
-            app.metrics.requests.with_label_values(&[route, "unauthorized"]).inc();
-            return ApiError::Unauthorized.into_response();
-        }
+/// A route's guard: the request may go on when its key allows `role` (see [`access`]).
+async fn require(app: Arc<AppState>, role: access::Role, req: Request, next: Next) -> Response {
+    if let Err(e) = app.access.check(role, req.headers()) {
+        // Counted under the route asked for: "ground", or "ws" for a refused stream upgrade.
+        let route = req.extensions().get::<MatchedPath>().map_or(req.uri().path(), MatchedPath::as_str).trim_start_matches('/').to_string();
+        let outcome = if matches!(e, ApiError::Unauthorized) { "unauthorized" } else { "forbidden" };
+        app.metrics.requests.with_label_values(&[&route, outcome]).inc();
+        return e.into_response();
     }
     next.run(req).await
 }
 
-fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+async fn require_grounding(State(app): State<Arc<AppState>>, req: Request, next: Next) -> Response {
+    require(app, access::Role::Grounding, req, next).await
+}
+
+async fn require_administration(State(app): State<Arc<AppState>>, req: Request, next: Next) -> Response {
+    require(app, access::Role::Administration, req, next).await
 }
 
 /// CORS from `ZSG_CORS_ORIGINS`: empty = closed (no CORS headers), `*` = any origin.
@@ -114,16 +112,17 @@ async fn method_not_allowed(method: Method) -> ApiError {
 
 /// The whole router.
 pub fn router(state: Arc<AppState>, cors_origins: &[String]) -> Router {
+    let grounding = || middleware::from_fn_with_state(state.clone(), require_grounding);
+    let administration = || middleware::from_fn_with_state(state.clone(), require_administration);
     let inference = Router::new()
-        .route("/ground", post(ground::ground))
-        .route("/ws", get(ws::upgrade))
-        .route("/captures", post(capture::add).get(capture::list))
-        .route("/captures/{id}", get(capture::get_one).delete(capture::delete))
-        .route("/captures/{id}/image", get(capture::image))
-        .route("/finetune", post(finetune::start).get(finetune::status).delete(finetune::cancel))
-        .route("/model/reload", post(model::reload))
-        .route("/model/rollback", post(model::rollback))
-        .route_layer(middleware::from_fn_with_state(state.clone(), require_key))
+        .route("/ground", post(ground::ground).route_layer(grounding()))
+        .route("/ws", get(ws::upgrade).route_layer(grounding()))
+        .route("/captures", post(capture::add).route_layer(administration()).merge(get(capture::list).route_layer(grounding())))
+        .route("/captures/{id}", get(capture::get_one).route_layer(grounding()).merge(delete(capture::delete).route_layer(administration())))
+        .route("/captures/{id}/image", get(capture::image).route_layer(grounding()))
+        .route("/finetune", post(finetune::start).get(finetune::status).delete(finetune::cancel).route_layer(administration()))
+        .route("/model/reload", post(model::reload).route_layer(administration()))
+        .route("/model/rollback", post(model::rollback).route_layer(administration()))
         .layer(DefaultBodyLimit::max(state.limits.body_bytes));
     let mut app = Router::new()
         .merge(inference)

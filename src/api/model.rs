@@ -18,8 +18,8 @@ use super::AppState;
 #[derive(Debug, Default, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct Reload {
-    /// The bundle directory, as the server sees it; default: the serving bundle's own (to
-    /// pick up files replaced in place).
+    /// The bundle directory, as the server sees it, inside one of the server's bundle roots
+    /// (`ZSG_BUNDLE_ROOTS`); default: the serving bundle's own (to pick up files replaced in place).
     pub dir: Option<String>,
 }
 
@@ -27,12 +27,16 @@ pub(crate) struct Reload {
 #[utoipa::path(post, path = "/model/reload", tag = "few-shot", request_body(content = Reload, description = "`{}` reloads the serving bundle's directory"), responses(
     (status = 200, description = "In service; the bundle now serving", body = ModelInfo),
     (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+    (status = 403, description = "Not an administrator's key, or administration is off (a server beyond loopback without ZSG_ADMIN_KEY)", body = ErrorBody),
     (status = 409, description = "Another bundle is being loaded", body = ErrorBody),
-    (status = 422, description = "Not a bundle this server can serve, with the reason; the serving model is unchanged", body = ErrorBody),
+    (status = 422, description = "Not a bundle this server can serve, or a directory outside the bundle roots, with the reason; the serving model is unchanged", body = ErrorBody),
 ), security((), ("bearer" = [])))]
 pub(crate) async fn reload(State(app): State<Arc<AppState>>, body: Result<Json<Reload>, JsonRejection>) -> Result<Json<ModelInfo>, ApiError> {
     let Json(r) = body?;
-    let dir = r.dir.map(std::path::PathBuf::from).unwrap_or_else(|| app.models.current().dir);
+    let dir = match r.dir {
+        Some(asked) => app.bundle_roots.confine("dir", &asked)?,
+        None => app.models.current().dir,
+    };
     Ok(Json(ModelInfo::from(&app.models.swap_in(dir).await?)))
 }
 
@@ -40,6 +44,7 @@ pub(crate) async fn reload(State(app): State<Arc<AppState>>, body: Result<Json<R
 #[utoipa::path(post, path = "/model/rollback", tag = "few-shot", responses(
     (status = 200, description = "In service again; the bundle now serving", body = ModelInfo),
     (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+    (status = 403, description = "Not an administrator's key, or administration is off (a server beyond loopback without ZSG_ADMIN_KEY)", body = ErrorBody),
     (status = 409, description = "Nothing to go back to, or another bundle is being loaded", body = ErrorBody),
     (status = 422, description = "The previous bundle no longer loads or has changed", body = ErrorBody),
 ), security((), ("bearer" = [])))]

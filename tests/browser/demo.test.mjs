@@ -194,6 +194,40 @@ test("with ZSG_API_KEY set, the key typed into the page is what lets it ground",
   }
 });
 
+test("on a server beyond loopback without ZSG_ADMIN_KEY, the page grounds and says why teaching is off", async () => {
+  const exposed = spawn(`${root}target/release/zsg`, ["serve", "--host", "0.0.0.0", "--port", "0", "--model", bundle], { stdio: ["ignore", "pipe", "inherit"] });
+  try {
+    const lines = createInterface({ input: exposed.stdout });
+    const port = await new Promise((resolve) => {
+      let p = null;
+      lines.on("line", (l) => {
+        if (!p && l.includes("http://")) p = /:(\d+)/.exec(l.split("http://")[1])[1];
+        if (l === "ready") resolve(p);
+      });
+    });
+    const url = `http://127.0.0.1:${port}`;
+    const page = await browser.newPage();
+    await page.goto(url + "/");
+    await page.waitForFunction(() => window.zsgDemo.teachingOff === true, null, { timeout: 10000 });
+    assert.ok(await page.locator("#teach-off").isVisible(), "the page says why teaching is off");
+    assert.match(await page.locator("#teach-off").textContent(), /ZSG_ADMIN_KEY/);
+    assert.ok(await page.locator("#finetune").isDisabled());
+    // Grounding still works, and the answer offers no teaching buttons.
+    await page.getByRole("button", { name: /^1\./ }).click();
+    await page.getByLabel("Phrase").fill("mug");
+    await page.getByLabel("Phrase").press("Enter");
+    await page.waitForFunction(() => window.zsgDemo.answer !== null, null, { timeout: 20000 });
+    assert.ok(!(await page.locator("#teach").isVisible()), "no teaching buttons under the answer");
+    // The server refuses what the page no longer offers.
+    const r = await fetch(`${url}/finetune`, { method: "POST", body: "{}", headers: { "Content-Type": "application/json" } });
+    assert.equal(r.status, 403);
+    assert.equal((await r.json()).error_type, "administration_off");
+    await page.close();
+  } finally {
+    exposed.kill();
+  }
+});
+
 test("correct a wrong box by dragging, save it, see the count rise, fine-tune, and see the new model in the header", async () => {
   const page = await browser.newPage({ viewport: { width: 1400, height: 1000 } });
   const errors = [];

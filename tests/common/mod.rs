@@ -55,8 +55,12 @@ impl Server {
 
     /// As [`Server::start_bundle`], with these environment variables set for the server.
     pub(crate) fn start_env(bundle: &std::path::Path, extra: &[&str], env: &[(&str, &std::ffi::OsStr)], wait_ready: bool) -> Server {
+        // Loopback unless the test names its own address.
+        let host = if extra.contains(&"--host") { &[][..] } else { &["--host", "127.0.0.1"][..] };
         let mut child = Command::new(env!("CARGO_BIN_EXE_zsg"))
-            .args(["serve", "--host", "127.0.0.1", "--port", "0", "--model"])
+            .arg("serve")
+            .args(host)
+            .args(["--port", "0", "--model"])
             .arg(bundle)
             .args(extra)
             .envs(env.iter().copied())
@@ -75,7 +79,8 @@ impl Server {
         });
         let first = rx.recv_timeout(Duration::from_secs(30)).expect("server printed no address");
         let addr = first.split("http://").nth(1).and_then(|s| s.split_whitespace().next()).unwrap_or_else(|| panic!("unexpected first line {first:?}"));
-        let base = format!("http://{addr}");
+        // A server on every address is reached on loopback.
+        let base = format!("http://{}", addr.replace("0.0.0.0", "127.0.0.1"));
         if wait_ready {
             loop {
                 let line = rx.recv_timeout(Duration::from_secs(30)).expect("server never became ready");

@@ -557,3 +557,26 @@ def test_a_stream_reports_a_grey_frame_and_an_unapplied_distortion_as_http_does(
     assert any("one channel" in w for w in grey_distorted["warnings"]) and any("distortion" in w for w in grey_distorted["warnings"]), grey_distorted
     assert [w for w in colour_distorted["warnings"] if "one channel" in w] == [] and any("distortion" in w for w in colour_distorted["warnings"]), colour_distorted
     assert "warnings" not in colour_plain, colour_plain
+
+
+def test_a_stream_captures_only_with_an_administrators_key_and_grounds_with_the_grounding_one(zsg, tmp_path) -> None:
+    p, addr = start(zsg, "--api-key", "ground-key", "--admin-key", "admin-key", "--capture-dir", str(tmp_path / "captures"))
+    frame = (ROOT / "tests" / "data" / "clahe" / "scene_320x240_in.png").read_bytes()
+    try:
+
+        async def capture(key: str) -> dict:
+            async with websockets.connect(f"ws://{addr}/ws", additional_headers={"Authorization": f"Bearer {key}"}) as ws:
+                await ws.recv()
+                await ws.send(json.dumps({"type": "config", "query": "the mug", "mode": "on_query"}))
+                await ws.recv()
+                await ws.send(stream_client.frame_message(1, frame, 1, b"", 0))
+                await asyncio.sleep(0.2)
+                await ws.send(json.dumps({"type": "capture", "boxes": [[10, 10, 50, 50]]}))
+                return json.loads(await asyncio.wait_for(ws.recv(), 5))
+
+        refused = asyncio.run(capture("ground-key"))
+        assert refused["type"] == "error" and refused["error_type"] == "forbidden" and "ZSG_ADMIN_KEY" in refused["error"], refused
+        assert asyncio.run(capture("admin-key"))["type"] == "captured"
+    finally:
+        p.terminate()
+        p.wait(timeout=10)

@@ -20,6 +20,7 @@ use std::sync::Arc;
 use axum::extract::ws::rejection::WebSocketUpgradeRejection;
 use axum::extract::ws::WebSocketUpgrade;
 use axum::extract::State;
+use axum::http::HeaderMap;
 use axum::response::{IntoResponse, Response};
 use axum::Extension;
 
@@ -49,7 +50,7 @@ pub struct WsConfig {
     (status = 426, description = "Not a WebSocket handshake: connect with a WebSocket client", body = super::error::ErrorBody),
     (status = 503, description = "ZSG_MAX_WS streams already open, or the model is not ready", body = super::error::ErrorBody),
 ))]
-pub(crate) async fn upgrade(State(app): State<Arc<AppState>>, socket: Option<Extension<ConnectionSocket>>, ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>) -> Response {
+pub(crate) async fn upgrade(State(app): State<Arc<AppState>>, headers: HeaderMap, socket: Option<Extension<ConnectionSocket>>, ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>) -> Response {
     let ws = match ws {
         Ok(ws) => ws,
         Err(e) => return ApiError::NotAWebsocket(e.body_text()).into_response(),
@@ -61,6 +62,6 @@ pub(crate) async fn upgrade(State(app): State<Arc<AppState>>, socket: Option<Ext
         return ApiError::TooManyStreams(app.ws.max_connections).into_response();
     };
     let max = app.ws.max_message_bytes;
-    // "zsg" is selected when a browser offered it beside its key (see require_key in api/mod.rs).
-    ws.protocols(["zsg"]).max_message_size(max).max_frame_size(max).on_upgrade(move |ws| session::run(app, ws, socket.map(|Extension(s)| s), permit))
+    // "zsg" is selected when a browser offered it beside its key (see api/access.rs).
+    ws.protocols(["zsg"]).max_message_size(max).max_frame_size(max).on_upgrade(move |ws| session::run(app, ws, headers, socket.map(|Extension(s)| s), permit))
 }

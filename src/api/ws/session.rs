@@ -6,11 +6,13 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use axum::extract::ws::{CloseFrame, Message, WebSocket};
+use axum::http::HeaderMap;
 use futures::{SinkExt, StreamExt};
 use tokio::sync::{mpsc, Mutex, Notify, OwnedSemaphorePermit};
 
 use super::protocol::{self, Control, Event};
 use super::stream::{apply, error_event, event, notice_event, work, Outgoing, Slot};
+use crate::api::access::Role;
 use crate::api::error::ApiError;
 use crate::api::AppState;
 use crate::connection::{ConnectionSocket, SendProgress};
@@ -63,7 +65,9 @@ where
 
 /// Serves one upgraded stream until the client leaves, idles out, stops reading or the server
 /// shuts down. `tcp`: the connection's socket as the kernel sees it, when the listener gave it.
-pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, tcp: Option<ConnectionSocket>, permit: OwnedSemaphorePermit) {
+/// `headers` are the upgrade request's: a `capture` message is administration, allowed only to
+/// a key (or a server) that allows it (see `api::access`).
+pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, headers: HeaderMap, tcp: Option<ConnectionSocket>, permit: OwnedSemaphorePermit) {
     let (sink, mut stream) = socket.split();
     // Outgoing messages pass a small bounded queue: a client that stops reading fills it, its
     // results are dropped (latest wins), and a write stuck for long closes the connection.
@@ -151,6 +155,9 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, tcp: Option<Conne
                 }
             },
             Some(Ok(Message::Text(t))) => match serde_json::from_str::<Control>(&t) {
+                Ok(Control::Capture { .. }) if let Err(refused) = app.access.check(Role::Administration, &headers) => {
+                    let _ = out.try_send(error_event(&refused, None).into());
+                }
                 Ok(Control::Capture { query, boxes }) => {
                     // Recorded beside the stream's grounding, its answer queued like any other.
                     let (app, out, slot) = (app.clone(), out.clone(), slot.clone());
