@@ -1,7 +1,8 @@
 """The COCO detector's class heat-maps as a cue the query selects: a query's words pick the class
 they name, the named class's map is hot on that object in a real photograph, a network answers the
 same from cached heat as from the image, and growing the cue into a trained network changes none
-of its answers until it learns to use it."""
+of its answers until it learns to use it; withheld visual features (training only) leave the head
+the cue and the phrase."""
 
 from __future__ import annotations
 
@@ -83,3 +84,27 @@ def test_class_cues_grown_into_a_network_change_none_of_its_answers_and_cached_h
     assert torch.equal(a0, a1) and torch.equal(r0, r1)
     for a, b in zip(direct, cached):
         assert torch.allclose(a, b, atol=1e-6)
+
+
+def test_visual_dropout_withholds_a_querys_visual_features_in_training_only() -> None:
+    torch.manual_seed(0)
+    # Without relations and colour channels, which are computed from the image and stay.
+    net = ZSGNet(replace(ModelConfig.lite(), image_size=128, relations=False, colour_input=False), pretrained=False)
+    for p in net.head.parameters():  # a fresh head answers its prior everywhere: give it weights
+        torch.nn.init.normal_(p, std=0.1)
+    x = torch.rand(1, 3, 128, 128)
+    q = query_vectors("the dog")
+    lang = net.sentence(q, torch.tensor([2]))
+    feats = net.visual(x)
+    other = [f.clone() for f in feats]
+    ch = net.cfg.fpn_channels
+    for f in other:
+        f[:, :ch] = torch.rand_like(f[:, :ch])  # other visual features, the rest as before
+    net.visual_dropout = 1.0
+    with torch.no_grad():
+        net.train()
+        withheld = [net.fuse_and_score(fs, lang)[0] for fs in (feats, other)]
+        net.eval()
+        seen = [net.fuse_and_score(fs, lang)[0] for fs in (feats, other)]
+    assert torch.equal(withheld[0], withheld[1]), "with every query's features withheld, the image's features cannot matter"
+    assert not torch.allclose(seen[0], seen[1]), "evaluation sees the features"

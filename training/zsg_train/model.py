@@ -406,8 +406,9 @@ class ZSGNet(nn.Module):
         self.gate = nn.Linear(ld, ch) if cfg.language_gate else None
         self.relations = Relations(ch, ld) if cfg.relations else None
         self.plurality = nn.Linear(ld, 1) if cfg.plural_instances else None
-        # Training only: the share of queries whose visual features are withheld (zeroed), so
-        # that the head must also learn to answer from the class cues (modality dropout).
+        # Training only: the share of queries whose visual feature channels are withheld (zeroed)
+        # from the head, so that it must also learn to answer from the class cues (modality
+        # dropout; the relational context and colour channels, computed from the image, stay).
         self.visual_dropout = 0.0
         self.class_heat, self.cues = (None, None)
         if cfg.class_cues:
