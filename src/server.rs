@@ -64,9 +64,8 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
     let access = Access::new(args.api_key.clone(), args.admin_key.clone(), !addr.ip().is_loopback());
     if access.administration() == Administration::Off {
         tracing::warn!(
-            "administration is off: the server listens on {addr}, beyond loopback, and ZSG_ADMIN_KEY is not set; captures cannot be written or deleted, nor models fine-tuned, reloaded or rolled back"
+            "administration is off: the server listens on {addr}, beyond loopback, and ZSG_ADMIN_KEY is not set; captures cannot be written or deleted, nor models fine-tuned, reloaded or rolled back (set ZSG_ADMIN_KEY to allow them to its holder)"
         );
-        eprintln!("zsg: administration is off (listening on {addr} without ZSG_ADMIN_KEY): set ZSG_ADMIN_KEY to fine-tune, reload or roll back models and to write captures");
     }
     let non_empty = |dirs: &[std::path::PathBuf], default: Vec<std::path::PathBuf>| if dirs.iter().all(|d| d.as_os_str().is_empty()) { default } else { dirs.to_vec() };
     let bundle_roots = non_empty(&args.bundle_roots, vec![bundle.dir.parent().map(std::path::Path::to_path_buf).unwrap_or_default(), args.finetune_dir.clone()]);

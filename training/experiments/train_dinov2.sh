@@ -39,3 +39,13 @@ if [ "${CUES:-1}" = 1 ]; then
     --val ../tests/data/real_photos/val "$DATA/comp_val" "$DATA/val_natural_absent_s2100" \
     --run "$RUN-cues" --steps "${STEPS:-3600}" --eval-every 600 --images-per-batch 8 --lr 1e-3
 fi
+# Third lever: the cue head above trained 2,400 more steps with half the queries' visual feature
+# channels withheld (--visual-dropout 0.5), so that it learns to answer from the cue; its control
+# is the same continuation without it (VDROP=0 stops before).
+if [ "${CUES:-1}" = 1 ] && [ "${VDROP:-1}" = 1 ]; then
+  for dropout in 0.5 0; do
+    "$PY" -m zsg_train train --init "$RUN-cues" --class-cues --visual-dropout "$dropout" --data "$DATA/comp_train" "$DATA/train_r" \
+      --val ../tests/data/real_photos/val "$DATA/comp_val" "$DATA/val_natural_absent_s2100" \
+      --run "$RUN-cues-vdrop$dropout" --steps 2400 --eval-every 800 --images-per-batch 8 --lr 1e-3
+  done
+fi
