@@ -115,6 +115,9 @@ $("api-key").addEventListener("change", () => sessionStorage.setItem("zsg-api-ke
 const apiKey = () => $("api-key").value.trim();
 const auth = () => (apiKey() ? { Authorization: `Bearer ${apiKey()}` } : {});
 
+// The latest question's number: a 3-D view that arrives after a newer question was asked is dropped.
+let asked = 0;
+
 $("query-form").addEventListener("submit", async (e) => {
   e.preventDefault();
   showError("");
@@ -122,19 +125,25 @@ $("query-form").addEventListener("submit", async (e) => {
   const query = $("query").value.trim();
   remember(query);
   $("go").disabled = true;
+  const ticket = ++asked;
+  // One form for the answer and its cloud: a photo loaded meanwhile does not change what the cloud is of.
+  const body = form();
   // The buttons that teach from an answer go with it: none while asking, none after a failure.
   window.zsgDemo.answer = null;
   teachReset();
   try {
-    const resp = await fetch("/ground", { method: "POST", body: form(), headers: auth() });
+    const resp = await fetch("/ground", { method: "POST", body, headers: auth() });
     if (!resp.ok) return showError(await errorText(resp));
     const answer = await resp.json();
     window.zsgDemo.answer = answer;
     draw(answer.boxes, answer.query);
     summarise(answer);
     teachReset();
+    // The answer is in: the next question may go while this one's 3-D view loads.
+    $("go").disabled = false;
     if (state.depth && answer.boxes[0]?.cloud) {
-      const plyResp = await fetch("/ground?format=ply", { method: "POST", body: form(), headers: auth() });
+      const plyResp = await fetch("/ground?format=ply", { method: "POST", body, headers: auth() });
+      if (ticket !== asked) return;
       if (plyResp.ok) showCloud(await plyResp.arrayBuffer(), answer.boxes[0].cloud.oriented_box);
       else showError(await errorText(plyResp));
     } else {
@@ -144,7 +153,7 @@ $("query-form").addEventListener("submit", async (e) => {
   } catch (err) {
     showError(`The server could not be reached: ${err.message}`);
   } finally {
-    $("go").disabled = false;
+    if (ticket === asked) $("go").disabled = false;
   }
 });
 
