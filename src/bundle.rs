@@ -4,6 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::compose::{Composer, LexiconError};
 use crate::model::manifest::Manifest;
 use crate::model::{read_manifest, session, Decoder, ModelError};
 use crate::preprocess::words::WordsError;
@@ -18,6 +19,9 @@ pub enum BundleError {
     /// The word vectors.
     #[error(transparent)]
     Words(#[from] WordsError),
+    /// The composed route's lexicon.
+    #[error(transparent)]
+    Lexicon(#[from] LexiconError),
 }
 
 /// A loaded bundle.
@@ -32,6 +36,8 @@ pub struct Bundle {
     pub decoder: Decoder,
     /// The graph.
     pub model: session::OrtModel,
+    /// The composed route (bundles with `composed`).
+    pub composer: Option<Composer>,
 }
 
 impl Bundle {
@@ -42,7 +48,15 @@ impl Bundle {
         let decoder = Decoder::from_manifest(&manifest);
         let env = session::environment(ort_library)?;
         let model = session::OrtModel::load(env, &dir.join(&manifest.model), &manifest, threads, false)?;
-        Ok(Self { dir: dir.to_path_buf(), manifest, preprocessor, decoder, model })
+        let composer = Self::composer(dir, &manifest, &preprocessor)?;
+        Ok(Self { dir: dir.to_path_buf(), manifest, preprocessor, decoder, model, composer })
+    }
+
+    /// The composed route of the bundle in `dir`, if its manifest has one (its lexicon read
+    /// against the detector's class count, which the lexicon itself states).
+    pub fn composer(dir: &Path, manifest: &Manifest, preprocessor: &Preprocessor) -> Result<Option<Composer>, BundleError> {
+        let Some(spec) = &manifest.composed else { return Ok(None) };
+        Ok(Some(Composer::load(dir, spec, crate::compose::DETECTOR_CLASSES, &preprocessor.words)?))
     }
 
     /// The preprocessing of the bundle in `dir` alone (no ONNX Runtime needed).

@@ -9,7 +9,7 @@
 //! or above it. From the top: `server` (assembles and runs everything) → `listen` → `api` →
 //! `models` (bundles in service, the hot swap) → `bundle` (loads a model directory) →
 //! `grounding`, `synth` (the renderer, a tool beside the core), `capture` (the fine-tuning
-//! samples) → `input` → `preprocess` → `batcher` → `model` → `dataset`, `geometry` → the leaves
+//! samples) → `input`, `compose` (the composed route for photographs) → `preprocess` → `batcher` → `model` → `dataset`, `geometry` → the leaves
 //! every layer may use: `camera`, `frame`, `hash`, `metrics`, `progress`, `shutdown`, `config`,
 //! `connection`, `priority`, `allocator`. Beside them all, `remote` (`zsg finetune`) only speaks HTTP to a
 //! running server.
@@ -20,9 +20,11 @@ pub mod batcher;
 pub mod bundle;
 pub mod camera;
 pub mod capture;
+pub mod compose;
 pub mod config;
 pub mod connection;
 pub mod dataset;
+pub mod evaluate;
 pub mod finetune;
 pub mod frame;
 #[cfg(test)]

@@ -11,6 +11,7 @@ use zsg_serve::batcher::{BatchConfig, Batcher};
 use zsg_serve::bundle::Bundle;
 use zsg_serve::camera::Intrinsics;
 use zsg_serve::config::{ModelArgs, ServeArgs};
+use zsg_serve::evaluate::{self, Summary};
 use zsg_serve::geometry::ply;
 use zsg_serve::grounding::{Grounder, LoadedModel, MemoryBudget, ModelHandle, Options, Request};
 use zsg_serve::input::{self, options as check, Limits};
@@ -39,6 +40,8 @@ enum Command {
     /// Exits 0 when the new model went into service, 3 when it was not better (the old one
     /// stays), 1 when the job failed or was stopped. Ctrl-C stops the job.
     Finetune(FinetuneArgs),
+    /// Measure the model on a labelled dataset (a directory with samples.jsonl) as the server answers.
+    Eval(EvalArgs),
     /// Print the OpenAPI document.
     Openapi,
     /// Exit 0 when a server's health route answers 2xx (a container HEALTHCHECK without curl).
@@ -104,6 +107,19 @@ struct GroundArgs {
     /// Indent the JSON for reading (default: one line, byte for byte what POST /ground returns).
     #[arg(long)]
     pretty: bool,
+    /// Model and runtime.
+    #[command(flatten)]
+    model: ModelArgs,
+}
+
+#[derive(clap::Args)]
+struct EvalArgs {
+    /// The dataset directory (samples.jsonl and the images it names; docs/dataset.md).
+    #[arg(long)]
+    data: PathBuf,
+    /// Write each query's answer here, one JSON object a line (with the features its confidence weighed).
+    #[arg(long)]
+    out: Option<PathBuf>,
     /// Model and runtime.
     #[command(flatten)]
     model: ModelArgs,
@@ -283,6 +299,37 @@ fn read(path: &std::path::Path) -> anyhow::Result<Vec<u8>> {
     std::fs::read(path).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))
 }
 
+/// Runs `f` with the same core as the server on a batcher of one, answering with the same version name.
+fn with_grounder<T>(m: &ModelArgs, f: impl AsyncFnOnce(&Grounder) -> T) -> anyhow::Result<T> {
+    let bundle = Bundle::load(&m.model, &m.ort_lib, m.lone_threads()).map_err(|e| anyhow::anyhow!(zsg_serve::server::missing_model_help(&e, &m.model)))?;
+    let version = zsg_serve::models::version(&bundle.dir, &bundle.manifest)?;
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_time().build()?;
+    Ok(runtime.block_on(async {
+        let metrics = Arc::new(Metrics::new());
+        let batcher = Batcher::spawn(bundle.model, BatchConfig { max_batch: 1, max_wait_us: 0, max_queue: 1 }, metrics.clone());
+        let model = LoadedModel { name: version, preprocessor: bundle.preprocessor, decoder: bundle.decoder, batcher, composer: bundle.composer };
+        let grounder = Grounder::new(ModelHandle::new(model), metrics, Duration::from_secs(3600), 1, MemoryBudget::new(u64::MAX, "none"));
+        f(&grounder).await
+    }))
+}
+
+fn eval_cmd(a: EvalArgs) -> anyhow::Result<()> {
+    let samples: Vec<zsg_serve::dataset::Sample> = zsg_serve::dataset::read_jsonl(&a.data.join("samples.jsonl")).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let rows = with_grounder(&a.model, async |g| evaluate::run(g, &a.data, &samples).await)??;
+    if let Some(out) = &a.out {
+        let lines: Vec<String> = rows.iter().map(serde_json::to_string).collect::<Result<_, _>>()?;
+        std::fs::write(out, lines.join("\n") + "\n").map_err(|e| anyhow::anyhow!("cannot write {}: {e}", out.display()))?;
+    }
+    let mut routes: Vec<&str> = rows.iter().map(|r| r.route).collect();
+    routes.sort();
+    routes.dedup();
+    println!("{}: {}", a.data.display(), Summary::of(&rows).line());
+    for route in routes {
+        println!("  {route}: {}", Summary::of(rows.iter().filter(|r| r.route == route)).line());
+    }
+    Ok(())
+}
+
 fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
     let start = Instant::now();
     let limits = Limits::default();
@@ -303,19 +350,9 @@ fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
         (None, None) => None,
     };
     anyhow::ensure!(a.depth.is_some() || (a.ply.is_none() && depth_scale.is_none() && intrinsics.is_none()), "--ply, --depth-scale, --intrinsics and --camera-info need --depth");
-    let bundle = Bundle::load(&a.model.model, &a.model.ort_lib, a.model.lone_threads()).map_err(|e| anyhow::anyhow!(zsg_serve::server::missing_model_help(&e, &a.model.model)))?;
     let (image, depth) = (read(&a.image)?, a.depth.as_deref().map(read).transpose()?);
     let (frame, depth) = input::frames(&image, depth.as_deref(), depth_scale, intrinsics, &limits).map_err(for_cli)?;
-    // The same core as the server, on a batcher of one, answering with the same version name.
-    let version = zsg_serve::models::version(&bundle.dir, &bundle.manifest)?;
-    let runtime = tokio::runtime::Builder::new_current_thread().enable_time().build()?;
-    let grounding = runtime.block_on(async {
-        let metrics = Arc::new(Metrics::new());
-        let batcher = Batcher::spawn(bundle.model, BatchConfig { max_batch: 1, max_wait_us: 0, max_queue: 1 }, metrics.clone());
-        let model = LoadedModel { name: version, preprocessor: bundle.preprocessor, decoder: bundle.decoder, batcher };
-        let grounder = Grounder::new(ModelHandle::new(model), metrics, Duration::from_secs(3600), 1, MemoryBudget::new(u64::MAX, "none"));
-        grounder.ground(Request { frame, depth, query: a.query, options, start }).await
-    })?;
+    let grounding = with_grounder(&a.model, async |g| g.ground(Request { frame, depth, query: a.query, options, start }).await)??;
     if let Some(path) = &a.ply {
         match grounding.clouds.as_ref().and_then(|c| c.first()) {
             Some(Ok(cloud)) => std::fs::write(path, ply::write(cloud, ply::PlyFormat::Binary))?,
@@ -359,6 +396,7 @@ fn main() -> anyhow::Result<()> {
             tokio::runtime::Runtime::new()?.block_on(zsg_serve::server::run(*a))
         }
         Command::Ground(a) => ground_cmd(a),
+        Command::Eval(a) => eval_cmd(a),
         Command::Synth(a) => synth_cmd(a),
         Command::Finetune(a) => finetune_cmd(a),
         Command::Probe { url, port, timeout_s } => {

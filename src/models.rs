@@ -91,7 +91,8 @@ impl Backend for Delayed {
 /// The bundle's version: its manifest's name and a hash of its files (manifest, graph, words).
 pub fn version(dir: &Path, manifest: &Manifest) -> std::io::Result<String> {
     let mut h = Sha256::new();
-    for file in ["manifest.json", manifest.model.as_str(), manifest.words.vocab.as_str(), manifest.words.vectors.as_str()] {
+    let composed = manifest.composed.iter().flat_map(|c| [c.detector.as_str(), c.lexicon.as_str()]);
+    for file in ["manifest.json", manifest.model.as_str(), manifest.words.vocab.as_str(), manifest.words.vectors.as_str()].into_iter().chain(composed) {
         h.update(file.as_bytes());
         h.update(std::fs::read(dir.join(file))?);
     }
@@ -101,7 +102,7 @@ pub fn version(dir: &Path, manifest: &Manifest) -> std::io::Result<String> {
 
 /// Loads `dir` into a model ready to serve (sessions, batcher), without warming it. Blocking.
 pub fn load(dir: &Path, s: &LoadSettings, metrics: Arc<Metrics>) -> Result<(LoadedModel, BundleInfo), LoadError> {
-    let Bundle { manifest, preprocessor, decoder, model, dir } = Bundle::load(dir, &s.ort_lib, s.threads)?;
+    let Bundle { manifest, preprocessor, decoder, model, dir, composer } = Bundle::load(dir, &s.ort_lib, s.threads)?;
     let version = version(&dir, &manifest).map_err(|e| BundleError::Model(ModelError::Missing { path: dir.display().to_string(), problem: e.to_string() }))?;
     // More sessions of the same graph, and the solo session, made on a lowered thread so that
     // ONNX Runtime's own threads inherit the compute priority (`crate::priority`).
@@ -124,14 +125,14 @@ pub fn load(dir: &Path, s: &LoadSettings, metrics: Arc<Metrics>) -> Result<(Load
         Batcher::spawn_instances(models.into_iter().map(slow).collect(), solo.map(slow), s.batching, metrics)
     };
     let info = BundleInfo { version: version.clone(), dir, vocabulary: preprocessor.words.len(), manifest };
-    Ok((LoadedModel { name: version, preprocessor, decoder, batcher }, info))
+    Ok((LoadedModel { name: version, preprocessor, decoder, batcher, composer }, info))
 }
 
 /// One real inference through the model's batcher: a graph whose inputs or outputs do not
 /// match its manifest fails here, before it serves anyone.
 pub async fn warm_up(model: &LoadedModel) -> Result<Duration, LoadError> {
     let p = &model.preprocessor;
-    let input = ModelInput { image: vec![0f32; 3 * p.width * p.height], qvec: vec![0f32; p.words.dim] };
+    let input = ModelInput { image: vec![0f32; 3 * p.width * p.height], qvec: vec![0f32; p.words.dim], detector_image: p.detector_size.map(|s| vec![0f32; 3 * s * s]) };
     let started = Instant::now();
     model.batcher.infer(input, started + Duration::from_secs(120), 120_000).await.map_err(|e| LoadError::WarmUp(e.to_string()))?;
     Ok(started.elapsed())

@@ -150,6 +150,18 @@ pub struct GroundResponse {
     pub best_confidence: Option<f32>,
     /// Model name.
     pub model: String,
+    /// Which part of the model answered: `detector_class` (the COCO detector's class the phrase's
+    /// noun names), `nearest_noun` (the class whose name is nearest a noun the lexicon lacks: a
+    /// guess, at a lower confidence), `zsg_network` (the grounding network: rendered scenes, and
+    /// bundles without the composed route) or `unknown_noun` (a photograph and a noun no part
+    /// knows: nothing was searched for, and a warning says so).
+    pub route: String,
+    /// For the detector routes: the noun as the lexicon knew it ("man" of "the bald man").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noun: Option<String>,
+    /// For the detector routes: the detector classes searched for the noun.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub classes: Vec<String>,
     /// Requests in the inference batch.
     pub batch_size: usize,
     /// Time breakdown.
@@ -173,9 +185,12 @@ impl GroundResponse {
             found: g.found,
             best_confidence: g.best_confidence,
             model: g.model.clone(),
+            route: g.route.name().to_string(),
+            noun: g.noun.as_ref().map(|n| n.0.clone()),
+            classes: g.noun.as_ref().map(|n| n.1.clone()).unwrap_or_default(),
             batch_size: g.batch_size,
             timing_ms: Timing { preprocess: round_ms(t.preprocess), queue: round_ms(t.queue), inference: round_ms(t.inference), total: round_ms(t.total) },
-            warnings: g.depth_warning.iter().cloned().collect(),
+            warnings: g.depth_warning.iter().chain(&g.phrase_warning).cloned().collect(),
         }
     }
 

@@ -46,6 +46,8 @@ pub struct ModelInput {
     pub image: Vec<f32>,
     /// Word vectors.
     pub qvec: Vec<f32>,
+    /// The detector's image (bundles with the composed route), or none.
+    pub detector_image: Option<Vec<f32>>,
 }
 
 /// A finished inference.
@@ -240,7 +242,11 @@ async fn worker<B: Backend>(mut backend: B, shared: Arc<Shared<B>>) {
         let sh = shared.clone();
         let ran = tokio::task::spawn_blocking(move || {
             crate::priority::lower_this_thread();
-            let batch = BatchInputs { images: jobs.iter().map(|j| j.input.image.as_slice()).collect(), queries: jobs.iter().map(|j| j.input.qvec.as_slice()).collect() };
+            let batch = BatchInputs {
+                images: jobs.iter().map(|j| j.input.image.as_slice()).collect(),
+                queries: jobs.iter().map(|j| j.input.qvec.as_slice()).collect(),
+                detector_images: jobs.iter().map(|j| j.input.detector_image.as_deref()).collect(),
+            };
             let result = match sh.solo.as_ref().filter(|_| solo) {
                 Some(s) => std::panic::catch_unwind(AssertUnwindSafe(|| lock(s).run(&batch))),
                 None => std::panic::catch_unwind(AssertUnwindSafe(|| backend.run(&batch))),

@@ -5,6 +5,7 @@
 use std::sync::{Arc, RwLock};
 
 use crate::batcher::Batcher;
+use crate::compose::Composer;
 use crate::model::Decoder;
 use crate::preprocess::Preprocessor;
 
@@ -18,6 +19,8 @@ pub struct LoadedModel {
     pub decoder: Decoder,
     /// The queue in front of the bundle's inference worker.
     pub batcher: Batcher,
+    /// The composed route for photographs (bundles with `composed`).
+    pub composer: Option<Composer>,
 }
 
 /// Shared, swappable access to the current model.

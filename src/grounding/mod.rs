@@ -6,6 +6,7 @@
 mod budget;
 mod handle;
 mod pool;
+mod route;
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -16,11 +17,12 @@ pub use pool::{CpuPool, PoolError};
 
 use crate::batcher::{BatchError, ModelInput};
 use crate::camera::Intrinsics;
+use crate::compose::Route;
 use crate::frame::{DepthFrame, RgbFrame};
 use crate::geometry::{self, Cloud, NoCloud};
 use crate::metrics::Metrics;
 use crate::model::ScoredBox;
-use crate::preprocess::PreprocessError;
+use crate::preprocess::{phrase, PreprocessError};
 
 /// What to ask besides the phrase.
 #[derive(Clone, Copy, Debug)]
@@ -87,6 +89,16 @@ pub struct Grounding {
     pub best_confidence: Option<f32>,
     /// The model that answered.
     pub model: String,
+    /// Which part of it answered.
+    pub route: Route,
+    /// For the composed route: the noun as its lexicon knew it and the detector classes searched.
+    pub noun: Option<(String, Vec<String>)>,
+    /// For the composed route: the best answer's features, by name (what its confidence weighed).
+    pub features: Vec<(&'static str, f32)>,
+    /// The best candidate's box, found or not.
+    pub best_box: Option<[f32; 4]>,
+    /// Why the phrase could not be searched for, when so (a noun no part of the model knows).
+    pub phrase_warning: Option<String>,
     /// How many requests shared the inference batch.
     pub batch_size: usize,
     /// Where the time went.
@@ -196,10 +208,11 @@ impl Grounder {
             .ok_or(BatchError::Timeout { timeout_ms })?;
         let prepared = prepared?;
         self.metrics.preprocess_seconds.observe(prepared.millis / 1e3);
-        let done = model.batcher.infer(ModelInput { image: prepared.image, qvec: prepared.query.vectors }, deadline, timeout_ms).await?;
-        let boxes = model.decoder.boxes(&done.output, options.top_k, options.min_score, frame.width, frame.height);
-        let answer =
-            model.decoder.threshold(boxes, options.min_confidence, model.decoder.best_confidence(&done.output)).map_err(|e| GroundError::Option { field: "min_confidence", problem: e.to_string() })?;
+        let phrase = phrase::parse(&query);
+        let detect = route::needs_detector(&model, &phrase);
+        let input = ModelInput { image: prepared.image, qvec: prepared.query.vectors, detector_image: prepared.detector_image.filter(|_| detect) };
+        let done = model.batcher.infer(input, deadline, timeout_ms).await?;
+        let route::Routed { answer, route, noun, features, best_box, warning } = route::answer(&model, &phrase, &done.output, &frame, options)?;
         let (image, orientation) = ((frame.width, frame.height), frame.orientation);
         let (boxes, clouds, depth_warning) = match depth {
             Some((d, k)) => {
@@ -225,6 +238,11 @@ impl Grounder {
             found: answer.found,
             best_confidence: answer.best_confidence,
             model: model.name.clone(),
+            route,
+            noun,
+            features,
+            best_box,
+            phrase_warning: warning,
             batch_size: done.batch_size,
             timing: StageTimes { preprocess: prepared.millis, queue: done.queue_ms, inference: done.inference_ms, total: start.elapsed().as_secs_f64() * 1e3 },
         })

@@ -218,6 +218,42 @@ pub struct Manifest {
     /// bundles from before `quantize`, whose graphs are float.
     #[serde(default)]
     pub graph: Option<GraphSpec>,
+    /// The composed route for photographs: a COCO detector's boxes named through a noun lexicon;
+    /// absent: the ZSG network answers every phrase.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub composed: Option<ComposedSpec>,
+}
+
+/// The composed route's parts and how its answers are scored.
+#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ComposedSpec {
+    /// The detector's ONNX file: input `image` f32 [B,3,S,S] (RGB, 0..255), outputs `heat`
+    /// [B,C,S/4,S/4] (class scores) and `sides` [B,4,S/4,S/4] (box sides in units of 16 pixels).
+    pub detector: String,
+    /// The detector's square input side S.
+    pub detector_size: usize,
+    /// The noun lexicon (format zsg-lexicon 1): which detector classes a noun names, and how.
+    pub lexicon: String,
+    /// The frame gate (format zsg-gate 1): frames it calls renders go to the ZSG network; absent:
+    /// the composed route answers every phrase whose noun it can map, on any frame.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gate: Option<String>,
+    /// The answer's features weighed into its confidence.
+    pub confidence: ComposedConfidence,
+}
+
+/// Logistic calibration of a composed answer: confidence = sigmoid(bias + Σ weight·feature),
+/// fitted on the real-photo validation half; below `min_confidence` nothing is found.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ComposedConfidence {
+    /// Weight per feature name (`compose::features` lists them); a missing one weighs 0.
+    pub weights: std::collections::BTreeMap<String, f32>,
+    /// Offset.
+    pub bias: f32,
+    /// Least confidence of an answer that counts as found.
+    pub min_confidence: f32,
+    /// Least word-vector cosine for a noun the lexicon lacks to be read as its nearest class name.
+    pub min_similarity: f32,
 }
 
 /// How a bundle's ONNX graph was made (`python -m zsg_train quantize` writes it).
@@ -298,6 +334,15 @@ impl Manifest {
             check(c.a.is_finite() && c.a > 0.0 && c.b.is_finite() && (0.0..=1.0).contains(&c.min_confidence), "boxes.confidence", || {
                 format!("a {} must be positive, b {} finite and min_confidence {} in [0, 1]", c.a, c.b, c.min_confidence)
             })?;
+        }
+        if let Some(c) = &self.composed {
+            check((32..=1024).contains(&c.detector_size) && c.detector_size % 32 == 0, "composed.detector_size", || format!("{} must be a multiple of 32 within 32..=1024", c.detector_size))?;
+            let k = &c.confidence;
+            check(
+                k.bias.is_finite() && k.weights.values().all(|w| w.is_finite()) && (0.0..=1.0).contains(&k.min_confidence) && (-1.0..=1.0).contains(&k.min_similarity),
+                "composed.confidence",
+                || format!("bias and weights must be finite, min_confidence {} in [0, 1] and min_similarity {} in [-1, 1]", k.min_confidence, k.min_similarity),
+            )?;
         }
         Ok(())
     }

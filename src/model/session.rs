@@ -9,6 +9,7 @@ use ort::environment::Environment;
 use ort::session::Session;
 use ort::value::{Tensor, ValueType};
 
+use super::detector::{Detector, DetectorMaps};
 use super::manifest::Manifest;
 use super::ModelError;
 
@@ -33,6 +34,9 @@ pub struct BatchInputs<'a> {
     pub images: Vec<&'a [f32]>,
     /// Word vectors per item, tokens×dim.
     pub queries: Vec<&'a [f32]>,
+    /// The detector's image per item (3×S×S, 0..255), for bundles with the composed route; `None`
+    /// for an item that does not need it (the same frame's maps are already known).
+    pub detector_images: Vec<Option<&'a [f32]>>,
 }
 
 /// Raw outputs for one item.
@@ -44,6 +48,8 @@ pub struct RawOutput {
     pub regression: Vec<f32>,
     /// Logit that the query refers to several objects, from bundles with a plurality output.
     pub plural_logit: Option<f32>,
+    /// The detector's maps of the item's frame, when its detector image was given.
+    pub detections: Option<std::sync::Arc<DetectorMaps>>,
 }
 
 /// A loaded graph.
@@ -52,6 +58,8 @@ pub struct OrtModel {
     session: Session,
     /// Names, sizes and counts from the manifest.
     manifest: Manifest,
+    /// The composed route's detector (bundles with `composed`).
+    detector: Option<Detector>,
 }
 
 impl OrtModel {
@@ -75,7 +83,12 @@ impl OrtModel {
             .map_err(|e| ort_err(e.into()))?
             .commit_from_file(path)
             .map_err(ort_err)?;
-        let model = Self { session, manifest: manifest.clone() };
+        // The detector sits beside the graph in the bundle; it shares this session's threads.
+        let detector = match &manifest.composed {
+            Some(c) => Some(Detector::load(env, &path.with_file_name(&c.detector), c.detector_size, threads)?),
+            None => None,
+        };
+        let model = Self { session, manifest: manifest.clone(), detector };
         model.check_signature()?;
         Ok(model)
     }
@@ -126,6 +139,7 @@ impl OrtModel {
 
     /// Runs one batch; queries are zero-padded to the longest.
     pub fn run(&mut self, batch: &BatchInputs) -> Result<Vec<RawOutput>, ModelError> {
+        let mut detections = self.detect(batch)?.into_iter();
         let m = &self.manifest;
         let b = batch.images.len();
         let (h, w, d) = (m.image.height, m.image.width, m.words.dim);
@@ -164,7 +178,22 @@ impl OrtModel {
             None => None,
         };
         Ok((0..b)
-            .map(|i| RawOutput { logits: scores[i * anchors..][..anchors].to_vec(), regression: reg[i * anchors * 4..][..anchors * 4].to_vec(), plural_logit: plural.as_ref().map(|p| p[i]) })
+            .map(|i| RawOutput {
+                logits: scores[i * anchors..][..anchors].to_vec(),
+                regression: reg[i * anchors * 4..][..anchors * 4].to_vec(),
+                plural_logit: plural.as_ref().map(|p| p[i]),
+                detections: detections.next().flatten(),
+            })
             .collect())
+    }
+
+    /// The detector's maps for the items that brought a detector image (none without a detector).
+    fn detect(&mut self, batch: &BatchInputs) -> Result<Vec<Option<std::sync::Arc<DetectorMaps>>>, ModelError> {
+        let (Some(detector), true) = (self.detector.as_mut(), batch.detector_images.iter().any(Option::is_some)) else {
+            return Ok(Vec::new());
+        };
+        let images: Vec<&[f32]> = batch.detector_images.iter().flatten().copied().collect();
+        let mut maps = detector.run(&images)?.into_iter();
+        Ok(batch.detector_images.iter().map(|im| im.and_then(|_| maps.next().map(std::sync::Arc::new))).collect())
     }
 }

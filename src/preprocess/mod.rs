@@ -4,6 +4,7 @@
 
 pub mod clahe;
 pub mod colour;
+pub mod phrase;
 pub mod resize;
 pub mod words;
 
@@ -44,6 +45,8 @@ pub struct Preprocessor {
     pub words: WordVectors,
     /// Maximum number of tokens.
     pub max_query_len: usize,
+    /// The composed route's detector input side (bundles with `composed`).
+    pub detector_size: Option<usize>,
 }
 
 impl Preprocessor {
@@ -66,6 +69,7 @@ impl Preprocessor {
             clahe_at: c.at,
             words,
             max_query_len: w.max_query_len,
+            detector_size: manifest.composed.as_ref().map(|c| c.detector_size),
         })
     }
 }
@@ -96,6 +100,9 @@ pub struct Prepared {
     pub image: Vec<f32>,
     /// The query.
     pub query: PreparedQuery,
+    /// The detector's input (3×S×S RGB in 0..255, the frame squeezed to a square as the detector
+    /// was trained), for bundles with the composed route.
+    pub detector_image: Option<Vec<f32>>,
     /// Milliseconds spent preprocessing.
     pub millis: f64,
 }
@@ -141,6 +148,7 @@ impl Preprocessor {
             None => self.clahe,
         };
         let image = self.image(rgb, width, height, clahe);
-        Ok(Prepared { image, query, millis: start.elapsed().as_secs_f64() * 1e3 })
+        let detector_image = self.detector_size.map(|s| resize::resize_normalise(rgb, width, height, s, s, Normalise { scale: 1.0, mean: [0.0; 3], std: [1.0; 3] }));
+        Ok(Prepared { image, query, detector_image, millis: start.elapsed().as_secs_f64() * 1e3 })
     }
 }

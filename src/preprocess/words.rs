@@ -103,6 +103,11 @@ impl WordVectors {
         self.index.get(word).copied()
     }
 
+    /// A word's vector, if known.
+    pub fn vector(&self, word: &str) -> Option<&[f32]> {
+        self.lookup(word).map(|i| &self.vectors[i * self.dim..][..self.dim])
+    }
+
     /// Vectors of `tokens` (`tokens.len()`×dim, zeros for unknown words) and the unknown words.
     pub fn embed(&self, tokens: &[String]) -> (Vec<f32>, Vec<String>) {
         let mut out = vec![0f32; tokens.len() * self.dim];

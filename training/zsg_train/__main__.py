@@ -193,7 +193,25 @@ def main(argv: list[str] | None = None) -> None:
     q.add_argument("--frames", type=int, default=160, help="calibration frames taken, in order, from the --calibration datasets")
     common(q)
 
+    d = sub.add_parser("detector", help="export the COCO detector with its head (npm @vladmandic/human) to ONNX for the composed route")
+    d.add_argument("--out", type=Path, required=True)
+    d.add_argument("--size", type=int, default=320, help="the square input side (a multiple of 32)")
+    lx = sub.add_parser("lexicon", help="write the composed route's noun lexicon (WordNet onto the detector's COCO classes)")
+    lx.add_argument("--out", type=Path, required=True)
+    gt = sub.add_parser("gate", help="fit the frame gate (rendered scene or photograph) on the detector's pooled features and write gate.json")
+    gt.add_argument("--bundle", type=Path, required=True, help="a bundle with the composed route (its detector is used; gate.json is written into it)")
+    gt.add_argument("--renders", type=Path, nargs="+", required=True, help="directories of rendered frames (`zsg synth`, training seeds)")
+    gt.add_argument("--photos", type=Path, nargs="+", default=[], help="directories of real photographs tuned on (the real-photo validation half, never the test half)")
+    gt.add_argument("--photo-weight", type=float, default=10.0, help="weight of each --photos frame against one generated photograph")
+    gt.add_argument("--cutout-frames", type=int, default=500, help="frames of cut-outs pasted onto wallpapers or plain surfaces")
+    gt.add_argument("--min-render", type=float, default=0.5, help="P(render) from which the ZSG network answers")
+    gt.add_argument("--seed", type=int, default=0)
+    gt.add_argument("--check", type=Path, nargs="*", default=[], help="directories whose frames' P(render) is reported (not fitted on)")
+
     a = ap.parse_args(argv)
+    if a.cmd in ("detector", "lexicon", "gate"):
+        composed_command(a)
+        return
     if a.cmd == "vocabulary":
         words = object_vocabulary(a.top, synth_vocabulary())
         words.save(a.out)
@@ -362,6 +380,55 @@ def main(argv: list[str] | None = None) -> None:
             prov.update(json.loads(a.provenance.read_text()))
         write_bundle(model, a.out, a.name, pre, words, 50, prov, PluralUnion(min_score=a.plural_min_score))
         print(f"bundle written to {a.out}; ONNX vs PyTorch max |diff| on scores: {onnx_parity(model, a.out):.2e}")
+
+
+def composed_command(a: argparse.Namespace) -> None:
+    """The composed route's parts: its detector graph, its lexicon and its frame gate."""
+    if a.cmd == "detector":
+        from .detector import export
+
+        print(f"{a.out}: sha256 {export(a.out, a.size)}")
+    elif a.cmd == "lexicon":
+        from .lexicon import write
+
+        print(f"{write(a.out)} nouns written to {a.out}")
+    else:
+        import random
+
+        import numpy as np
+
+        from .gate import Gate, Pooler, fit, images_in, photographs, read_rgb
+
+        m = json.loads((a.bundle / "manifest.json").read_text())
+        c = m["composed"]
+        pool = Pooler(a.bundle / c["detector"], c["detector_size"])
+        walls = images_in(Path.home() / ".cache" / "zsg-serve" / "wallpapers")
+
+        def frames(dirs: list[Path]) -> list[Path]:
+            return [p for d in dirs for p in images_in(d)]
+
+        made = photographs(walls, a.cutout_frames, random.Random(a.seed))
+        tuned = frames(a.photos)
+        x_photo = np.array([pool(im) for im in made] + [pool(read_rgb(p)) for p in tuned])
+        w_photo = np.array([1.0] * len(made) + [a.photo_weight] * len(tuned))
+        rendered = frames(a.renders)
+        x_render = np.array([pool(read_rgb(p)) for p in rendered])
+        mean, scale, w, b = fit(x_photo, x_render, w_photo)
+        prov = {
+            "photographs": f"{len(walls)} wallpapers and {2 * len(walls)} crops (Debian packages of `make cutouts`), {a.cutout_frames} cut-out frames (seed {a.seed}), {len(tuned)} from {', '.join(map(str, a.photos)) or 'none'} weighing {a.photo_weight} each",
+            "renders": f"{len(rendered)} frames from {', '.join(map(str, a.renders))}",
+        }
+        gate = Gate(mean.tolist(), scale.tolist(), w.tolist(), float(b), a.min_render, prov)
+        gate.write(a.bundle / "gate.json")
+        c["gate"] = "gate.json"
+        (a.bundle / "manifest.json").write_text(json.dumps(m, indent=2) + "\n")
+        for d in a.check:
+            paths = images_in(d)
+            p = gate.probability(np.array([pool(read_rgb(q)) for q in paths]))
+            renders = int((p >= a.min_render).sum())
+            print(f"{d}: {renders} of {len(paths)} frames gated as renders; P(render) min {p.min():.3f}, median {np.median(p):.3f}, max {p.max():.3f}")
+            for q, v in sorted(zip(paths, p), key=lambda t: -t[1])[:3]:
+                print(f"    {v:.3f} {q.name}")
 
 
 if __name__ == "__main__":

@@ -156,10 +156,18 @@ class WordNet:
         self._synsets[offset] = Synset(offset, f[1], lemmas, hyper)
         return self._synsets[offset]
 
+    def offsets(self, word: str) -> list[int]:
+        """The offsets of every noun sense of `word`, most frequent first."""
+        return self._index.get(word.lower().replace(" ", "_"), [])
+
+    def lemmas(self) -> list[str]:
+        """Every noun lemma of the index (spaces, not underscores)."""
+        return [w.replace("_", " ") for w in self._index]
+
     def sense(self, word: str, prefer: str | None = None) -> Synset | None:
         """The sense of `word` that names a visible thing: the first of lexicographer file `prefer`,
         else the first of the earliest file in `LEXFILES`."""
-        senses = [self.synset(off) for off in self._index.get(word.lower().replace(" ", "_"), [])]
+        senses = [self.synset(off) for off in self.offsets(word)]
         for lex in ((prefer,) if prefer else ()) + LEXFILES:
             for s in senses:
                 if s.lexfile == lex:

@@ -1,0 +1,155 @@
+//! The noun lexicon (the bundle's `lexicon.json`, written by `training/zsg_train/lexicon.py` from
+//! WordNet): which detector classes a noun names and how closely. A noun it lacks is read as its
+//! nearest class name by word vector, when near enough ("mug" is near "cup").
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use serde::Deserialize;
+
+use crate::preprocess::words::WordVectors;
+
+/// How a noun names a class.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Kind {
+    /// One of the class's own names ("bike" for bicycle).
+    Name,
+    /// A kind of the class ("eagle", a bird).
+    KindOf,
+    /// A group of a few classes ("fruit": banana, apple, orange).
+    Group,
+    /// A thing beside the class under a narrow parent ("lemon", beside the orange).
+    Sibling,
+    /// Not in the lexicon: the class whose name's word vector is nearest the noun's.
+    Nearest,
+}
+
+impl Kind {
+    /// The name of the kind in the lexicon file, in features and in answers.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Name => "name",
+            Self::KindOf => "kind_of",
+            Self::Group => "group",
+            Self::Sibling => "sibling",
+            Self::Nearest => "nearest",
+        }
+    }
+}
+
+/// What a noun resolved to.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Resolved {
+    /// The words of the noun that were found ("man" of "bald man").
+    pub noun: String,
+    /// The classes it names.
+    pub classes: Vec<usize>,
+    /// How it names them.
+    pub kind: Kind,
+    /// For `Nearest`, the word-vector cosine with the class name (1 otherwise).
+    pub similarity: f32,
+}
+
+/// Why a lexicon could not be loaded.
+#[derive(Debug, thiserror::Error)]
+#[allow(missing_docs)] // each variant's message names its fields
+pub enum LexiconError {
+    #[error("cannot read the lexicon {path}: {problem}")]
+    Read { path: String, problem: String },
+    #[error("the lexicon {path} is not a zsg-lexicon 1 file: {problem}")]
+    Format { path: String, problem: String },
+}
+
+#[derive(Deserialize)]
+struct File {
+    format: String,
+    format_version: u32,
+    classes: Vec<String>,
+    kinds: Vec<String>,
+    nouns: HashMap<String, Vec<(usize, usize, u32)>>,
+}
+
+/// The lexicon, with each class name's word vector for the nearest-name reading.
+pub struct Lexicon {
+    /// The detector's class names.
+    pub classes: Vec<String>,
+    /// Noun → the classes it names and how.
+    nouns: HashMap<String, (Vec<usize>, Kind)>,
+    /// Each class name's unit word vector (the mean of its words'), none when a word is unknown.
+    class_vectors: Vec<Option<Vec<f32>>>,
+}
+
+fn unit(v: Vec<f32>) -> Option<Vec<f32>> {
+    let n = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+    (n > 0.0).then(|| v.into_iter().map(|x| x / n).collect())
+}
+
+/// The unit mean vector of `words`, when every one of them is known.
+fn phrase_vector(words: &WordVectors, text: &str) -> Option<Vec<f32>> {
+    let mut sum = vec![0f32; words.dim];
+    for w in text.split(' ') {
+        for (s, x) in sum.iter_mut().zip(words.vector(w)?) {
+            *s += x;
+        }
+    }
+    unit(sum)
+}
+
+impl Lexicon {
+    /// Reads `path`, checking that it names `classes` detector classes.
+    pub fn load(path: &Path, classes: usize, words: &WordVectors) -> Result<Self, LexiconError> {
+        let p = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| LexiconError::Read { path: p.clone(), problem: e.to_string() })?;
+        let f: File = serde_json::from_str(&text).map_err(|e| LexiconError::Format { path: p.clone(), problem: e.to_string() })?;
+        let bad = |problem: String| LexiconError::Format { path: p.clone(), problem };
+        if f.format != "zsg-lexicon" || f.format_version != 1 {
+            return Err(bad(format!("format {:?} version {}", f.format, f.format_version)));
+        }
+        if f.classes.len() != classes {
+            return Err(bad(format!("it names {} classes but the detector scores {classes}", f.classes.len())));
+        }
+        let kinds: Vec<Kind> = f
+            .kinds
+            .iter()
+            .map(|k| [Kind::Name, Kind::KindOf, Kind::Group, Kind::Sibling].into_iter().find(|x| x.name() == k).ok_or_else(|| bad(format!("unknown kind {k:?}"))))
+            .collect::<Result<_, _>>()?;
+        let mut nouns = HashMap::with_capacity(f.nouns.len());
+        for (noun, maps) in f.nouns {
+            let Some(&(_, kind, _)) = maps.first() else { continue };
+            if maps.iter().any(|&(c, k, _)| c >= classes || k >= kinds.len()) {
+                return Err(bad(format!("{noun:?} names a class or kind out of range")));
+            }
+            nouns.insert(noun, (maps.iter().map(|m| m.0).collect(), kinds[kind]));
+        }
+        let class_vectors = f.classes.iter().map(|c| phrase_vector(words, c)).collect();
+        Ok(Self { classes: f.classes, nouns, class_vectors })
+    }
+
+    /// The classes a noun phrase names: its longest known ending ("coffee mug", then "mug"),
+    /// written apart or together ("flower pot", "flowerpot"), the last word as said besides its
+    /// singular; else the class name nearest its last word's vector, if at least `min_similarity`.
+    pub fn resolve(&self, noun: &[String], said: &str, words: &WordVectors, min_similarity: f32) -> Option<Resolved> {
+        let last = noun.last()?;
+        let mut endings: Vec<String> = Vec::new();
+        for start in 0..noun.len() {
+            let part = &noun[start..];
+            endings.push(part.join(" "));
+            if part.len() > 1 {
+                endings.push(part.concat());
+            }
+        }
+        if said != last && !said.is_empty() {
+            endings.push(said.to_string());
+            endings.push(said.trim_end_matches('s').to_string());
+        }
+        for e in &endings {
+            if let Some((classes, kind)) = self.nouns.get(e) {
+                return Some(Resolved { noun: e.clone(), classes: classes.clone(), kind: *kind, similarity: 1.0 });
+            }
+        }
+        let v = unit(words.vector(last).or_else(|| words.vector(said))?.to_vec())?;
+        let (class, sim) =
+            self.class_vectors.iter().enumerate().filter_map(|(c, cv)| cv.as_ref().map(|cv| (c, cv.iter().zip(&v).map(|(a, b)| a * b).sum::<f32>()))).max_by(|a, b| a.1.total_cmp(&b.1))?;
+        (sim >= min_similarity).then(|| Resolved { noun: last.clone(), classes: vec![class], kind: Kind::Nearest, similarity: sim })
+    }
+}

@@ -1,0 +1,308 @@
+//! The composed route for photographs: the phrase's noun is mapped through the lexicon onto the
+//! COCO detector's classes, the detector's peaks for those classes are the candidates, and the
+//! phrase's colours, place among the kind, landmark and plurality choose among them. Each
+//! candidate's confidence is a logistic calibration of its features (detector score, margin over
+//! the rival classes at the same cell, how the noun names the class, colour share, relation),
+//! fitted on the real-photo validation half: a margin, not a raw score, says "this is a cup".
+//!
+//! A phrase whose noun maps to no class is not this route's to answer: the ZSG network does.
+
+pub mod colour;
+pub mod gate;
+pub mod lexicon;
+
+use std::path::Path;
+
+use crate::model::detector::DetectorMaps;
+use crate::model::manifest::ComposedConfidence;
+use crate::model::ScoredBox;
+use crate::preprocess::phrase::{Phrase, Place, Relation};
+use crate::preprocess::words::WordVectors;
+pub use gate::Gate;
+pub use lexicon::{Kind, Lexicon, LexiconError, Resolved};
+
+/// Classes the detector scores (COCO's 80); the lexicon must name as many.
+pub const DETECTOR_CLASSES: usize = 80;
+/// Least detector score for a peak to be a candidate at all (the calibration decides the rest).
+const MIN_PEAK: f32 = 0.02;
+/// Most candidates read per phrase.
+const MAX_CANDIDATES: usize = 30;
+/// Peaks of different classes on one object: the weaker is dropped above this IoU.
+const SAME_OBJECT_IOU: f32 = 0.6;
+
+/// The least detector score, as a share of the best candidate's, of a candidate counted among
+/// those a place word chooses from.
+const PLACE_SHARE: f32 = 0.4;
+/// The features a confidence is computed from, by name (the manifest's weights use these names).
+pub const FEATURES: &[&str] = &["score", "margin", "kind_name", "kind_kind_of", "kind_group", "kind_sibling", "kind_nearest", "similarity", "colour", "colour_asked", "relation", "relation_asked"];
+
+/// Which part of the service answered a phrase.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Route {
+    /// The ZSG network (phrases whose noun maps to no detector class, bundles without the route).
+    ZsgNetwork,
+    /// The detector's class for the noun, through the lexicon.
+    DetectorClass,
+    /// The detector's class whose name is nearest the noun's word vector.
+    NearestNoun,
+    /// No part knows the phrase's noun on a photograph: nothing was searched for.
+    UnknownNoun,
+}
+
+impl Route {
+    /// Its name in answers.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::ZsgNetwork => "zsg_network",
+            Self::DetectorClass => "detector_class",
+            Self::NearestNoun => "nearest_noun",
+            Self::UnknownNoun => "unknown_noun",
+        }
+    }
+}
+
+/// One detector candidate for the phrase.
+#[derive(Clone, Debug)]
+struct Candidate {
+    /// (x1, y1, x2, y2) in frame pixels.
+    xyxy: [f32; 4],
+    /// Its class's detector score.
+    score: f32,
+    /// Feature values in `FEATURES` order.
+    features: Vec<f32>,
+    /// The calibrated confidence.
+    confidence: f32,
+}
+
+/// The composed route's answer to a phrase.
+#[derive(Clone, Debug)]
+pub struct ComposedAnswer {
+    /// The boxes that reached the threshold, best first (for a plural phrase the first is the
+    /// union of its objects).
+    pub boxes: Vec<ScoredBox>,
+    /// Whether the best answer reached the threshold.
+    pub found: bool,
+    /// The best answer's confidence, found or not.
+    pub best_confidence: f32,
+    /// The best answer's box, found or not.
+    pub best_box: Option<[f32; 4]>,
+    /// How the noun was mapped.
+    pub route: Route,
+    /// The noun as the lexicon knew it, and the classes it named.
+    pub noun: String,
+    /// The detector classes searched.
+    pub classes: Vec<String>,
+    /// The best answer's features, by name (for calibration and for the curious).
+    pub features: Vec<(&'static str, f32)>,
+}
+
+/// The frame a phrase is answered on.
+pub struct Scene<'a> {
+    /// The detector's maps of the frame.
+    pub maps: &'a DetectorMaps,
+    /// The frame, RGB8.
+    pub rgb: &'a [u8],
+    /// Its width.
+    pub width: u32,
+    /// Its height.
+    pub height: u32,
+}
+
+/// The composed route of a bundle.
+pub struct Composer {
+    /// Nouns to classes.
+    lexicon: Lexicon,
+    /// The calibration.
+    rule: ComposedConfidence,
+    /// Which frames are renders, for the ZSG network (none: every frame is the route's).
+    gate: Option<Gate>,
+}
+
+fn iou(a: [f32; 4], b: [f32; 4]) -> f32 {
+    let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
+    let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+    let inter = w * h;
+    let union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter;
+    if union > 0.0 {
+        inter / union
+    } else {
+        0.0
+    }
+}
+
+/// Whether `a` stands to `b` as `rel` says (boxes in pixels, y down).
+fn holds(rel: Relation, a: [f32; 4], b: [f32; 4]) -> bool {
+    let (ax, ay) = ((a[0] + a[2]) / 2.0, (a[1] + a[3]) / 2.0);
+    let (bx, by) = ((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0);
+    let size = ((b[2] - b[0]).max(b[3] - b[1]) + (a[2] - a[0]).max(a[3] - a[1])) / 2.0;
+    match rel {
+        Relation::LeftOf => ax < bx,
+        Relation::RightOf => ax > bx,
+        Relation::Above => ay < by,
+        Relation::Below => ay > by,
+        Relation::NextTo => ((ax - bx).powi(2) + (ay - by).powi(2)).sqrt() < 2.5 * size,
+        // Nearer the camera sits lower in a tabletop view.
+        Relation::InFrontOf => a[3] > b[3],
+        Relation::Behind => a[3] < b[3],
+    }
+}
+
+impl Composer {
+    /// The route a bundle's manifest describes, with its lexicon read from `dir`.
+    pub fn load(dir: &Path, spec: &crate::model::manifest::ComposedSpec, classes: usize, words: &WordVectors) -> Result<Self, LexiconError> {
+        let gate = spec.gate.as_ref().map(|g| Gate::load(&dir.join(g))).transpose()?;
+        Ok(Self { lexicon: Lexicon::load(&dir.join(&spec.lexicon), classes, words)?, rule: spec.confidence.clone(), gate })
+    }
+
+    /// Whether the gate sends the frame with these detector maps to the ZSG network.
+    pub fn is_render(&self, maps: &DetectorMaps) -> bool {
+        self.gate.as_ref().is_some_and(|g| g.render_probability(&maps.pooled).is_some_and(|p| p >= g.min_render))
+    }
+
+    /// Whether the route needs the detector for every frame (to gate it), not only for phrases it can map.
+    pub fn gates(&self) -> bool {
+        self.gate.is_some()
+    }
+
+    /// The bundle's threshold.
+    pub fn min_confidence(&self) -> f32 {
+        self.rule.min_confidence
+    }
+
+    /// The lexicon's reading of a phrase's noun, if this route can answer it.
+    pub fn resolve(&self, phrase: &Phrase, words: &WordVectors) -> Option<Resolved> {
+        self.lexicon.resolve(&phrase.noun, &phrase.said, words, self.rule.min_similarity)
+    }
+
+    fn confidence(&self, f: &[f32]) -> f32 {
+        let z = self.rule.bias + FEATURES.iter().zip(f).map(|(n, v)| self.rule.weights.get(*n).copied().unwrap_or(0.0) * v).sum::<f32>();
+        1.0 / (1.0 + (-z).exp())
+    }
+
+    /// The candidates for a resolved noun, each with its features and confidence, best first.
+    fn candidates(&self, phrase: &Phrase, r: &Resolved, scene: &Scene, landmark: Option<(Relation, [f32; 4])>) -> Vec<Candidate> {
+        let maps = scene.maps;
+        let (w, h) = (scene.width as f32, scene.height as f32);
+        let mut out: Vec<Candidate> = Vec::new();
+        for p in maps.peaks(&r.classes, MIN_PEAK, MAX_CANDIDATES) {
+            let b = maps.box_at(p.row, p.col);
+            let xyxy = [b[0] * w, b[1] * h, b[2] * w, b[3] * h];
+            if xyxy[2] - xyxy[0] < 1.0 || xyxy[3] - xyxy[1] < 1.0 || out.iter().any(|c| iou(c.xyxy, xyxy) > SAME_OBJECT_IOU) {
+                continue;
+            }
+            let rival = maps.best_among(p.row, p.col, |c| !r.classes.contains(&c)).map_or(0.0, |(_, s)| s);
+            let colour = match phrase.colours.as_slice() {
+                [] => 0.0,
+                cs => cs.iter().map(|&c| colour::share(scene.rgb, scene.width, scene.height, xyxy, c)).sum::<f32>() / cs.len() as f32,
+            };
+            let relation = landmark.map_or(0.0, |(rel, lb)| (iou(xyxy, lb) < 0.7 && holds(rel, xyxy, lb)) as u8 as f32);
+            let kind = |k: Kind| (r.kind == k) as u8 as f32;
+            let features = vec![
+                p.score,
+                p.score - rival,
+                kind(Kind::Name),
+                kind(Kind::KindOf),
+                kind(Kind::Group),
+                kind(Kind::Sibling),
+                kind(Kind::Nearest),
+                r.similarity,
+                colour,
+                (!phrase.colours.is_empty()) as u8 as f32,
+                relation,
+                landmark.is_some() as u8 as f32,
+            ];
+            let confidence = self.confidence(&features);
+            out.push(Candidate { xyxy, score: p.score, features, confidence });
+        }
+        out.sort_by(|a, b| b.confidence.total_cmp(&a.confidence));
+        out
+    }
+
+    /// Answers `phrase` on the scene, or None when its noun maps to no class. `top_k` boxes at
+    /// most; `min_confidence` overrides the bundle's threshold.
+    pub fn answer(&self, phrase: &Phrase, scene: &Scene, words: &WordVectors, top_k: usize, min_confidence: Option<f32>) -> Option<ComposedAnswer> {
+        let r = self.resolve(phrase, words)?;
+        let t = min_confidence.unwrap_or(self.rule.min_confidence);
+        // The landmark: its own best candidate, found or not (the relation is one feature among others).
+        let landmark = phrase.landmark.as_ref().and_then(|(rel, lp)| {
+            let lr = self.resolve(lp, words)?;
+            self.candidates(lp, &lr, scene, None).first().map(|c| (*rel, c.xyxy))
+        });
+        let cands = self.candidates(phrase, &r, scene, landmark);
+        if cands.is_empty() {
+            return Some(self.empty(r));
+        }
+        // Among those of the kind that reach the threshold and are near the best in detector
+        // score (weak peaks on parts of an object are not objects of their own), the one at the
+        // asked place.
+        let top_score = cands[0].score;
+        let (mut pool, rest): (Vec<Candidate>, Vec<Candidate>) = cands.into_iter().partition(|c| c.confidence >= t && c.score >= PLACE_SHARE * top_score);
+        if let (Some((place, rank)), true) = (phrase.place, pool.len() >= 2) {
+            let key = |c: &Candidate| -> f32 {
+                let b = c.xyxy;
+                let (cx, cy) = ((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0);
+                let area = (b[2] - b[0]) * (b[3] - b[1]);
+                match place {
+                    Place::Left => cx,
+                    Place::Right => -cx,
+                    Place::Top => cy,
+                    Place::Bottom => -cy,
+                    Place::Middle => (cx - scene.width as f32 / 2.0).hypot(cy - scene.height as f32 / 2.0),
+                    Place::Largest => -area,
+                    Place::Smallest => area,
+                    Place::Nearest => -b[3],
+                    Place::Farthest => b[3],
+                }
+            };
+            pool.sort_by(|a, b| key(a).total_cmp(&key(b)));
+            let chosen = pool.remove(rank.min(pool.len() - 1));
+            pool.insert(0, chosen);
+        }
+        let cands: Vec<Candidate> = pool.into_iter().chain(rest).collect();
+        let best = &cands[0];
+        let features = FEATURES.iter().copied().zip(best.features.iter().copied()).collect();
+        let best_confidence = best.confidence;
+        let found = best_confidence >= t;
+        let to_box = |c: &Candidate| ScoredBox { xyxy: c.xyxy, score: c.score, confidence: Some(c.confidence), objects: Vec::new() };
+        let mut boxes: Vec<ScoredBox> = if phrase.plural && found {
+            let objects: Vec<ScoredBox> = cands.iter().filter(|c| c.confidence >= t).map(to_box).collect();
+            let u = objects.iter().fold([f32::MAX, f32::MAX, f32::MIN, f32::MIN], |u, o| [u[0].min(o.xyxy[0]), u[1].min(o.xyxy[1]), u[2].max(o.xyxy[2]), u[3].max(o.xyxy[3])]);
+            vec![ScoredBox { xyxy: u, score: best.score, confidence: Some(best_confidence), objects }]
+        } else {
+            cands.iter().take(top_k.max(1)).filter(|c| c.confidence >= t).map(to_box).collect()
+        };
+        boxes.truncate(top_k.max(1));
+        let best_box = Some(boxes.first().map_or(best.xyxy, |b| b.xyxy));
+        Some(ComposedAnswer {
+            boxes,
+            found,
+            best_confidence,
+            best_box,
+            route: route_of(&r),
+            noun: r.noun.clone(),
+            classes: r.classes.iter().map(|&c| self.lexicon.classes[c].clone()).collect(),
+            features,
+        })
+    }
+
+    fn empty(&self, r: Resolved) -> ComposedAnswer {
+        ComposedAnswer {
+            boxes: Vec::new(),
+            found: false,
+            best_confidence: 0.0,
+            best_box: None,
+            route: route_of(&r),
+            noun: r.noun,
+            classes: r.classes.iter().map(|&c| self.lexicon.classes[c].clone()).collect(),
+            features: Vec::new(),
+        }
+    }
+}
+
+fn route_of(r: &Resolved) -> Route {
+    if r.kind == Kind::Nearest {
+        Route::NearestNoun
+    } else {
+        Route::DetectorClass
+    }
+}

@@ -1,0 +1,147 @@
+//! A bundle measured on a labelled dataset (format v1, `docs/dataset.md`) exactly as the service
+//! answers: every query goes through the grounding core at the bundle's own threshold. A present
+//! object's query is right when the answer is found and its first box overlaps the target (the
+//! union of a plural query's boxes) at IoU ≥ 0.5; an absent one's when nothing is found. `zsg eval`
+//! prints the summary and can write each query's row, with the features its confidence weighed
+//! (what `training/zsg_train/calibrate.py` fits the composed route's confidence on).
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::dataset::Sample;
+use crate::grounding::{Grounder, Options, Request};
+use crate::input::{self, Limits};
+
+/// How one query was answered.
+#[derive(Clone, Debug, Serialize)]
+pub struct Row {
+    /// The sample's id.
+    pub id: String,
+    /// The phrase.
+    pub query: String,
+    /// Whether the phrase names nothing in the image.
+    pub absent: bool,
+    /// Whether the answer was found.
+    pub found: bool,
+    /// Whether the answer is right (present: found and on the target; absent: not found).
+    pub right: bool,
+    /// Whether the best candidate is on the target, found or not (present objects).
+    pub right_any: bool,
+    /// IoU of the best candidate's box (found or not) with the target, for present objects.
+    pub iou: Option<f32>,
+    /// The route that answered.
+    pub route: &'static str,
+    /// The noun as the lexicon knew it (detector routes).
+    pub noun: Option<String>,
+    /// The best candidate's confidence.
+    pub confidence: Option<f32>,
+    /// The best candidate's features, by name (detector routes).
+    pub features: BTreeMap<&'static str, f32>,
+    /// The best candidate's box, found or not.
+    pub xyxy: Option<[f32; 4]>,
+}
+
+/// Rates over a set of rows.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Summary {
+    /// Present-object queries.
+    pub present: usize,
+    /// Of them, found and on the target.
+    pub right_and_found: usize,
+    /// Of them, the best candidate on the target whatever its confidence (accuracy@0.5).
+    pub right_any: usize,
+    /// Of them, answered found.
+    pub found: usize,
+    /// Found answers (present or absent) that are wrong.
+    pub wrong_found: usize,
+    /// All found answers.
+    pub all_found: usize,
+    /// Absent-object queries.
+    pub absent: usize,
+    /// Of them, answered "not found".
+    pub absent_not_found: usize,
+}
+
+impl Summary {
+    /// The rates of `rows`.
+    pub fn of<'a>(rows: impl IntoIterator<Item = &'a Row>) -> Self {
+        let mut s = Self::default();
+        for r in rows {
+            if r.absent {
+                s.absent += 1;
+                s.absent_not_found += !r.found as usize;
+            } else {
+                s.present += 1;
+                s.found += r.found as usize;
+                s.right_and_found += r.right as usize;
+                s.right_any += r.right_any as usize;
+            }
+            s.all_found += r.found as usize;
+            s.wrong_found += (r.found && !r.right) as usize;
+        }
+        s
+    }
+
+    /// The summary as the README's tables show it.
+    pub fn line(&self) -> String {
+        let pct = |a: usize, b: usize| if b == 0 { "-".to_string() } else { format!("{:.1} %", 100.0 * a as f64 / b as f64) };
+        format!(
+            "right and found {} ({}/{}), accuracy@0.5 {}, wrong among found {} ({}/{}), absent not found {} ({}/{})",
+            pct(self.right_and_found, self.present),
+            self.right_and_found,
+            self.present,
+            pct(self.right_any, self.present),
+            pct(self.wrong_found, self.all_found),
+            self.wrong_found,
+            self.all_found,
+            pct(self.absent_not_found, self.absent),
+            self.absent_not_found,
+            self.absent
+        )
+    }
+}
+
+fn iou(a: [f32; 4], b: [f32; 4]) -> f32 {
+    let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
+    let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+    let union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - w * h;
+    if union > 0.0 {
+        w * h / union
+    } else {
+        0.0
+    }
+}
+
+/// Answers every sample of the dataset in `dir` with `grounder`, one at a time.
+pub async fn run(grounder: &Grounder, dir: &Path, samples: &[Sample]) -> anyhow::Result<Vec<Row>> {
+    let limits = Limits::default();
+    let mut rows = Vec::with_capacity(samples.len());
+    let options = Options { top_k: 1, min_score: 0.0, min_confidence: None, clahe: None };
+    for s in samples {
+        let bytes = std::fs::read(dir.join(&s.image)).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", dir.join(&s.image).display()))?;
+        let (frame, _) = input::frames(&bytes, None, None, None, &limits).map_err(|e| anyhow::anyhow!("{}: {e}", s.image))?;
+        let g = grounder.ground(Request { frame, depth: None, query: s.query.clone(), options, start: Instant::now() }).await?;
+        let best = g.best_box;
+        let found = g.found;
+        let iou = (!s.absent).then(|| best.map_or(0.0, |b| iou(b, s.union_box())));
+        let right = if s.absent { !found } else { found && iou.is_some_and(|v| v >= 0.5) };
+        rows.push(Row {
+            id: s.id.clone(),
+            query: s.query.clone(),
+            absent: s.absent,
+            found,
+            right,
+            right_any: iou.is_some_and(|v| v >= 0.5),
+            iou,
+            route: g.route.name(),
+            noun: g.noun.map(|n| n.0),
+            confidence: g.best_confidence,
+            features: g.features.into_iter().collect(),
+            xyxy: best,
+        });
+    }
+    Ok(rows)
+}

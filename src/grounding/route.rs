@@ -1,0 +1,68 @@
+//! Which part of a bundle answers a phrase, and its answer: on a frame the gate calls a render,
+//! or for a bundle without the composed route, the ZSG network; on a photograph, the composed
+//! route when the phrase's noun maps to detector classes, else nothing can be found for it.
+
+use crate::compose::{Route, Scene};
+use crate::frame::RgbFrame;
+use crate::model::session::RawOutput;
+use crate::model::{Answer, ScoredBox};
+use crate::preprocess::phrase::Phrase;
+
+use super::{GroundError, LoadedModel, Options};
+
+/// An answer with what produced it.
+pub(crate) struct Routed {
+    /// The boxes at the threshold, whether any passed, the best confidence.
+    pub answer: Answer,
+    /// Which part answered.
+    pub route: Route,
+    /// For the composed route: the noun as its lexicon knew it and the classes searched.
+    pub noun: Option<(String, Vec<String>)>,
+    /// For the composed route: the best answer's features.
+    pub features: Vec<(&'static str, f32)>,
+    /// The best candidate's box, found or not.
+    pub best_box: Option<[f32; 4]>,
+    /// Why nothing could be searched for, when so.
+    pub warning: Option<String>,
+}
+
+/// Whether the detector must run for this phrase: always where the gate decides on the frame,
+/// else only for phrases the composed route can map.
+pub(crate) fn needs_detector(model: &LoadedModel, phrase: &Phrase) -> bool {
+    model.composer.as_ref().is_some_and(|c| c.gates() || c.resolve(phrase, &model.preprocessor.words).is_some())
+}
+
+/// The answer of the part that takes this phrase on this frame.
+pub(crate) fn answer(model: &LoadedModel, phrase: &Phrase, out: &RawOutput, frame: &RgbFrame, options: Options) -> Result<Routed, GroundError> {
+    let words = &model.preprocessor.words;
+    if let (Some(c), Some(maps)) = (model.composer.as_ref(), out.detections.as_deref()) {
+        if !c.is_render(maps) {
+            let scene = Scene { maps, rgb: &frame.pixels, width: frame.width, height: frame.height };
+            if let Some(a) = c.answer(phrase, &scene, words, options.top_k, options.min_confidence) {
+                let boxes: Vec<ScoredBox> = a.boxes.into_iter().filter(|b| b.score >= options.min_score).collect();
+                let answer = Answer { found: a.found && !boxes.is_empty(), boxes, best_confidence: Some(a.best_confidence) };
+                return Ok(Routed { answer, route: a.route, noun: Some((a.noun, a.classes)), features: a.features, best_box: a.best_box, warning: None });
+            }
+            if c.gates() {
+                let noun = phrase.noun.join(" ");
+                let warning = if noun.is_empty() {
+                    "the phrase names no kind of object, so nothing can be searched for in a photograph: name it (\"the cup on the left\")".to_string()
+                } else {
+                    format!("no detector class is named by \"{noun}\", nor is any class name near it: it cannot be found in a photograph (try a more common word for it)")
+                };
+                return Ok(Routed {
+                    answer: Answer { boxes: Vec::new(), found: false, best_confidence: Some(0.0) },
+                    route: Route::UnknownNoun,
+                    noun: None,
+                    features: Vec::new(),
+                    best_box: None,
+                    warning: Some(warning),
+                });
+            }
+        }
+    }
+    let boxes = model.decoder.boxes(out, options.top_k, options.min_score, frame.width, frame.height);
+    let best_box = boxes.first().map(|b| b.xyxy);
+    let answer = model.decoder.threshold(boxes, options.min_confidence, model.decoder.best_confidence(out)).map_err(|e| GroundError::Option { field: "min_confidence", problem: e.to_string() })?;
+    Ok(Routed { answer, route: Route::ZsgNetwork, noun: None, features: Vec::new(), best_box, warning: None })
+}
