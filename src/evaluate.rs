@@ -11,6 +11,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 
+use crate::compose::FEATURES;
 use crate::dataset::Sample;
 use crate::grounding::{Grounder, Options, Request};
 use crate::input::{self, Limits};
@@ -40,8 +41,21 @@ pub struct Row {
     pub confidence: Option<f32>,
     /// The best candidate's features, by name (detector routes).
     pub features: BTreeMap<&'static str, f32>,
+    /// Every candidate's box, its IoU with the target and its features, best first (detector routes).
+    pub candidates: Vec<RowCandidate>,
     /// The best candidate's box, found or not.
     pub xyxy: Option<[f32; 4]>,
+}
+
+/// One candidate of a query.
+#[derive(Clone, Debug, Serialize)]
+pub struct RowCandidate {
+    /// Its box.
+    pub xyxy: [f32; 4],
+    /// Its IoU with the target (0 for an absent object's query).
+    pub iou: f32,
+    /// Its features, by name.
+    pub features: BTreeMap<&'static str, f32>,
 }
 
 /// Rates over a set of rows.
@@ -104,7 +118,11 @@ impl Summary {
     }
 }
 
-fn iou(a: [f32; 4], b: [f32; 4]) -> f32 {
+fn named(values: &[f32]) -> BTreeMap<&'static str, f32> {
+    FEATURES.iter().copied().zip(values.iter().copied()).collect()
+}
+
+fn overlap(a: [f32; 4], b: [f32; 4]) -> f32 {
     let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
     let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
     let union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - w * h;
@@ -126,7 +144,7 @@ pub async fn run(grounder: &Grounder, dir: &Path, samples: &[Sample]) -> anyhow:
         let g = grounder.ground(Request { frame, depth: None, query: s.query.clone(), options, start: Instant::now() }).await?;
         let best = g.best_box;
         let found = g.found;
-        let iou = (!s.absent).then(|| best.map_or(0.0, |b| iou(b, s.union_box())));
+        let iou = (!s.absent).then(|| best.map_or(0.0, |b| overlap(b, s.union_box())));
         let right = if s.absent { !found } else { found && iou.is_some_and(|v| v >= 0.5) };
         rows.push(Row {
             id: s.id.clone(),
@@ -139,7 +157,8 @@ pub async fn run(grounder: &Grounder, dir: &Path, samples: &[Sample]) -> anyhow:
             route: g.route.name(),
             noun: g.noun.map(|n| n.0),
             confidence: g.best_confidence,
-            features: g.features.into_iter().collect(),
+            features: g.candidates.first().map(|c| named(&c.values)).unwrap_or_default(),
+            candidates: g.candidates.iter().map(|c| RowCandidate { xyxy: c.xyxy, iou: if s.absent { 0.0 } else { overlap(c.xyxy, s.union_box()) }, features: named(&c.values) }).collect(),
             xyxy: best,
         });
     }

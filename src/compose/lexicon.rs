@@ -9,6 +9,10 @@ use serde::Deserialize;
 
 use crate::preprocess::words::WordVectors;
 
+/// How many of the nearest class names a noun the lexicon lacks is searched as: a squirrel may be
+/// boxed as a cat or as a bird, and either box is the squirrel's.
+const NEAREST_CLASSES: usize = 5;
+
 /// How a noun names a class.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Kind {
@@ -46,8 +50,8 @@ pub struct Resolved {
     pub classes: Vec<usize>,
     /// How it names them.
     pub kind: Kind,
-    /// For `Nearest`, the word-vector cosine with the class name (1 otherwise).
-    pub similarity: f32,
+    /// For each class, the word-vector cosine of its name with the noun (`Nearest`; 1 otherwise).
+    pub similarity: Vec<f32>,
 }
 
 /// Why a lexicon could not be loaded.
@@ -144,12 +148,14 @@ impl Lexicon {
         }
         for e in &endings {
             if let Some((classes, kind)) = self.nouns.get(e) {
-                return Some(Resolved { noun: e.clone(), classes: classes.clone(), kind: *kind, similarity: 1.0 });
+                return Some(Resolved { noun: e.clone(), classes: classes.clone(), kind: *kind, similarity: vec![1.0; classes.len()] });
             }
         }
         let v = unit(words.vector(last).or_else(|| words.vector(said))?.to_vec())?;
-        let (class, sim) =
-            self.class_vectors.iter().enumerate().filter_map(|(c, cv)| cv.as_ref().map(|cv| (c, cv.iter().zip(&v).map(|(a, b)| a * b).sum::<f32>()))).max_by(|a, b| a.1.total_cmp(&b.1))?;
-        (sim >= min_similarity).then(|| Resolved { noun: last.clone(), classes: vec![class], kind: Kind::Nearest, similarity: sim })
+        let mut near: Vec<(usize, f32)> = self.class_vectors.iter().enumerate().filter_map(|(c, cv)| cv.as_ref().map(|cv| (c, cv.iter().zip(&v).map(|(a, b)| a * b).sum::<f32>()))).collect();
+        near.sort_by(|a, b| b.1.total_cmp(&a.1));
+        near.truncate(NEAREST_CLASSES);
+        near.retain(|&(_, s)| s >= min_similarity);
+        (!near.is_empty()).then(|| Resolved { noun: last.clone(), classes: near.iter().map(|n| n.0).collect(), kind: Kind::Nearest, similarity: near.iter().map(|n| n.1).collect() })
     }
 }

@@ -74,6 +74,15 @@ struct Candidate {
     confidence: f32,
 }
 
+/// A candidate's box and the values of its `FEATURES`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CandidateFeatures {
+    /// (x1, y1, x2, y2) in frame pixels.
+    pub xyxy: [f32; 4],
+    /// One value per name of `FEATURES`.
+    pub values: Vec<f32>,
+}
+
 /// The composed route's answer to a phrase.
 #[derive(Clone, Debug)]
 pub struct ComposedAnswer {
@@ -92,8 +101,8 @@ pub struct ComposedAnswer {
     pub noun: String,
     /// The detector classes searched.
     pub classes: Vec<String>,
-    /// The best answer's features, by name (for calibration and for the curious).
-    pub features: Vec<(&'static str, f32)>,
+    /// Every candidate's box and features, best first (for calibration and for the curious).
+    pub candidates: Vec<CandidateFeatures>,
 }
 
 /// The frame a phrase is answered on.
@@ -197,6 +206,7 @@ impl Composer {
             };
             let relation = landmark.map_or(0.0, |(rel, lb)| (iou(xyxy, lb) < 0.7 && holds(rel, xyxy, lb)) as u8 as f32);
             let kind = |k: Kind| (r.kind == k) as u8 as f32;
+            let similarity = r.classes.iter().position(|&c| c == p.class).map_or(0.0, |i| r.similarity[i]);
             let features = vec![
                 p.score,
                 p.score - rival,
@@ -205,7 +215,7 @@ impl Composer {
                 kind(Kind::Group),
                 kind(Kind::Sibling),
                 kind(Kind::Nearest),
-                r.similarity,
+                similarity,
                 colour,
                 (!phrase.colours.is_empty()) as u8 as f32,
                 relation,
@@ -260,7 +270,7 @@ impl Composer {
         }
         let cands: Vec<Candidate> = pool.into_iter().chain(rest).collect();
         let best = &cands[0];
-        let features = FEATURES.iter().copied().zip(best.features.iter().copied()).collect();
+        let candidates = cands.iter().map(|c| CandidateFeatures { xyxy: c.xyxy, values: c.features.clone() }).collect();
         let best_confidence = best.confidence;
         let found = best_confidence >= t;
         let to_box = |c: &Candidate| ScoredBox { xyxy: c.xyxy, score: c.score, confidence: Some(c.confidence), objects: Vec::new() };
@@ -281,7 +291,7 @@ impl Composer {
             route: route_of(&r),
             noun: r.noun.clone(),
             classes: r.classes.iter().map(|&c| self.lexicon.classes[c].clone()).collect(),
-            features,
+            candidates,
         })
     }
 
@@ -294,7 +304,7 @@ impl Composer {
             route: route_of(&r),
             noun: r.noun,
             classes: r.classes.iter().map(|&c| self.lexicon.classes[c].clone()).collect(),
-            features: Vec::new(),
+            candidates: Vec::new(),
         }
     }
 }

@@ -17,7 +17,7 @@ pub use pool::{CpuPool, PoolError};
 
 use crate::batcher::{BatchError, ModelInput};
 use crate::camera::Intrinsics;
-use crate::compose::Route;
+use crate::compose::{CandidateFeatures, Route};
 use crate::frame::{DepthFrame, RgbFrame};
 use crate::geometry::{self, Cloud, NoCloud};
 use crate::metrics::Metrics;
@@ -93,8 +93,8 @@ pub struct Grounding {
     pub route: Route,
     /// For the composed route: the noun as its lexicon knew it and the detector classes searched.
     pub noun: Option<(String, Vec<String>)>,
-    /// For the composed route: the best answer's features, by name (what its confidence weighed).
-    pub features: Vec<(&'static str, f32)>,
+    /// For the composed route: every candidate's box and the features its confidence weighed, best first.
+    pub candidates: Vec<CandidateFeatures>,
     /// The best candidate's box, found or not.
     pub best_box: Option<[f32; 4]>,
     /// Why the phrase could not be searched for, when so (a noun no part of the model knows).
@@ -212,7 +212,7 @@ impl Grounder {
         let detect = route::needs_detector(&model, &phrase);
         let input = ModelInput { image: prepared.image, qvec: prepared.query.vectors, detector_image: prepared.detector_image.filter(|_| detect) };
         let done = model.batcher.infer(input, deadline, timeout_ms).await?;
-        let route::Routed { answer, route, noun, features, best_box, warning } = route::answer(&model, &phrase, &done.output, &frame, options)?;
+        let route::Routed { answer, route, noun, candidates, best_box, warning } = route::answer(&model, &phrase, &done.output, &frame, options)?;
         let (image, orientation) = ((frame.width, frame.height), frame.orientation);
         let (boxes, clouds, depth_warning) = match depth {
             Some((d, k)) => {
@@ -240,7 +240,7 @@ impl Grounder {
             model: model.name.clone(),
             route,
             noun,
-            features,
+            candidates,
             best_box,
             phrase_warning: warning,
             batch_size: done.batch_size,

@@ -2,7 +2,7 @@
 //! or for a bundle without the composed route, the ZSG network; on a photograph, the composed
 //! route when the phrase's noun maps to detector classes, else nothing can be found for it.
 
-use crate::compose::{Route, Scene};
+use crate::compose::{CandidateFeatures, Route, Scene};
 use crate::frame::RgbFrame;
 use crate::model::session::RawOutput;
 use crate::model::{Answer, ScoredBox};
@@ -18,8 +18,8 @@ pub(crate) struct Routed {
     pub route: Route,
     /// For the composed route: the noun as its lexicon knew it and the classes searched.
     pub noun: Option<(String, Vec<String>)>,
-    /// For the composed route: the best answer's features.
-    pub features: Vec<(&'static str, f32)>,
+    /// For the composed route: every candidate's box and features, best first.
+    pub candidates: Vec<CandidateFeatures>,
     /// The best candidate's box, found or not.
     pub best_box: Option<[f32; 4]>,
     /// Why nothing could be searched for, when so.
@@ -41,7 +41,7 @@ pub(crate) fn answer(model: &LoadedModel, phrase: &Phrase, out: &RawOutput, fram
             if let Some(a) = c.answer(phrase, &scene, words, options.top_k, options.min_confidence) {
                 let boxes: Vec<ScoredBox> = a.boxes.into_iter().filter(|b| b.score >= options.min_score).collect();
                 let answer = Answer { found: a.found && !boxes.is_empty(), boxes, best_confidence: Some(a.best_confidence) };
-                return Ok(Routed { answer, route: a.route, noun: Some((a.noun, a.classes)), features: a.features, best_box: a.best_box, warning: None });
+                return Ok(Routed { answer, route: a.route, noun: Some((a.noun, a.classes)), candidates: a.candidates, best_box: a.best_box, warning: None });
             }
             if c.gates() {
                 let noun = phrase.noun.join(" ");
@@ -54,7 +54,7 @@ pub(crate) fn answer(model: &LoadedModel, phrase: &Phrase, out: &RawOutput, fram
                     answer: Answer { boxes: Vec::new(), found: false, best_confidence: Some(0.0) },
                     route: Route::UnknownNoun,
                     noun: None,
-                    features: Vec::new(),
+                    candidates: Vec::new(),
                     best_box: None,
                     warning: Some(warning),
                 });
@@ -64,5 +64,5 @@ pub(crate) fn answer(model: &LoadedModel, phrase: &Phrase, out: &RawOutput, fram
     let boxes = model.decoder.boxes(out, options.top_k, options.min_score, frame.width, frame.height);
     let best_box = boxes.first().map(|b| b.xyxy);
     let answer = model.decoder.threshold(boxes, options.min_confidence, model.decoder.best_confidence(out)).map_err(|e| GroundError::Option { field: "min_confidence", problem: e.to_string() })?;
-    Ok(Routed { answer, route: Route::ZsgNetwork, noun: None, features: Vec::new(), best_box, warning: None })
+    Ok(Routed { answer, route: Route::ZsgNetwork, noun: None, candidates: Vec::new(), best_box, warning: None })
 }

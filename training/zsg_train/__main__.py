@@ -208,8 +208,13 @@ def main(argv: list[str] | None = None) -> None:
     gt.add_argument("--seed", type=int, default=0)
     gt.add_argument("--check", type=Path, nargs="*", default=[], help="directories whose frames' P(render) is reported (not fitted on)")
 
+    cc = sub.add_parser("calibrate-composed", help="fit the composed route's confidence and threshold on `zsg eval --out` rows of a validation set, into the bundle's manifest")
+    cc.add_argument("--bundle", type=Path, required=True)
+    cc.add_argument("--rows", type=Path, nargs="+", required=True, help="`zsg eval --out` files of validation sets (never the test half)")
+    cc.add_argument("--max-wrong", type=float, default=0.15, help="most wrong answers among those found, on these rows")
+
     a = ap.parse_args(argv)
-    if a.cmd in ("detector", "lexicon", "gate"):
+    if a.cmd in ("detector", "lexicon", "gate", "calibrate-composed"):
         composed_command(a)
         return
     if a.cmd == "vocabulary":
@@ -383,11 +388,16 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def composed_command(a: argparse.Namespace) -> None:
-    """The composed route's parts: its detector graph, its lexicon and its frame gate."""
+    """The composed route's parts: its detector graph, its lexicon, its frame gate and its calibration."""
     if a.cmd == "detector":
         from .detector import export
 
         print(f"{a.out}: sha256 {export(a.out, a.size)}")
+    elif a.cmd == "calibrate-composed":
+        from .calibrate_composed import update_manifest
+
+        rule = update_manifest(a.bundle, a.rows, a.max_wrong)
+        print(f"composed confidence: bias {rule['bias']}, weights {json.dumps(rule['weights'])}; not found below {rule['min_confidence']}")
     elif a.cmd == "lexicon":
         from .lexicon import write
 
