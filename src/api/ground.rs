@@ -49,7 +49,7 @@ pub(crate) async fn ground(State(app): State<Arc<AppState>>, params: Result<Quer
     app.metrics.requests.with_label_values(&["ground", result.as_ref().map_or_else(|e| e.error_type().as_str(), |_| "ok")]).inc();
     app.metrics.total_seconds.observe(start.elapsed().as_secs_f64());
     match result {
-        Ok(Reply::Json(r)) => Json(r).into_response(),
+        Ok(Reply::Json(r)) => Json(*r).into_response(),
         Ok(Reply::Ply(bytes, points)) => (
             [
                 (header::CONTENT_TYPE, "application/x-ply".to_string()),
@@ -74,7 +74,7 @@ fn query_string_error(text: &str) -> InputError {
 }
 
 enum Reply {
-    Json(GroundResponse),
+    Json(Box<GroundResponse>),
     Ply(Vec<u8>, usize),
 }
 
@@ -176,5 +176,5 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
         let cloud = cloud.as_ref().map_err(|why| ApiError::NoCloud(format!("{i}: {why}")))?;
         return Ok(Reply::Ply(ply::write(cloud, format), cloud.points.len()));
     }
-    Ok(Reply::Json(GroundResponse::from_grounding(&grounded).with_warnings(warnings)))
+    Ok(Reply::Json(Box::new(GroundResponse::from_grounding(&grounded).with_warnings(warnings))))
 }

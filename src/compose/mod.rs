@@ -72,6 +72,8 @@ struct Candidate {
     features: Vec<f32>,
     /// The calibrated confidence.
     confidence: f32,
+    /// Its logit, which orders candidates where confidences round to the same float.
+    logit: f32,
 }
 
 /// A candidate's box and the values of its `FEATURES`.
@@ -183,9 +185,9 @@ impl Composer {
         self.lexicon.resolve(&phrase.noun, &phrase.said, words, self.rule.min_similarity)
     }
 
-    fn confidence(&self, f: &[f32]) -> f32 {
-        let z = self.rule.bias + FEATURES.iter().zip(f).map(|(n, v)| self.rule.weights.get(*n).copied().unwrap_or(0.0) * v).sum::<f32>();
-        1.0 / (1.0 + (-z).exp())
+    /// The logit of a candidate's confidence.
+    fn logit(&self, f: &[f32]) -> f32 {
+        self.rule.bias + FEATURES.iter().zip(f).map(|(n, v)| self.rule.weights.get(*n).copied().unwrap_or(0.0) * v).sum::<f32>()
     }
 
     /// The candidates for a resolved noun, each with its features and confidence, best first.
@@ -221,10 +223,10 @@ impl Composer {
                 relation,
                 landmark.is_some() as u8 as f32,
             ];
-            let confidence = self.confidence(&features);
-            out.push(Candidate { xyxy, score: p.score, features, confidence });
+            let logit = self.logit(&features);
+            out.push(Candidate { xyxy, score: p.score, features, confidence: 1.0 / (1.0 + (-logit).exp()), logit });
         }
-        out.sort_by(|a, b| b.confidence.total_cmp(&a.confidence));
+        out.sort_by(|a, b| b.logit.total_cmp(&a.logit));
         out
     }
 
@@ -314,5 +316,146 @@ fn route_of(r: &Resolved) -> Route {
         Route::NearestNoun
     } else {
         Route::DetectorClass
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeMap;
+
+    use super::*;
+    use crate::preprocess::phrase::parse;
+
+    /// Three classes (person, cup, dog) on an 8×8 grid of a 32-pixel square input.
+    struct Fixture {
+        composer: Composer,
+        words: WordVectors,
+        _dir: tempfile::TempDir,
+    }
+
+    fn fixture() -> Fixture {
+        let dir = tempfile::tempdir().unwrap();
+        let lexicon = r#"{"format":"zsg-lexicon","format_version":1,"classes":["person","cup","dog"],"kinds":["name","kind_of","group","sibling"],
+            "nouns":{"person":[[0,0,0]],"man":[[0,1,2]],"cup":[[1,0,0]],"dog":[[2,0,0]],"animal":[[2,2,3]]}}"#;
+        std::fs::write(dir.path().join("lexicon.json"), lexicon).unwrap();
+        let words =
+            WordVectors::from_words(&[("person", vec![1.0, 0.0, 0.0]), ("cup", vec![0.0, 1.0, 0.0]), ("dog", vec![0.0, 0.0, 1.0]), ("puppy", vec![0.1, 0.0, 0.9]), ("tractor", vec![0.5, 0.5, -0.7])]);
+        let weights: BTreeMap<String, f32> = [("score", 20.0), ("margin", 15.0), ("colour", 4.0), ("colour_asked", -2.0), ("kind_nearest", -1.0), ("relation", 2.0), ("relation_asked", -1.0)]
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v))
+            .collect();
+        let spec = crate::model::manifest::ComposedSpec {
+            detector: "detector.onnx".into(),
+            detector_size: 32,
+            lexicon: "lexicon.json".into(),
+            gate: None,
+            confidence: ComposedConfidence { weights, bias: -3.0, min_confidence: 0.5, min_similarity: 0.6 },
+        };
+        let composer = Composer::load(dir.path(), &spec, 3, &words).unwrap();
+        Fixture { composer, words, _dir: dir }
+    }
+
+    /// Peaks (class, row, col, score), each with a box reaching one cell out on every side.
+    fn maps(peaks: &[(usize, usize, usize, f32)]) -> DetectorMaps {
+        let (classes, rows, cols) = (3, 8, 8);
+        let mut heat = vec![0.01; classes * rows * cols];
+        let mut sides = vec![0.0; 4 * rows * cols];
+        for &(c, r, k, s) in peaks {
+            heat[(c * rows + r) * cols + k] = s;
+            for side in 0..4 {
+                // 6 px (1.5 cells) from the cell's centre: in units of 16 px.
+                sides[side * rows * cols + r * cols + k] = 6.0 / 16.0;
+            }
+        }
+        DetectorMaps { heat, sides, classes, rows, cols, pooled: Vec::new() }
+    }
+
+    fn ask(f: &Fixture, maps: &DetectorMaps, rgb: &[u8], text: &str) -> Option<ComposedAnswer> {
+        let scene = Scene { maps, rgb, width: 32, height: 32 };
+        f.composer.answer(&parse(text), &scene, &f.words, 3, None)
+    }
+
+    fn centre(b: &ScoredBox) -> (f32, f32) {
+        ((b.xyxy[0] + b.xyxy[2]) / 2.0, (b.xyxy[1] + b.xyxy[3]) / 2.0)
+    }
+
+    const GREY: [u8; 3 * 32 * 32] = [128; 3 * 32 * 32];
+
+    #[test]
+    fn a_noun_the_lexicon_names_is_found_at_the_peak_of_its_class() {
+        let f = fixture();
+        let m = maps(&[(2, 1, 1, 0.9), (0, 6, 6, 0.8)]);
+        let a = ask(&f, &m, &GREY, "the dog").unwrap();
+        assert!(a.found && a.route == Route::DetectorClass && a.classes == ["dog"]);
+        // Cell (1, 1) has its centre at (6, 6) px.
+        assert_eq!(centre(&a.boxes[0]), (6.0, 6.0));
+        let a = ask(&f, &m, &GREY, "the tall man").unwrap();
+        assert!(a.found && a.noun == "man" && centre(&a.boxes[0]) == (26.0, 26.0));
+        // The route does not answer a noun it cannot map.
+        assert!(ask(&f, &m, &GREY, "the zebra").is_none());
+    }
+
+    #[test]
+    fn an_absent_kind_or_one_a_rival_class_outscores_is_not_found() {
+        let f = fixture();
+        let a = ask(&f, &maps(&[(2, 1, 1, 0.9)]), &GREY, "the cup").unwrap();
+        assert!(!a.found && a.boxes.is_empty() && a.best_confidence < 0.5);
+        // A cup score of 0.3 where the dog scores 0.6: the margin says it is a dog.
+        let mut m = maps(&[(2, 3, 3, 0.6)]);
+        m.heat[(8 + 3) * 8 + 3] = 0.3;
+        assert!(!ask(&f, &m, &GREY, "the cup").unwrap().found);
+        assert!(ask(&f, &m, &GREY, "the dog").unwrap().found);
+    }
+
+    #[test]
+    fn a_place_word_chooses_among_the_objects_of_the_kind() {
+        let f = fixture();
+        let m = maps(&[(0, 4, 1, 0.7), (0, 4, 6, 0.6)]);
+        assert_eq!(centre(&ask(&f, &m, &GREY, "the man on the right").unwrap().boxes[0]).0, 26.0);
+        assert_eq!(centre(&ask(&f, &m, &GREY, "the leftmost person").unwrap().boxes[0]).0, 6.0);
+        // Without a place word, the stronger.
+        assert_eq!(centre(&ask(&f, &m, &GREY, "the person").unwrap().boxes[0]).0, 6.0);
+    }
+
+    #[test]
+    fn a_plural_phrase_is_answered_with_every_object_of_the_kind() {
+        let f = fixture();
+        let a = ask(&f, &maps(&[(2, 1, 1, 0.8), (2, 6, 6, 0.7), (0, 1, 6, 0.9)]), &GREY, "the dogs").unwrap();
+        assert!(a.found && a.boxes[0].objects.len() == 2);
+        assert_eq!(a.boxes[0].xyxy, [0.0, 0.0, 32.0, 32.0]);
+    }
+
+    #[test]
+    fn a_colour_word_is_measured_on_each_candidates_own_pixels() {
+        let f = fixture();
+        // Two cups: the left one's pixels red, the right one's blue.
+        let mut rgb = GREY;
+        for y in 0..32 {
+            for x in 0..32 {
+                rgb[3 * (y * 32 + x)..][..3].copy_from_slice(if x < 16 { &[210, 30, 30] } else { &[30, 50, 210] });
+            }
+        }
+        let m = maps(&[(1, 4, 1, 0.6), (1, 4, 6, 0.5)]);
+        assert_eq!(centre(&ask(&f, &m, &rgb, "the blue cup").unwrap().boxes[0]).0, 26.0);
+        assert_eq!(centre(&ask(&f, &m, &rgb, "the red cup").unwrap().boxes[0]).0, 6.0);
+    }
+
+    #[test]
+    fn a_landmark_places_the_object() {
+        let f = fixture();
+        let m = maps(&[(1, 4, 1, 0.6), (1, 4, 6, 0.6), (2, 4, 4, 0.9)]);
+        assert_eq!(centre(&ask(&f, &m, &GREY, "the cup left of the dog").unwrap().boxes[0]).0, 6.0);
+        assert_eq!(centre(&ask(&f, &m, &GREY, "the cup to the right of the dog").unwrap().boxes[0]).0, 26.0);
+    }
+
+    #[test]
+    fn a_noun_the_lexicon_lacks_is_read_as_its_nearest_class_name_if_near_enough() {
+        let f = fixture();
+        let m = maps(&[(2, 1, 1, 0.9)]);
+        let a = ask(&f, &m, &GREY, "the puppy").unwrap();
+        assert_eq!((a.route, a.classes.first().map(String::as_str)), (Route::NearestNoun, Some("dog")));
+        assert!(a.candidates[0].values[FEATURES.iter().position(|n| *n == "kind_nearest").unwrap()] == 1.0);
+        // "tractor" is no nearer any class name than 0.6.
+        assert!(ask(&f, &m, &GREY, "the tractor").is_none());
     }
 }

@@ -88,6 +88,13 @@ impl WordVectors {
         Ok(Self { index, vectors, dim })
     }
 
+    /// A word list made in memory (tests of the stages that read word vectors).
+    #[cfg(test)]
+    pub(crate) fn from_words(words: &[(&str, Vec<f32>)]) -> Self {
+        let dim = words.first().map_or(1, |w| w.1.len());
+        Self { index: words.iter().enumerate().map(|(i, w)| (w.0.to_string(), i)).collect(), vectors: words.iter().flat_map(|w| w.1.clone()).collect(), dim }
+    }
+
     /// Number of words.
     pub fn len(&self) -> usize {
         self.vectors.len() / self.dim.max(1)

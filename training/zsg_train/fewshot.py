@@ -169,6 +169,7 @@ def fewshot(
         t = json.loads((tuned / "manifest.json").read_text())
         t["boxes"]["confidence"] = m["boxes"]["confidence"]
         (tuned / "manifest.json").write_text(json.dumps(t, indent=2) + "\n")
+    carry_composed(bundle, tuned)
     precision = m.get("graph", {}).get("precision", "fp32")
     calibration = GroundingData(parts.train, pre, words) if precision == "int8" else None
     write_quantized(tuned, tuned, calibration, 160, precision, describe([parts.train]))
@@ -184,3 +185,18 @@ def fewshot(
     )
     report(Progress("done", steps, steps, started=started, message=verdict, report=result))
     return result
+
+
+def carry_composed(bundle: Path, tuned: Path) -> None:
+    """Copies the composed route (its manifest section and the files it names: detector, lexicon,
+    gate) from `bundle` into the fine-tuned bundle `tuned`: fine-tuning changes the ZSG network
+    only, and the route must keep answering photographs after the swap."""
+    composed = json.loads((bundle / "manifest.json").read_text()).get("composed")
+    if not composed:
+        return
+    for key in ("detector", "lexicon", "gate"):
+        if composed.get(key):
+            shutil.copyfile(bundle / composed[key], tuned / composed[key])
+    t = json.loads((tuned / "manifest.json").read_text())
+    t["composed"] = composed
+    (tuned / "manifest.json").write_text(json.dumps(t, indent=2) + "\n")

@@ -1,0 +1,62 @@
+//! The default bundle's routes as `zsg ground` answers (the same core as the server): a
+//! photograph's phrase goes to the composed route when its noun names a detector class, a noun
+//! no part knows on a photograph is "not found" with a warning that says why, and a rendered
+//! scene goes to the ZSG network.
+#![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
+
+use std::path::Path;
+use std::process::Command;
+
+fn ground(image: &Path, query: &str) -> serde_json::Value {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out = Command::new(env!("CARGO_BIN_EXE_zsg")).current_dir(root).args(["ground", "--image", image.to_str().unwrap(), "--query", query]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn photo(name: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/real_photos/val/rgb").join(name)
+}
+
+fn iou(a: &serde_json::Value, b: [f64; 4]) -> f64 {
+    let f = |k: &str| a[k].as_f64().unwrap();
+    let w = (f("x2").min(b[2]) - f("x1").max(b[0])).max(0.0);
+    let h = (f("y2").min(b[3]) - f("y1").max(b[1])).max(0.0);
+    w * h / ((f("x2") - f("x1")) * (f("y2") - f("y1")) + (b[2] - b[0]) * (b[3] - b[1]) - w * h)
+}
+
+#[test]
+fn a_photographs_phrase_naming_a_detector_class_is_found_by_the_composed_route() {
+    // Labels from tests/data/real_photos/val/samples.jsonl.
+    let a = ground(&photo("basketball.jpg"), "the man on the left");
+    assert_eq!((a["route"].as_str(), a["noun"].as_str(), a["found"].as_bool()), (Some("detector_class"), Some("man"), Some(true)), "{a}");
+    assert_eq!(a["classes"], serde_json::json!(["person"]));
+    assert!(iou(&a["boxes"][0], [40.0, 82.0, 162.0, 476.0]) >= 0.5, "{a}");
+    let right = ground(&photo("basketball.jpg"), "the person on the right");
+    assert!(iou(&right["boxes"][0], [430.0, 22.0, 640.0, 480.0]) >= 0.5, "{right}");
+}
+
+#[test]
+fn a_class_absent_from_a_photograph_is_not_found() {
+    let a = ground(&photo("dog.jpg"), "the bicycle");
+    assert_eq!((a["route"].as_str(), a["found"].as_bool()), (Some("detector_class"), Some(false)), "{a}");
+    assert!(a["boxes"].as_array().unwrap().is_empty());
+}
+
+#[test]
+fn a_noun_no_part_knows_is_not_searched_for_in_a_photograph_and_the_answer_says_why() {
+    let a = ground(&photo("stuff.jpg"), "the zorbleflux");
+    assert_eq!((a["route"].as_str(), a["found"].as_bool()), (Some("unknown_noun"), Some(false)), "{a}");
+    assert!(a["warnings"][0].as_str().unwrap().contains("\"zorbleflux\""), "{a}");
+}
+
+#[test]
+fn a_rendered_scene_is_answered_by_the_zsg_network() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("scenes");
+    let st = Command::new(env!("CARGO_BIN_EXE_zsg")).args(["synth", "--out", out.to_str().unwrap(), "--scenes", "1", "--seed", "7"]).output().unwrap();
+    assert!(st.status.success());
+    let a = ground(&out.join("rgb/000000.png"), "the blue flashlight");
+    assert_eq!(a["route"].as_str(), Some("zsg_network"), "{a}");
+    assert!(a["noun"].is_null() && a.get("classes").is_none());
+}

@@ -1,0 +1,112 @@
+"""The composed route's parts: the detector graph and the lexicon the default bundle ships are
+what the pinned packages make, the lexicon maps nouns as people use them, the frame gate and the
+calibration compute what they say, and a fine-tuned bundle keeps the route."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+
+import numpy as np
+import pytest
+from conftest import ROOT, ZSG
+from zsg_train.calibrate_composed import Candidate, threshold
+from zsg_train.coco import COCO_CLASSES
+from zsg_train.detector import decode, export
+from zsg_train.fewshot import carry_composed
+from zsg_train.gate import Gate, fit
+from zsg_train.lexicon import build, describe
+from zsg_train.wordnet import WordNet
+
+BUNDLE = ROOT / "models" / "zsg-lite-synth"
+COMPOSED = json.loads((BUNDLE / "manifest.json").read_text())["composed"]
+
+
+@pytest.fixture(scope="module")
+def nouns():
+    return build(WordNet())
+
+
+def classes(nouns, word: str) -> list[tuple[str, str]]:
+    return [(r["cls"], r["kind"]) for r in describe(nouns, word)]
+
+
+def test_the_committed_lexicon_is_what_wordnet_makes(nouns) -> None:
+    committed = json.loads((BUNDLE / COMPOSED["lexicon"]).read_text())
+    assert committed["classes"] == list(COCO_CLASSES)
+    fresh = {w: [[m.cls, committed["kinds"].index(m.kind), m.depth] for m in ms] for w, ms in nouns.items()}
+    assert committed["nouns"] == fresh
+
+
+def test_nouns_map_onto_classes_as_people_use_them(nouns) -> None:
+    assert classes(nouns, "eagle") == [("bird", "kind_of")]
+    assert set(classes(nouns, "bike")) == {("bicycle", "name"), ("motorcycle", "name")}
+    assert {c for c, k in classes(nouns, "fruit")} == {"banana", "apple", "orange"} and {k for _, k in classes(nouns, "fruit")} == {"group"}
+    for person in ("man", "woman", "astronaut", "football player", "child"):
+        assert classes(nouns, person)[0] == ("person", "kind_of"), person
+    # A word is what it mostly means: a mug is not a dupe, a whale not a big man, a can not a toilet.
+    assert ("person", "kind_of") not in classes(nouns, "mug")
+    assert classes(nouns, "whale") == []
+    assert ("toilet", "name") not in classes(nouns, "can")
+    # The classes' own names, with the words WordNet lacks.
+    assert classes(nouns, "sports ball") == [("sports ball", "name")] and classes(nouns, "tv") == [("tv", "name")]
+
+
+def test_the_committed_detector_is_what_the_npm_package_makes(tmp_path) -> None:
+    out = tmp_path / "detector.onnx"
+    digest = export(out, COMPOSED["detector_size"])
+    assert digest == hashlib.sha256((BUNDLE / COMPOSED["detector"]).read_bytes()).hexdigest()
+
+
+def test_peaks_decode_into_boxes_with_their_rival_score() -> None:
+    heat = np.full((3, 8, 8), 0.01, np.float32)
+    sides = np.zeros((4, 8, 8), np.float32)
+    heat[1, 2, 3], heat[2, 2, 3] = 0.7, 0.2
+    sides[:, 2, 3] = 0.5  # 8 px each way from the cell's centre (14, 10)
+    (score, cls, box, rival), *_ = decode(heat, sides, [1])
+    assert (round(score, 3), cls, [round(v, 1) for v in box], round(rival, 3)) == (0.7, 1, [6.0, 2.0, 22.0, 18.0], 0.2)
+
+
+def test_the_gate_is_a_logistic_of_standardised_features_and_fits_two_kinds_apart() -> None:
+    rng = np.random.default_rng(0)
+    photos, renders = rng.normal(0, 1, (200, 4)), rng.normal(0, 1, (200, 4)) + [3, 0, 0, 0]
+    mean, scale, w, b = fit(photos, renders)
+    gate = Gate(mean.tolist(), scale.tolist(), w.tolist(), b, 0.5, {})
+    assert (gate.probability(renders) >= 0.5).mean() > 0.9 and (gate.probability(photos) < 0.5).mean() > 0.9
+    z = ((renders[0] - mean) / scale) @ w + b
+    assert gate.probability(renders[:1])[0] == pytest.approx(1 / (1 + np.exp(-z)))
+
+
+def test_the_threshold_is_the_lowest_with_few_wrong_answers_among_those_found() -> None:
+    # Best candidates by score alone: 0.9 right, 0.8 right, 0.7 wrong, 0.6 right, 0.5 wrong.
+    queries = [[Candidate({"score": s}, r)] for s, r in [(0.9, True), (0.8, True), (0.7, False), (0.6, True), (0.5, False)]]
+    conf = lambda s: float(1 / (1 + np.exp(-10 * s)))  # noqa: E731
+    # At most 25 % wrong: down to 0.6 (1 wrong of 4); at 0.5, 2 of 5.
+    assert threshold(queries, {"score": 10.0}, 0.0, 0.25) == pytest.approx(conf(0.6), abs=1e-4)
+    assert threshold(queries, {"score": 10.0}, 0.0, 0.0) == pytest.approx(conf(0.8), abs=1e-4)
+
+
+def test_a_fine_tuned_bundle_keeps_the_composed_route(tmp_path) -> None:
+    tuned = tmp_path / "tuned"
+    tuned.mkdir()
+    (tuned / "manifest.json").write_text(json.dumps({"name": "x-ft"}))
+    carry_composed(BUNDLE, tuned)
+    assert json.loads((tuned / "manifest.json").read_text())["composed"] == COMPOSED
+    for key in ("detector", "lexicon", "gate"):
+        assert (tuned / COMPOSED[key]).read_bytes() == (BUNDLE / COMPOSED[key]).read_bytes()
+
+
+def test_the_default_bundle_finds_real_photos_at_its_floor(tmp_path) -> None:
+    """The served route on the real validation half: measured 17 right and found of 59, 3 wrong of
+    20 found, 20 of 21 absent "not found" (2026-12-22); the floors catch a broken route."""
+    rows_file = tmp_path / "val.jsonl"
+    subprocess.run([str(ZSG), "eval", "--data", str(ROOT / "tests" / "data" / "real_photos" / "val"), "--out", str(rows_file)], check=True, capture_output=True)
+    rows = [json.loads(line) for line in rows_file.read_text().splitlines()]
+    present = [r for r in rows if not r["absent"]]
+    absent = [r for r in rows if r["absent"]]
+    found = [r for r in rows if r["found"]]
+    assert sum(r["right"] for r in present) >= 15
+    assert sum(not r["found"] for r in absent) >= 18
+    assert sum(not r["right"] for r in found) <= 0.25 * len(found)
+    assert {"detector_class", "nearest_noun", "unknown_noun"} <= {r["route"] for r in rows}
