@@ -210,11 +210,28 @@ function summarise(a) {
     : a.found === false && a.best_confidence !== undefined
       ? `Not found: nothing here matches the phrase well enough (best candidate's confidence ${a.best_confidence.toFixed(2)}, under the model's threshold).`
       : "No box above the minimum score.";
+  const route = document.createElement("p");
+  route.id = "route";
+  route.textContent = `Found by: ${ROUTES[a.route] ?? a.route}${a.noun ? ` — "${a.noun}" searched as ${a.classes.join(", ")}` : ""}`;
+  const warnings = (a.warnings ?? []).map((w) => {
+    const p = document.createElement("p");
+    p.className = "warning";
+    p.textContent = w;
+    return p;
+  });
   const t = a.timing_ms;
   const timing = document.createElement("p");
   timing.textContent = `Timing: preprocess ${t.preprocess.toFixed(1)} ms · queue ${t.queue.toFixed(1)} ms · inference ${t.inference.toFixed(1)} ms · total ${t.total.toFixed(1)} ms (batch of ${a.batch_size})`;
-  s.append(words, boxes, timing);
+  s.append(words, route, boxes, ...warnings, timing);
 }
+
+// What each route of the answer means, for the summary's "Found by" line.
+const ROUTES = {
+  detector_class: "the COCO detector, through the noun's class",
+  nearest_noun: "the COCO detector, through the class whose name is nearest the noun (a guess)",
+  zsg_network: "the ZSG network (a rendered scene)",
+  unknown_noun: "nothing: no part of the model knows this noun in a photograph",
+};
 
 // ---------------------------------------------------------------- 3-D view
 

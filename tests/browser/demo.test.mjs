@@ -106,6 +106,9 @@ test("upload a sample scene, type a phrase, see the API's box drawn and the 3-D 
   const api = await apiAnswer(sample, query);
   assert.deepEqual(answer.boxes, api.boxes, "the page got a different answer than the API for the same input");
   assert.equal(drawn.length, api.boxes.length);
+  // Which part of the model answered is shown (a rendered sample: the ZSG network).
+  assert.equal(api.route, "zsg_network");
+  assert.match(await page.locator("#route").textContent(), /^Found by: the ZSG network/);
   const b = api.boxes[0];
   for (const [got, want] of [[drawn[0].x, b.x1], [drawn[0].y, b.y1], [drawn[0].x + drawn[0].w, b.x2], [drawn[0].y + drawn[0].h, b.y2]]) {
     assert.ok(Math.abs(got - want * drawn[0].scale) < 0.5, `drawn ${got} vs ${want * drawn[0].scale}`);
