@@ -109,19 +109,9 @@ pub struct Detector {
 }
 
 impl Detector {
-    /// Loads the detector graph and checks it takes `image` [B,3,size,size] and gives `heat` and `sides`.
-    pub fn load(env: &Environment, path: &Path, size: usize, threads: usize) -> Result<Self, ModelError> {
-        let ort_err = |e: ort::Error| ModelError::Onnx { path: path.display().to_string(), problem: e.to_string() };
-        let session = Session::builder(env)
-            .map_err(ort_err)?
-            .with_intra_threads(threads.max(1))
-            .map_err(|e| ort_err(e.into()))?
-            .with_intra_op_spinning(false)
-            .map_err(|e| ort_err(e.into()))?
-            .with_flush_to_zero()
-            .map_err(|e| ort_err(e.into()))?
-            .commit_from_file(path)
-            .map_err(ort_err)?;
+    /// Loads the detector graph and checks it takes `image` and gives `heat`, `sides` and `pooled`.
+    pub fn load(env: &Environment, path: &Path, size: usize, threads: usize, spin: bool) -> Result<Self, ModelError> {
+        let session = super::session::open(env, path, threads, spin)?;
         let names = |v: Vec<&str>| v.join(", ");
         let ins: Vec<&str> = session.inputs().iter().map(|o| o.name()).collect();
         let outs: Vec<&str> = session.outputs().iter().map(|o| o.name()).collect();

@@ -62,30 +62,35 @@ pub struct OrtModel {
     detector: Option<Detector>,
 }
 
+/// An ONNX Runtime session on the graph at `path`, `threads` intra-op threads, spinning or not.
+pub(super) fn open(env: &Environment, path: &Path, threads: usize, spin: bool) -> Result<Session, ModelError> {
+    let ort_err = |e: ort::Error| ModelError::Onnx { path: path.display().to_string(), problem: e.to_string() };
+    Session::builder(env)
+        .map_err(ort_err)?
+        .with_intra_threads(threads.max(1))
+        .map_err(|e| ort_err(e.into()))?
+        .with_intra_op_spinning(spin && threads > 1)
+        .map_err(|e| ort_err(e.into()))?
+        .with_inter_op_spinning(false)
+        .map_err(|e| ort_err(e.into()))?
+        // Denormal activations made a trained bundle run at less than half speed (19.0 vs 40.2
+        // images/s in one run of `tools/bench_ort.py --denormals both`).
+        .with_flush_to_zero()
+        .map_err(|e| ort_err(e.into()))?
+        .commit_from_file(path)
+        .map_err(ort_err)
+}
+
 impl OrtModel {
     /// Loads `model.onnx` and checks it against the manifest. With `spin`, the intra-op threads
     /// wait busily between the graph's parallel sections instead of sleeping: the session for
     /// lone requests spins (`tools/bench_ort.py`-style runs with gaps between calls: 10.1 vs 12.8
     /// ms a call for the int8 default on 2 threads); the others would only burn cores others need.
     pub fn load(env: &Environment, path: &Path, manifest: &Manifest, threads: usize, spin: bool) -> Result<Self, ModelError> {
-        let ort_err = |e: ort::Error| ModelError::Onnx { path: path.display().to_string(), problem: e.to_string() };
-        let session = Session::builder(env)
-            .map_err(ort_err)?
-            .with_intra_threads(threads.max(1))
-            .map_err(|e| ort_err(e.into()))?
-            .with_intra_op_spinning(spin && threads > 1)
-            .map_err(|e| ort_err(e.into()))?
-            .with_inter_op_spinning(false)
-            .map_err(|e| ort_err(e.into()))?
-            // Denormal activations made a trained bundle run at less than half speed (19.0 vs 40.2
-            // images/s in one run of `tools/bench_ort.py --denormals both`).
-            .with_flush_to_zero()
-            .map_err(|e| ort_err(e.into()))?
-            .commit_from_file(path)
-            .map_err(ort_err)?;
+        let session = open(env, path, threads, spin)?;
         // The detector sits beside the graph in the bundle; it shares this session's threads.
         let detector = match &manifest.composed {
-            Some(c) => Some(Detector::load(env, &path.with_file_name(&c.detector), c.detector_size, threads)?),
+            Some(c) => Some(Detector::load(env, &path.with_file_name(&c.detector), c.detector_size, threads, spin)?),
             None => None,
         };
         let model = Self { session, manifest: manifest.clone(), detector };

@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .coco import COCO_CLASSES
 from .centernet import BOX_SIZES, HEATMAP, PACKAGE, PACKAGE_VERSION, TAPS, TfjsGraph, package_dir
 
 STRIDE = 4
