@@ -102,22 +102,21 @@ def _sense_mappings(wn: WordNet, off: int, by_offset: dict[int, int], class_anc:
 
 
 def _mappings(wn: WordNet, lemma: str, by_offset: dict[int, int], class_anc: dict[int, dict[int, int]], below: dict[int, set[int]], parents: dict[int, set[int]]) -> list[Mapping]:
-    """A noun's classes from its most frequent sense that names any: a word means what it mostly
-    means ("can" is a tin before it is a toilet). Its senses as a person ("mug": a dupe, "whale": a
-    big man) count only when most of its senses are people ("man", "astronaut"); other
-    senses that are the very name of a class join a first sense that is one ("bike")."""
+    """A noun's classes from what it mostly means, its most frequent visible sense ("can" is a tin
+    before it is a toilet, a "box" a container before it is a theatre's seat, a "wheel" a wheel
+    before it is a bicycle). Its senses as a person ("mug": a dupe, "whale": a big man) count
+    only when most of its senses are people ("man", "astronaut"). A later sense that is the very
+    name of a class joins a first that is one ("bike": a bicycle and a motorcycle)."""
     every = wn.offsets(lemma)
     people = sum(wn.synset(o).lexfile in PEOPLE for o in every)
     senses = [o for o in every if wn.synset(o).lexfile in VISIBLE and (2 * people > len(every) or wn.synset(o).lexfile not in PEOPLE)]
-    best: list[Mapping] = []
-    for off in senses:
-        found = _sense_mappings(wn, off, by_offset, class_anc, below, parents)
-        if not best:
-            best = found
-        elif best[0].kind == "name":
-            best += [m for m in found if m.kind == "name" and m.cls not in {b.cls for b in best}]
+    if not senses:
+        return []
+    best = _sense_mappings(wn, senses[0], by_offset, class_anc, below, parents)
+    if best and best[0].kind == "name":
+        for off in senses[1:]:
+            best += [m for m in _sense_mappings(wn, off, by_offset, class_anc, below, parents) if m.kind == "name" and m.cls not in {b.cls for b in best}]
     return best
-
 
 def build(wn: WordNet) -> dict[str, list[Mapping]]:
     """Every WordNet noun lemma that maps to a class, with its mappings (closest kind only)."""
