@@ -3,7 +3,8 @@
 //! (release build) on loopback for each max-batch setting, drives concurrency 1, 4 and 16 for a
 //! bounded time, and prints requests/s and p50/p99 latency, with the CPU and its flags.
 //!
-//! `cargo bench --bench http_load` (env: ZSG_BENCH_BUNDLE, ZSG_BENCH_SECONDS, ZSG_BENCH_BATCHES).
+//! `cargo bench --bench http_load` (env: ZSG_BENCH_BUNDLE, ZSG_BENCH_SECONDS, ZSG_BENCH_BATCHES;
+//! ZSG_BENCH_PHOTOS=tests/data/real_photos/val sends that set's photographs and phrases instead).
 //! With ZSG_BENCH_BASELINE=path/to/another/zsg it also compares that binary with this one: both
 //! serve at once, and alternating rounds drive one then the other (medians and their ratio).
 //! ZSG_BENCH_ARGS and ZSG_BENCH_BASELINE_ARGS add `serve` flags to either side (the baseline may
@@ -116,28 +117,32 @@ struct Run {
 /// A `POST /ground` body with the frame and the query, as one buffer: sent with its length in
 /// one go, as `hey` or `curl` send theirs (a streamed, chunked multipart body meets Nagle and
 /// delayed ACKs on some servers and measures 40 ms stalls instead of the server).
-fn ground_body(frame: &[u8]) -> Vec<u8> {
+fn ground_body(frame: &[u8], query: &str) -> Vec<u8> {
     let mut body = format!("--{BOUNDARY}\r\nContent-Disposition: form-data; name=\"image\"; filename=\"f.jpg\"\r\nContent-Type: image/jpeg\r\n\r\n").into_bytes();
     body.extend_from_slice(frame);
-    body.extend_from_slice(format!("\r\n--{BOUNDARY}\r\nContent-Disposition: form-data; name=\"query\"\r\n\r\nthe red coffee mug\r\n--{BOUNDARY}--\r\n").as_bytes());
+    body.extend_from_slice(format!("\r\n--{BOUNDARY}\r\nContent-Disposition: form-data; name=\"query\"\r\n\r\n{query}\r\n--{BOUNDARY}--\r\n").as_bytes());
     body
 }
 
 const BOUNDARY: &str = "zsg-bench-boundary";
 
-async fn load(url: String, frame: Vec<u8>, concurrency: usize, secs: f64) -> Run {
+/// `concurrency` clients posting `bodies` in turn (each client from its own place in the list,
+/// so that requests at once carry different frames) for `secs` seconds.
+async fn load(url: String, bodies: Vec<Vec<u8>>, concurrency: usize, secs: f64) -> Run {
     let client = reqwest::Client::builder().pool_max_idle_per_host(64).tcp_nodelay(true).build().unwrap();
-    let body = ground_body(&frame);
     let until = Instant::now() + Duration::from_secs_f64(secs);
     let start = Instant::now();
     let tasks: Vec<_> = (0..concurrency)
-        .map(|_| {
-            let (client, url, body) = (client.clone(), url.clone(), body.clone());
+        .map(|k| {
+            let (client, url, bodies) = (client.clone(), url.clone(), bodies.clone());
             tokio::spawn(async move {
                 let (mut lat, mut errors, mut batches, mut timings) = (Vec::new(), 0usize, Vec::new(), Vec::new());
+                let mut next = k * bodies.len() / concurrency.max(1);
                 while Instant::now() < until {
                     let t = Instant::now();
-                    match client.post(&url).header(reqwest::header::CONTENT_TYPE, format!("multipart/form-data; boundary={BOUNDARY}")).body(body.clone()).send().await {
+                    let body = bodies[next % bodies.len()].clone();
+                    next += 1;
+                    match client.post(&url).header(reqwest::header::CONTENT_TYPE, format!("multipart/form-data; boundary={BOUNDARY}")).body(body).send().await {
                         Ok(r) if r.status().is_success() => {
                             let v: serde_json::Value = r.json().await.unwrap();
                             lat.push(t.elapsed().as_secs_f64() * 1e3);
@@ -204,7 +209,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 /// This binary against `baseline` (or the peer) and raw ONNX Runtime in alternating rounds, at
 /// max batch 4: the comparison the README's performance table comes from.
-fn compare(rt: &tokio::runtime::Runtime, bin: &std::path::Path, baseline: &std::path::Path, bundle: &std::path::Path, ort: &std::path::Path, frame: &[u8], secs: f64) {
+fn compare(rt: &tokio::runtime::Runtime, bin: &std::path::Path, baseline: &std::path::Path, bundle: &std::path::Path, ort: &std::path::Path, bodies: &[Vec<u8>], secs: f64) {
     const ROUNDS: usize = 5;
     let (args, baseline_args) = (std::env::var("ZSG_BENCH_ARGS").unwrap_or_default(), std::env::var("ZSG_BENCH_BASELINE_ARGS").unwrap_or_default());
     let (mut new, new_url) = serve(bin, bundle, ort, 4, 256, &args);
@@ -225,8 +230,8 @@ fn compare(rt: &tokio::runtime::Runtime, bin: &std::path::Path, baseline: &std::
     for c in [1usize, 4, 16] {
         let (mut a, mut b, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
         for _ in 0..ROUNDS {
-            let x = rt.block_on(load(new_url.clone(), frame.to_vec(), c, secs / 2.0));
-            let y = rt.block_on(load(old_url.clone(), frame.to_vec(), c, secs / 2.0));
+            let x = rt.block_on(load(new_url.clone(), bodies.to_vec(), c, secs / 2.0));
+            let y = rt.block_on(load(old_url.clone(), bodies.to_vec(), c, secs / 2.0));
             ratios.push((x.rps / y.rps, x.p99 / y.p99));
             // Raw rounds interleave with the served ones: one session on every core beside
             // concurrency 1, one per core beside the highest concurrency.
@@ -305,10 +310,10 @@ async fn exchange(conn: &mut tokio::net::TcpStream, request: &[u8]) -> u16 {
 /// A burst of `n` requests sent at once, on connections opened beforehand, to a server started
 /// with `--max-queue 4`: how fast the refused ones hear 429, and whether the server then answers
 /// normally. Prints the counts by status and the medians.
-fn burst(rt: &tokio::runtime::Runtime, bin: &std::path::Path, bundle: &std::path::Path, ort: &std::path::Path, frame: &[u8], n: usize) {
+fn burst(rt: &tokio::runtime::Runtime, bin: &std::path::Path, bundle: &std::path::Path, ort: &std::path::Path, body: &[u8], n: usize) {
     let (mut child, url) = serve(bin, bundle, ort, 4, 4, "");
     let addr = url.trim_start_matches("http://").trim_end_matches("/ground").to_string();
-    let body = ground_body(frame);
+    let body = body.to_vec();
     let mut request = format!("POST /ground HTTP/1.1\r\nHost: {addr}\r\nContent-Type: multipart/form-data; boundary={BOUNDARY}\r\nContent-Length: {}\r\n\r\n", body.len()).into_bytes();
     request.extend_from_slice(&body);
     let results: Vec<(u16, f64)> = rt.block_on(async {
@@ -367,6 +372,16 @@ fn jpeg_frame() -> Vec<u8> {
     out
 }
 
+/// The request bodies: with ZSG_BENCH_PHOTOS=DIR, every present-object query of the labelled
+/// dataset there on its own photograph (distinct frames, the composed route's load); else one
+/// rendered scene and "the red coffee mug".
+fn bodies() -> Vec<Vec<u8>> {
+    let Ok(dir) = std::env::var("ZSG_BENCH_PHOTOS") else { return vec![ground_body(&jpeg_frame(), "the red coffee mug")] };
+    let dir = std::path::Path::new(&dir);
+    let samples: Vec<zsg_serve::dataset::Sample> = zsg_serve::dataset::read_jsonl(&dir.join("samples.jsonl")).unwrap();
+    samples.iter().filter(|s| !s.absent).map(|s| ground_body(&std::fs::read(dir.join(&s.image)).unwrap(), &s.query)).collect()
+}
+
 fn main() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let bundle = std::env::var("ZSG_BENCH_BUNDLE").map(std::path::PathBuf::from).unwrap_or_else(|_| root.join(zsg_serve::config::DEFAULT_MODEL));
@@ -376,7 +391,8 @@ fn main() {
     let bin = root.join("target/release/zsg");
     assert!(bin.exists(), "build the release binary first (cargo build --release)");
     println!("bundle {} · {} s per point · {} cores · {}", bundle.display(), secs, cores(), cpu());
-    let frame = jpeg_frame();
+    let bodies = bodies();
+    println!("{} distinct request bodies", bodies.len());
     let rt = tokio::runtime::Runtime::new().unwrap();
     if !batches.is_empty() {
         let (ort1, ort4) = (raw_ort_batch(&bundle, &ort, secs, 1), raw_ort_batch(&bundle, &ort, secs, 4));
@@ -385,7 +401,7 @@ fn main() {
         for &mb in &batches {
             let (mut child, url) = serve(&bin, &bundle, &ort, mb, 256, "");
             for c in [1usize, 4, 16] {
-                let r = rt.block_on(load(url.clone(), frame.clone(), c, secs));
+                let r = rt.block_on(load(url.clone(), bodies.clone(), c, secs));
                 println!("| {mb} | {c} | {:.1} | {:.1} | {:.1} | {:.2} | {} | {:.2} |", r.rps, r.p50, r.p99, r.mean_batch, r.errors, r.rps / ort1);
             }
             let _ = child.kill();
@@ -393,7 +409,7 @@ fn main() {
         }
     }
     if let Some(baseline) = std::env::var("ZSG_BENCH_BASELINE").ok().or_else(|| std::env::var("ZSG_BENCH_PEER").ok().map(|_| bin.display().to_string())) {
-        compare(&rt, &bin, std::path::Path::new(&baseline), &bundle, &ort, &frame, secs);
+        compare(&rt, &bin, std::path::Path::new(&baseline), &bundle, &ort, &bodies, secs);
     }
-    burst(&rt, &bin, &bundle, &ort, &frame, 64);
+    burst(&rt, &bin, &bundle, &ort, &bodies[0], 64);
 }

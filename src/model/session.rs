@@ -88,9 +88,11 @@ impl OrtModel {
     /// ms a call for the int8 default on 2 threads); the others would only burn cores others need.
     pub fn load(env: &Environment, path: &Path, manifest: &Manifest, threads: usize, spin: bool) -> Result<Self, ModelError> {
         let session = open(env, path, threads, spin)?;
-        // The detector sits beside the graph in the bundle; it shares this session's threads.
+        // The detector sits beside the graph in the bundle; it shares this session's threads, and
+        // never spins: two pools busy-waiting in turn on two cores took twice the time of one
+        // (a lone photograph's inference: about 140 ms spinning, 75 ms not, in one run).
         let detector = match &manifest.composed {
-            Some(c) => Some(Detector::load(env, &path.with_file_name(&c.detector), c.detector_size, threads, spin)?),
+            Some(c) => Some(Detector::load(env, &path.with_file_name(&c.detector), c.detector_size, threads, false)?),
             None => None,
         };
         let model = Self { session, manifest: manifest.clone(), detector };
