@@ -1,8 +1,10 @@
 //! The default bundle's routes as `zsg ground` answers (the same core as the server): a
 //! photograph's phrase goes to the composed route when its noun names a detector class, a noun
 //! no part knows on a photograph is "not found" with a warning that says why, and a rendered
-//! scene goes to the ZSG network.
+//! scene goes to the ZSG network; the server says so over HTTP and in `/info`.
 #![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
+
+mod common;
 
 use std::path::Path;
 use std::process::Command;
@@ -59,4 +61,17 @@ fn a_rendered_scene_is_answered_by_the_zsg_network() {
     let a = ground(&out.join("rgb/000000.png"), "the blue flashlight");
     assert_eq!(a["route"].as_str(), Some("zsg_network"), "{a}");
     assert!(a["noun"].is_null() && a.get("classes").is_none());
+}
+
+#[tokio::test]
+async fn the_server_answers_a_photograph_through_the_composed_route_and_info_describes_it() {
+    let server = common::Server::start_bundle(&Path::new(env!("CARGO_MANIFEST_DIR")).join(zsg_serve::config::DEFAULT_MODEL), &[], true);
+    let client = reqwest::Client::new();
+    let info: serde_json::Value = client.get(server.url("/info")).send().await.unwrap().json().await.unwrap();
+    assert_eq!((info["composed"]["detector_size"].as_u64(), info["composed"]["gate"].as_bool()), (Some(320), Some(true)), "{info}");
+    let image = std::fs::read(photo("dog.jpg")).unwrap();
+    let form = common::form(image, "the dog");
+    let a: serde_json::Value = client.post(server.url("/ground")).multipart(form).send().await.unwrap().json().await.unwrap();
+    assert_eq!((a["route"].as_str(), a["found"].as_bool()), (Some("detector_class"), Some(true)), "{a}");
+    assert!(iou(&a["boxes"][0], [0.0, 40.0, 512.0, 512.0]) >= 0.5, "{a}");
 }

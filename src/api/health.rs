@@ -52,9 +52,24 @@ pub(crate) struct ModelInfo {
     pub anchors: usize,
     /// The ONNX graph's precision: "int8" (quantized) or "fp32".
     pub precision: String,
+    /// The composed route for photographs, if the bundle has one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub composed: Option<ComposedInfo>,
     /// Training provenance from the manifest.
     #[schema(value_type = Object)]
     pub provenance: serde_json::Value,
+}
+
+/// What `/info` says of the composed route.
+#[derive(Clone, Serialize, ToSchema)]
+pub(crate) struct ComposedInfo {
+    /// The detector's square input side.
+    pub detector_size: usize,
+    /// Whether a frame gate sends rendered scenes to the ZSG network (else the route takes every
+    /// phrase whose noun it can map, on any frame).
+    pub gate: bool,
+    /// The confidence under which a composed answer is "not found".
+    pub min_confidence: f32,
 }
 
 impl From<&crate::models::BundleInfo> for ModelInfo {
@@ -70,6 +85,7 @@ impl From<&crate::models::BundleInfo> for ModelInfo {
             max_query_tokens: m.words.max_query_len,
             anchors: m.anchor_count(),
             precision: m.precision().to_string(),
+            composed: m.composed.as_ref().map(|c| ComposedInfo { detector_size: c.detector_size, gate: c.gate.is_some(), min_confidence: c.confidence.min_confidence }),
             provenance: m.provenance.clone(),
         }
     }
