@@ -118,6 +118,7 @@ def _mappings(wn: WordNet, lemma: str, by_offset: dict[int, int], class_anc: dic
             best += [m for m in _sense_mappings(wn, off, by_offset, class_anc, below, parents) if m.kind == "name" and m.cls not in {b.cls for b in best}]
     return best
 
+
 def build(wn: WordNet) -> dict[str, list[Mapping]]:
     """Every WordNet noun lemma that maps to a class, with its mappings (closest kind only)."""
     senses = {name: _class_sense(wn, *CLASS_SENSES[name]) for name in COCO_CLASSES}
