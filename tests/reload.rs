@@ -90,6 +90,11 @@ async fn a_bundle_that_cannot_serve_is_refused_with_the_reason_and_the_old_model
     }
     let (st, body) = reload(&s, json!({"dir": 3})).await;
     assert_eq!((st, body["error_type"].as_str()), (422, Some("invalid_field")), "{body}");
+    // Not an object: serde alone would read `[null]` as `{}` and reload the serving bundle.
+    for not_an_object in [json!([null]), json!([]), json!("dir"), json!(null)] {
+        let (st, body) = reload(&s, not_an_object.clone()).await;
+        assert_eq!((st, body["error_type"].as_str()), (422, Some("invalid_field")), "{not_an_object}: {body}");
+    }
     let r = client().post(s.url("/model/rollback")).send().await.unwrap();
     assert_eq!(r.status().as_u16(), 409, "nothing to roll back to");
     assert_eq!(r.json::<Value>().await.unwrap()["error_type"], "no_previous_model");

@@ -13,6 +13,7 @@ use utoipa::ToSchema;
 use super::error::{ApiError, ErrorBody};
 use super::health::ModelInfo;
 use super::AppState;
+use crate::input::InputError;
 
 /// Which bundle to load.
 #[derive(Debug, Default, Deserialize, ToSchema)]
@@ -31,8 +32,13 @@ pub(crate) struct Reload {
     (status = 409, description = "Another bundle is being loaded", body = ErrorBody),
     (status = 422, description = "Not a bundle this server can serve, or a directory outside the bundle roots, with the reason; the serving model is unchanged", body = ErrorBody),
 ), security((), ("bearer" = [])))]
-pub(crate) async fn reload(State(app): State<Arc<AppState>>, body: Result<Json<Reload>, JsonRejection>) -> Result<Json<ModelInfo>, ApiError> {
-    let Json(r) = body?;
+pub(crate) async fn reload(State(app): State<Arc<AppState>>, body: Result<Json<serde_json::Value>, JsonRejection>) -> Result<Json<ModelInfo>, ApiError> {
+    let Json(v) = body?;
+    // An object only: serde would also read a struct from an array (`[null]` as `{}`).
+    if !v.is_object() {
+        return Err(ApiError::Input(InputError::InvalidField { field: "body", problem: "must be a JSON object, such as {} or {\"dir\": \"...\"}".into() }));
+    }
+    let r: Reload = serde_json::from_value(v).map_err(|e| ApiError::Input(InputError::InvalidField { field: "body", problem: e.to_string() }))?;
     let dir = match r.dir {
         Some(asked) => app.bundle_roots.confine("dir", &asked)?,
         None => app.models.current().dir,
