@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::compose::{Composer, LexiconError};
+use crate::compose::{Composer, PartError};
 use crate::model::manifest::Manifest;
 use crate::model::{read_manifest, session, Decoder, ModelError};
 use crate::preprocess::words::WordsError;
@@ -19,9 +19,9 @@ pub enum BundleError {
     /// The word vectors.
     #[error(transparent)]
     Words(#[from] WordsError),
-    /// The composed route's lexicon.
+    /// The composed route's lexicon or gate.
     #[error(transparent)]
-    Lexicon(#[from] LexiconError),
+    Composed(#[from] PartError),
 }
 
 /// A loaded bundle.

@@ -7,7 +7,7 @@ use std::path::Path;
 
 use serde::Deserialize;
 
-use super::LexiconError;
+use super::PartError;
 
 /// The gate's coefficients.
 #[derive(Clone, Debug, Deserialize)]
@@ -30,13 +30,13 @@ pub struct Gate {
 
 impl Gate {
     /// Reads `path`, checking its sizes agree with each other.
-    pub fn load(path: &Path) -> Result<Self, LexiconError> {
+    pub fn load(path: &Path) -> Result<Self, PartError> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| LexiconError::Read { path: p.clone(), problem: e.to_string() })?;
-        let g: Gate = serde_json::from_str(&text).map_err(|e| LexiconError::Format { path: p.clone(), problem: e.to_string() })?;
+        let text = std::fs::read_to_string(path).map_err(|e| PartError::Read { path: p.clone(), problem: e.to_string() })?;
+        let g: Gate = serde_json::from_str(&text).map_err(|e| PartError::Format { path: p.clone(), problem: e.to_string() })?;
         let n = g.weights.len();
         if g.format != "zsg-gate" || g.format_version != 1 || g.mean.len() != n || g.scale.len() != n || g.scale.iter().any(|s| *s <= 0.0) || !(0.0..=1.0).contains(&g.min_render) {
-            return Err(LexiconError::Format { path: p, problem: format!("not a zsg-gate 1 file of {n} matching, positive-scaled features with min_render in [0, 1]") });
+            return Err(PartError::Format { path: p, problem: format!("not a zsg-gate 1 file of {n} matching, positive-scaled features with min_render in [0, 1]") });
         }
         Ok(g)
     }

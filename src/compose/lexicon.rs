@@ -54,13 +54,13 @@ pub struct Resolved {
     pub similarity: Vec<f32>,
 }
 
-/// Why a lexicon could not be loaded.
+/// Why one of the composed route's files (its lexicon, its gate) could not be loaded.
 #[derive(Debug, thiserror::Error)]
 #[allow(missing_docs)] // each variant's message names its fields
-pub enum LexiconError {
-    #[error("cannot read the lexicon {path}: {problem}")]
+pub enum PartError {
+    #[error("cannot read {path}: {problem}")]
     Read { path: String, problem: String },
-    #[error("the lexicon {path} is not a zsg-lexicon 1 file: {problem}")]
+    #[error("{path} is not what the bundle's composed route needs: {problem}")]
     Format { path: String, problem: String },
 }
 
@@ -101,13 +101,13 @@ fn phrase_vector(words: &WordVectors, text: &str) -> Option<Vec<f32>> {
 
 impl Lexicon {
     /// Reads `path`, checking that it names `classes` detector classes.
-    pub fn load(path: &Path, classes: usize, words: &WordVectors) -> Result<Self, LexiconError> {
+    pub fn load(path: &Path, classes: usize, words: &WordVectors) -> Result<Self, PartError> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| LexiconError::Read { path: p.clone(), problem: e.to_string() })?;
-        let f: File = serde_json::from_str(&text).map_err(|e| LexiconError::Format { path: p.clone(), problem: e.to_string() })?;
-        let bad = |problem: String| LexiconError::Format { path: p.clone(), problem };
+        let text = std::fs::read_to_string(path).map_err(|e| PartError::Read { path: p.clone(), problem: e.to_string() })?;
+        let f: File = serde_json::from_str(&text).map_err(|e| PartError::Format { path: p.clone(), problem: e.to_string() })?;
+        let bad = |problem: String| PartError::Format { path: p.clone(), problem };
         if f.format != "zsg-lexicon" || f.format_version != 1 {
-            return Err(bad(format!("format {:?} version {}", f.format, f.format_version)));
+            return Err(bad(format!("it is format {:?} version {}, not zsg-lexicon 1", f.format, f.format_version)));
         }
         if f.classes.len() != classes {
             return Err(bad(format!("it names {} classes but the detector scores {classes}", f.classes.len())));

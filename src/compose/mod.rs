@@ -1,11 +1,13 @@
 //! The composed route for photographs: the phrase's noun is mapped through the lexicon onto the
 //! COCO detector's classes, the detector's peaks for those classes are the candidates, and the
 //! phrase's colours, place among the kind, landmark and plurality choose among them. Each
-//! candidate's confidence is a logistic calibration of its features (detector score, margin over
+//! candidate's confidence is a logistic function of its features (detector score, margin over
 //! the rival classes at the same cell, how the noun names the class, colour share, relation),
-//! fitted on the real-photo validation half: a margin, not a raw score, says "this is a cup".
+//! with weights and a threshold from the bundle's manifest: a margin, not a raw score, says
+//! "this is a cup".
 //!
-//! A phrase whose noun maps to no class is not this route's to answer: the ZSG network does.
+//! A phrase whose noun maps to no class is not this route's to answer (`Composer::answer` says
+//! None); `grounding` then decides who does.
 
 pub mod colour;
 pub mod gate;
@@ -19,7 +21,7 @@ use crate::model::ScoredBox;
 use crate::preprocess::phrase::{Phrase, Place, Relation};
 use crate::preprocess::words::WordVectors;
 pub use gate::Gate;
-pub use lexicon::{Kind, Lexicon, LexiconError, Resolved};
+pub use lexicon::{Kind, Lexicon, PartError, Resolved};
 
 /// Classes the detector scores (COCO's 80); the lexicon must name as many.
 pub const DETECTOR_CLASSES: usize = 80;
@@ -29,7 +31,6 @@ const MIN_PEAK: f32 = 0.02;
 const MAX_CANDIDATES: usize = 30;
 /// Peaks of different classes on one object: the weaker is dropped above this IoU.
 const SAME_OBJECT_IOU: f32 = 0.6;
-
 /// The least detector score, as a share of the best candidate's, of a candidate counted among
 /// those a place word chooses from.
 const PLACE_SHARE: f32 = 0.4;
@@ -39,7 +40,8 @@ pub const FEATURES: &[&str] = &["score", "margin", "kind_name", "kind_kind_of", 
 /// Which part of the service answered a phrase.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Route {
-    /// The ZSG network (phrases whose noun maps to no detector class, bundles without the route).
+    /// The ZSG network: frames the gate calls renders, and bundles without the composed route
+    /// (or without a gate: phrases whose noun maps to no detector class).
     ZsgNetwork,
     /// The detector's class for the noun, through the lexicon.
     DetectorClass,
@@ -160,7 +162,7 @@ fn holds(rel: Relation, a: [f32; 4], b: [f32; 4]) -> bool {
 
 impl Composer {
     /// The route a bundle's manifest describes, with its lexicon read from `dir`.
-    pub fn load(dir: &Path, spec: &crate::model::manifest::ComposedSpec, classes: usize, words: &WordVectors) -> Result<Self, LexiconError> {
+    pub fn load(dir: &Path, spec: &crate::model::manifest::ComposedSpec, classes: usize, words: &WordVectors) -> Result<Self, PartError> {
         let gate = spec.gate.as_ref().map(|g| Gate::load(&dir.join(g))).transpose()?;
         Ok(Self { lexicon: Lexicon::load(&dir.join(&spec.lexicon), classes, words)?, rule: spec.confidence.clone(), gate })
     }
@@ -173,11 +175,6 @@ impl Composer {
     /// Whether the route needs the detector for every frame (to gate it), not only for phrases it can map.
     pub fn gates(&self) -> bool {
         self.gate.is_some()
-    }
-
-    /// The bundle's threshold.
-    pub fn min_confidence(&self) -> f32 {
-        self.rule.min_confidence
     }
 
     /// The lexicon's reading of a phrase's noun, if this route can answer it.
