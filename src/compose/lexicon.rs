@@ -1,6 +1,6 @@
 //! The noun lexicon (the bundle's `lexicon.json`, written by `training/zsg_train/lexicon.py` from
 //! WordNet): which detector classes a noun names and how closely. A noun it lacks is read as its
-//! nearest class name by word vector, when near enough ("mug" is near "cup").
+//! nearest class names by word vector, when near enough ("pencil" is near "scissors" and "knife").
 
 use std::collections::HashMap;
 use std::path::Path;
