@@ -75,3 +75,30 @@ async fn the_server_answers_a_photograph_through_the_composed_route_and_info_des
     assert_eq!((a["route"].as_str(), a["found"].as_bool()), (Some("detector_class"), Some(true)), "{a}");
     assert!(iou(&a["boxes"][0], [0.0, 40.0, 512.0, 512.0]) >= 0.5, "{a}");
 }
+
+#[tokio::test]
+async fn a_bundle_whose_lexicon_or_gate_is_broken_is_refused_with_the_file_named() {
+    let default = Path::new(env!("CARGO_MANIFEST_DIR")).join(zsg_serve::config::DEFAULT_MODEL);
+    let roots = tempfile::tempdir().unwrap();
+    let server = common::Server::start_bundle(&default, &["--bundle-roots", roots.path().to_str().unwrap()], true);
+    let client = reqwest::Client::new();
+    let before = client.get(server.url("/info")).send().await.unwrap().json::<serde_json::Value>().await.unwrap()["model"].clone();
+    for (file, broken) in
+        [("lexicon.json", "{\"format\":\"zsg-lexicon\""), ("gate.json", "{\"format\":\"zsg-gate\",\"format_version\":1,\"mean\":[0],\"scale\":[1],\"weights\":[1,2],\"bias\":0,\"min_render\":0.5}")]
+    {
+        let dir = roots.path().join(file.replace('.', "-"));
+        std::fs::create_dir(&dir).unwrap();
+        // The bundle's files (its eval/ reports are not part of it).
+        for p in std::fs::read_dir(&default).unwrap().map(|e| e.unwrap().path()).filter(|p| p.is_file()) {
+            std::fs::copy(&p, dir.join(p.file_name().unwrap())).unwrap();
+        }
+        std::fs::write(dir.join(file), broken).unwrap();
+        let r = client.post(server.url("/model/reload")).json(&serde_json::json!({ "dir": dir })).send().await.unwrap();
+        assert_eq!(r.status().as_u16(), 422);
+        let body: serde_json::Value = r.json().await.unwrap();
+        assert_eq!(body["error_type"].as_str(), Some("invalid_bundle"), "{body}");
+        assert!(body["error"].as_str().unwrap().contains(file), "{file}: {body}");
+        let now = client.get(server.url("/info")).send().await.unwrap().json::<serde_json::Value>().await.unwrap()["model"].clone();
+        assert_eq!(now, before, "the serving model is unchanged");
+    }
+}
