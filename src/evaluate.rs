@@ -15,6 +15,7 @@ use crate::compose::FEATURES;
 use crate::dataset::Sample;
 use crate::grounding::{Grounder, Options, Request};
 use crate::input::{self, Limits};
+use crate::model::anchors::iou;
 
 /// How one query was answered.
 #[derive(Clone, Debug, Serialize)]
@@ -122,17 +123,6 @@ fn named(values: &[f32]) -> BTreeMap<&'static str, f32> {
     FEATURES.iter().copied().zip(values.iter().copied()).collect()
 }
 
-fn overlap(a: [f32; 4], b: [f32; 4]) -> f32 {
-    let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
-    let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
-    let union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - w * h;
-    if union > 0.0 {
-        w * h / union
-    } else {
-        0.0
-    }
-}
-
 /// Answers every sample of the dataset in `dir` with `grounder`, one at a time.
 pub async fn run(grounder: &Grounder, dir: &Path, samples: &[Sample]) -> anyhow::Result<Vec<Row>> {
     let limits = Limits::default();
@@ -144,21 +134,21 @@ pub async fn run(grounder: &Grounder, dir: &Path, samples: &[Sample]) -> anyhow:
         let g = grounder.ground(Request { frame, depth: None, query: s.query.clone(), options, start: Instant::now() }).await?;
         let best = g.best_box;
         let found = g.found;
-        let iou = (!s.absent).then(|| best.map_or(0.0, |b| overlap(b, s.union_box())));
-        let right = if s.absent { !found } else { found && iou.is_some_and(|v| v >= 0.5) };
+        let target_iou = (!s.absent).then(|| best.map_or(0.0, |b| iou(b, s.union_box())));
+        let right = if s.absent { !found } else { found && target_iou.is_some_and(|v| v >= 0.5) };
         rows.push(Row {
             id: s.id.clone(),
             query: s.query.clone(),
             absent: s.absent,
             found,
             right,
-            right_any: iou.is_some_and(|v| v >= 0.5),
-            iou,
+            right_any: target_iou.is_some_and(|v| v >= 0.5),
+            iou: target_iou,
             route: g.route.name(),
             noun: g.noun.map(|n| n.0),
             confidence: g.best_confidence,
             features: g.candidates.first().map(|c| named(&c.values)).unwrap_or_default(),
-            candidates: g.candidates.iter().map(|c| RowCandidate { xyxy: c.xyxy, iou: if s.absent { 0.0 } else { overlap(c.xyxy, s.union_box()) }, features: named(&c.values) }).collect(),
+            candidates: g.candidates.iter().map(|c| RowCandidate { xyxy: c.xyxy, iou: if s.absent { 0.0 } else { iou(c.xyxy, s.union_box()) }, features: named(&c.values) }).collect(),
             xyxy: best,
         });
     }

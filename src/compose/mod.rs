@@ -15,6 +15,7 @@ pub mod lexicon;
 
 use std::path::Path;
 
+use crate::model::anchors::iou;
 use crate::model::detector::DetectorMaps;
 use crate::model::manifest::ComposedConfidence;
 use crate::model::ScoredBox;
@@ -129,18 +130,6 @@ pub struct Composer {
     rule: ComposedConfidence,
     /// Which frames are renders, for the ZSG network (none: every frame is the route's).
     gate: Option<Gate>,
-}
-
-fn iou(a: [f32; 4], b: [f32; 4]) -> f32 {
-    let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
-    let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
-    let inter = w * h;
-    let union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter;
-    if union > 0.0 {
-        inter / union
-    } else {
-        0.0
-    }
 }
 
 /// Whether `a` stands to `b` as `rel` says (boxes in pixels, y down).
