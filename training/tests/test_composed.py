@@ -7,6 +7,7 @@ from __future__ import annotations
 import hashlib
 import json
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -121,3 +122,21 @@ def test_the_default_bundle_finds_real_photos_at_its_floor(tmp_path) -> None:
     assert sum(not r["found"] for r in absent) >= 18
     assert sum(not r["right"] for r in found) <= 0.25 * len(found)
     assert {"detector_class", "nearest_noun", "unknown_noun"} <= {r["route"] for r in rows}
+
+
+def test_no_photograph_of_the_real_photo_test_half_is_among_the_gates_examples() -> None:
+    """The gate was fitted on the wallpaper packages (every file, with crops, and cut-outs pasted
+    onto them) and the real-photo validation half: none of the test half's photographs."""
+    from zsg_train.gate import images_in
+
+    gate = json.loads((BUNDLE / COMPOSED["gate"]).read_text())
+    sources = json.loads((ROOT / "tests" / "data" / "real_photos" / "sources.json").read_text())
+    photos = gate["provenance"]["photographs"]
+    assert "real_photos/val" in photos and "real_photos/test" not in photos, photos
+    makefile = (ROOT / "Makefile").read_text()
+    wallpaper_debs = {d.split("=")[0] for d in makefile.split("WALLPAPER_DEBS := ", 1)[1].split("\n$(CACHE)", 1)[0].replace("\\", " ").split()}
+    assert wallpaper_debs and not wallpaper_debs & {im["package"] for im in sources["images"]}
+    test_files = {p.name.lower() for p in images_in(ROOT / "tests" / "data" / "real_photos" / "test" / "rgb")}
+    walls = images_in(Path.home() / ".cache" / "zsg-serve" / "wallpapers")
+    assert walls, "the wallpapers are unpacked by `make venv-train` (make cutouts)"
+    assert not {p.name.lower() for p in walls} & test_files
