@@ -19,7 +19,13 @@ fn bench(c: &mut Criterion) {
         state ^= state << 17;
         (state >> 40) as f32 / (1u64 << 24) as f32
     };
-    let out = RawOutput { logits: (0..anchors.len()).map(|_| -8.0 * next()).collect(), regression: (0..anchors.len() * 4).map(|_| 0.2 * next() - 0.1).collect(), plural_logit: None, detections: None };
+    let out = RawOutput {
+        logits: (0..anchors.len()).map(|_| -8.0 * next()).collect(),
+        regression: (0..anchors.len() * 4).map(|_| 0.2 * next() - 0.1).collect(),
+        plural_logit: None,
+        detections: None,
+        tokens: None,
+    };
     let plain = Decoder { anchors: anchors.clone(), voting: None, plural: None, confidence: None };
     let voted = Decoder { anchors: anchors.clone(), voting: manifest.boxes.voting, plural: None, confidence: None };
     assert!(voted.voting.is_some(), "the default bundle asks for box voting");

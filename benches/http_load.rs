@@ -55,7 +55,7 @@ impl RawOrt {
                 .iter_mut()
                 .map(|b| {
                     s.spawn(move || {
-                        let inputs = BatchInputs { images: vec![image.as_slice()], queries: vec![query.as_slice()], detector_images: Vec::new() };
+                        let inputs = BatchInputs { images: vec![image.as_slice()], queries: vec![query.as_slice()], detector_images: Vec::new(), trunk_images: Vec::new() };
                         let mut lat = Vec::new();
                         while start.elapsed().as_secs_f64() < secs {
                             let t = Instant::now();
@@ -80,7 +80,7 @@ fn raw_ort_batch(bundle: &std::path::Path, ort: &std::path::Path, secs: f64, bat
     let p = &b.preprocessor;
     let image = vec![0.1f32; 3 * p.width * p.height];
     let q = p.query("the red coffee mug").unwrap().vectors;
-    let inputs = BatchInputs { images: vec![&image; batch], queries: vec![&q; batch], detector_images: Vec::new() };
+    let inputs = BatchInputs { images: vec![&image; batch], queries: vec![&q; batch], detector_images: Vec::new(), trunk_images: Vec::new() };
     b.model.run(&inputs).unwrap();
     let (start, mut n) = (Instant::now(), 0);
     while start.elapsed().as_secs_f64() < secs {

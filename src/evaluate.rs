@@ -6,13 +6,14 @@
 //! (what `training/zsg_train/calibrate.py` fits the composed route's confidence on).
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use serde::Serialize;
 
 use crate::compose::FEATURES;
 use crate::dataset::Sample;
+use crate::frame::RgbFrame;
 use crate::grounding::{Grounder, Options, Request};
 use crate::input::{self, Limits};
 use crate::model::anchors::iou;
@@ -123,14 +124,58 @@ fn named(values: &[f32]) -> BTreeMap<&'static str, f32> {
     FEATURES.iter().copied().zip(values.iter().copied()).collect()
 }
 
-/// Answers every sample of the dataset in `dir` with `grounder`, one at a time.
-pub async fn run(grounder: &Grounder, dir: &Path, samples: &[Sample]) -> anyhow::Result<Vec<Row>> {
-    let limits = Limits::default();
+/// What to teach before measuring, as captures would.
+pub struct Teaching {
+    /// The dataset directory the examples come from.
+    pub dir: PathBuf,
+    /// Its samples to teach (present objects only are taught: each box under the phrase's noun).
+    pub samples: Vec<Sample>,
+    /// Whether a query is answered without what its own image taught (measuring on the set taught from).
+    pub leave_image_out: bool,
+}
+
+fn frame_of(dir: &Path, s: &Sample) -> anyhow::Result<RgbFrame> {
+    let bytes = std::fs::read(dir.join(&s.image)).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", dir.join(&s.image).display()))?;
+    Ok(input::frames(&bytes, None, None, None, &Limits::default()).map_err(|e| anyhow::anyhow!("{}: {e}", s.image))?.0)
+}
+
+/// Where an example taught from a dataset's image says it came from.
+fn source_of(dir: &Path, image: &str) -> String {
+    let path = dir.join(image);
+    format!("{}#", path.canonicalize().unwrap_or(path).display())
+}
+
+/// Teaches what `t` holds; says how many boxes were taught.
+pub async fn teach(grounder: &Grounder, t: &Teaching) -> anyhow::Result<usize> {
+    let mut taught = 0;
+    for s in t.samples.iter().filter(|s| !s.absent) {
+        let frame = frame_of(&t.dir, s)?;
+        for b in &s.boxes {
+            let source = format!("{}{}", source_of(&t.dir, &s.image), s.id);
+            taught += grounder.teach(&frame, &s.query, *b, &source).await?.is_some() as usize;
+        }
+    }
+    Ok(taught)
+}
+
+/// Answers every sample of the dataset in `dir` with `grounder`, one at a time, after teaching
+/// what `teaching` holds.
+pub async fn run(grounder: &Grounder, dir: &Path, samples: &[Sample], teaching: Option<&Teaching>) -> anyhow::Result<Vec<Row>> {
     let mut rows = Vec::with_capacity(samples.len());
     let options = Options { top_k: 1, min_score: 0.0, min_confidence: None, clahe: None };
+    if let Some(t) = teaching {
+        teach(grounder, t).await?;
+    }
+    let all = grounder.taught().snapshot();
     for s in samples {
-        let bytes = std::fs::read(dir.join(&s.image)).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", dir.join(&s.image).display()))?;
-        let (frame, _) = input::frames(&bytes, None, None, None, &limits).map_err(|e| anyhow::anyhow!("{}: {e}", s.image))?;
+        if let (Some(bank), true) = (all.as_ref(), teaching.is_some_and(|t| t.leave_image_out)) {
+            let mut without = (**bank).clone();
+            let own = source_of(dir, &s.image);
+            let sources: Vec<String> = without.examples().iter().filter(|e| e.source.starts_with(&own)).map(|e| e.source.clone()).collect();
+            sources.iter().for_each(|src| _ = without.forget(src));
+            grounder.taught().set(Some(std::sync::Arc::new(without)));
+        }
+        let frame = frame_of(dir, s)?;
         let g = grounder.ground(Request { frame, depth: None, query: s.query.clone(), options, start: Instant::now() }).await?;
         let best = g.best_box;
         let found = g.found;

@@ -120,6 +120,18 @@ struct EvalArgs {
     /// Write each query's answer here, one JSON object a line (with the features its confidence weighed).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Answer only these sample ids (comma-separated).
+    #[arg(long, value_delimiter = ',')]
+    ids: Vec<String>,
+    /// Teach first, as captures would, every present-object sample of this dataset (each box under its phrase's noun).
+    #[arg(long)]
+    teach: Option<PathBuf>,
+    /// Teach only these sample ids of --teach (comma-separated).
+    #[arg(long, value_delimiter = ',')]
+    teach_ids: Vec<String>,
+    /// Answer each query without what its own image taught (for measuring on the set taught from).
+    #[arg(long)]
+    leave_image_out: bool,
     /// Model and runtime.
     #[command(flatten)]
     model: ModelArgs,
@@ -314,8 +326,25 @@ fn with_grounder<T>(m: &ModelArgs, f: impl AsyncFnOnce(&Grounder) -> T) -> anyho
 }
 
 fn eval_cmd(a: EvalArgs) -> anyhow::Result<()> {
-    let samples: Vec<zsg_serve::dataset::Sample> = zsg_serve::dataset::read_jsonl(&a.data.join("samples.jsonl")).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let rows = with_grounder(&a.model, async |g| evaluate::run(g, &a.data, &samples).await)??;
+    let mut samples: Vec<zsg_serve::dataset::Sample> = zsg_serve::dataset::read_jsonl(&a.data.join("samples.jsonl")).map_err(|e| anyhow::anyhow!("{e}"))?;
+    if !a.ids.is_empty() {
+        let missing: Vec<&String> = a.ids.iter().filter(|id| !samples.iter().any(|s| &s.id == *id)).collect();
+        anyhow::ensure!(missing.is_empty(), "--ids names samples {missing:?} that {} lacks", a.data.display());
+        samples.retain(|s| a.ids.contains(&s.id));
+    }
+    let teaching = match &a.teach {
+        Some(dir) => {
+            let mut taught: Vec<zsg_serve::dataset::Sample> = zsg_serve::dataset::read_jsonl(&dir.join("samples.jsonl")).map_err(|e| anyhow::anyhow!("{e}"))?;
+            if !a.teach_ids.is_empty() {
+                let missing: Vec<&String> = a.teach_ids.iter().filter(|id| !taught.iter().any(|s| &s.id == *id)).collect();
+                anyhow::ensure!(missing.is_empty(), "--teach-ids names samples {missing:?} that {} lacks", dir.display());
+                taught.retain(|s| a.teach_ids.contains(&s.id));
+            }
+            Some(evaluate::Teaching { dir: dir.clone(), samples: taught, leave_image_out: a.leave_image_out })
+        }
+        None => None,
+    };
+    let rows = with_grounder(&a.model, async |g| evaluate::run(g, &a.data, &samples, teaching.as_ref()).await)??;
     if let Some(out) = &a.out {
         let lines: Vec<String> = rows.iter().map(serde_json::to_string).collect::<Result<_, _>>()?;
         std::fs::write(out, lines.join("\n") + "\n").map_err(|e| anyhow::anyhow!("cannot write {}: {e}", out.display()))?;

@@ -132,7 +132,12 @@ pub fn load(dir: &Path, s: &LoadSettings, metrics: Arc<Metrics>) -> Result<(Load
 /// match its manifest fails here, before it serves anyone.
 pub async fn warm_up(model: &LoadedModel) -> Result<Duration, LoadError> {
     let p = &model.preprocessor;
-    let input = ModelInput { image: vec![0f32; 3 * p.width * p.height], qvec: vec![0f32; p.words.dim], detector_image: p.detector_size.map(|s| vec![0f32; 3 * s * s]) };
+    let input = ModelInput {
+        image: vec![0f32; 3 * p.width * p.height],
+        qvec: vec![0f32; p.words.dim],
+        detector_image: p.detector_size.map(|s| vec![0f32; 3 * s * s]),
+        trunk_image: p.trunk_size.map(|s| vec![0f32; 3 * s * s]),
+    };
     let started = Instant::now();
     model.batcher.infer(input, started + Duration::from_secs(120), 120_000).await.map_err(|e| LoadError::WarmUp(e.to_string()))?;
     Ok(started.elapsed())

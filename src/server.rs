@@ -37,6 +37,26 @@ pub fn missing_model_help(err: &BundleError, dir: &std::path::Path) -> String {
     }
 }
 
+/// Keeps what captures teach beside them (`bank.json` in the capture directory), starting from
+/// what it holds less the examples of captures deleted since (a crash between a delete and its
+/// save). A bank that cannot be read is set aside with a warning: grounding never waits on it.
+async fn keep_taught(state: &Arc<AppState>, capture_dir: &std::path::Path) {
+    let file = capture_dir.join("bank.json");
+    if let Err(e) = state.grounder.taught().keep_in(file.clone()) {
+        tracing::warn!(error = %e, "the taught examples could not be read; what captures teach is kept in memory only until the file is removed or mended");
+        return;
+    }
+    let Some(bank) = state.grounder.taught().snapshot() else { return };
+    let Ok((samples, _)) = crate::api::capture::on_disk(&state.captures, |s| s.list()).await else { return };
+    let mut sources: Vec<&str> = bank.examples().iter().map(|e| e.source.as_str()).collect();
+    sources.dedup();
+    for gone in sources.into_iter().filter(|src| !samples.iter().any(|s| s.id == *src)) {
+        if let Err(e) = state.grounder.forget(gone) {
+            tracing::warn!(error = %e, "a deleted capture's examples could not be forgotten");
+        }
+    }
+}
+
 /// Runs the server to completion.
 pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
     let dir = args.model.model.clone();
@@ -109,6 +129,7 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
         ws_slots: Arc::new(tokio::sync::Semaphore::new(args.max_ws.max(1))),
         shutdown: tokio::sync::broadcast::channel(1).0,
     });
+    keep_taught(&state, &args.capture_dir).await;
     println!("zsg serving {} on http://{addr} (docs at http://{addr}/docs)", bundle.version);
 
     // Warm-up: one real inference through the batcher before reporting ready.

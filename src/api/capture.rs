@@ -38,12 +38,34 @@ pub(crate) struct CapturedSample {
     /// The depth frame's path, when depth was sent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub depth: Option<String>,
+    /// On the answer to a new capture: the noun its object was taught under, so that the next
+    /// frame finds it (bundles with a prototype bank; absent where nothing was taught).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub taught: Option<String>,
 }
 
 impl From<&Sample> for CapturedSample {
     fn from(s: &Sample) -> Self {
-        Self { id: s.id.clone(), query: s.query.clone(), boxes: s.boxes.clone(), width: s.width, height: s.height, image: s.image.clone(), depth: s.depth.clone() }
+        Self { id: s.id.clone(), query: s.query.clone(), boxes: s.boxes.clone(), width: s.width, height: s.height, image: s.image.clone(), depth: s.depth.clone(), taught: None }
     }
+}
+
+/// Teaches the prototype bank each box of a stored capture, at once: a capture is a correction,
+/// and the next frame should already know it. A capture whose teaching fails stays stored (it
+/// still serves fine-tuning); the failure is logged and the answer says nothing was taught.
+pub(crate) async fn teach(app: &AppState, frame: &crate::frame::RgbFrame, sample: &Sample) -> CapturedSample {
+    let mut out = CapturedSample::from(sample);
+    for b in &sample.boxes {
+        match app.grounder.teach(frame, &sample.query, *b, &sample.id).await {
+            Ok(noun) => out.taught = noun,
+            Err(e) => {
+                tracing::warn!(capture = %sample.id, error = %e, "the capture was stored but not taught");
+                out.taught = None;
+                break;
+            }
+        }
+    }
+    out
 }
 
 /// The capture set.
@@ -87,10 +109,11 @@ pub(crate) async fn on_disk<T: Send + 'static>(store: &Arc<CaptureStore>, f: imp
     security((), ("bearer" = []))
 )]
 pub(crate) async fn add(State(app): State<Arc<AppState>>, multipart: Result<Multipart, MultipartRejection>) -> Result<(StatusCode, Json<CapturedSample>), ApiError> {
-    Ok((StatusCode::CREATED, Json(CapturedSample::from(&add_capture(&app, multipart).await?))))
+    let (frame, sample) = add_capture(&app, multipart).await?;
+    Ok((StatusCode::CREATED, Json(teach(&app, &frame, &sample).await)))
 }
 
-async fn add_capture(app: &Arc<AppState>, multipart: Result<Multipart, MultipartRejection>) -> Result<Sample, ApiError> {
+async fn add_capture(app: &Arc<AppState>, multipart: Result<Multipart, MultipartRejection>) -> Result<(crate::frame::RgbFrame, Sample), ApiError> {
     let mp = multipart.map_err(|e| InputError::InvalidMultipart(e.body_text()))?;
     let form = input::form::read_capture(mp, &app.limits).await?;
     let limits = app.limits;
@@ -98,29 +121,34 @@ async fn add_capture(app: &Arc<AppState>, multipart: Result<Multipart, Multipart
     let checked = app
         .grounder
         .cpu()
-        .run(move || -> Result<NewCapture, InputError> {
+        .run(move || -> Result<(crate::frame::RgbFrame, NewCapture), InputError> {
             let (frame, depth) = input::frames(&form.image, form.depth.as_deref(), form.depth_scale, form.intrinsics, &limits)?;
             check::boxes_within(&form.boxes, frame.width, frame.height)?;
             if form.depth.as_deref().is_some_and(input::depth::is_tiff) {
                 return Err(InputError::InvalidDepth("captures keep depth as a 16-bit PNG (the dataset format's); send it as one".into()));
             }
             let rgb_ext = if form.image.starts_with(&[0xFF, 0xD8]) { "jpg" } else { "png" };
-            Ok(NewCapture {
-                rgb: form.image.to_vec(),
-                rgb_ext,
-                depth_png: form.depth.map(|d| d.to_vec()),
-                depth_scale: form.depth_scale.unwrap_or(1000.0),
-                // Given intrinsics as they read this frame (scaled when given for another size).
-                intrinsics: form.intrinsics.and(depth.map(|(_, k)| k)),
-                width: frame.width,
-                height: frame.height,
-                query: form.query,
-                boxes: form.boxes,
-            })
+            let (width, height) = (frame.width, frame.height);
+            Ok((
+                frame,
+                NewCapture {
+                    rgb: form.image.to_vec(),
+                    rgb_ext,
+                    depth_png: form.depth.map(|d| d.to_vec()),
+                    depth_scale: form.depth_scale.unwrap_or(1000.0),
+                    // Given intrinsics as they read this frame (scaled when given for another size).
+                    intrinsics: form.intrinsics.and(depth.map(|(_, k)| k)),
+                    width,
+                    height,
+                    query: form.query,
+                    boxes: form.boxes,
+                },
+            ))
         })
         .await
         .map_err(|e| ApiError::Internal(e.to_string()))??;
-    on_disk(&app.captures, move |store| store.add(checked)).await
+    let (frame, new) = checked;
+    Ok((frame, on_disk(&app.captures, move |store| store.add(new)).await?))
 }
 
 /// List the captured samples.
@@ -174,7 +202,10 @@ pub(crate) async fn image(State(app): State<Arc<AppState>>, id: Result<Path<Stri
 ), security((), ("bearer" = [])))]
 pub(crate) async fn delete(State(app): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Result<StatusCode, ApiError> {
     let Path(id) = id.map_err(|_| ApiError::NotFound)?;
+    let gone = id.clone();
     on_disk(&app.captures, move |s| s.delete(&id)).await?;
+    // What it taught goes with it.
+    app.grounder.forget(&gone)?;
     Ok(StatusCode::NO_CONTENT)
 }
 

@@ -312,6 +312,7 @@ impl From<GroundError> for ApiError {
             GroundError::Option { field, problem } => ApiError::Input(InputError::InvalidField { field, problem }),
             GroundError::Internal(why) => ApiError::Internal(why.to_string()),
             GroundError::Memory(e) => ApiError::Memory(e),
+            GroundError::Taught(why) => ApiError::Internal(format!("the taught examples could not be saved: {why}")),
         }
     }
 }

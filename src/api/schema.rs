@@ -152,9 +152,10 @@ pub struct GroundResponse {
     pub model: String,
     /// Which part of the model answered: `detector_class` (the COCO detector's class the phrase's
     /// noun names), `nearest_noun` (the class whose name is nearest a noun the lexicon lacks: a
-    /// guess, at a lower confidence), `zsg_network` (the grounding network: rendered scenes, and
-    /// bundles without the composed route) or `unknown_noun` (a photograph and a noun no part
-    /// knows: nothing was searched for, and a warning says so).
+    /// guess, at a lower confidence), `prototype` (a noun the detector has no class for, matched
+    /// against the examples captures taught: `POST /captures`), `zsg_network` (the grounding
+    /// network: rendered scenes, and bundles without the composed route) or `unknown_noun` (a
+    /// photograph and a noun no part knows: nothing was searched for, and a warning says so).
     pub route: String,
     /// For the detector routes: the noun as the lexicon knew it ("man" of "the bald man").
     #[serde(default, skip_serializing_if = "Option::is_none")]

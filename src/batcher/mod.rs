@@ -48,6 +48,8 @@ pub struct ModelInput {
     pub qvec: Vec<f32>,
     /// The detector's image (bundles with the composed route), or none.
     pub detector_image: Option<Vec<f32>>,
+    /// The trunk's image (phrases matched against taught examples), or none.
+    pub trunk_image: Option<Vec<f32>>,
 }
 
 /// A finished inference.
@@ -246,6 +248,7 @@ async fn worker<B: Backend>(mut backend: B, shared: Arc<Shared<B>>) {
                 images: jobs.iter().map(|j| j.input.image.as_slice()).collect(),
                 queries: jobs.iter().map(|j| j.input.qvec.as_slice()).collect(),
                 detector_images: jobs.iter().map(|j| j.input.detector_image.as_deref()).collect(),
+                trunk_images: jobs.iter().map(|j| j.input.trunk_image.as_deref()).collect(),
             };
             let result = match sh.solo.as_ref().filter(|_| solo) {
                 Some(s) => std::panic::catch_unwind(AssertUnwindSafe(|| lock(s).run(&batch))),

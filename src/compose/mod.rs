@@ -9,6 +9,7 @@
 //! A phrase whose noun maps to no class is not this route's to answer (`Composer::answer` says
 //! None); `grounding` then decides who does.
 
+pub mod bank;
 pub mod colour;
 pub mod gate;
 pub mod lexicon;
@@ -18,9 +19,11 @@ use std::path::Path;
 use crate::model::anchors::iou;
 use crate::model::detector::DetectorMaps;
 use crate::model::manifest::ComposedConfidence;
+use crate::model::trunk::PatchTokens;
 use crate::model::ScoredBox;
 use crate::preprocess::phrase::{Phrase, Place, Relation};
 use crate::preprocess::words::WordVectors;
+pub use bank::{Bank, FramePatches};
 pub use gate::Gate;
 pub use lexicon::{Kind, Lexicon, PartError, Resolved};
 
@@ -28,6 +31,11 @@ pub use lexicon::{Kind, Lexicon, PartError, Resolved};
 pub const DETECTOR_CLASSES: usize = 80;
 /// Least detector score for a peak to be a candidate at all (the calibration decides the rest).
 const MIN_PEAK: f32 = 0.02;
+/// Least score of any class for a peak to be a candidate box for a taught noun: the detector's
+/// peaks are boxes around things, whatever it calls them.
+const MIN_OBJECT_PEAK: f32 = 0.03;
+/// Most such class-agnostic boxes read per frame.
+const MAX_OBJECT_PEAKS: usize = 100;
 /// Most candidates read per phrase.
 const MAX_CANDIDATES: usize = 30;
 /// Peaks of different classes on one object: the weaker is dropped above this IoU.
@@ -36,7 +44,27 @@ const SAME_OBJECT_IOU: f32 = 0.6;
 /// those a place word chooses from.
 const PLACE_SHARE: f32 = 0.4;
 /// The features a confidence is computed from, by name (the manifest's weights use these names).
-pub const FEATURES: &[&str] = &["score", "margin", "kind_name", "kind_kind_of", "kind_group", "kind_sibling", "kind_nearest", "similarity", "colour", "colour_asked", "relation", "relation_asked"];
+pub const FEATURES: &[&str] = &[
+    "score",
+    "margin",
+    "kind_name",
+    "kind_kind_of",
+    "kind_group",
+    "kind_sibling",
+    "kind_nearest",
+    "similarity",
+    "colour",
+    "colour_asked",
+    "relation",
+    "relation_asked",
+    "taught",
+    "taught_fit",
+    "taught_mean",
+    "taught_margin",
+    "taught_name",
+    "taught_name_margin",
+    "taught_objectness",
+];
 
 /// Which part of the service answered a phrase.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -50,6 +78,8 @@ pub enum Route {
     NearestNoun,
     /// No part knows the phrase's noun on a photograph: nothing was searched for.
     UnknownNoun,
+    /// The noun's taught examples in the prototype bank, matched on the trunk's patch tokens.
+    Prototype,
 }
 
 impl Route {
@@ -60,6 +90,7 @@ impl Route {
             Self::DetectorClass => "detector_class",
             Self::NearestNoun => "nearest_noun",
             Self::UnknownNoun => "unknown_noun",
+            Self::Prototype => "prototype",
         }
     }
 }
@@ -69,8 +100,10 @@ impl Route {
 struct Candidate {
     /// (x1, y1, x2, y2) in frame pixels.
     xyxy: [f32; 4],
-    /// Its class's detector score.
+    /// Its class's detector score (for a taught noun, the best class's: how much of a thing it is).
     score: f32,
+    /// How strongly it is of the kind, for choosing by place among the strong ones.
+    strength: f32,
     /// Feature values in `FEATURES` order.
     features: Vec<f32>,
     /// The calibrated confidence.
@@ -110,10 +143,31 @@ pub struct ComposedAnswer {
     pub candidates: Vec<CandidateFeatures>,
 }
 
+/// What a phrase's noun is searched as.
+enum Source<'a> {
+    /// Detector classes, through the lexicon.
+    Classes(Resolved),
+    /// Taught examples: the noun as taught, how the frame's patches light up for it, and the
+    /// frame's patches with the banks to name a box by.
+    Taught(String, bank::NounMap, Box<TaughtFrame<'a>>),
+}
+
+/// A frame's patches and the banks that name its boxes.
+struct TaughtFrame<'a> {
+    /// The frame's tokens, mean-removed.
+    patches: FramePatches,
+    /// The server's taught examples, beside the bundle's bank.
+    taught: Option<&'a Bank>,
+}
+
 /// The frame a phrase is answered on.
 pub struct Scene<'a> {
     /// The detector's maps of the frame.
     pub maps: &'a DetectorMaps,
+    /// The trunk's patch tokens of the frame, when the phrase's noun is taught.
+    pub tokens: Option<&'a PatchTokens>,
+    /// The server's taught examples (captures), beside the bundle's own bank.
+    pub taught: Option<&'a Bank>,
     /// The frame, RGB8.
     pub rgb: &'a [u8],
     /// Its width.
@@ -130,6 +184,8 @@ pub struct Composer {
     rule: ComposedConfidence,
     /// Which frames are renders, for the ZSG network (none: every frame is the route's).
     gate: Option<Gate>,
+    /// The bundle's prototype bank (bundles with a trunk): its mean token and taught examples.
+    bank: Option<Bank>,
 }
 
 /// Whether `a` stands to `b` as `rel` says (boxes in pixels, y down).
@@ -153,7 +209,14 @@ impl Composer {
     /// The route a bundle's manifest describes, with its lexicon read from `dir`.
     pub fn load(dir: &Path, spec: &crate::model::manifest::ComposedSpec, classes: usize, words: &WordVectors) -> Result<Self, PartError> {
         let gate = spec.gate.as_ref().map(|g| Gate::load(&dir.join(g))).transpose()?;
-        Ok(Self { lexicon: Lexicon::load(&dir.join(&spec.lexicon), classes, words)?, rule: spec.confidence.clone(), gate })
+        let bank = match (&spec.trunk, &spec.bank) {
+            (Some(_), Some(b)) => Some(Bank::load(&dir.join(b))?),
+            (Some(_), None) => {
+                return Err(PartError::Format { path: dir.join("manifest.json").display().to_string(), problem: "`composed.trunk` needs `composed.bank` (the trunk's mean token)".into() })
+            }
+            (None, _) => None,
+        };
+        Ok(Self { lexicon: Lexicon::load(&dir.join(&spec.lexicon), classes, words)?, rule: spec.confidence.clone(), gate, bank })
     }
 
     /// Whether the gate sends the frame with these detector maps to the ZSG network.
@@ -176,65 +239,142 @@ impl Composer {
         self.rule.bias + FEATURES.iter().zip(f).map(|(n, v)| self.rule.weights.get(*n).copied().unwrap_or(0.0) * v).sum::<f32>()
     }
 
-    /// The candidates for a resolved noun, each with its features and confidence, best first.
-    fn candidates(&self, phrase: &Phrase, r: &Resolved, scene: &Scene, landmark: Option<(Relation, [f32; 4])>) -> Vec<Candidate> {
+    /// What a phrase's noun is searched as on this scene: the detector's classes where the
+    /// lexicon names or classes it, else the noun's taught examples (where the frame's tokens
+    /// are at hand), else the lexicon's looser readings (a group, a sibling, the nearest name).
+    fn source<'a>(&self, phrase: &Phrase, scene: &Scene<'a>, words: &WordVectors) -> Option<Source<'a>> {
+        let lexical = self.resolve(phrase, words);
+        if lexical.as_ref().is_some_and(|r| matches!(r.kind, Kind::Name | Kind::KindOf)) {
+            return lexical.map(Source::Classes);
+        }
+        if let (Some(bank), Some(tokens)) = (self.bank.as_ref(), scene.tokens) {
+            if let Some(noun) = self.taught_noun(phrase, scene.taught) {
+                let frame = bank.frame(tokens);
+                let mut map = bank.map(&frame, &noun);
+                if let Some(t) = scene.taught {
+                    map.join(&t.map(&frame, &noun));
+                }
+                return Some(Source::Taught(noun, map, Box::new(TaughtFrame { patches: frame, taught: scene.taught })));
+            }
+        }
+        lexical.map(Source::Classes)
+    }
+
+    /// The noun (or its longest ending) that the bundle's bank or the server's taught examples know.
+    fn taught_noun(&self, phrase: &Phrase, taught: Option<&Bank>) -> Option<String> {
+        self.bank.as_ref()?;
+        self.bank.as_ref().and_then(|b| b.knows(&phrase.noun)).or_else(|| taught.and_then(|t| t.knows(&phrase.noun)))
+    }
+
+    /// Whether answering the phrase needs the trunk's tokens of the frame: its noun is taught
+    /// and the detector has no class that names it.
+    pub fn wants_tokens(&self, phrase: &Phrase, words: &WordVectors, taught: Option<&Bank>) -> bool {
+        let named = |p: &Phrase| self.resolve(p, words).is_some_and(|r| matches!(r.kind, Kind::Name | Kind::KindOf));
+        let wants = |p: &Phrase| !named(p) && self.taught_noun(p, taught).is_some();
+        wants(phrase) || phrase.landmark.as_ref().is_some_and(|(_, l)| wants(l))
+    }
+
+    /// The bundle's prototype bank (bundles with a trunk).
+    pub fn bank(&self) -> Option<&Bank> {
+        self.bank.as_ref()
+    }
+
+    /// The candidates for the noun, each with its features and confidence, best first.
+    fn candidates(&self, phrase: &Phrase, source: &Source, scene: &Scene, landmark: Option<(Relation, [f32; 4])>) -> Vec<Candidate> {
         let maps = scene.maps;
         let (w, h) = (scene.width as f32, scene.height as f32);
+        let boxes: Vec<(crate::model::detector::Peak, [f32; 4])> = match source {
+            Source::Classes(r) => maps.peaks(&r.classes, MIN_PEAK, MAX_CANDIDATES).into_iter().map(|p| (p, maps.box_at(p.row, p.col))).collect(),
+            Source::Taught(_, map, _) => {
+                let all: Vec<usize> = (0..maps.classes).collect();
+                let peaks = maps.peaks(&all, MIN_OBJECT_PEAK, MAX_OBJECT_PEAKS).into_iter().map(|p| (p, maps.box_at(p.row, p.col)));
+                let none = crate::model::detector::Peak { row: 0, col: 0, score: 0.0, class: usize::MAX };
+                peaks.chain(map.regions().into_iter().map(|b| (none, b))).collect()
+            }
+        };
         let mut out: Vec<Candidate> = Vec::new();
-        for p in maps.peaks(&r.classes, MIN_PEAK, MAX_CANDIDATES) {
-            let b = maps.box_at(p.row, p.col);
+        for (p, b) in boxes {
             let xyxy = [b[0] * w, b[1] * h, b[2] * w, b[3] * h];
             if xyxy[2] - xyxy[0] < 1.0 || xyxy[3] - xyxy[1] < 1.0 || out.iter().any(|c| iou(c.xyxy, xyxy) > SAME_OBJECT_IOU) {
                 continue;
             }
-            let rival = maps.best_among(p.row, p.col, |c| !r.classes.contains(&c)).map_or(0.0, |(_, s)| s);
             let colour = match phrase.colours.as_slice() {
                 [] => 0.0,
                 cs => cs.iter().map(|&c| colour::share(scene.rgb, scene.width, scene.height, xyxy, c)).sum::<f32>() / cs.len() as f32,
             };
             let relation = landmark.map_or(0.0, |(rel, lb)| (iou(xyxy, lb) < 0.7 && holds(rel, xyxy, lb)) as u8 as f32);
-            let kind = |k: Kind| (r.kind == k) as u8 as f32;
-            let similarity = r.classes.iter().position(|&c| c == p.class).map_or(0.0, |i| r.similarity[i]);
-            let features = vec![
-                p.score,
-                p.score - rival,
-                kind(Kind::Name),
-                kind(Kind::KindOf),
-                kind(Kind::Group),
-                kind(Kind::Sibling),
-                kind(Kind::Nearest),
-                similarity,
-                colour,
-                (!phrase.colours.is_empty()) as u8 as f32,
-                relation,
-                landmark.is_some() as u8 as f32,
-            ];
+            let mut features = vec![0.0; FEATURES.len()];
+            let mut set = |name: &str, v: f32| features[FEATURES.iter().position(|n| *n == name).expect("a feature of FEATURES")] = v;
+            set("colour", colour);
+            set("colour_asked", (!phrase.colours.is_empty()) as u8 as f32);
+            set("relation", relation);
+            set("relation_asked", landmark.is_some() as u8 as f32);
+            let strength = match source {
+                Source::Classes(r) => {
+                    let rival = maps.best_among(p.row, p.col, |c| !r.classes.contains(&c)).map_or(0.0, |(_, s)| s);
+                    set("score", p.score);
+                    set("margin", p.score - rival);
+                    let kind = match r.kind {
+                        Kind::Name => "kind_name",
+                        Kind::KindOf => "kind_kind_of",
+                        Kind::Group => "kind_group",
+                        Kind::Sibling => "kind_sibling",
+                        Kind::Nearest => "kind_nearest",
+                    };
+                    set(kind, 1.0);
+                    set("similarity", r.classes.iter().position(|&c| c == p.class).map_or(0.0, |i| r.similarity[i]));
+                    p.score
+                }
+                Source::Taught(noun, map, frame) => {
+                    let fit = map.fit(b);
+                    let bank = self.bank.as_ref().expect("a taught source comes from a bundle with a bank");
+                    let (mut own, mut other) = bank.names(&frame.patches, b, noun);
+                    if let Some(t) = frame.taught {
+                        let (o, x) = t.names(&frame.patches, b, noun);
+                        own = own.max(o);
+                        other = match (other, x) {
+                            (Some(a), Some(b)) => Some(a.max(b)),
+                            (a, b) => a.or(b),
+                        };
+                    }
+                    set("taught_objectness", p.score);
+                    set("taught_name", own);
+                    // Without a rival name there is no margin to speak of.
+                    set("taught_name_margin", other.map_or(0.0, |o| own - o));
+                    set("taught", 1.0);
+                    set("taught_fit", fit.fit);
+                    set("taught_mean", fit.mean);
+                    set("taught_margin", fit.margin);
+                    // Place words choose among every candidate that passes.
+                    1.0
+                }
+            };
             let logit = self.logit(&features);
-            out.push(Candidate { xyxy, score: p.score, features, confidence: 1.0 / (1.0 + (-logit).exp()), logit });
+            out.push(Candidate { xyxy, score: p.score, strength, features, confidence: 1.0 / (1.0 + (-logit).exp()), logit });
         }
         out.sort_by(|a, b| b.logit.total_cmp(&a.logit));
         out
     }
 
-    /// Answers `phrase` on the scene, or None when its noun maps to no class. `top_k` boxes at
-    /// most; `min_confidence` overrides the bundle's threshold.
+    /// Answers `phrase` on the scene, or None when its noun maps to no class and was not
+    /// taught. `top_k` boxes at most; `min_confidence` overrides the bundle's threshold.
     pub fn answer(&self, phrase: &Phrase, scene: &Scene, words: &WordVectors, top_k: usize, min_confidence: Option<f32>) -> Option<ComposedAnswer> {
-        let r = self.resolve(phrase, words)?;
+        let source = self.source(phrase, scene, words)?;
         let t = min_confidence.unwrap_or(self.rule.min_confidence);
         // The landmark: its own best candidate, found or not (the relation is one feature among others).
         let landmark = phrase.landmark.as_ref().and_then(|(rel, lp)| {
-            let lr = self.resolve(lp, words)?;
-            self.candidates(lp, &lr, scene, None).first().map(|c| (*rel, c.xyxy))
+            let ls = self.source(lp, scene, words)?;
+            self.candidates(lp, &ls, scene, None).first().map(|c| (*rel, c.xyxy))
         });
-        let cands = self.candidates(phrase, &r, scene, landmark);
+        let cands = self.candidates(phrase, &source, scene, landmark);
         if cands.is_empty() {
-            return Some(self.empty(r));
+            return Some(self.empty(&source));
         }
-        // Among those of the kind that reach the threshold and are near the best in detector
-        // score (weak peaks on parts of an object are not objects of their own), the one at the
+        // Among those of the kind that reach the threshold and are near the best in strength
+        // (weak peaks on parts of an object are not objects of their own), the one at the
         // asked place.
-        let top_score = cands[0].score;
-        let (mut pool, rest): (Vec<Candidate>, Vec<Candidate>) = cands.into_iter().partition(|c| c.confidence >= t && c.score >= PLACE_SHARE * top_score);
+        let top = cands[0].strength;
+        let (mut pool, rest): (Vec<Candidate>, Vec<Candidate>) = cands.into_iter().partition(|c| c.confidence >= t && c.strength >= PLACE_SHARE * top);
         if let (Some((place, rank)), true) = (phrase.place, pool.len() >= 2) {
             let key = |c: &Candidate| -> f32 {
                 let b = c.xyxy;
@@ -271,37 +411,24 @@ impl Composer {
         };
         boxes.truncate(top_k.max(1));
         let best_box = Some(boxes.first().map_or(best.xyxy, |b| b.xyxy));
-        Some(ComposedAnswer {
-            boxes,
-            found,
-            best_confidence,
-            best_box,
-            route: route_of(&r),
-            noun: r.noun.clone(),
-            classes: r.classes.iter().map(|&c| self.lexicon.classes[c].clone()).collect(),
-            candidates,
-        })
+        let mut a = self.empty(&source);
+        a.boxes = boxes;
+        a.found = found;
+        a.best_confidence = best_confidence;
+        a.best_box = best_box;
+        a.candidates = candidates;
+        Some(a)
     }
 
-    fn empty(&self, r: Resolved) -> ComposedAnswer {
-        ComposedAnswer {
-            boxes: Vec::new(),
-            found: false,
-            best_confidence: 0.0,
-            best_box: None,
-            route: route_of(&r),
-            noun: r.noun,
-            classes: r.classes.iter().map(|&c| self.lexicon.classes[c].clone()).collect(),
-            candidates: Vec::new(),
-        }
-    }
-}
-
-fn route_of(r: &Resolved) -> Route {
-    if r.kind == Kind::Nearest {
-        Route::NearestNoun
-    } else {
-        Route::DetectorClass
+    /// The answer with nothing found, naming what was searched.
+    fn empty(&self, source: &Source) -> ComposedAnswer {
+        let (route, noun, classes) = match source {
+            Source::Classes(r) => {
+                (if r.kind == Kind::Nearest { Route::NearestNoun } else { Route::DetectorClass }, r.noun.clone(), r.classes.iter().map(|&c| self.lexicon.classes[c].clone()).collect())
+            }
+            Source::Taught(noun, _, _) => (Route::Prototype, noun.clone(), Vec::new()),
+        };
+        ComposedAnswer { boxes: Vec::new(), found: false, best_confidence: 0.0, best_box: None, route, noun, classes, candidates: Vec::new() }
     }
 }
 
@@ -335,6 +462,8 @@ mod tests {
             detector_size: 32,
             lexicon: "lexicon.json".into(),
             gate: None,
+            trunk: None,
+            bank: None,
             confidence: ComposedConfidence { weights, bias: -3.0, min_confidence: 0.5, min_similarity: 0.6 },
         };
         let composer = Composer::load(dir.path(), &spec, 3, &words).unwrap();
@@ -357,7 +486,7 @@ mod tests {
     }
 
     fn ask(f: &Fixture, maps: &DetectorMaps, rgb: &[u8], text: &str) -> Option<ComposedAnswer> {
-        let scene = Scene { maps, rgb, width: 32, height: 32 };
+        let scene = Scene { maps, rgb, width: 32, height: 32, tokens: None, taught: None };
         f.composer.answer(&parse(text), &scene, &f.words, 3, None)
     }
 

@@ -7,6 +7,7 @@ mod budget;
 mod handle;
 mod pool;
 mod route;
+mod taught;
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -14,6 +15,7 @@ use std::time::{Duration, Instant};
 pub use budget::{BudgetError, MemoryBudget, Reservation};
 pub use handle::{LoadedModel, ModelHandle};
 pub use pool::{CpuPool, PoolError};
+pub use taught::Taught;
 
 use crate::batcher::{BatchError, ModelInput};
 use crate::camera::Intrinsics;
@@ -128,6 +130,9 @@ pub enum GroundError {
     /// The frames would need more memory than the frame budget holds.
     #[error("the frames are too large to decode: {0}")]
     Memory(BudgetError),
+    /// The taught examples could not be saved.
+    #[error("the taught examples could not be saved: {0}")]
+    Taught(String),
 }
 
 /// The grounding core.
@@ -145,6 +150,8 @@ pub struct Grounder {
     cpu: CpuPool,
     /// The memory decoded frames may take at once, reserved before they are decoded.
     frames: MemoryBudget,
+    /// What this server was taught (its captures' prototype bank), whichever bundle serves.
+    taught: Taught,
 }
 
 /// A request's place in the core, held until it is answered.
@@ -154,7 +161,7 @@ impl Grounder {
     /// A core answering with `model`, each request within `timeout`, at most `capacity` at once
     /// (those in the batcher's queue and batch included), their decoded frames within `frames`.
     pub fn new(model: ModelHandle, metrics: Arc<Metrics>, timeout: Duration, capacity: usize, frames: MemoryBudget) -> Self {
-        Self { model, metrics, timeout, admission: Arc::new(tokio::sync::Semaphore::new(capacity.max(1))), cpu: CpuPool::new(crate::config::cores()), frames }
+        Self { model, metrics, timeout, admission: Arc::new(tokio::sync::Semaphore::new(capacity.max(1))), cpu: CpuPool::new(crate::config::cores()), frames, taught: Taught::default() }
     }
 
     /// Reserves `bytes` of the frame budget for decoding a request's frames, waiting for them
@@ -191,6 +198,48 @@ impl Grounder {
         self.timeout
     }
 
+    /// What this server was taught.
+    pub fn taught(&self) -> &Taught {
+        &self.taught
+    }
+
+    /// Teaches the object in box `xyxy` (frame pixels) of `frame` under the noun of `phrase`, as
+    /// coming from `source` (a capture's id). Says the noun taught, or None where the bundle has
+    /// no trunk or the phrase names no kind of object.
+    pub async fn teach(&self, frame: &RgbFrame, phrase: &str, xyxy: [f32; 4], source: &str) -> Result<Option<String>, GroundError> {
+        let model = self.model.current();
+        let (Some(composer), Some(_)) = (model.composer.as_ref(), model.preprocessor.trunk_size) else { return Ok(None) };
+        let Some(bank) = composer.bank() else { return Ok(None) };
+        let parsed = phrase::parse(phrase);
+        if parsed.noun.is_empty() {
+            return Ok(None);
+        }
+        let noun = parsed.noun.join(" ");
+        let start = Instant::now();
+        let deadline = start + self.timeout;
+        let timeout_ms = self.timeout.as_millis() as u64;
+        let (m, pixels, (w, h)) = (model.clone(), frame.pixels.clone(), (frame.width as usize, frame.height as usize));
+        let trunk_image = self.cpu.run_by(deadline, move || m.preprocessor.trunk_image(&pixels, w, h)).await?.ok_or(BatchError::Timeout { timeout_ms })?;
+        let p = &model.preprocessor;
+        // The network runs beside the trunk in every batch: it is given a blank frame and word.
+        let input = ModelInput { image: vec![0f32; 3 * p.width * p.height], qvec: vec![0f32; p.words.dim], detector_image: None, trunk_image };
+        let done = model.batcher.infer(input, deadline, timeout_ms).await?;
+        let Some(tokens) = done.output.tokens.as_deref() else { return Ok(None) };
+        let fractions = [xyxy[0] / w as f32, xyxy[1] / h as f32, xyxy[2] / w as f32, xyxy[3] / h as f32];
+        let patches = bank.frame(tokens);
+        self.taught.change(|| bank.empty_like(), |b| b.add(&patches, fractions, &noun, source)).map_err(|e| GroundError::Taught(e.to_string()))?;
+        Ok(Some(noun))
+    }
+
+    /// Forgets what `source` taught; says whether it had taught anything.
+    pub fn forget(&self, source: &str) -> Result<bool, GroundError> {
+        let mut had = false;
+        if self.taught.snapshot().is_some_and(|b| b.examples().iter().any(|e| e.source == source)) {
+            self.taught.change(|| unreachable!("a bank that holds the source exists"), |b| had = b.forget(source)).map_err(|e| GroundError::Taught(e.to_string()))?;
+        }
+        Ok(had)
+    }
+
     /// Grounds the request's phrase in its frame.
     pub async fn ground(&self, req: Request) -> Result<Grounding, GroundError> {
         let Request { frame, depth, query, options, start } = req;
@@ -198,21 +247,24 @@ impl Grounder {
         let deadline = start + self.timeout;
         let m = model.clone();
         let timeout_ms = self.timeout.as_millis() as u64;
-        let (frame, prepared, query) = self
+        let phrase = phrase::parse(&query);
+        let taught = self.taught.snapshot();
+        let detect = route::needs_detector(&model, &phrase);
+        let tokens = route::needs_tokens(&model, &phrase, taught.as_deref());
+        let (frame, prepared, trunk_image, query) = self
             .cpu
             .run_by(deadline, move || {
                 let p = m.preprocessor.prepare(&frame.pixels, frame.width as usize, frame.height as usize, &query, options.clahe);
-                (frame, p, query)
+                let trunk = if tokens { m.preprocessor.trunk_image(&frame.pixels, frame.width as usize, frame.height as usize) } else { None };
+                (frame, p, trunk, query)
             })
             .await?
             .ok_or(BatchError::Timeout { timeout_ms })?;
         let prepared = prepared?;
         self.metrics.preprocess_seconds.observe(prepared.millis / 1e3);
-        let phrase = phrase::parse(&query);
-        let detect = route::needs_detector(&model, &phrase);
-        let input = ModelInput { image: prepared.image, qvec: prepared.query.vectors, detector_image: prepared.detector_image.filter(|_| detect) };
+        let input = ModelInput { image: prepared.image, qvec: prepared.query.vectors, detector_image: prepared.detector_image.filter(|_| detect), trunk_image };
         let done = model.batcher.infer(input, deadline, timeout_ms).await?;
-        let route::Routed { answer, route, noun, candidates, best_box, warning } = route::answer(&model, &phrase, &done.output, &frame, options)?;
+        let route::Routed { answer, route, noun, candidates, best_box, warning } = route::answer(&model, &phrase, &done.output, &frame, taught.as_deref(), options)?;
         let (image, orientation) = ((frame.width, frame.height), frame.orientation);
         let (boxes, clouds, depth_warning) = match depth {
             Some((d, k)) => {

@@ -2,7 +2,7 @@
 //! or for a bundle without the composed route, the ZSG network; on a photograph, the composed
 //! route when the phrase's noun maps to detector classes, else nothing can be found for it.
 
-use crate::compose::{CandidateFeatures, Route, Scene};
+use crate::compose::{Bank, CandidateFeatures, Route, Scene};
 use crate::frame::RgbFrame;
 use crate::model::session::RawOutput;
 use crate::model::{Answer, ScoredBox};
@@ -32,12 +32,18 @@ pub(crate) fn needs_detector(model: &LoadedModel, phrase: &Phrase) -> bool {
     model.composer.as_ref().is_some_and(|c| c.gates() || c.resolve(phrase, &model.preprocessor.words).is_some())
 }
 
+/// Whether the trunk must run for this phrase: its noun (or its landmark's) is taught and no
+/// detector class names it.
+pub(crate) fn needs_tokens(model: &LoadedModel, phrase: &Phrase, taught: Option<&Bank>) -> bool {
+    model.preprocessor.trunk_size.is_some() && model.composer.as_ref().is_some_and(|c| c.wants_tokens(phrase, &model.preprocessor.words, taught))
+}
+
 /// The answer of the part that takes this phrase on this frame.
-pub(crate) fn answer(model: &LoadedModel, phrase: &Phrase, out: &RawOutput, frame: &RgbFrame, options: Options) -> Result<Routed, GroundError> {
+pub(crate) fn answer(model: &LoadedModel, phrase: &Phrase, out: &RawOutput, frame: &RgbFrame, taught: Option<&Bank>, options: Options) -> Result<Routed, GroundError> {
     let words = &model.preprocessor.words;
     if let (Some(c), Some(maps)) = (model.composer.as_ref(), out.detections.as_deref()) {
         if !c.is_render(maps) {
-            let scene = Scene { maps, rgb: &frame.pixels, width: frame.width, height: frame.height };
+            let scene = Scene { maps, rgb: &frame.pixels, width: frame.width, height: frame.height, tokens: out.tokens.as_deref(), taught };
             if let Some(a) = c.answer(phrase, &scene, words, options.top_k, options.min_confidence) {
                 let boxes: Vec<ScoredBox> = a.boxes.into_iter().filter(|b| b.score >= options.min_score).collect();
                 let answer = Answer { found: a.found && !boxes.is_empty(), boxes, best_confidence: Some(a.best_confidence) };
@@ -48,7 +54,7 @@ pub(crate) fn answer(model: &LoadedModel, phrase: &Phrase, out: &RawOutput, fram
                 let warning = if noun.is_empty() {
                     "the phrase names no kind of object, so nothing can be searched for in a photograph: name it (\"the cup on the left\")".to_string()
                 } else {
-                    format!("no detector class is named by \"{noun}\", nor is any class name near it: it cannot be found in a photograph (try a more common word for it)")
+                    format!("no detector class is named by \"{noun}\", nor is any class name near it, and no capture taught it: it cannot be found in a photograph (try a more common word for it, or teach it: POST /captures with its box)")
                 };
                 return Ok(Routed {
                     answer: Answer { boxes: Vec::new(), found: false, best_confidence: Some(0.0) },

@@ -238,8 +238,30 @@ pub struct ComposedSpec {
     /// the composed route answers every phrase whose noun it can map, on any frame.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gate: Option<String>,
+    /// The patch-feature trunk that taught examples are matched with (absent: nothing can be taught).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trunk: Option<TrunkSpec>,
+    /// The bundle's prototype bank (format zsg-bank 1): the trunk's mean token and the examples
+    /// the bundle was taught; required with `trunk`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bank: Option<String>,
     /// The answer's features weighed into its confidence.
     pub confidence: ComposedConfidence,
+}
+
+/// The patch-feature trunk: too large to commit, so built on each machine (`make trunk`) and
+/// checked against the digest recorded here.
+#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct TrunkSpec {
+    /// The ONNX file: input `input_image` f32 [B,3,S,S] (ImageNet-normalised RGB), output `tokens`
+    /// [B,1+(S/14)²,D] (the class token, then the patches row by row).
+    pub file: String,
+    /// Its SHA-256.
+    pub sha256: String,
+    /// The square input side S.
+    pub size: usize,
+    /// The command that builds it.
+    pub build: String,
 }
 
 /// Logistic calibration of a composed answer: confidence = sigmoid(bias + Σ weight·feature),

@@ -11,6 +11,7 @@ use ort::value::{Tensor, ValueType};
 
 use super::detector::{Detector, DetectorMaps};
 use super::manifest::Manifest;
+use super::trunk::{PatchTokens, Trunk};
 use super::ModelError;
 
 static ENVIRONMENT: OnceLock<Environment> = OnceLock::new();
@@ -37,6 +38,9 @@ pub struct BatchInputs<'a> {
     /// The detector's image per item (3×S×S, 0..255), for bundles with the composed route; `None`
     /// for an item that does not need it (the same frame's maps are already known).
     pub detector_images: Vec<Option<&'a [f32]>>,
+    /// The trunk's image per item (3×S×S, ImageNet-normalised), for items whose phrase is matched
+    /// against taught examples; `None` for the rest (the trunk costs more than everything else).
+    pub trunk_images: Vec<Option<&'a [f32]>>,
 }
 
 /// Raw outputs for one item.
@@ -50,6 +54,8 @@ pub struct RawOutput {
     pub plural_logit: Option<f32>,
     /// The detector's maps of the item's frame, when its detector image was given.
     pub detections: Option<std::sync::Arc<DetectorMaps>>,
+    /// The trunk's patch tokens of the item's frame, when its trunk image was given.
+    pub tokens: Option<std::sync::Arc<PatchTokens>>,
 }
 
 /// A loaded graph.
@@ -60,6 +66,8 @@ pub struct OrtModel {
     manifest: Manifest,
     /// The composed route's detector (bundles with `composed`).
     detector: Option<Detector>,
+    /// The composed route's patch-feature trunk (bundles whose `composed` names one).
+    trunk: Option<Trunk>,
 }
 
 /// An ONNX Runtime session on the graph at `path`, `threads` intra-op threads, spinning or not.
@@ -95,7 +103,11 @@ impl OrtModel {
             Some(c) => Some(Detector::load(env, &path.with_file_name(&c.detector), c.detector_size, threads, false)?),
             None => None,
         };
-        let model = Self { session, manifest: manifest.clone(), detector };
+        let trunk = match manifest.composed.as_ref().and_then(|c| c.trunk.as_ref()) {
+            Some(t) => Some(Trunk::load(env, &path.with_file_name(&t.file), t.size, &t.sha256, threads)?),
+            None => None,
+        };
+        let model = Self { session, manifest: manifest.clone(), detector, trunk };
         model.check_signature()?;
         Ok(model)
     }
@@ -147,6 +159,7 @@ impl OrtModel {
     /// Runs one batch; queries are zero-padded to the longest.
     pub fn run(&mut self, batch: &BatchInputs) -> Result<Vec<RawOutput>, ModelError> {
         let mut detections = self.detect(batch)?.into_iter();
+        let mut tokens = self.patch_tokens(batch)?.into_iter();
         let m = &self.manifest;
         let b = batch.images.len();
         let (h, w, d) = (m.image.height, m.image.width, m.words.dim);
@@ -190,6 +203,7 @@ impl OrtModel {
                 regression: reg[i * anchors * 4..][..anchors * 4].to_vec(),
                 plural_logit: plural.as_ref().map(|p| p[i]),
                 detections: detections.next().flatten(),
+                tokens: tokens.next().flatten(),
             })
             .collect())
     }
@@ -202,5 +216,20 @@ impl OrtModel {
         let images: Vec<&[f32]> = batch.detector_images.iter().flatten().copied().collect();
         let mut maps = detector.run(&images)?.into_iter();
         Ok(batch.detector_images.iter().map(|im| im.and_then(|_| maps.next().map(std::sync::Arc::new))).collect())
+    }
+
+    /// The trunk's tokens for the items that brought a trunk image (none without a trunk).
+    fn patch_tokens(&mut self, batch: &BatchInputs) -> Result<Vec<Option<std::sync::Arc<PatchTokens>>>, ModelError> {
+        let (Some(trunk), true) = (self.trunk.as_mut(), batch.trunk_images.iter().any(Option::is_some)) else {
+            return Ok(Vec::new());
+        };
+        let images: Vec<&[f32]> = batch.trunk_images.iter().flatten().copied().collect();
+        let mut out = trunk.run(&images)?.into_iter();
+        Ok(batch.trunk_images.iter().map(|im| im.and_then(|_| out.next().map(std::sync::Arc::new))).collect())
+    }
+
+    /// The trunk's square input side, for bundles that have one.
+    pub fn trunk_size(&self) -> Option<usize> {
+        self.trunk.as_ref().map(|t| t.size)
     }
 }

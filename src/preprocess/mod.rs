@@ -47,7 +47,12 @@ pub struct Preprocessor {
     pub max_query_len: usize,
     /// The composed route's detector input side (bundles with `composed`).
     pub detector_size: Option<usize>,
+    /// The composed route's trunk input side (bundles whose `composed` names a trunk).
+    pub trunk_size: Option<usize>,
 }
+
+/// The trunk's normalisation (DINOv2's: ImageNet's channel statistics).
+const TRUNK_NORMALISE: Normalise = Normalise { scale: 255.0, mean: [0.485, 0.456, 0.406], std: [0.229, 0.224, 0.225] };
 
 impl Preprocessor {
     /// The preprocessing a bundle's manifest asks for, with the bundle's word vectors from `dir`.
@@ -70,6 +75,7 @@ impl Preprocessor {
             words,
             max_query_len: w.max_query_len,
             detector_size: manifest.composed.as_ref().map(|c| c.detector_size),
+            trunk_size: manifest.composed.as_ref().and_then(|c| c.trunk.as_ref()).map(|t| t.size),
         })
     }
 }
@@ -150,5 +156,10 @@ impl Preprocessor {
         let image = self.image(rgb, width, height, clahe);
         let detector_image = self.detector_size.map(|s| resize::resize_normalise(rgb, width, height, s, s, Normalise { scale: 1.0, mean: [0.0; 3], std: [1.0; 3] }));
         Ok(Prepared { image, query, detector_image, millis: start.elapsed().as_secs_f64() * 1e3 })
+    }
+
+    /// The trunk's input for an RGB8 frame (squeezed to its square), for bundles with a trunk.
+    pub fn trunk_image(&self, rgb: &[u8], width: usize, height: usize) -> Option<Vec<f32>> {
+        self.trunk_size.map(|s| resize::resize_normalise(rgb, width, height, s, s, TRUNK_NORMALISE))
     }
 }

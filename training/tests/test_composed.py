@@ -99,14 +99,45 @@ def test_the_threshold_is_the_lowest_with_few_wrong_answers_among_those_found() 
     assert threshold(queries, {"score": 10.0}, 0.0, 0.0) == pytest.approx(conf(0.8), abs=1e-4)
 
 
-def test_a_fine_tuned_bundle_keeps_the_composed_route(tmp_path) -> None:
+def test_a_fine_tuned_bundle_keeps_the_composed_route_and_what_the_captures_taught(tmp_path) -> None:
     tuned = tmp_path / "tuned"
     tuned.mkdir()
     (tuned / "manifest.json").write_text(json.dumps({"name": "x-ft"}))
-    carry_composed(BUNDLE, tuned)
+    captures = tmp_path / "captures"
+    captures.mkdir()
+    bank = json.loads((BUNDLE / COMPOSED["bank"]).read_text())
+    taught = dict(bank, examples=[{"noun": "flag", "source": "cap-000001", "patches": [[0.0] * bank["dim"]]}])
+    (captures / "bank.json").write_text(json.dumps(taught))
+    carry_composed(BUNDLE, tuned, captures)
     assert json.loads((tuned / "manifest.json").read_text())["composed"] == COMPOSED
     for key in ("detector", "lexicon", "gate"):
         assert (tuned / COMPOSED[key]).read_bytes() == (BUNDLE / COMPOSED[key]).read_bytes()
+    assert (tuned / COMPOSED["trunk"]["file"]).read_bytes() == (BUNDLE / COMPOSED["trunk"]["file"]).read_bytes()
+    carried = json.loads((tuned / COMPOSED["bank"]).read_text())
+    assert carried["mean_token"] == bank["mean_token"]
+    assert [e["source"] for e in carried["examples"]] == [e["source"] for e in bank["examples"]] + ["cap-000001"]
+
+
+def test_the_trunk_is_rebuilt_to_the_manifests_digest_and_the_bank_is_its_mean_token_on_the_validation_half(tmp_path) -> None:
+    import sys
+
+    sys.path.insert(0, str(ROOT / "tools"))
+    import make_trunk
+    from zsg_train.bank import Trunk, mean_token
+    from zsg_train.dinov2 import graph_path
+    from zsg_train.gate import images_in
+
+    spec = COMPOSED["trunk"]
+    assert make_trunk.build(graph_path(), tmp_path / "trunk.onnx") == spec["sha256"]
+    trunk = Trunk(tmp_path / "trunk.onnx", spec["size"])
+    mean = mean_token(trunk, images_in(ROOT / "tests" / "data" / "real_photos" / "val" / "rgb"))
+    bank = json.loads((BUNDLE / COMPOSED["bank"]).read_text())
+    assert (bank["format"], bank["format_version"], bank["dim"]) == ("zsg-bank", 1, mean.shape[0])
+    assert np.abs(np.array(bank["mean_token"]) - mean).max() < 1e-5
+    # Tokens of a photograph differ from the mean: what is left after it is taken away names things.
+    tokens = trunk(np.zeros((224, 224, 3), np.uint8) + 128)
+    assert tokens.shape == ((spec["size"] // 14) ** 2, bank["dim"])
+    assert np.allclose(np.linalg.norm(tokens, axis=1), 1.0, atol=1e-5)
 
 
 def test_the_default_bundle_finds_real_photos_at_its_floor(tmp_path) -> None:

@@ -213,8 +213,14 @@ def main(argv: list[str] | None = None) -> None:
     cc.add_argument("--rows", type=Path, nargs="+", required=True, help="`zsg eval --out` files of validation sets (never the test half)")
     cc.add_argument("--max-wrong", type=float, default=0.15, help="most wrong answers among those found, on these rows")
 
+    bk = sub.add_parser("bank", help="write the composed route's prototype bank (the trunk's mean token) into a bundle and name the trunk in its manifest")
+    bk.add_argument("--bundle", type=Path, required=True)
+    bk.add_argument("--trunk", type=Path, required=True, help="the trunk `make trunk` builds (tools/make_trunk.py)")
+    bk.add_argument("--photos", type=Path, nargs="+", required=True, help="directories of photographs tuned on (the real-photo validation half, never the test half)")
+    bk.add_argument("--cutouts", action="store_true", help="teach the bank every photographic Tux Paint cut-out (pasted on wallpapers)")
+
     a = ap.parse_args(argv)
-    if a.cmd in ("detector", "lexicon", "gate", "calibrate-composed"):
+    if a.cmd in ("detector", "lexicon", "gate", "calibrate-composed", "bank"):
         composed_command(a)
         return
     if a.cmd == "vocabulary":
@@ -402,6 +408,17 @@ def composed_command(a: argparse.Namespace) -> None:
         from .lexicon import write
 
         print(f"{write(a.out)} nouns written to {a.out}")
+    elif a.cmd == "bank":
+        import hashlib
+
+        from .bank import write as write_bank
+        from .gate import images_in
+
+        photos = [p for d in a.photos for p in images_in(d)]
+        digest = hashlib.sha256(a.trunk.read_bytes()).hexdigest()
+        walls = images_in(Path.home() / ".cache" / "zsg-serve" / "wallpapers") if a.cutouts else []
+        n, k = write_bank(a.bundle, photos, a.trunk, digest, 224, walls)
+        print(f"{a.bundle / 'bank.json'}: the trunk's mean token over {n} photographs, {k} cut-outs; trunk {a.trunk.name} sha256 {digest}")
     else:
         import random
 

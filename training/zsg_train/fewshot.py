@@ -169,7 +169,7 @@ def fewshot(
         t = json.loads((tuned / "manifest.json").read_text())
         t["boxes"]["confidence"] = m["boxes"]["confidence"]
         (tuned / "manifest.json").write_text(json.dumps(t, indent=2) + "\n")
-    carry_composed(bundle, tuned)
+    carry_composed(bundle, tuned, captures)
     precision = m.get("graph", {}).get("precision", "fp32")
     calibration = GroundingData(parts.train, pre, words) if precision == "int8" else None
     write_quantized(tuned, tuned, calibration, 160, precision, describe([parts.train]))
@@ -187,16 +187,31 @@ def fewshot(
     return result
 
 
-def carry_composed(bundle: Path, tuned: Path) -> None:
+def carry_composed(bundle: Path, tuned: Path, captures: Path | None = None) -> None:
     """Copies the composed route (its manifest section and the files it names: detector, lexicon,
-    gate) from `bundle` into the fine-tuned bundle `tuned`: fine-tuning changes the ZSG network
-    only, and the route must keep answering photographs after the swap."""
+    gate, trunk, bank) from `bundle` into the fine-tuned bundle `tuned`: fine-tuning changes the
+    ZSG network only, and the route must keep answering photographs after the swap. The examples
+    the server was taught (`bank.json` beside the captures) join the bundle's bank."""
     composed = json.loads((bundle / "manifest.json").read_text()).get("composed")
     if not composed:
         return
-    for key in ("detector", "lexicon", "gate"):
+    for key in ("detector", "lexicon", "gate", "bank"):
         if composed.get(key):
             shutil.copyfile(bundle / composed[key], tuned / composed[key])
+    if composed.get("trunk"):
+        trunk = composed["trunk"]["file"]
+        try:
+            # The trunk is the largest file and never changes: a link where the disk allows.
+            os.link(bundle / trunk, tuned / trunk)
+        except OSError:
+            shutil.copyfile(bundle / trunk, tuned / trunk)
+    taught = captures / "bank.json" if captures else None
+    if composed.get("bank") and taught and taught.exists():
+        own = json.loads((tuned / composed["bank"]).read_text())
+        extra = json.loads(taught.read_text())
+        seen = {(e["source"], e["noun"]) for e in own["examples"]}
+        own["examples"] += [e for e in extra["examples"] if (e["source"], e["noun"]) not in seen]
+        (tuned / composed["bank"]).write_text(json.dumps(own) + "\n")
     t = json.loads((tuned / "manifest.json").read_text())
     t["composed"] = composed
     (tuned / "manifest.json").write_text(json.dumps(t, indent=2) + "\n")

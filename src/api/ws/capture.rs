@@ -6,14 +6,14 @@ use std::io::Cursor;
 use super::frames;
 use super::protocol::{DepthEncoding, Frame, RgbEncoding};
 use super::stream::Settings;
+use crate::api::capture::CapturedSample;
 use crate::api::error::ApiError;
 use crate::api::AppState;
 use crate::capture::NewCapture;
-use crate::dataset::Sample;
 use crate::input::{options as check, InputError};
 
-/// Records `frame` with `boxes` and the phrase (`query`, or the stream's); what was stored.
-pub(super) async fn capture(app: &AppState, frame: Option<Frame>, st: Settings, query: Option<String>, boxes: Vec<[f32; 4]>) -> Result<Sample, ApiError> {
+/// Records `frame` with `boxes` and the phrase (`query`, or the stream's) and teaches it; what was stored.
+pub(super) async fn capture(app: &AppState, frame: Option<Frame>, st: Settings, query: Option<String>, boxes: Vec<[f32; 4]>) -> Result<CapturedSample, ApiError> {
     let frame = frame.ok_or_else(|| ApiError::OutOfTurn("there is no frame to capture yet: send a frame first, then the capture message".into()))?;
     let query = query.or(st.query.clone()).ok_or(ApiError::NeedsQuery)?;
     check::query(&query, &app.limits)?;
@@ -22,13 +22,13 @@ pub(super) async fn capture(app: &AppState, frame: Option<Frame>, st: Settings, 
     let new = app
         .grounder
         .cpu()
-        .run(move || -> Result<NewCapture, InputError> {
+        .run(move || -> Result<(crate::frame::RgbFrame, NewCapture), InputError> {
             let (rgb, depth) = frames::decode(&frame, &st, max_pixels)?;
             check::boxes_within(&boxes, rgb.width, rgb.height)?;
             let (rgb_bytes, rgb_ext) = match frame.rgb_encoding {
                 RgbEncoding::Jpeg => (frame.rgb, "jpg"),
                 RgbEncoding::Png => (frame.rgb, "png"),
-                RgbEncoding::Raw => (png(::image::RgbImage::from_raw(rgb.width, rgb.height, rgb.pixels))?, "png"),
+                RgbEncoding::Raw => (png(::image::RgbImage::from_raw(rgb.width, rgb.height, rgb.pixels.clone()))?, "png"),
             };
             let depth_png = match frame.depth_encoding {
                 DepthEncoding::None => None,
@@ -38,21 +38,17 @@ pub(super) async fn capture(app: &AppState, frame: Option<Frame>, st: Settings, 
                     Some(png(::image::ImageBuffer::<::image::Luma<u16>, _>::from_raw(frame.width as u32, frame.height as u32, units))?)
                 }
             };
-            Ok(NewCapture {
-                rgb: rgb_bytes,
-                rgb_ext,
-                depth_png,
-                depth_scale: st.depth_scale.unwrap_or(1000.0),
-                intrinsics: st.intrinsics.and(depth.map(|(_, k)| k)),
-                width: rgb.width,
-                height: rgb.height,
-                query,
-                boxes,
-            })
+            let (width, height) = (rgb.width, rgb.height);
+            Ok((
+                rgb,
+                NewCapture { rgb: rgb_bytes, rgb_ext, depth_png, depth_scale: st.depth_scale.unwrap_or(1000.0), intrinsics: st.intrinsics.and(depth.map(|(_, k)| k)), width, height, query, boxes },
+            ))
         })
         .await
         .map_err(|e| ApiError::Internal(e.to_string()))??;
-    crate::api::capture::on_disk(&app.captures, move |store| store.add(new)).await
+    let (rgb, new) = new;
+    let sample = crate::api::capture::on_disk(&app.captures, move |store| store.add(new)).await?;
+    Ok(crate::api::capture::teach(app, &rgb, &sample).await)
 }
 
 /// A raw frame (its size already checked by the parser) as PNG.

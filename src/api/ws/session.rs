@@ -168,7 +168,7 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, headers: HeaderMa
                         };
                         let id = frame.as_ref().map(|f| f.id);
                         let reply = match super::capture::capture(&app, frame, settings, query, boxes).await {
-                            Ok(sample) => event(&Event::Captured { frame_id: id.unwrap_or_default(), sample: (&sample).into() }),
+                            Ok(sample) => event(&Event::Captured { frame_id: id.unwrap_or_default(), sample }),
                             Err(e) => error_event(&e, id),
                         };
                         let _ = out.send(reply.into()).await;
