@@ -129,3 +129,37 @@ async fn a_capture_teaches_a_noun_no_part_knew_at_once_and_deleting_it_forgets_i
     assert_eq!(client.delete(server.url(&format!("/captures/{id}"))).send().await.unwrap().status(), 204);
     assert_eq!(ask(&server).await["route"].as_str(), Some("unknown_noun"));
 }
+
+#[tokio::test]
+async fn several_phrases_of_one_frame_are_answered_in_order_and_the_frame_is_read_once() {
+    let server = common::Server::start_bundle(&Path::new(env!("CARGO_MANIFEST_DIR")).join(zsg_serve::config::DEFAULT_MODEL), &[], true);
+    let client = reqwest::Client::new();
+    let image = std::fs::read(photo("basketball.jpg")).unwrap();
+    let form = common::form(image.clone(), "the man on the left").text("query", "the zorbleflux").text("query", "the person on the right");
+    let a: serde_json::Value = client.post(server.url("/ground")).multipart(form).send().await.unwrap().json().await.unwrap();
+    let answers = a["answers"].as_array().unwrap_or_else(|| panic!("{a}"));
+    let queries: Vec<&str> = answers.iter().map(|x| x["query"].as_str().unwrap()).collect();
+    assert_eq!(queries, ["the man on the left", "the zorbleflux", "the person on the right"]);
+    assert!(iou(&answers[0]["boxes"][0], [40.0, 82.0, 162.0, 476.0]) >= 0.5, "{a}");
+    assert_eq!(answers[1]["route"].as_str(), Some("unknown_noun"));
+    assert!(iou(&answers[2]["boxes"][0], [430.0, 22.0, 640.0, 480.0]) >= 0.5, "{a}");
+    // The detector ran for the first phrase only: the others were answered from its maps.
+    assert!(answers[0]["timing_ms"]["detector"].as_f64().unwrap() > 0.0, "{a}");
+    for later in &answers[1..] {
+        assert_eq!((later["batch_size"].as_u64(), later["timing_ms"]["inference"].as_f64()), (Some(0), Some(0.0)), "{later}");
+    }
+    // The same frame asked again in another request: its features are still known.
+    let again: serde_json::Value = client.post(server.url("/ground")).multipart(common::form(image.clone(), "the ball")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(again["batch_size"].as_u64(), Some(0), "{again}");
+    // A PLY answers one phrase; and one request asks at most 16.
+    let ply = client.post(server.url("/ground?format=ply")).multipart(common::form(image.clone(), "the ball").text("query", "the man")).send().await.unwrap();
+    assert_eq!(ply.status(), 422);
+    let mut many = common::form(image, "the ball");
+    for _ in 0..16 {
+        many = many.text("query", "the man");
+    }
+    let refused = client.post(server.url("/ground")).multipart(many).send().await.unwrap();
+    assert_eq!(refused.status(), 422);
+    let body: serde_json::Value = refused.json().await.unwrap();
+    assert!(body["error"].as_str().unwrap().contains("at most 16"), "{body}");
+}

@@ -13,11 +13,11 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 
 use super::error::{ApiError, ErrorBody};
-use super::schema::{GroundParams, GroundResponse};
+use super::schema::{GroundAnswers, GroundParams, GroundReply, GroundResponse};
 use super::AppState;
 use crate::batcher::BatchError;
 use crate::geometry::ply::{self, PlyFormat};
-use crate::grounding::{Options, Request};
+use crate::grounding::Options;
 use crate::input::{self, InputError};
 
 /// Ground a phrase in an image.
@@ -29,7 +29,7 @@ use crate::input::{self, InputError};
     request_body(content = super::schema::GroundForm, content_type = "multipart/form-data",
         description = "An RGB frame (PNG or JPEG), a phrase, and optionally its registered depth frame. Example: `curl -F image=@frame.png -F query=\"the red mug\" localhost:8080/ground`; with `?format=ply` and a depth field the answer is the best box's point cloud as PLY."),
     responses(
-        (status = 200, description = "Boxes of the referred object(s), best first; or, with format=ply, a PLY point cloud (application/x-ply)", body = GroundResponse),
+        (status = 200, description = "Boxes of the referred object(s), best first (with `query` sent several times, `{\"answers\": [...]}`, one per phrase); or, with format=ply, a PLY point cloud (application/x-ply)", body = GroundReply),
         (status = 400, description = "Malformed request: not multipart, missing field, non-UTF-8 text", body = ErrorBody),
         (status = 401, description = "Missing or wrong bearer token (when ZSG_API_KEY is set)", body = ErrorBody),
         (status = 413, description = "Body over ZSG_BODY_LIMIT or image over ZSG_MAX_PIXELS", body = ErrorBody),
@@ -49,7 +49,7 @@ pub(crate) async fn ground(State(app): State<Arc<AppState>>, params: Result<Quer
     app.metrics.requests.with_label_values(&["ground", result.as_ref().map_or_else(|e| e.error_type().as_str(), |_| "ok")]).inc();
     app.metrics.total_seconds.observe(start.elapsed().as_secs_f64());
     match result {
-        Ok(Reply::Json(r)) => Json(*r).into_response(),
+        Ok(Reply::Json(r)) => Json(r).into_response(),
         Ok(Reply::Ply(bytes, points)) => (
             [
                 (header::CONTENT_TYPE, "application/x-ply".to_string()),
@@ -74,7 +74,7 @@ fn query_string_error(text: &str) -> InputError {
 }
 
 enum Reply {
-    Json(Box<GroundResponse>),
+    Json(GroundReply),
     Ply(Vec<u8>, usize),
 }
 
@@ -139,6 +139,13 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
     if ply.is_some() && form.depth.is_none() {
         return Err(InputError::NeedsDepth("format=ply").into());
     }
+    if ply.is_some() && form.queries.len() > 1 {
+        return Err(InputError::InvalidField {
+            field: "query",
+            problem: format!("format=ply answers one phrase, and {} were sent: ask them as JSON (each box's cloud summary is there), or one at a time", form.queries.len()),
+        }
+        .into());
+    }
     let limits = app.limits;
     let late = || ApiError::Batch(BatchError::Timeout { timeout_ms: timeout.as_millis() as u64 });
     let cpu = app.grounder.cpu();
@@ -162,9 +169,14 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
     drop(upload);
     held.shrink_to(cost.held);
     let options = Options { top_k: form.top_k, min_score: form.min_score, min_confidence: form.min_confidence, clahe: form.clahe };
-    let grounded = app.grounder.ground(Request { frame, depth, query: form.query, options, start }).await?;
+    let mut answers = app.grounder.ground_all(frame, depth, form.queries, options, start).await?;
     drop(held);
     let warnings = form.warnings;
+    if answers.len() > 1 {
+        let answers = answers.iter().map(|g| GroundResponse::from_grounding(g).with_warnings(warnings.clone())).collect();
+        return Ok(Reply::Json(GroundReply::Many(GroundAnswers { answers })));
+    }
+    let grounded = answers.remove(0);
     if let Some(format) = ply {
         let i = params.box_index.unwrap_or(0);
         let n = grounded.boxes.len();
@@ -176,5 +188,5 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
         let cloud = cloud.as_ref().map_err(|why| ApiError::NoCloud(format!("{i}: {why}")))?;
         return Ok(Reply::Ply(ply::write(cloud, format), cloud.points.len()));
     }
-    Ok(Reply::Json(Box::new(GroundResponse::from_grounding(&grounded).with_warnings(warnings))))
+    Ok(Reply::Json(GroundReply::One(Box::new(GroundResponse::from_grounding(&grounded).with_warnings(warnings)))))
 }

@@ -122,8 +122,23 @@ pub struct Timing {
     pub preprocess: f64,
     /// Waiting for the inference worker.
     pub queue: f64,
-    /// The model's batch.
+    /// The model's batch (0 when the frame's features were already known: a second phrase on it).
     pub inference: f64,
+    /// Of the inference: the COCO detector (0 when its maps of this frame were known).
+    #[serde(default)]
+    pub detector: f64,
+    /// Of the inference: the patch-feature trunk (run only for taught nouns; 0 when known or not needed).
+    #[serde(default)]
+    pub trunk: f64,
+    /// Of the inference: the ZSG network.
+    #[serde(default)]
+    pub network: f64,
+    /// Choosing among the candidates (composed route) or decoding the network's boxes.
+    #[serde(default)]
+    pub matching: f64,
+    /// Cutting the clouds and their geometry from the depth frame (0 without depth).
+    #[serde(default)]
+    pub cloud: f64,
     /// Request start to response.
     pub total: f64,
 }
@@ -163,7 +178,7 @@ pub struct GroundResponse {
     /// For the detector routes: the detector classes searched for the noun.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub classes: Vec<String>,
-    /// Requests in the inference batch.
+    /// Requests in the inference batch (0: none was needed, the frame's features were known).
     pub batch_size: usize,
     /// Time breakdown.
     pub timing_ms: Timing,
@@ -171,6 +186,24 @@ pub struct GroundResponse {
     /// camera_info distortion that is not applied); left out when there is nothing to say.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub warnings: Vec<String>,
+}
+
+/// The answer to several phrases asked of one frame (`query` sent more than once), one answer
+/// per phrase in the order sent; the frame's features are computed once for all of them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct GroundAnswers {
+    /// One answer per phrase.
+    pub answers: Vec<GroundResponse>,
+}
+
+/// `POST /ground`'s JSON answer: one phrase's, or several phrases' when `query` was sent more than once.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(untagged)]
+pub enum GroundReply {
+    /// One phrase.
+    One(Box<GroundResponse>),
+    /// Several phrases of one frame.
+    Many(GroundAnswers),
 }
 
 impl GroundResponse {
@@ -190,7 +223,17 @@ impl GroundResponse {
             noun: g.noun.as_ref().map(|n| n.0.clone()),
             classes: g.noun.as_ref().map(|n| n.1.clone()).unwrap_or_default(),
             batch_size: g.batch_size,
-            timing_ms: Timing { preprocess: round_ms(t.preprocess), queue: round_ms(t.queue), inference: round_ms(t.inference), total: round_ms(t.total) },
+            timing_ms: Timing {
+                preprocess: round_ms(t.preprocess),
+                queue: round_ms(t.queue),
+                inference: round_ms(t.inference),
+                detector: round_ms(t.detector),
+                trunk: round_ms(t.trunk),
+                network: round_ms(t.network),
+                matching: round_ms(t.matching),
+                cloud: round_ms(t.cloud),
+                total: round_ms(t.total),
+            },
             warnings: g.depth_warning.iter().chain(&g.phrase_warning).cloned().collect(),
         }
     }
@@ -238,7 +281,9 @@ pub struct GroundForm {
     #[schema(value_type = String, format = Binary)]
     pub image: Vec<u8>,
     /// The phrase, e.g. "the red mug next to the bowl": at most 1,000 bytes and the model's token
-    /// limit (see `/info`), with at least one letter or digit.
+    /// limit (see `/info`), with at least one letter or digit. Send the field again (at most 16
+    /// times) to ask several phrases of the same frame: the answer is then `{"answers": [...]}`,
+    /// one per phrase, the frame's detector and trunk run once.
     #[schema(min_length = 1, max_length = 1000, pattern = r"\S")]
     pub query: String,
     /// Number of distinct boxes to return (1..=100), default 1.

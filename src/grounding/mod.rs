@@ -4,6 +4,7 @@
 //! call [`Grounder::ground`] and turn its [`Grounding`] into their wire form.
 
 mod budget;
+mod features;
 mod handle;
 mod pool;
 mod route;
@@ -23,8 +24,10 @@ use crate::compose::{CandidateFeatures, Route};
 use crate::frame::{DepthFrame, RgbFrame};
 use crate::geometry::{self, Cloud, NoCloud};
 use crate::metrics::Metrics;
+use crate::model::session::RawOutput;
 use crate::model::ScoredBox;
 use crate::preprocess::{phrase, PreprocessError};
+use features::{FeatureCache, Features, FrameKey};
 
 /// What to ask besides the phrase.
 #[derive(Clone, Copy, Debug)]
@@ -60,8 +63,18 @@ pub struct StageTimes {
     pub preprocess: f64,
     /// Waiting in the batcher's queue.
     pub queue: f64,
-    /// The batch's inference.
+    /// The batch's inference (0 when the frame's features were known and none was needed).
     pub inference: f64,
+    /// Of the inference: the detector (0 when its maps of the frame were known).
+    pub detector: f64,
+    /// Of the inference: the trunk (0 when not needed or known).
+    pub trunk: f64,
+    /// Of the inference: the ZSG network.
+    pub network: f64,
+    /// Choosing among the candidates (the composed route) or decoding the network's boxes.
+    pub matching: f64,
+    /// Cutting the clouds from the depth frame.
+    pub cloud: f64,
     /// From arrival to the answer.
     pub total: f64,
 }
@@ -152,6 +165,44 @@ pub struct Grounder {
     frames: MemoryBudget,
     /// What this server was taught (its captures' prototype bank), whichever bundle serves.
     taught: Taught,
+    /// The detector's maps and the trunk's tokens of the last few frames.
+    features: Arc<FeatureCache>,
+}
+
+/// The time and batches one phrase's answer took, over its inferences.
+#[derive(Default)]
+struct Spent {
+    /// Preprocessing, milliseconds.
+    preprocess: f64,
+    /// Waiting in the queue, milliseconds.
+    queue: f64,
+    /// Inference, milliseconds.
+    inference: f64,
+    /// Of the inference, by part.
+    parts: crate::model::session::PartTimes,
+    /// The largest batch it shared (0: no inference was needed).
+    batch_size: usize,
+}
+
+impl Spent {
+    fn add(&mut self, preprocess: f64, done: &crate::batcher::Done) {
+        self.preprocess += preprocess;
+        self.queue += done.queue_ms;
+        self.inference += done.inference_ms;
+        let p = done.output.parts;
+        self.parts.detector += p.detector;
+        self.parts.trunk += p.trunk;
+        self.parts.network += p.network;
+        self.batch_size = self.batch_size.max(done.batch_size);
+    }
+}
+
+/// What is left to do for a phrase on a frame.
+enum Work {
+    /// The frame's features are known: only the phrase to read (and the milliseconds it took).
+    Known(crate::preprocess::PreparedQuery, f64),
+    /// An inference to run, with the trunk's image where the trunk must run.
+    Infer(crate::preprocess::Prepared, Option<Vec<f32>>),
 }
 
 /// A request's place in the core, held until it is answered.
@@ -161,7 +212,16 @@ impl Grounder {
     /// A core answering with `model`, each request within `timeout`, at most `capacity` at once
     /// (those in the batcher's queue and batch included), their decoded frames within `frames`.
     pub fn new(model: ModelHandle, metrics: Arc<Metrics>, timeout: Duration, capacity: usize, frames: MemoryBudget) -> Self {
-        Self { model, metrics, timeout, admission: Arc::new(tokio::sync::Semaphore::new(capacity.max(1))), cpu: CpuPool::new(crate::config::cores()), frames, taught: Taught::default() }
+        Self {
+            model,
+            metrics,
+            timeout,
+            admission: Arc::new(tokio::sync::Semaphore::new(capacity.max(1))),
+            cpu: CpuPool::new(crate::config::cores()),
+            frames,
+            taught: Taught::default(),
+            features: Arc::default(),
+        }
     }
 
     /// Reserves `bytes` of the frame budget for decoding a request's frames, waiting for them
@@ -243,45 +303,120 @@ impl Grounder {
     /// Grounds the request's phrase in its frame.
     pub async fn ground(&self, req: Request) -> Result<Grounding, GroundError> {
         let Request { frame, depth, query, options, start } = req;
+        let mut answers = self.ground_all(frame, depth, vec![query], options, start).await?;
+        Ok(answers.remove(0))
+    }
+
+    /// Grounds each of `queries` in one frame, answers in their order: the frame's features are
+    /// computed for the first and reused by the others.
+    pub async fn ground_all(&self, frame: RgbFrame, depth: Option<(DepthFrame, Intrinsics)>, queries: Vec<String>, options: Options, start: Instant) -> Result<Vec<Grounding>, GroundError> {
+        let (frame, depth) = (Arc::new(frame), depth.map(Arc::new));
+        let Some((first, rest)) = queries.split_first() else { return Ok(Vec::new()) };
+        let first = self.one(&frame, &depth, first, options, start).await?;
+        let rest = futures::future::try_join_all(rest.iter().map(|q| self.one(&frame, &depth, q, options, start))).await?;
+        Ok(std::iter::once(first).chain(rest).collect())
+    }
+
+    /// What is known of a frame after an inference: its new features added to the old, and kept.
+    fn learn(&self, key: FrameKey, known: Features, out: &RawOutput) -> Features {
+        let now = Features { maps: out.detections.clone().or(known.maps), tokens: out.tokens.clone().or(known.tokens) };
+        if now.maps.is_some() || now.tokens.is_some() {
+            self.features.put(key, now.clone());
+        }
+        now
+    }
+
+    /// One phrase on a frame: its features from the cache where the frame was seen, the rest
+    /// from the batcher.
+    async fn one(&self, frame: &Arc<RgbFrame>, depth: &Option<Arc<(DepthFrame, Intrinsics)>>, query: &str, options: Options, start: Instant) -> Result<Grounding, GroundError> {
         let model = self.model.current();
         let deadline = start + self.timeout;
-        let m = model.clone();
         let timeout_ms = self.timeout.as_millis() as u64;
-        let phrase = phrase::parse(&query);
+        let phrase = phrase::parse(query);
         let taught = self.taught.snapshot();
         let detect = route::needs_detector(&model, &phrase);
         let tokens = route::needs_tokens(&model, &phrase, taught.as_deref());
-        let (frame, prepared, trunk_image, query) = self
+        let (m, f) = (model.clone(), frame.clone());
+        let key = self.cpu.run_by(deadline, move || FrameKey::of(&m.name, &f)).await?.ok_or(BatchError::Timeout { timeout_ms })?;
+        let mut known = self.features.get(&key);
+        let mut spent = Spent::default();
+        let composer = model.composer.as_ref();
+        let is_photo = |k: &Features| k.maps.as_ref().is_some_and(|maps| composer.is_some_and(|c| c.gates() && !c.is_render(maps)));
+        // Where a gate decides, the detector (and the trunk, for a taught noun) run first, on
+        // their own: on a photograph the network's answer would go unread.
+        if composer.is_some_and(|c| c.gates()) && (known.maps.is_none() || (tokens && known.tokens.is_none() && is_photo(&known))) {
+            let (m, f, want_maps, want_tokens) = (model.clone(), frame.clone(), known.maps.is_none(), tokens && known.tokens.is_none());
+            let (detector_image, trunk_image, millis) = self
+                .cpu
+                .run_by(deadline, move || {
+                    let began = Instant::now();
+                    let (w, h) = (f.width as usize, f.height as usize);
+                    let d = if want_maps { m.preprocessor.detector_image(&f.pixels, w, h) } else { None };
+                    let t = if want_tokens { m.preprocessor.trunk_image(&f.pixels, w, h) } else { None };
+                    (d, t, began.elapsed().as_secs_f64() * 1e3)
+                })
+                .await?
+                .ok_or(BatchError::Timeout { timeout_ms })?;
+            let done = model.batcher.infer(ModelInput { image: Vec::new(), qvec: Vec::new(), detector_image, trunk_image }, deadline, timeout_ms).await?;
+            spent.add(millis, &done);
+            known = self.learn(key.clone(), known, &done.output);
+        }
+        let (m, f, q, photo) = (model.clone(), frame.clone(), query.to_string(), is_photo(&known));
+        let (wanted_maps, wanted_tokens) = (detect && known.maps.is_none(), tokens && known.tokens.is_none());
+        let work = self
             .cpu
             .run_by(deadline, move || {
-                let p = m.preprocessor.prepare(&frame.pixels, frame.width as usize, frame.height as usize, &query, options.clahe);
-                let trunk = if tokens { m.preprocessor.trunk_image(&frame.pixels, frame.width as usize, frame.height as usize) } else { None };
-                (frame, p, trunk, query)
+                let began = Instant::now();
+                if photo {
+                    return m.preprocessor.query(&q).map(|p| Work::Known(p, began.elapsed().as_secs_f64() * 1e3));
+                }
+                m.preprocessor.prepare(&f.pixels, f.width as usize, f.height as usize, &q, options.clahe).map(|mut p| {
+                    let (w, h) = (f.width as usize, f.height as usize);
+                    p.detector_image = p.detector_image.filter(|_| wanted_maps);
+                    let trunk = if wanted_tokens { m.preprocessor.trunk_image(&f.pixels, w, h) } else { None };
+                    Work::Infer(p, trunk)
+                })
             })
             .await?
             .ok_or(BatchError::Timeout { timeout_ms })?;
-        let prepared = prepared?;
-        self.metrics.preprocess_seconds.observe(prepared.millis / 1e3);
-        let input = ModelInput { image: prepared.image, qvec: prepared.query.vectors, detector_image: prepared.detector_image.filter(|_| detect), trunk_image };
-        let done = model.batcher.infer(input, deadline, timeout_ms).await?;
-        let route::Routed { answer, route, noun, candidates, best_box, warning } = route::answer(&model, &phrase, &done.output, &frame, taught.as_deref(), options)?;
+        let (prepared_query, out) = match work? {
+            Work::Known(q, ms) => {
+                spent.preprocess += ms;
+                (q, RawOutput { logits: Vec::new(), regression: Vec::new(), plural_logit: None, detections: known.maps, tokens: known.tokens, parts: Default::default() })
+            }
+            Work::Infer(p, trunk_image) => {
+                self.metrics.preprocess_seconds.observe(p.millis / 1e3);
+                let input = ModelInput { image: p.image, qvec: p.query.vectors.clone(), detector_image: p.detector_image, trunk_image };
+                let done = model.batcher.infer(input, deadline, timeout_ms).await?;
+                spent.add(p.millis, &done);
+                let learned = self.learn(key, known, &done.output);
+                (p.query, RawOutput { detections: learned.maps, tokens: learned.tokens, ..done.output })
+            }
+        };
+        let matching = Instant::now();
+        let route::Routed { answer, route, noun, candidates, best_box, warning } = route::answer(&model, &phrase, &out, frame, taught.as_deref(), options)?;
+        let matching_ms = matching.elapsed().as_secs_f64() * 1e3;
         let (image, orientation) = ((frame.width, frame.height), frame.orientation);
-        let (boxes, clouds, depth_warning) = match depth {
-            Some((d, k)) => {
+        let cloud = Instant::now();
+        let (boxes, clouds, depth_warning) = match depth.clone() {
+            Some(dk) => {
                 let boxes = answer.boxes;
+                let f = frame.clone();
                 self.cpu
                     .run(move || {
-                        let clouds = geometry::clouds(&d, &k, &frame.pixels, frame.width, frame.height, boxes.iter().map(|b| b.parts()));
-                        (boxes, Some(clouds), geometry::implausible_units(&d))
+                        let (d, k) = &*dk;
+                        let clouds = geometry::clouds(d, k, &f.pixels, f.width, f.height, boxes.iter().map(|b| b.parts()));
+                        (boxes, Some(clouds), geometry::implausible_units(d))
                     })
                     .await?
             }
             None => (answer.boxes, None, None),
         };
+        let cloud_ms = if depth.is_some() { cloud.elapsed().as_secs_f64() * 1e3 } else { 0.0 };
         Ok(Grounding {
-            query,
-            tokens: prepared.query.tokens,
-            unknown_words: prepared.query.unknown,
+            query: query.to_string(),
+            tokens: prepared_query.tokens,
+            unknown_words: prepared_query.unknown,
             image,
             orientation,
             boxes,
@@ -295,8 +430,18 @@ impl Grounder {
             candidates,
             best_box,
             phrase_warning: warning,
-            batch_size: done.batch_size,
-            timing: StageTimes { preprocess: prepared.millis, queue: done.queue_ms, inference: done.inference_ms, total: start.elapsed().as_secs_f64() * 1e3 },
+            batch_size: spent.batch_size,
+            timing: StageTimes {
+                preprocess: spent.preprocess,
+                queue: spent.queue,
+                inference: spent.inference,
+                detector: spent.parts.detector,
+                trunk: spent.parts.trunk,
+                network: spent.parts.network,
+                matching: matching_ms,
+                cloud: cloud_ms,
+                total: start.elapsed().as_secs_f64() * 1e3,
+            },
         })
     }
 }

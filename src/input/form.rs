@@ -13,8 +13,8 @@ use crate::camera::{GivenIntrinsics, Intrinsics};
 pub(crate) struct GroundForm {
     /// Encoded image bytes (PNG or JPEG).
     pub image: Bytes,
-    /// The phrase.
-    pub query: String,
+    /// The phrases, in the order sent (`query` given once or several times).
+    pub queries: Vec<String>,
     /// How many distinct boxes to return.
     pub top_k: usize,
     /// Minimum score of a returned box.
@@ -122,17 +122,23 @@ impl Fields {
                 return Err(InputError::UnknownField { field: name, accepted });
             }
             let bytes = field.bytes().await.map_err(|e| multipart_error(e, limits))?;
-            // A field sent twice: the last one counts, as in most form readers.
-            fields.retain(|(n, _)| *n != name);
+            // A field sent twice: the last one counts, as in most form readers (`bytes`), but
+            // `query` may be asked several times of one frame (`all`).
             fields.push((name, bytes));
         }
         Ok(Self { fields })
     }
 
-    /// The field's bytes, taken out.
+    /// The field's bytes (its last sending), taken out.
     fn bytes(&mut self, name: &str) -> Option<Bytes> {
-        let at = self.fields.iter().position(|(n, _)| n == name)?;
-        Some(self.fields.remove(at).1)
+        self.all(name).pop()
+    }
+
+    /// Every sending of the field, in order, taken out.
+    fn all(&mut self, name: &str) -> Vec<Bytes> {
+        let (these, rest): (Vec<_>, Vec<_>) = std::mem::take(&mut self.fields).into_iter().partition(|(n, _)| n == name);
+        self.fields = rest;
+        these.into_iter().map(|(_, b)| b).collect()
     }
 
     /// The field as UTF-8 text.
@@ -167,14 +173,25 @@ fn depth_fields(f: &mut Fields) -> Result<DepthFields, InputError> {
 pub(crate) async fn read(mp: Multipart, limits: &Limits) -> Result<GroundForm, InputError> {
     let mut f = Fields::read(mp, limits, ACCEPTED).await?;
     let image = f.bytes("image").ok_or(InputError::MissingField("image"))?;
-    let query = f.text("query")?.ok_or(InputError::MissingField("query"))?;
-    check::query(&query, limits)?;
+    let queries = f.all("query").into_iter().map(|b| text("query", b)).collect::<Result<Vec<String>, _>>()?;
+    if queries.is_empty() {
+        return Err(InputError::MissingField("query"));
+    }
+    if queries.len() > limits.queries {
+        return Err(InputError::InvalidField {
+            field: "query",
+            problem: format!("{} phrases were sent; one request asks at most {} of a frame (send the rest in another)", queries.len(), limits.queries),
+        });
+    }
+    for q in &queries {
+        check::query(q, limits)?;
+    }
     let (top_k, min_score, clahe) = options(f.text("top_k")?.as_deref(), f.text("min_score")?.as_deref(), f.text("clahe")?.as_deref(), limits)?;
     let min_confidence = min_confidence(f.text("min_confidence")?.as_deref())?;
     let d = depth_fields(&mut f)?;
     let mut warnings: Vec<String> = super::image::colour_warning(&image).into_iter().collect();
     warnings.extend(d.warning);
-    Ok(GroundForm { image, query, top_k, min_score, min_confidence, clahe, depth: d.depth, depth_scale: d.scale, intrinsics: d.intrinsics, warnings })
+    Ok(GroundForm { image, queries, top_k, min_score, min_confidence, clahe, depth: d.depth, depth_scale: d.scale, intrinsics: d.intrinsics, warnings })
 }
 
 /// The fields of a capture: a frame, its phrase and the right box(es).

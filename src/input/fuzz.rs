@@ -110,12 +110,13 @@ proptest! {
             use axum::extract::FromRequest;
             let req = axum::http::Request::post("/ground").header("content-type", content_type).body(axum::body::Body::from(body)).unwrap();
             match axum::extract::Multipart::from_request(req, &()).await {
-                Ok(mp) => form::read(mp, &Limits::default()).await.map(|f| f.query),
+                Ok(mp) => form::read(mp, &Limits::default()).await.map(|f| f.queries),
                 Err(e) => Err(super::InputError::InvalidMultipart(e.to_string())),
             }
         });
-        if let Ok(query) = read {
-            prop_assert!(!query.trim().is_empty() && query.len() <= Limits::default().query_bytes);
+        if let Ok(queries) = read {
+            prop_assert!(!queries.is_empty() && queries.len() <= Limits::default().queries);
+            prop_assert!(queries.iter().all(|q| !q.trim().is_empty() && q.len() <= Limits::default().query_bytes));
         }
     }
 }

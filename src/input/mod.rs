@@ -73,6 +73,8 @@ pub struct Limits {
     pub query_bytes: usize,
     /// Maximum `top_k`.
     pub top_k: usize,
+    /// Most phrases asked of one frame in one request.
+    pub queries: usize,
 }
 
 /// Decodes an upload's image and, when sent, its registered depth frame with the intrinsics to
@@ -123,6 +125,6 @@ pub fn decode_cost(image: &[u8], depth: Option<&[u8]>, limits: &Limits) -> Resul
 
 impl Default for Limits {
     fn default() -> Self {
-        Self { body_bytes: 32 * 1024 * 1024, image_pixels: 4096 * 4096, query_bytes: 1000, top_k: 100 }
+        Self { body_bytes: 32 * 1024 * 1024, image_pixels: 4096 * 4096, query_bytes: 1000, top_k: 100, queries: 16 }
     }
 }

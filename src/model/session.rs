@@ -56,6 +56,19 @@ pub struct RawOutput {
     pub detections: Option<std::sync::Arc<DetectorMaps>>,
     /// The trunk's patch tokens of the item's frame, when its trunk image was given.
     pub tokens: Option<std::sync::Arc<PatchTokens>>,
+    /// How long each part of the batch took (the same for every item of a batch).
+    pub parts: PartTimes,
+}
+
+/// Milliseconds each part of a batch took.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PartTimes {
+    /// The detector (0 when no item needed it).
+    pub detector: f64,
+    /// The trunk (0 when no item needed it).
+    pub trunk: f64,
+    /// The ZSG network.
+    pub network: f64,
 }
 
 /// A loaded graph.
@@ -156,22 +169,47 @@ impl OrtModel {
         Ok(())
     }
 
-    /// Runs one batch; queries are zero-padded to the longest.
+    /// Runs one batch: the detector and the trunk for the items that brought their images, the
+    /// network for those that brought a frame.
     pub fn run(&mut self, batch: &BatchInputs) -> Result<Vec<RawOutput>, ModelError> {
+        let ms = |t: std::time::Instant| t.elapsed().as_secs_f64() * 1e3;
+        let started = std::time::Instant::now();
         let mut detections = self.detect(batch)?.into_iter();
+        let detector_ms = ms(started);
+        let started = std::time::Instant::now();
         let mut tokens = self.patch_tokens(batch)?.into_iter();
+        let trunk_ms = ms(started);
+        let network_start = std::time::Instant::now();
+        // Items with an empty image want only the detector or the trunk (a photograph: the
+        // gate decides on the detector's maps whether the network runs at all).
+        let wanted: Vec<usize> = (0..batch.images.len()).filter(|&i| !batch.images[i].is_empty()).collect();
+        let mut network = if wanted.is_empty() { Vec::new() } else { self.network(batch, &wanted)? }.into_iter();
+        let parts = PartTimes { detector: detector_ms, trunk: trunk_ms, network: if wanted.is_empty() { 0.0 } else { ms(network_start) } };
+        Ok((0..batch.images.len())
+            .map(|i| {
+                let (logits, regression, plural_logit) = if wanted.contains(&i) { network.next().unwrap_or_default() } else { Default::default() };
+                RawOutput { logits, regression, plural_logit, detections: detections.next().flatten(), tokens: tokens.next().flatten(), parts }
+            })
+            .collect())
+    }
+
+    /// The ZSG network's logits, regression and plurality logit for the items `wanted`; queries
+    /// are zero-padded to the longest.
+    #[allow(clippy::type_complexity)]
+    fn network(&mut self, batch: &BatchInputs, wanted: &[usize]) -> Result<Vec<(Vec<f32>, Vec<f32>, Option<f32>)>, ModelError> {
         let m = &self.manifest;
-        let b = batch.images.len();
+        let b = wanted.len();
         let (h, w, d) = (m.image.height, m.image.width, m.words.dim);
-        let t = batch.queries.iter().map(|q| q.len() / d).max().unwrap_or(1).max(1);
+        let t = wanted.iter().map(|&i| batch.queries[i].len() / d).max().unwrap_or(1).max(1);
         let mut image = Vec::with_capacity(b * 3 * h * w);
-        for im in &batch.images {
-            image.extend_from_slice(im);
+        for &i in wanted {
+            image.extend_from_slice(batch.images[i]);
         }
         let mut qvec = vec![0f32; b * t * d];
         let mut qlens = Vec::with_capacity(b);
-        for (i, q) in batch.queries.iter().enumerate() {
-            qvec[i * t * d..][..q.len()].copy_from_slice(q);
+        for (k, &i) in wanted.iter().enumerate() {
+            let q = batch.queries[i];
+            qvec[k * t * d..][..q.len()].copy_from_slice(q);
             qlens.push((q.len() / d).max(1) as i64);
         }
         let run_err = |e: ort::Error| ModelError::Inference(e.to_string());
@@ -197,15 +235,7 @@ impl OrtModel {
             }
             None => None,
         };
-        Ok((0..b)
-            .map(|i| RawOutput {
-                logits: scores[i * anchors..][..anchors].to_vec(),
-                regression: reg[i * anchors * 4..][..anchors * 4].to_vec(),
-                plural_logit: plural.as_ref().map(|p| p[i]),
-                detections: detections.next().flatten(),
-                tokens: tokens.next().flatten(),
-            })
-            .collect())
+        Ok((0..b).map(|k| (scores[k * anchors..][..anchors].to_vec(), reg[k * anchors * 4..][..anchors * 4].to_vec(), plural.as_ref().map(|p| p[k]))).collect())
     }
 
     /// The detector's maps for the items that brought a detector image (none without a detector).

@@ -154,8 +154,13 @@ impl Preprocessor {
             None => self.clahe,
         };
         let image = self.image(rgb, width, height, clahe);
-        let detector_image = self.detector_size.map(|s| resize::resize_normalise(rgb, width, height, s, s, Normalise { scale: 1.0, mean: [0.0; 3], std: [1.0; 3] }));
+        let detector_image = self.detector_image(rgb, width, height);
         Ok(Prepared { image, query, detector_image, millis: start.elapsed().as_secs_f64() * 1e3 })
+    }
+
+    /// The detector's input for an RGB8 frame (squeezed to its square), for bundles with the composed route.
+    pub fn detector_image(&self, rgb: &[u8], width: usize, height: usize) -> Option<Vec<f32>> {
+        self.detector_size.map(|s| resize::resize_normalise(rgb, width, height, s, s, Normalise { scale: 1.0, mean: [0.0; 3], std: [1.0; 3] }))
     }
 
     /// The trunk's input for an RGB8 frame (squeezed to its square), for bundles with a trunk.
