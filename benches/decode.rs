@@ -25,6 +25,7 @@ fn bench(c: &mut Criterion) {
         plural_logit: None,
         detections: None,
         tokens: None,
+        parts: Default::default(),
     };
     let plain = Decoder { anchors: anchors.clone(), voting: None, plural: None, confidence: None };
     let voted = Decoder { anchors: anchors.clone(), voting: manifest.boxes.voting, plural: None, confidence: None };
