@@ -112,6 +112,8 @@ struct Run {
     /// Medians of the server's own `timing_ms.queue` and `.inference` (NaN for the peer).
     queue_ms: f64,
     inference_ms: f64,
+    /// Medians of the server's `timing_ms` parts: detector, trunk, network, matching (NaN for the peer).
+    parts_ms: [f64; 4],
 }
 
 /// A `POST /ground` body with the frame and the query, as one buffer: sent with its length in
@@ -148,7 +150,8 @@ async fn load(url: String, bodies: Vec<Vec<u8>>, concurrency: usize, secs: f64) 
                             lat.push(t.elapsed().as_secs_f64() * 1e3);
                             batches.push(v["batch_size"].as_f64().unwrap_or(1.0));
                             let t = &v["timing_ms"];
-                            timings.push((t["queue"].as_f64().unwrap_or(f64::NAN), t["inference"].as_f64().unwrap_or(f64::NAN)));
+                            let ms = |k: &str| t[k].as_f64().unwrap_or(f64::NAN);
+                            timings.push((ms("queue"), ms("inference"), [ms("detector"), ms("trunk"), ms("network"), ms("matching")]));
                         }
                         _ => errors += 1,
                     }
@@ -175,7 +178,25 @@ async fn load(url: String, bodies: Vec<Vec<u8>>, concurrency: usize, secs: f64) 
         mean_batch: batches.iter().sum::<f64>() / batches.len().max(1) as f64,
         queue_ms: median(timings.iter().map(|t| t.0).collect()),
         inference_ms: median(timings.iter().map(|t| t.1).collect()),
+        parts_ms: [0, 1, 2, 3].map(|k| median(timings.iter().map(|t| t.2[k]).collect())),
     }
+}
+
+/// Each of `frames` asked once (a frame the server has not seen) and then again with another
+/// phrase (its features known), in turn: client-side latency medians of the first and the second.
+async fn second_phrase(url: &str, frames: &[(Vec<u8>, String)]) -> (f64, f64) {
+    let client = reqwest::Client::builder().tcp_nodelay(true).build().unwrap();
+    let (mut first, mut second) = (Vec::new(), Vec::new());
+    for (frame, query) in frames {
+        for (phrase, out) in [(query.as_str(), &mut first), ("the cup", &mut second)] {
+            let t = Instant::now();
+            let r = client.post(url).header(reqwest::header::CONTENT_TYPE, format!("multipart/form-data; boundary={BOUNDARY}")).body(ground_body(frame, phrase)).send().await.unwrap();
+            assert!(r.status().is_success());
+            r.bytes().await.unwrap();
+            out.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    (median(first), median(second))
 }
 
 /// Starts `bin serve` on a free port and waits until it is ready; returns it and its /ground URL.
@@ -364,22 +385,44 @@ fn burst(rt: &tokio::runtime::Runtime, bin: &std::path::Path, bundle: &std::path
     let _ = child.wait();
 }
 
-/// A camera frame as clients send it: 640×480 JPEG at quality 90.
-fn jpeg_frame() -> Vec<u8> {
-    let scene = generate_scene(&SynthConfig::default(), 1);
+/// A camera frame as clients send it: a rendered scene, 640×480 JPEG at quality 90.
+fn jpeg_frame(seed: usize) -> Vec<u8> {
+    let scene = generate_scene(&SynthConfig::default(), seed);
     let mut out = Vec::new();
     image::RgbImage::from_raw(640, 480, scene.rgb).unwrap().write_with_encoder(image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 90)).unwrap();
     out
 }
 
-/// The request bodies: with ZSG_BENCH_PHOTOS=DIR, every present-object query of the labelled
-/// dataset there on its own photograph (distinct frames, the composed route's load); else one
-/// rendered scene and "the red coffee mug".
-fn bodies() -> Vec<Vec<u8>> {
-    let Ok(dir) = std::env::var("ZSG_BENCH_PHOTOS") else { return vec![ground_body(&jpeg_frame(), "the red coffee mug")] };
+/// The frames and phrases sent: with ZSG_BENCH_PHOTOS=DIR, the present-object queries of the
+/// labelled dataset there, each on its photograph scaled to 640×480 and marked in one corner so
+/// that no two of the ZSG_BENCH_FRAMES (default 240) are the same frame: the server keeps the
+/// features of its last few frames, and a camera's frames are never the same twice. Else as
+/// many rendered scenes and "the red coffee mug" (ZSG_BENCH_FRAMES=1: one scene, the same frame
+/// every time, as a still camera sends it).
+fn frames() -> Vec<(Vec<u8>, String)> {
+    let count: usize = std::env::var("ZSG_BENCH_FRAMES").ok().and_then(|s| s.parse().ok()).unwrap_or(240).max(1);
+    let Ok(dir) = std::env::var("ZSG_BENCH_PHOTOS") else { return (1..=count).map(|seed| (jpeg_frame(seed), "the red coffee mug".to_string())).collect() };
     let dir = std::path::Path::new(&dir);
-    let samples: Vec<zsg_serve::dataset::Sample> = zsg_serve::dataset::read_jsonl(&dir.join("samples.jsonl")).unwrap();
-    samples.iter().filter(|s| !s.absent).map(|s| ground_body(&std::fs::read(dir.join(&s.image)).unwrap(), &s.query)).collect()
+    let all: Vec<zsg_serve::dataset::Sample> = zsg_serve::dataset::read_jsonl(&dir.join("samples.jsonl")).unwrap();
+    let samples: Vec<zsg_serve::dataset::Sample> = all.into_iter().filter(|s| !s.absent).collect();
+    let photos: std::collections::HashMap<String, image::RgbImage> =
+        samples.iter().map(|s| (s.image.clone(), image::open(dir.join(&s.image)).unwrap().resize_exact(640, 480, image::imageops::FilterType::Triangle).to_rgb8())).collect();
+    (0..count)
+        .map(|i| {
+            let s = &samples[i % samples.len()];
+            let mut im = photos[&s.image].clone();
+            for b in 0..16 {
+                im.put_pixel(b, 0, image::Rgb(if i >> b & 1 == 1 { [255; 3] } else { [0; 3] }));
+            }
+            let mut out = Vec::new();
+            im.write_with_encoder(image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 90)).unwrap();
+            (out, s.query.clone())
+        })
+        .collect()
+}
+
+fn bodies(frames: &[(Vec<u8>, String)]) -> Vec<Vec<u8>> {
+    frames.iter().map(|(f, q)| ground_body(f, q)).collect()
 }
 
 fn main() {
@@ -391,19 +434,35 @@ fn main() {
     let bin = root.join("target/release/zsg");
     assert!(bin.exists(), "build the release binary first (cargo build --release)");
     println!("bundle {} · {} s per point · {} cores · {}", bundle.display(), secs, cores(), cpu());
-    let bodies = bodies();
+    let frames = frames();
+    let bodies = bodies(&frames);
     println!("{} distinct request bodies", bodies.len());
     let rt = tokio::runtime::Runtime::new().unwrap();
     if !batches.is_empty() {
         let (ort1, ort4) = (raw_ort_batch(&bundle, &ort, secs, 1), raw_ort_batch(&bundle, &ort, secs, 4));
         println!("raw ONNX Runtime, 1 session x {} threads: batch 1 {ort1:.1} images/s; batch 4 {ort4:.1} images/s", cores());
-        println!("\n| max batch | concurrency | requests/s | p50 ms | p99 ms | mean batch | errors | vs raw ORT b1 |\n|---|---|---|---|---|---|---|---|");
+        println!("\n| max batch | concurrency | requests/s | p50 ms | p99 ms | mean batch | errors | vs raw ORT b1 | detector ms | trunk ms | network ms | matching ms |\n|---|---|---|---|---|---|---|---|---|---|---|---|");
         for &mb in &batches {
             let (mut child, url) = serve(&bin, &bundle, &ort, mb, 256, "");
             for c in [1usize, 4, 16] {
                 let r = rt.block_on(load(url.clone(), bodies.clone(), c, secs));
-                println!("| {mb} | {c} | {:.1} | {:.1} | {:.1} | {:.2} | {} | {:.2} |", r.rps, r.p50, r.p99, r.mean_batch, r.errors, r.rps / ort1);
+                let p = r.parts_ms;
+                println!(
+                    "| {mb} | {c} | {:.1} | {:.1} | {:.1} | {:.2} | {} | {:.2} | {:.1} | {:.1} | {:.1} | {:.2} |",
+                    r.rps,
+                    r.p50,
+                    r.p99,
+                    r.mean_batch,
+                    r.errors,
+                    r.rps / ort1,
+                    p[0],
+                    p[1],
+                    p[2],
+                    p[3]
+                );
             }
+            let (first, second) = rt.block_on(second_phrase(&url, &frames[..frames.len().min(40)]));
+            println!("\nmax batch {mb}: a frame's first phrase {first:.1} ms, a second phrase on it {second:.1} ms (client-side medians, one at a time, {} frames)", frames.len().min(40));
             let _ = child.kill();
             let _ = child.wait();
         }

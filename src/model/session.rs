@@ -2,8 +2,8 @@
 //! from the pinned `onnxruntime` wheel), checks its inputs and outputs against the manifest, and
 //! runs batches.
 
-use std::path::Path;
-use std::sync::OnceLock;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, OnceLock, Weak};
 
 use ort::environment::Environment;
 use ort::session::Session;
@@ -79,8 +79,25 @@ pub struct OrtModel {
     manifest: Manifest,
     /// The composed route's detector (bundles with `composed`).
     detector: Option<Detector>,
-    /// The composed route's patch-feature trunk (bundles whose `composed` names one).
-    trunk: Option<Trunk>,
+    /// The composed route's patch-feature trunk (bundles whose `composed` names one), one
+    /// session shared by every instance of the bundle: it runs only for taught nouns, and each
+    /// session of it holds tens of megabytes.
+    trunk: Option<Arc<Mutex<Trunk>>>,
+}
+
+/// The trunk sessions loaded, by file: instances of a bundle share one.
+static TRUNKS: Mutex<Vec<(PathBuf, Weak<Mutex<Trunk>>)>> = Mutex::new(Vec::new());
+
+/// The trunk at `path`, shared with every other instance that loaded it and still holds it.
+fn shared_trunk(env: &Environment, path: &Path, size: usize, sha256: &str, threads: usize) -> Result<Arc<Mutex<Trunk>>, ModelError> {
+    let mut loaded = TRUNKS.lock().unwrap_or_else(|e| e.into_inner());
+    loaded.retain(|(_, w)| w.strong_count() > 0);
+    if let Some(t) = loaded.iter().find(|(p, _)| p == path).and_then(|(_, w)| w.upgrade()) {
+        return Ok(t);
+    }
+    let t = Arc::new(Mutex::new(Trunk::load(env, path, size, sha256, threads)?));
+    loaded.push((path.to_path_buf(), Arc::downgrade(&t)));
+    Ok(t)
 }
 
 /// An ONNX Runtime session on the graph at `path`, `threads` intra-op threads, spinning or not.
@@ -117,7 +134,7 @@ impl OrtModel {
             None => None,
         };
         let trunk = match manifest.composed.as_ref().and_then(|c| c.trunk.as_ref()) {
-            Some(t) => Some(Trunk::load(env, &path.with_file_name(&t.file), t.size, &t.sha256, threads)?),
+            Some(t) => Some(shared_trunk(env, &path.with_file_name(&t.file), t.size, &t.sha256, threads)?),
             None => None,
         };
         let model = Self { session, manifest: manifest.clone(), detector, trunk };
@@ -250,16 +267,11 @@ impl OrtModel {
 
     /// The trunk's tokens for the items that brought a trunk image (none without a trunk).
     fn patch_tokens(&mut self, batch: &BatchInputs) -> Result<Vec<Option<std::sync::Arc<PatchTokens>>>, ModelError> {
-        let (Some(trunk), true) = (self.trunk.as_mut(), batch.trunk_images.iter().any(Option::is_some)) else {
+        let (Some(trunk), true) = (self.trunk.as_ref(), batch.trunk_images.iter().any(Option::is_some)) else {
             return Ok(Vec::new());
         };
         let images: Vec<&[f32]> = batch.trunk_images.iter().flatten().copied().collect();
-        let mut out = trunk.run(&images)?.into_iter();
+        let mut out = trunk.lock().unwrap_or_else(|e| e.into_inner()).run(&images)?.into_iter();
         Ok(batch.trunk_images.iter().map(|im| im.and_then(|_| out.next().map(std::sync::Arc::new))).collect())
-    }
-
-    /// The trunk's square input side, for bundles that have one.
-    pub fn trunk_size(&self) -> Option<usize> {
-        self.trunk.as_ref().map(|t| t.size)
     }
 }
