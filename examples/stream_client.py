@@ -4,7 +4,11 @@ Sends frames at a fixed rate (latest frame wins on the server), prints the achie
 rate, latency percentiles and skipped frames. Protocol: docs/websocket.md.
 
   python examples/stream_client.py --url ws://127.0.0.1:8080/ws --data DIR --query "the red mug" \
-      --fps 30 --frames 300 [--mode continuous|on_query] [--depth] [--clouds] [--encoding png|jpeg|raw]
+      --fps 30 --frames 300 [--mode continuous|on_query] [--depth] [--clouds] \
+      [--encoding png|jpeg|raw|raw_bgr] [--api-key KEY]
+
+A server started with ZSG_API_KEY needs the key: --api-key, or ZSG_API_KEY in the environment.
+`raw_bgr` sends OpenCV's arrays as they are, blue first, and says so (`channel_order`).
 """
 
 from __future__ import annotations
@@ -12,14 +16,16 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import os
 import struct
+import sys
 import time
 from pathlib import Path
 
 import websockets
 
 MAGIC, VERSION = b"ZSGF", 1
-RGB_CODES = {"jpeg": 0, "png": 1, "raw": 2}
+RGB_CODES = {"jpeg": 0, "png": 1, "raw": 2, "raw_bgr": 2}
 
 
 def frame_message(frame_id: int, rgb: bytes, rgb_code: int, depth: bytes, depth_code: int, width: int = 0, height: int = 0) -> bytes:
@@ -42,7 +48,8 @@ def load_frames(data: Path, encoding: str, with_depth: bool) -> list[tuple[bytes
             out.append((cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes(), 0, depth, 1 if with_depth else 0, 0, 0))
         else:
             h, w = img.shape[:2]
-            out.append((cv2.cvtColor(img, cv2.COLOR_BGR2RGB).tobytes(), 2, depth, 1 if with_depth else 0, w, h))
+            pixels = img if encoding == "raw_bgr" else cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+            out.append((pixels.tobytes(), 2, depth, 1 if with_depth else 0, w, h))
     if not out:
         raise SystemExit(f"no frames in {data}/rgb; make some with: zsg synth --out {data} --scenes 20")
     return out
@@ -54,9 +61,12 @@ async def stream(args: argparse.Namespace) -> dict:
     results: list[dict] = []
     errors: list[dict] = []
     plys = 0
-    async with websockets.connect(args.url, max_size=64 * 1024 * 1024) as ws:
+    headers = {"Authorization": f"Bearer {args.api_key}"} if args.api_key else None
+    async with websockets.connect(args.url, max_size=64 * 1024 * 1024, additional_headers=headers) as ws:
         hello = json.loads(await ws.recv())
-        await ws.send(json.dumps({"type": "config", "query": args.query, "mode": args.mode, "clouds": args.clouds, "top_k": args.top_k}))
+        config = {"type": "config", "query": args.query, "mode": args.mode, "clouds": args.clouds, "top_k": args.top_k}
+        config["channel_order"] = "bgr" if args.encoding == "raw_bgr" else "rgb"
+        await ws.send(json.dumps(config))
         done_sending = asyncio.Event()
 
         async def sender() -> None:
@@ -133,7 +143,18 @@ def main() -> None:
     ap.add_argument("--top-k", type=int, default=1)
     ap.add_argument("--drain", type=float, default=1.5, help="seconds to wait for late results after the last frame")
     ap.add_argument("--json-out", type=Path)
-    s = asyncio.run(stream(ap.parse_args()))
+    ap.add_argument("--api-key", default=os.environ.get("ZSG_API_KEY"), help="the server's ZSG_API_KEY (default: $ZSG_API_KEY)")
+    args = ap.parse_args()
+    try:
+        s = asyncio.run(stream(args))
+    except websockets.InvalidStatus as e:
+        code = e.response.status_code
+        if code == 401:
+            said = "the key given was refused" if args.api_key else "it needs a key"
+            sys.exit(f"error: {args.url} answered 401: {said}; pass the server's ZSG_API_KEY with --api-key KEY (or set ZSG_API_KEY)")
+        sys.exit(f"error: {args.url} refused the stream with HTTP {code}: {e.response.body.decode(errors='replace').strip()}")
+    except OSError as e:
+        sys.exit(f"error: cannot reach {args.url} ({e}); is the server running? (make run)")
     print(
         f"{s['results']} results from {s['frames_sent']} frames at {s['input_fps']:g} fps: {s['result_rate_hz']:.1f} results/s, "
         f"latency p50 {s['latency_ms_p50']:.1f} ms p99 {s['latency_ms_p99']:.1f} ms, {s['skipped_frames']} frames skipped, "

@@ -122,3 +122,14 @@ async fn every_acknowledged_sample_survives_a_kill_mid_write() {
     let ids: std::collections::HashSet<&str> = samples.iter().map(|x| x.id.as_str()).collect();
     assert_eq!(ids.len(), samples.len(), "ids are unique across restarts");
 }
+
+#[tokio::test]
+async fn one_box_may_be_sent_bare_as_the_documentation_says() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = Server::start(&["--capture-dir", dir.path().to_str().unwrap()]);
+    let (st, a) = capture(&s, capture_form(png_with_square(64, 48, 10, 10, 30, 30), "the white square", "[10, 10, 30, 30]")).await;
+    assert_eq!((st, a["boxes"].clone()), (201, serde_json::json!([[10.0, 10.0, 30.0, 30.0]])), "{a}");
+    let spec: Value = client().get(s.url("/openapi.json")).send().await.unwrap().json().await.unwrap();
+    let said = spec["components"]["schemas"]["CaptureFormDoc"]["properties"]["boxes"]["description"].as_str().unwrap_or_default().to_string();
+    assert!(said.contains("sent bare, `[x1, y1, x2, y2]`"), "the form's documentation names the bare box: {said:?}");
+}

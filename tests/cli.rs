@@ -51,6 +51,25 @@ fn ground_into_a_closed_pipe_exits_quietly_and_its_errors_name_flags() {
 }
 
 #[test]
+fn ground_never_finds_a_phrase_whose_noun_it_cannot_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let image = dir.path().join("frame.png");
+    image::RgbImage::from_pixel(64, 48, image::Rgb([200, 30, 30])).save(&image).unwrap();
+    let model = fixture_bundle().display().to_string();
+    let answer = |query: &str| -> serde_json::Value {
+        let out = zsg(&["ground", "--model", &model, "--image", image.to_str().unwrap(), "--query", query]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    assert_eq!(answer("the red square")["found"].as_bool(), Some(true));
+    for q in ["xyzzy", "青い懐中電灯", "красная кружка"] {
+        let a = answer(q);
+        assert_eq!((a["found"].as_bool(), a["boxes"].as_array().map(Vec::len)), (Some(false), Some(0)), "{q}: {a}");
+        assert!(a["warnings"][0].as_str().is_some_and(|w| w.contains(&format!("\"{}\"", a["unknown_words"][0].as_str().unwrap()))), "{q}: {a}");
+    }
+}
+
+#[test]
 fn ground_reads_a_camera_info_for_another_size_scaled_as_the_server_does() {
     let dir = tempfile::tempdir().unwrap();
     let (image, depth, info) = (dir.path().join("frame.png"), dir.path().join("depth.png"), dir.path().join("info.json"));

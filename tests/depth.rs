@@ -66,6 +66,62 @@ async fn depth_gives_clouds_per_box_and_a_ply_with_the_same_points() {
     assert_eq!(ascii.split("end_header\n").nth(1).unwrap().lines().count(), n1);
 }
 
+/// The parts of a multipart/mixed body: each part's headers (lower-cased names) and content.
+fn parts(content_type: &str, body: &[u8]) -> Vec<(Vec<(String, String)>, Vec<u8>)> {
+    let boundary = content_type.strip_prefix("multipart/mixed; boundary=").unwrap_or_else(|| panic!("not multipart/mixed: {content_type}"));
+    let delimiter = format!("--{boundary}").into_bytes();
+    let at: Vec<usize> = (0..body.len()).filter(|&i| body[i..].starts_with(&delimiter)).collect();
+    assert!(body[at[at.len() - 1]..].starts_with(format!("--{boundary}--\r\n").as_bytes()), "no closing delimiter");
+    at.windows(2)
+        .map(|w| {
+            let part = &body[w[0] + delimiter.len() + 2..w[1] - 2];
+            let split = part.windows(4).position(|x| x == b"\r\n\r\n").unwrap();
+            let headers = String::from_utf8(part[..split].to_vec()).unwrap();
+            let headers = headers.split("\r\n").map(|h| h.split_once(": ").map(|(k, v)| (k.to_ascii_lowercase(), v.to_string())).unwrap()).collect();
+            (headers, part[split + 4..].to_vec())
+        })
+        .collect()
+}
+
+#[tokio::test]
+async fn one_request_returns_the_answer_and_its_cloud_as_two_parts() {
+    let s = Server::start(&[]);
+    let (rgb, depth) = scene();
+    let json: Value = post(&s, "", with_depth(rgb.clone(), depth.clone())).await.json().await.unwrap();
+    let ply = post(&s, "?format=ply", with_depth(rgb.clone(), depth.clone())).await.bytes().await.unwrap();
+    for ask in ["?format=multipart", ""] {
+        let r = if ask.is_empty() {
+            reqwest::Client::new().post(s.url("/ground")).header("accept", "multipart/mixed").multipart(with_depth(rgb.clone(), depth.clone())).send().await.unwrap()
+        } else {
+            post(&s, ask, with_depth(rgb.clone(), depth.clone())).await
+        };
+        assert_eq!(r.status().as_u16(), 200);
+        let content_type = r.headers()["content-type"].to_str().unwrap().to_string();
+        let got = parts(&content_type, &r.bytes().await.unwrap());
+        assert_eq!(got.len(), 2, "the JSON and the PLY");
+        let (h0, answer) = &got[0];
+        assert!(h0.contains(&("content-type".into(), "application/json".into())), "{h0:?}");
+        let answer: Value = serde_json::from_slice(answer).unwrap();
+        assert_eq!((&answer["boxes"], answer["found"].as_bool()), (&json["boxes"], Some(true)), "the same answer as JSON alone");
+        let (h1, cloud) = &got[1];
+        assert!(h1.contains(&("content-type".into(), "application/x-ply".into())), "{h1:?}");
+        let points = json["boxes"][0]["cloud"]["points"].as_u64().unwrap().to_string();
+        assert!(h1.contains(&("x-zsg-points".into(), points)), "{h1:?}");
+        assert_eq!(cloud.as_slice(), &ply[..], "the same PLY as format=ply");
+    }
+    // Nothing found: the JSON part alone says so, no error.
+    let nothing = form(rgb.clone(), "xyzzy").part("depth", Part::bytes(depth.clone()).file_name("d.png"));
+    let r = post(&s, "?format=multipart", nothing).await;
+    let content_type = r.headers()["content-type"].to_str().unwrap().to_string();
+    let got = parts(&content_type, &r.bytes().await.unwrap());
+    assert_eq!(got.len(), 1);
+    assert_eq!(serde_json::from_slice::<Value>(&got[0].1).unwrap()["found"].as_bool(), Some(false));
+    // Without depth there is no cloud to send: refused as format=ply is.
+    let r = post(&s, "?format=multipart", form(rgb, "the red mug")).await;
+    assert_eq!(r.status().as_u16(), 422);
+    assert_eq!(r.json::<Value>().await.unwrap()["error_type"], "needs_depth");
+}
+
 #[tokio::test]
 async fn bad_depth_is_a_clear_4xx_or_an_empty_cloud_with_a_reason() {
     let s = Server::start(&[]);

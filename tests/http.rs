@@ -53,7 +53,7 @@ async fn grounding_returns_the_documented_json_with_boxes_in_image_pixels() {
     assert_box(&body["boxes"][0], [400.0 - 80.0 * s3, 300.0 - 60.0 * s3, 400.0 + 80.0 * s3, 300.0 + 60.0 * s3]);
     assert_eq!(body["tokens"], serde_json::json!(["the", "red", "mug"]));
     // Unknown words are listed back; top_k returns distinct boxes best first; min_score filters.
-    let f = form(square(), "mug zqxjkw").text("top_k", "3");
+    let f = form(square(), "zqxjkw mug").text("top_k", "3");
     let (_, body, _) = post(&s, f).await;
     assert_eq!(body["unknown_words"], serde_json::json!(["zqxjkw"]));
     let boxes = body["boxes"].as_array().unwrap();
@@ -64,6 +64,23 @@ async fn grounding_returns_the_documented_json_with_boxes_in_image_pixels() {
     // Moving the square moves the box: cell (column 0, row 1).
     let (_, body, _) = post(&s, form(png_with_square(640, 480, 0, 120, 160, 240), "mug").text("clahe", "false")).await;
     assert_box(&body["boxes"][0], [0.0, 120.0, 160.0, 240.0]);
+}
+
+#[tokio::test]
+async fn a_phrase_whose_noun_the_model_cannot_read_is_never_found_whatever_its_script() {
+    let s = Server::start(&[]);
+    let (_, known, _) = post(&s, form(square(), "the red mug")).await;
+    assert_eq!(known["found"].as_bool(), Some(true), "the known phrase is found: {known}");
+    // The fixture has no calibration: every box it ranks would pass, so only the rule stops them.
+    for q in ["xyzzy", "the red xyzzy on the left", "mug xyzzy", "青い懐中電灯", "красная кружка", "الكوب الأحمر"] {
+        let (st, body, _) = post(&s, form(square(), q)).await;
+        assert_eq!(st, 200, "{q}: {body}");
+        assert_eq!((body["found"].as_bool(), body["route"].as_str()), (Some(false), Some("unknown_noun")), "{q}: {body}");
+        assert!(body["boxes"].as_array().unwrap().is_empty(), "{q}: {body}");
+        let unknown = body["unknown_words"].as_array().unwrap();
+        let warning = body["warnings"][0].as_str().unwrap_or_default();
+        assert!(!unknown.is_empty() && unknown.iter().all(|u| warning.contains(u.as_str().unwrap())), "{q}: the warning names the words: {body}");
+    }
 }
 
 /// The JSON with its `timing_ms` object cut out (the one part that differs run to run).
@@ -184,6 +201,7 @@ async fn every_bad_input_gets_its_status_and_error_type() {
         ("body over the limit", form(vec![7u8; 400_000], "mug"), 413, "payload_too_large"),
         ("empty query", form(full.clone(), "   "), 422, "empty_query"),
         ("punctuation query", form(full.clone(), "?!"), 422, "empty_query"),
+        ("emoji query", form(full.clone(), "🦒🦒"), 422, "empty_query"),
         ("10 kB query", form(full.clone(), &"mug ".repeat(2500)), 422, "query_too_long"),
         ("51 words", form(full.clone(), &"mug ".repeat(51)), 422, "query_too_long"),
         ("top_k not a number", form(full.clone(), "mug").text("top_k", "abc"), 422, "invalid_field"),
@@ -194,7 +212,16 @@ async fn every_bad_input_gets_its_status_and_error_type() {
         let (st, body, _) = post(&s, f).await;
         assert_eq!((st, body["error_type"].as_str()), (status, Some(kind)), "{what}: {body}");
         assert!(body["error"].as_str().is_some_and(|e| e.len() > 10), "{what}: no readable message");
+        if kind == "empty_query" && what != "empty query" {
+            assert!(body["error"].as_str().is_some_and(|e| e.contains("no words") && e.contains("name the object")), "{what}: {body}");
+        }
     }
+    // A rollback with nothing to go back to tried no bundle: it says so, not that one failed.
+    let r = client().post(s.url("/model/rollback")).send().await.unwrap();
+    let body: Value = r.json().await.unwrap();
+    assert_eq!(body["error_type"], "no_previous_model");
+    let said = body["error"].as_str().unwrap();
+    assert!(said.starts_with("no earlier bundle to roll back to") && !said.contains("not put in service"), "{said}");
     let r = client().post(s.url("/ground")).header("content-type", "application/json").body("{\"query\":\"mug\"}").send().await.unwrap();
     assert_eq!(r.status().as_u16(), 400);
     assert_eq!(r.json::<Value>().await.unwrap()["error_type"], "invalid_multipart");

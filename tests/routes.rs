@@ -63,6 +63,21 @@ fn a_rendered_scene_is_answered_by_the_zsg_network() {
     assert!(a["noun"].is_null() && a.get("classes").is_none());
 }
 
+#[test]
+fn a_phrase_the_model_cannot_read_is_not_found_on_a_render_nor_on_a_photograph() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("scenes");
+    let st = Command::new(env!("CARGO_BIN_EXE_zsg")).args(["synth", "--out", out.to_str().unwrap(), "--scenes", "1", "--seed", "7"]).output().unwrap();
+    assert!(st.status.success());
+    for image in [out.join("rgb/000000.png"), photo("basketball.jpg")] {
+        for q in ["xyzzy", "青い懐中電灯", "красная кружка"] {
+            let a = ground(&image, q);
+            assert_eq!((a["route"].as_str(), a["found"].as_bool()), (Some("unknown_noun"), Some(false)), "{q} on {}: {a}", image.display());
+            assert!(a["boxes"].as_array().unwrap().is_empty() && a["warnings"][0].as_str().is_some(), "{a}");
+        }
+    }
+}
+
 #[tokio::test]
 async fn the_server_answers_a_photograph_through_the_composed_route_and_info_describes_it() {
     let server = common::Server::start_bundle(&Path::new(env!("CARGO_MANIFEST_DIR")).join(zsg_serve::config::DEFAULT_MODEL), &[], true);

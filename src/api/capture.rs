@@ -221,7 +221,7 @@ pub(crate) struct CaptureFormDoc {
     #[schema(min_length = 1, max_length = 1000, pattern = r"\S")]
     pub query: String,
     /// The right boxes as JSON: a list of `[x1, y1, x2, y2]` in pixels (x2, y2 exclusive), or `[]`
-    /// when the phrase names nothing in the frame.
+    /// when the phrase names nothing in the frame; one box may also be sent bare, `[x1, y1, x2, y2]`.
     pub boxes: String,
     /// Registered depth as a 16-bit PNG (millimetres unless depth_scale says otherwise).
     #[schema(value_type = Option<String>, format = Binary)]

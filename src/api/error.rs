@@ -173,7 +173,7 @@ pub(crate) enum ApiError {
     #[error(transparent)]
     Job(#[from] JobError),
     /// A bundle was not put in service.
-    #[error("the bundle was not put in service (the serving model is unchanged): {0}")]
+    #[error("{}", load_message(.0))]
     Load(#[from] LoadError),
     /// The capture set refused or failed an operation.
     #[error(transparent)]
@@ -184,6 +184,14 @@ pub(crate) enum ApiError {
     /// A bug or an unexpected failure.
     #[error("internal error: {0}")]
     Internal(String),
+}
+
+/// What a refused swap says: a rollback with nothing to go back to tried no bundle at all.
+fn load_message(e: &LoadError) -> String {
+    match e {
+        LoadError::NoPrevious => "no earlier bundle to roll back to: none was replaced since the server started (the serving model is unchanged)".into(),
+        e => format!("the bundle was not put in service (the serving model is unchanged): {e}"),
+    }
 }
 
 impl ApiError {

@@ -13,6 +13,7 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 
 use super::error::{ApiError, ErrorBody};
+use super::multipart;
 use super::schema::{GroundAnswers, GroundParams, GroundReply, GroundResponse};
 use super::AppState;
 use crate::batcher::BatchError;
@@ -29,7 +30,11 @@ use crate::input::{self, InputError};
     request_body(content = super::schema::GroundForm, content_type = "multipart/form-data",
         description = "An RGB frame (PNG or JPEG), a phrase, and optionally its registered depth frame. Example: `curl -F image=@frame.png -F query=\"the red mug\" localhost:8080/ground`; with `?format=ply` and a depth field the answer is the best box's point cloud as PLY."),
     responses(
-        (status = 200, description = "Boxes of the referred object(s), best first (with `query` sent several times, `{\"answers\": [...]}`, one per phrase); or, with format=ply, a PLY point cloud (application/x-ply)", body = GroundReply),
+        (status = 200, description = "Boxes of the referred object(s), best first (with `query` sent several times, `{\"answers\": [...]}`, one per phrase); or, with format=ply, a PLY point cloud (application/x-ply); or, with format=multipart, both: a `multipart/mixed` body whose first part is this JSON (application/json) and whose second, when the box has a cloud, its binary PLY (application/x-ply, with an `X-Zsg-Points` header)", content(
+            (GroundReply = "application/json"),
+            (Vec<u8> = "application/x-ply"),
+            (Vec<u8> = "multipart/mixed"),
+        )),
         (status = 400, description = "Malformed request: not multipart, missing field, non-UTF-8 text", body = ErrorBody),
         (status = 401, description = "Missing or wrong bearer token (when ZSG_API_KEY is set)", body = ErrorBody),
         (status = 413, description = "Body over ZSG_BODY_LIMIT or image over ZSG_MAX_PIXELS", body = ErrorBody),
@@ -50,6 +55,10 @@ pub(crate) async fn ground(State(app): State<Arc<AppState>>, params: Result<Quer
     app.metrics.total_seconds.observe(start.elapsed().as_secs_f64());
     match result {
         Ok(Reply::Json(r)) => Json(r).into_response(),
+        Ok(Reply::Both(json, ply)) => {
+            let (body, content_type) = multipart::mixed(&json, ply.as_ref().map(|(bytes, points)| (bytes.as_slice(), *points)));
+            ([(header::CONTENT_TYPE, content_type)], body).into_response()
+        }
         Ok(Reply::Ply(bytes, points)) => (
             [
                 (header::CONTENT_TYPE, "application/x-ply".to_string()),
@@ -76,16 +85,39 @@ fn query_string_error(text: &str) -> InputError {
 enum Reply {
     Json(GroundReply),
     Ply(Vec<u8>, usize),
+    /// The JSON answer and, when its box has a cloud, the cloud's PLY and point count.
+    Both(Box<GroundResponse>, Option<(Vec<u8>, usize)>),
+}
+
+/// What the answer is made of.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Wanted {
+    /// The JSON answer.
+    Json,
+    /// One box's cloud.
+    Ply(PlyFormat),
+    /// Both, as two parts of one multipart/mixed response.
+    Both,
 }
 
 /// The output format from `?format=` or the Accept header.
-fn wanted(params: &GroundParams, headers: &HeaderMap) -> Result<Option<PlyFormat>, InputError> {
+fn wanted(params: &GroundParams, headers: &HeaderMap) -> Result<Wanted, InputError> {
     match params.format.as_deref() {
-        Some("json") => Ok(None),
-        Some("ply") => Ok(Some(PlyFormat::Binary)),
-        Some("ply_ascii") => Ok(Some(PlyFormat::Ascii)),
-        Some(other) => Err(InputError::InvalidField { field: "format", problem: format!("{other:?} is not one of json, ply, ply_ascii") }),
-        None => Ok(headers.get(header::ACCEPT).and_then(|v| v.to_str().ok()).is_some_and(|a| a.contains("application/x-ply")).then_some(PlyFormat::Binary)),
+        Some("json") => Ok(Wanted::Json),
+        Some("ply") => Ok(Wanted::Ply(PlyFormat::Binary)),
+        Some("ply_ascii") => Ok(Wanted::Ply(PlyFormat::Ascii)),
+        Some("multipart") => Ok(Wanted::Both),
+        Some(other) => Err(InputError::InvalidField { field: "format", problem: format!("{other:?} is not one of json, ply, ply_ascii, multipart") }),
+        None => {
+            let accept = headers.get(header::ACCEPT).and_then(|v| v.to_str().ok()).unwrap_or_default();
+            Ok(if accept.contains("multipart/mixed") {
+                Wanted::Both
+            } else if accept.contains("application/x-ply") {
+                Wanted::Ply(PlyFormat::Binary)
+            } else {
+                Wanted::Json
+            })
+        }
     }
 }
 
@@ -128,7 +160,7 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
             return Err(ApiError::Memory(busy));
         }
     };
-    let ply = wanted(&params, headers)?;
+    let wanted = wanted(&params, headers)?;
     let mp = multipart.map_err(|e| InputError::InvalidMultipart(e.body_text()))?;
     // The upload counts against the request's deadline: a client that trickles its body holds a
     // place in the server, and must not hold it forever.
@@ -136,15 +168,22 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
     let deadline = start + timeout;
     let form = tokio::time::timeout_at(deadline.into(), input::form::read(mp, &app.limits)).await.map_err(|_| ApiError::SlowUpload(timeout.as_millis() as u64))??;
     upload.shrink_to((form.image.len() + form.depth.as_ref().map_or(0, |d| d.len())) as u64);
-    if ply.is_some() && form.depth.is_none() {
-        return Err(InputError::NeedsDepth("format=ply").into());
-    }
-    if ply.is_some() && form.queries.len() > 1 {
-        return Err(InputError::InvalidField {
-            field: "query",
-            problem: format!("format=ply answers one phrase, and {} were sent: ask them as JSON (each box's cloud summary is there), or one at a time", form.queries.len()),
+    let format = match wanted {
+        Wanted::Json => None,
+        Wanted::Ply(_) => Some("format=ply"),
+        Wanted::Both => Some("format=multipart"),
+    };
+    if let Some(format) = format {
+        if form.depth.is_none() {
+            return Err(InputError::NeedsDepth(format).into());
         }
-        .into());
+        if form.queries.len() > 1 {
+            return Err(InputError::InvalidField {
+                field: "query",
+                problem: format!("{format} answers one phrase, and {} were sent: ask them as JSON (each box's cloud summary is there), or one at a time", form.queries.len()),
+            }
+            .into());
+        }
     }
     let limits = app.limits;
     let late = || ApiError::Batch(BatchError::Timeout { timeout_ms: timeout.as_millis() as u64 });
@@ -177,8 +216,12 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
         return Ok(Reply::Json(GroundReply::Many(GroundAnswers { answers })));
     }
     let grounded = answers.remove(0);
-    if let Some(format) = ply {
-        let i = params.box_index.unwrap_or(0);
+    let i = params.box_index.unwrap_or(0);
+    if wanted == Wanted::Both {
+        let cloud = grounded.clouds.as_ref().and_then(|c| c.get(i)).and_then(|c| c.as_ref().ok()).map(|c| (ply::write(c, PlyFormat::Binary), c.points.len()));
+        return Ok(Reply::Both(Box::new(GroundResponse::from_grounding(&grounded).with_warnings(warnings)), cloud));
+    }
+    if let Wanted::Ply(format) = wanted {
         let n = grounded.boxes.len();
         let cloud = grounded
             .clouds

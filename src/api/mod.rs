@@ -8,6 +8,7 @@ mod finetune;
 pub(crate) mod ground;
 pub(crate) mod health;
 mod model;
+mod multipart;
 pub mod openapi;
 pub(crate) mod roots;
 pub mod schema;

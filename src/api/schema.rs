@@ -169,8 +169,9 @@ pub struct GroundResponse {
     /// noun names), `nearest_noun` (the class whose name is nearest a noun the lexicon lacks: a
     /// guess, at a lower confidence), `prototype` (a noun the detector has no class for, matched
     /// against the examples captures taught: `POST /captures`), `zsg_network` (the grounding
-    /// network: rendered scenes, and bundles without the composed route) or `unknown_noun` (a
-    /// photograph and a noun no part knows: nothing was searched for, and a warning says so).
+    /// network: rendered scenes, and bundles without the composed route) or `unknown_noun` (nothing
+    /// was searched for, and a warning says why: the phrase's noun is not a word the model knows, or on
+    /// a photograph no part knows the noun; `found` is then false whatever any box would score).
     pub route: String,
     /// For the detector routes: the noun as the lexicon knew it ("man" of "the bald man").
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -328,6 +329,9 @@ pub enum OutputFormat {
     Ply,
     /// One box's point cloud as ASCII PLY.
     PlyAscii,
+    /// Both in one `multipart/mixed` response: the JSON answer, then the box's binary PLY (left
+    /// out when the box has no cloud or nothing was found; the JSON says why).
+    Multipart,
 }
 
 /// Query parameters of `POST /ground` (any other is refused, as unknown form fields are).
@@ -335,7 +339,10 @@ pub enum OutputFormat {
 #[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct GroundParams {
-    /// `json` (default), `ply` (binary little-endian point cloud of one box) or `ply_ascii`. `Accept: application/x-ply` also selects binary PLY.
+    /// `json` (default), `ply` (binary little-endian point cloud of one box), `ply_ascii`, or
+    /// `multipart` (the JSON answer and the box's binary PLY as two parts of one `multipart/mixed`
+    /// response: one inference for both). `Accept: application/x-ply` also selects binary PLY,
+    /// `Accept: multipart/mixed` the two parts.
     #[param(inline, value_type = Option<OutputFormat>)]
     pub format: Option<String>,
     /// Which box's cloud the PLY holds, 0 = best (default).

@@ -76,7 +76,8 @@ pub enum Route {
     DetectorClass,
     /// The detector's class whose name is nearest the noun's word vector.
     NearestNoun,
-    /// No part knows the phrase's noun on a photograph: nothing was searched for.
+    /// Nothing was searched for: the phrase's noun is a word no part of the bundle can read, or
+    /// (on a photograph) one no class, name or taught example knows.
     UnknownNoun,
     /// The noun's taught examples in the prototype bank, matched on the trunk's patch tokens.
     Prototype,
@@ -222,6 +223,11 @@ impl Composer {
     /// Whether the gate sends the frame with these detector maps to the ZSG network.
     pub fn is_render(&self, maps: &DetectorMaps) -> bool {
         self.gate.as_ref().is_some_and(|g| g.render_probability(&maps.pooled).is_some_and(|p| p >= g.min_render))
+    }
+
+    /// The confidence a candidate needs to be "found" unless a request says otherwise.
+    pub fn min_confidence(&self) -> f32 {
+        self.rule.min_confidence
     }
 
     /// Whether the route needs the detector for every frame (to gate it), not only for phrases it can map.

@@ -394,7 +394,7 @@ impl Grounder {
             }
         };
         let matching = Instant::now();
-        let route::Routed { answer, route, noun, candidates, best_box, warning } = route::answer(&model, &phrase, &out, frame, taught.as_deref(), options)?;
+        let route::Routed { answer, route, noun, candidates, best_box, warning } = route::answer(&model, &phrase, &prepared_query, &out, frame, taught.as_deref(), options)?;
         let matching_ms = matching.elapsed().as_secs_f64() * 1e3;
         let (image, orientation) = ((frame.width, frame.height), frame.orientation);
         let cloud = Instant::now();

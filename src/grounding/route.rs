@@ -7,6 +7,7 @@ use crate::frame::RgbFrame;
 use crate::model::session::RawOutput;
 use crate::model::{Answer, ScoredBox};
 use crate::preprocess::phrase::Phrase;
+use crate::preprocess::PreparedQuery;
 
 use super::{GroundError, LoadedModel, Options};
 
@@ -38,8 +39,35 @@ pub(crate) fn needs_tokens(model: &LoadedModel, phrase: &Phrase, taught: Option<
     model.preprocessor.trunk_size.is_some() && model.composer.as_ref().is_some_and(|c| c.wants_tokens(phrase, &model.preprocessor.words, taught))
 }
 
+/// Why a phrase cannot be read, when its head noun (or every word of it) has no word vector: the
+/// network would still rank boxes for it, but a box for words it cannot read is a guess, and a
+/// robot must not act on one. None when the phrase can be read.
+pub(crate) fn unreadable(phrase: &Phrase, query: &PreparedQuery, words: &crate::preprocess::words::WordVectors) -> Option<String> {
+    let quoted = |w: &[String]| w.iter().map(|w| format!("\"{w}\"")).collect::<Vec<_>>().join(", ");
+    if !query.tokens.is_empty() && query.unknown.len() == query.tokens.len() {
+        return Some(format!(
+            "no word of the phrase is one this model knows ({}), so nothing was searched for: a box would be a guess. Say it in English, naming the object (\"the red mug\")",
+            quoted(&query.unknown)
+        ));
+    }
+    let head = phrase.noun.last()?;
+    if words.lookup(head).is_some() || words.lookup(&phrase.said).is_some() {
+        return None;
+    }
+    Some(format!(
+        "the phrase's noun \"{}\" is not a word this model knows (unknown: {}), so nothing was searched for: a box would be a guess. Name the object with a more common English word, or teach it where the bundle can be taught (POST /captures with its box)",
+        phrase.said,
+        quoted(&query.unknown)
+    ))
+}
+
+/// The answer when nothing can be searched for, and why.
+fn nothing(warning: String) -> Routed {
+    Routed { answer: Answer { boxes: Vec::new(), found: false, best_confidence: Some(0.0) }, route: Route::UnknownNoun, noun: None, candidates: Vec::new(), best_box: None, warning: Some(warning) }
+}
+
 /// The answer of the part that takes this phrase on this frame.
-pub(crate) fn answer(model: &LoadedModel, phrase: &Phrase, out: &RawOutput, frame: &RgbFrame, taught: Option<&Bank>, options: Options) -> Result<Routed, GroundError> {
+pub(crate) fn answer(model: &LoadedModel, phrase: &Phrase, query: &PreparedQuery, out: &RawOutput, frame: &RgbFrame, taught: Option<&Bank>, options: Options) -> Result<Routed, GroundError> {
     let words = &model.preprocessor.words;
     if let (Some(c), Some(maps)) = (model.composer.as_ref(), out.detections.as_deref()) {
         if !c.is_render(maps) {
@@ -49,6 +77,9 @@ pub(crate) fn answer(model: &LoadedModel, phrase: &Phrase, out: &RawOutput, fram
                 let answer = Answer { found: a.found && !boxes.is_empty(), boxes, best_confidence: Some(a.best_confidence) };
                 return Ok(Routed { answer, route: a.route, noun: Some((a.noun, a.classes)), candidates: a.candidates, best_box: a.best_box, warning: None });
             }
+            if let Some(warning) = unreadable(phrase, query, words) {
+                return Ok(nothing(warning));
+            }
             if c.gates() {
                 let noun = phrase.noun.join(" ");
                 let warning = if noun.is_empty() {
@@ -56,16 +87,12 @@ pub(crate) fn answer(model: &LoadedModel, phrase: &Phrase, out: &RawOutput, fram
                 } else {
                     format!("no detector class is named by \"{noun}\", nor is any class name near it, and no capture taught it: it cannot be found in a photograph (try a more common word for it, or teach it: POST /captures with its box)")
                 };
-                return Ok(Routed {
-                    answer: Answer { boxes: Vec::new(), found: false, best_confidence: Some(0.0) },
-                    route: Route::UnknownNoun,
-                    noun: None,
-                    candidates: Vec::new(),
-                    best_box: None,
-                    warning: Some(warning),
-                });
+                return Ok(nothing(warning));
             }
         }
+    }
+    if let Some(warning) = unreadable(phrase, query, words) {
+        return Ok(nothing(warning));
     }
     let boxes = model.decoder.boxes(out, options.top_k, options.min_score, frame.width, frame.height);
     let best_box = boxes.first().map(|b| b.xyxy);

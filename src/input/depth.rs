@@ -79,9 +79,12 @@ pub fn decode_raw_u16(bytes: &[u8], width: u32, height: u32, scale: Option<f32>)
     Ok(from_units(width, height, bytes.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]])).collect(), scale))
 }
 
+/// Depth units per metre when none is given: millimetres, as 16-bit depth cameras write them.
+pub const DEFAULT_DEPTH_SCALE: f32 = 1000.0;
+
 /// 16-bit depth units (0 = invalid) to metres; `scale` is units per metre (None: millimetres).
 fn from_units(width: u32, height: u32, units: Vec<u16>, scale: Option<f32>) -> DepthFrame {
-    let per_unit = 1.0 / scale.unwrap_or(1000.0);
+    let per_unit = 1.0 / scale.unwrap_or(DEFAULT_DEPTH_SCALE);
     DepthFrame { width, height, metres: units.into_iter().map(|v| metres_or_invalid(v as f32 * per_unit)).collect() }
 }
 

@@ -25,7 +25,7 @@ pub enum PreprocessError {
     #[error("the query has {tokens} words; this model reads at most {max}. Shorten the phrase")]
     QueryTooLong { tokens: usize, max: usize },
     /// Nothing left after tokenising.
-    #[error("the query has no words (only punctuation or whitespace)")]
+    #[error("the query has no words: it holds only symbols, punctuation, emoji or whitespace; name the object in words (\"the red mug\")")]
     NoWords,
 }
 

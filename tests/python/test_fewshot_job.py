@@ -113,6 +113,7 @@ def test_captures_a_job_its_report_and_its_swap_under_continuous_requests(zsg, t
         report = job["progress"]["report"]
         assert report["n"] == 20 and {"before", "after", "gained", "lost", "p_value"} <= report.keys(), report
         assert report["gained"] > report["lost"], report
+        assert report["calibration"].startswith("carried from"), report
         assert all(code == 200 for code, _ in answers), [a for a in answers if a[0] != 200]
         assert answers[0][1] == old and answers[-1][1] == job["new_model"] != old
         assert call(f"{base}/info")["model"] == job["new_model"]

@@ -580,3 +580,105 @@ def test_a_stream_captures_only_with_an_administrators_key_and_grounds_with_the_
     finally:
         p.terminate()
         p.wait(timeout=10)
+
+
+def test_a_phrase_whose_noun_the_model_cannot_read_is_never_found_on_the_stream(server, data) -> None:
+    frame = (data / "rgb" / "000000.png").read_bytes()
+
+    async def ask(ws, query: str) -> dict:
+        await ws.send(json.dumps({"type": "query", "query": query}))
+        echo = json.loads(await asyncio.wait_for(ws.recv(), 5))
+        # Every query message is answered with the settings in force before its result.
+        assert echo["type"] == "config" and echo["query"] == query, echo
+        result = json.loads(await asyncio.wait_for(ws.recv(), 5))
+        assert result["type"] == "result", result
+        return result
+
+    async def go() -> None:
+        async with websockets.connect(f"ws://{server}/ws") as ws:
+            await ws.recv()
+            await ws.send(json.dumps({"type": "config", "mode": "on_query"}))
+            await ws.recv()
+            await ws.send(stream_client.frame_message(1, frame, 1, b"", 0))
+            await asyncio.sleep(0.2)
+            assert (await ask(ws, "the red mug"))["found"] is True
+            for query in ["xyzzy", "青い懐中電灯", "красная кружка"]:
+                r = await ask(ws, query)
+                assert (r["found"], r["boxes"], r["route"]) == (False, [], "unknown_noun"), r
+                assert all(f'"{w}"' in r["warnings"][0] for w in r["unknown_words"]), r
+
+    asyncio.run(go())
+
+
+def test_a_raw_bgr_frame_said_to_be_bgr_is_answered_as_its_rgb_twin(server, data) -> None:
+    import cv2
+
+    bgr = cv2.imread(str(data / "rgb" / "000002.png"), cv2.IMREAD_COLOR)
+    h, w = bgr.shape[:2]
+    rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+    async def answer(pixels: np.ndarray, order: str) -> dict:
+        async with websockets.connect(f"ws://{server}/ws", max_size=None) as ws:
+            await ws.recv()
+            await ws.send(json.dumps({"type": "config", "mode": "on_query", "channel_order": order, "top_k": 3}))
+            echo = json.loads(await ws.recv())
+            assert echo["channel_order"] == order, echo
+            await ws.send(stream_client.frame_message(1, pixels.tobytes(), 2, b"", 0, w, h))
+            await asyncio.sleep(0.2)
+            await ws.send(json.dumps({"type": "query", "query": "the red mug"}))
+            await ws.recv()
+            return json.loads(await asyncio.wait_for(ws.recv(), 5))
+
+    async def go() -> None:
+        as_rgb, as_bgr, unsaid = await answer(rgb, "rgb"), await answer(bgr, "bgr"), await answer(bgr, "rgb")
+        assert as_bgr["boxes"] == as_rgb["boxes"] and as_bgr["found"] == as_rgb["found"], (as_rgb, as_bgr)
+        # The same pixels read red-first are another picture: the answer moves.
+        assert unsaid["boxes"] != as_rgb["boxes"], unsaid
+
+    asyncio.run(go())
+
+
+def test_the_config_echo_shows_the_default_bundles_thresholds_and_depth_units_in_force(zsg) -> None:
+    bundle = ROOT / "models" / "zsg-lite-synth"
+    manifest = json.loads((bundle / "manifest.json").read_text())
+    p = subprocess.Popen([str(zsg), "serve", "--port", "0", "--model", str(bundle)], stdout=subprocess.PIPE, text=True)
+    addr = p.stdout.readline().split("http://")[1].split()[0]
+    while p.stdout.readline().strip() != "ready":
+        pass
+    try:
+
+        async def go() -> dict:
+            async with websockets.connect(f"ws://{addr}/ws") as ws:
+                await ws.recv()
+                await ws.send(json.dumps({"type": "config", "query": "the mug"}))
+                return json.loads(await ws.recv())
+
+        echo = asyncio.run(go())
+        network = manifest["boxes"]["confidence"]["min_confidence"]
+        photo = manifest["composed"]["confidence"]["min_confidence"]
+        assert abs(echo["min_confidence"] - network) < 1e-6 and abs(echo["photo_min_confidence"] - photo) < 1e-6, echo
+        assert echo["depth_scale"] == 1000 and echo["channel_order"] == "rgb", echo
+    finally:
+        p.terminate()
+        p.wait(timeout=10)
+
+
+def test_the_example_client_takes_an_api_key_and_says_what_to_do_without_one(zsg, data, tmp_path) -> None:
+    p, addr = start(zsg, "--api-key", "s3cret")
+    try:
+        client = [sys.executable, str(ROOT / "examples" / "stream_client.py"), "--url", f"ws://{addr}/ws", "--data", str(data), "--frames", "10", "--drain", "1"]
+        env = {k: v for k, v in os.environ.items() if k != "ZSG_API_KEY"}
+        refused = subprocess.run(client, capture_output=True, text=True, timeout=60, env=env)
+        assert refused.returncode != 0 and "Traceback" not in refused.stderr, refused.stderr
+        assert "401" in refused.stderr and "--api-key" in refused.stderr, refused.stderr
+        out = tmp_path / "keyed.json"
+        subprocess.run([*client, "--api-key", "s3cret", "--json-out", str(out)], check=True, timeout=60, env=env)
+        assert json.loads(out.read_text())["summary"]["results"] > 0
+        # From the environment too, and the raw BGR arrays an OpenCV program holds.
+        out = tmp_path / "env.json"
+        subprocess.run([*client, "--encoding", "raw_bgr", "--json-out", str(out)], check=True, timeout=60, env={**env, "ZSG_API_KEY": "s3cret"})
+        got = json.loads(out.read_text())["summary"]
+        assert got["results"] > 0 and not got["errors"], got
+    finally:
+        p.terminate()
+        p.wait(timeout=10)

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 import pytest
-from zsg_train.fewshot import Progress, split, write_progress
+from zsg_train.fewshot import Progress, carry_calibration, split, write_progress
 
 
 def captures(tmp: Path, n: int) -> Path:
@@ -55,3 +55,20 @@ def test_the_progress_file_is_replaced_whole(tmp_path: Path) -> None:
     write_progress(f, Progress("done", step=10, steps=10, report={"better": True}))
     assert json.loads(f.read_text())["report"] == {"better": True}
     assert [p.name for p in tmp_path.iterdir()] == ["progress.json"]
+
+
+def test_a_fine_tuned_bundle_carries_its_parents_calibration_and_says_so(tmp_path: Path) -> None:
+    rule = {"a": 1.5, "b": -0.2, "min_confidence": 0.53}
+    parent, tuned = tmp_path / "parent", tmp_path / "tuned"
+    for d, m in [(parent, {"name": "zsg-lite", "boxes": {"confidence": rule}}), (tuned, {"name": "zsg-lite-ft", "boxes": {}, "provenance": {"finetune_steps": 60}})]:
+        d.mkdir()
+        (d / "manifest.json").write_text(json.dumps(m))
+    said = carry_calibration(parent, tuned)
+    t = json.loads((tuned / "manifest.json").read_text())
+    assert t["boxes"]["confidence"] == rule
+    assert "carried from zsg-lite" in said and "not refitted" in said and "0.53" in said, said
+    assert t["provenance"] == {"finetune_steps": 60, "calibration": said}
+    # A parent without calibration gives a bundle without one, and the report says that too.
+    (parent / "manifest.json").write_text(json.dumps({"name": "plain", "boxes": {}}))
+    said = carry_calibration(parent, tuned)
+    assert said.startswith("none: plain has no calibration"), said

@@ -164,11 +164,7 @@ def fewshot(
         finetune_replay=f"zsg synth --scenes {replay_scenes} --seed 1002 --styles {REPLAY_STYLES}" if replay_scenes else None,
     )
     write_bundle(model.cpu(), tuned, m["name"] + "-ft", pre, words, m["words"]["max_query_len"], prov, decoding(m)[1])
-    if m.get("boxes", {}).get("confidence"):
-        # The bundle's calibration carries over: the same rule, read from the same kind of logits.
-        t = json.loads((tuned / "manifest.json").read_text())
-        t["boxes"]["confidence"] = m["boxes"]["confidence"]
-        (tuned / "manifest.json").write_text(json.dumps(t, indent=2) + "\n")
+    calibration = carry_calibration(bundle, tuned)
     carry_composed(bundle, tuned, captures)
     precision = m.get("graph", {}).get("precision", "fp32")
     calibration = GroundingData(parts.train, pre, words) if precision == "int8" else None
@@ -177,7 +173,7 @@ def fewshot(
     after = score(tuned, parts.holdout, work / "after", threads)
     change = paired_change(before, after)
     better = change["gained"] > change["lost"]
-    result = dict(change, better=better, bundle=str(tuned), train_samples=parts.train_count, seconds=round(time.time() - started, 1))
+    result = dict(change, better=better, bundle=str(tuned), train_samples=parts.train_count, calibration=calibration, seconds=round(time.time() - started, 1))
     verdict = (
         f"better: {change['gained']} held-out queries gained, {change['lost']} lost"
         if better
@@ -185,6 +181,26 @@ def fewshot(
     )
     report(Progress("done", steps, steps, started=started, message=verdict, report=result))
     return result
+
+
+def carry_calibration(bundle: Path, tuned: Path) -> str:
+    """Copies the parent's confidence calibration into the fine-tuned bundle and says so, in the
+    job's report and the bundle's provenance: the few held-out captures a job checks on are too
+    few to refit a threshold on (a handful of answers, rarely a wrong or absent one), so the
+    parent's rule is kept, read from the same kind of logits, and is not re-measured here."""
+    m = json.loads((bundle / "manifest.json").read_text())
+    t = json.loads((tuned / "manifest.json").read_text())
+    rule = m.get("boxes", {}).get("confidence")
+    if rule:
+        t["boxes"]["confidence"] = rule
+        said = (
+            f"carried from {m['name']} unchanged, not refitted (threshold {rule['min_confidence']}): the held-out captures are too few to calibrate on; the composed route's calibration is carried too"
+        )
+    else:
+        said = f"none: {m['name']} has no calibration, so neither has this bundle (min_confidence is refused)"
+    t.setdefault("provenance", {})["calibration"] = said
+    (tuned / "manifest.json").write_text(json.dumps(t, indent=2) + "\n")
+    return said
 
 
 def carry_composed(bundle: Path, tuned: Path, captures: Path | None = None) -> None:

@@ -41,7 +41,17 @@ pub(super) async fn capture(app: &AppState, frame: Option<Frame>, st: Settings, 
             let (width, height) = (rgb.width, rgb.height);
             Ok((
                 rgb,
-                NewCapture { rgb: rgb_bytes, rgb_ext, depth_png, depth_scale: st.depth_scale.unwrap_or(1000.0), intrinsics: st.intrinsics.and(depth.map(|(_, k)| k)), width, height, query, boxes },
+                NewCapture {
+                    rgb: rgb_bytes,
+                    rgb_ext,
+                    depth_png,
+                    depth_scale: st.depth_scale.unwrap_or(crate::input::depth::DEFAULT_DEPTH_SCALE),
+                    intrinsics: st.intrinsics.and(depth.map(|(_, k)| k)),
+                    width,
+                    height,
+                    query,
+                    boxes,
+                },
             ))
         })
         .await

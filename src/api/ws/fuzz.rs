@@ -66,6 +66,7 @@ fn json_value() -> impl Strategy<Value = serde_json::Value> {
         "[ a-z]{0,12}".prop_map(Value::String),
         Just(json!("continuous")),
         Just(json!("on_query")),
+        Just(json!("bgr")),
         Just(json!({"fx": 500, "fy": 500, "cx": 320, "cy": 240})),
         (0usize..1500).prop_map(|n| json!("x".repeat(n))),
     ]
@@ -73,7 +74,7 @@ fn json_value() -> impl Strategy<Value = serde_json::Value> {
 
 /// A JSON object over the protocol's keys (and one it does not know), with values of any type.
 fn control_text() -> impl Strategy<Value = String> {
-    let keys = prop::sample::select(vec!["type", "query", "mode", "top_k", "min_score", "min_confidence", "clahe", "intrinsics", "depth_scale", "clouds", "other"]);
+    let keys = prop::sample::select(vec!["type", "query", "mode", "top_k", "min_score", "min_confidence", "clahe", "intrinsics", "depth_scale", "clouds", "channel_order", "other"]);
     let kind = prop::sample::select(vec!["config", "query", "frame", ""]);
     (kind, prop::collection::vec((keys, json_value()), 0..6)).prop_map(|(kind, fields)| {
         let mut o = serde_json::Map::new();

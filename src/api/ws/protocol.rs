@@ -36,6 +36,17 @@ pub(crate) enum DepthEncoding {
     RawU16,
 }
 
+/// The order of a raw frame's colour channels: OpenCV and ROS `bgr8` frames are blue first.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub(crate) enum ChannelOrder {
+    /// Red, green, blue.
+    #[default]
+    Rgb,
+    /// Blue, green, red.
+    Bgr,
+}
+
 /// A frame as received: header fields and the still-encoded payloads.
 #[derive(Clone, Debug)]
 pub(crate) struct Frame {
@@ -219,6 +230,9 @@ pub(crate) enum Control {
         /// Send the best box's PLY after each result.
         #[serde(default)]
         clouds: Option<bool>,
+        /// The channel order of raw frames (encoded ones are read as their files say).
+        #[serde(default)]
+        channel_order: Option<ChannelOrder>,
     },
     /// Set the query and, in on_query mode, ground the newest frame with it.
     Query {
@@ -260,8 +274,13 @@ pub(crate) enum Event {
         top_k: usize,
         /// Least score of a returned box.
         min_score: f32,
-        /// Least calibrated confidence (null: the model's threshold).
+        /// Least calibrated confidence in force: the stream's own, or else the bundle's threshold
+        /// for the ZSG network (null: the bundle has no calibration).
         min_confidence: Option<f32>,
+        /// Least calibrated confidence in force on photographs, for a bundle with the composed
+        /// route: the stream's own, or else the route's threshold (left out for other bundles).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        photo_min_confidence: Option<f32>,
         /// CLAHE override (null: the model's setting).
         clahe: Option<bool>,
         /// Depth-frame intrinsics as given (null: the defaults for registered frames).
@@ -269,10 +288,12 @@ pub(crate) enum Event {
         /// The frame size `[width, height]` they are for, when a camera_info said (frames of
         /// another size of the same aspect read them scaled).
         intrinsics_for: Option<[u32; 2]>,
-        /// Depth units per metre (null: millimetres).
-        depth_scale: Option<f32>,
+        /// Depth units per metre in force (1000, millimetres, unless the stream said otherwise).
+        depth_scale: f32,
         /// Clouds on.
         clouds: bool,
+        /// The channel order raw frames are read in.
+        channel_order: ChannelOrder,
     },
     /// A grounding result.
     Result {

@@ -11,7 +11,7 @@ use futures::{SinkExt, StreamExt};
 use tokio::sync::{mpsc, Mutex, Notify, OwnedSemaphorePermit};
 
 use super::protocol::{self, Control, Event};
-use super::stream::{apply, error_event, event, notice_event, work, Outgoing, Slot};
+use super::stream::{apply, error_event, event, notice_event, work, Outgoing, Slot, Thresholds};
 use crate::api::access::Role;
 use crate::api::error::ApiError;
 use crate::api::AppState;
@@ -175,8 +175,8 @@ pub(super) async fn run(app: Arc<AppState>, socket: WebSocket, headers: HeaderMa
                     });
                 }
                 Ok(c) => {
-                    let calibrated = app.grounder.model().current().decoder.confidence.is_some();
-                    let _ = out.try_send(apply(&slot, c, calibrated, &app.limits).await.into());
+                    let thresholds = Thresholds::of(&app.grounder.model().current());
+                    let _ = out.try_send(apply(&slot, c, thresholds, &app.limits).await.into());
                     wake.notify_one();
                 }
                 Err(e) => {

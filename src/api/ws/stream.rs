@@ -9,7 +9,7 @@ use axum::extract::ws::Message;
 use tokio::sync::{mpsc, Mutex, Notify};
 
 use super::frames::Decoded;
-use super::protocol::{Control, DepthEncoding, Event, Frame, Mode, NoticeReason, RgbEncoding};
+use super::protocol::{ChannelOrder, Control, DepthEncoding, Event, Frame, Mode, NoticeReason, RgbEncoding};
 use crate::api::error::ApiError;
 use crate::api::schema::{round_ms, GroundResponse};
 use crate::api::AppState;
@@ -40,6 +40,8 @@ pub(super) struct Settings {
     pub(super) depth_scale: Option<f32>,
     /// Whether the best box's PLY follows each result.
     pub(super) clouds: bool,
+    /// The channel order of raw frames.
+    pub(super) channel_order: ChannelOrder,
     /// Said on every result while the intrinsics come from a camera_info whose distortion is
     /// not applied, as POST /ground says it.
     pub(super) distortion_warning: Option<String>,
@@ -47,7 +49,19 @@ pub(super) struct Settings {
 
 impl Default for Settings {
     fn default() -> Self {
-        Self { query: None, mode: Mode::Continuous, top_k: 1, min_score: 0.0, min_confidence: None, clahe: None, intrinsics: None, depth_scale: None, clouds: false, distortion_warning: None }
+        Self {
+            query: None,
+            mode: Mode::Continuous,
+            top_k: 1,
+            min_score: 0.0,
+            min_confidence: None,
+            clahe: None,
+            intrinsics: None,
+            depth_scale: None,
+            clouds: false,
+            channel_order: ChannelOrder::Rgb,
+            distortion_warning: None,
+        }
     }
 }
 
@@ -137,20 +151,39 @@ fn invalid(field: &'static str, problem: impl Into<String>) -> ApiError {
     InputError::InvalidField { field, problem: problem.into() }.into()
 }
 
-/// Applies a control message; `calibrated`: whether the model has a confidence a threshold can use.
-pub(super) async fn apply(slot: &Mutex<Slot>, c: Control, calibrated: bool, limits: &Limits) -> Message {
-    match update(&mut *slot.lock().await, c, calibrated, limits) {
+/// The serving bundle's thresholds, which a stream that sets none is answered with.
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct Thresholds {
+    /// The ZSG network's (None: the bundle has no calibration, and a stream may set none).
+    pub(super) network: Option<f32>,
+    /// The composed route's, on photographs (None: the bundle has no composed route).
+    pub(super) photo: Option<f32>,
+}
+
+impl Thresholds {
+    /// The thresholds of `model`.
+    pub(super) fn of(model: &crate::grounding::LoadedModel) -> Self {
+        Self { network: model.decoder.confidence.map(|r| r.min_confidence), photo: model.composer.as_ref().map(|c| c.min_confidence()) }
+    }
+}
+
+/// Applies a control message and answers with the settings now in force, the bundle's own
+/// values where the stream set none.
+pub(super) async fn apply(slot: &Mutex<Slot>, c: Control, thresholds: Thresholds, limits: &Limits) -> Message {
+    match update(&mut *slot.lock().await, c, thresholds.network.is_some(), limits) {
         Ok(st) => event(&Event::Config {
             query: st.query.clone(),
             mode: st.mode,
             top_k: st.top_k,
             min_score: st.min_score,
-            min_confidence: st.min_confidence,
+            min_confidence: st.min_confidence.or(thresholds.network),
+            photo_min_confidence: thresholds.photo.map(|t| st.min_confidence.unwrap_or(t)),
             clahe: st.clahe,
             intrinsics: st.intrinsics.map(|g| g.k),
             intrinsics_for: st.intrinsics.and_then(|g| g.size).map(|(w, h)| [w, h]),
-            depth_scale: st.depth_scale,
+            depth_scale: st.depth_scale.unwrap_or(input::depth::DEFAULT_DEPTH_SCALE),
             clouds: st.clouds,
+            channel_order: st.channel_order,
         }),
         Err(e) => error_event(&e, None),
     }
@@ -167,7 +200,7 @@ pub(super) fn update(s: &mut Slot, c: Control, calibrated: bool, limits: &Limits
             }
         }
         Control::Capture { .. } => return Err(ApiError::OutOfTurn("a capture changes no settings; the session records it".into())),
-        Control::Config { query, mode, top_k, min_score, min_confidence, clahe, intrinsics, camera_info, depth_scale, clouds } => {
+        Control::Config { query, mode, top_k, min_score, min_confidence, clahe, intrinsics, camera_info, depth_scale, clouds, channel_order } => {
             if let Some(q) = &query {
                 check::query(q, limits)?;
             }
@@ -197,6 +230,7 @@ pub(super) fn update(s: &mut Slot, c: Control, calibrated: bool, limits: &Limits
             st.depth_scale = depth_scale.or(st.depth_scale);
             st.clahe = clahe.or(st.clahe);
             st.clouds = clouds.unwrap_or(st.clouds);
+            st.channel_order = channel_order.unwrap_or(st.channel_order);
             // A change of mode: the frame waiting in continuous mode is not grounded (it stays
             // the one a query grounds) and counts as skipped. The same mode again changes nothing.
             if let Some(m) = mode.filter(|m| *m != st.mode) {
@@ -388,16 +422,33 @@ mod tests {
     }
 
     #[tokio::test]
+    async fn the_config_echo_shows_the_values_in_force_the_bundles_where_the_stream_set_none() {
+        let limits = Limits::default();
+        let slot = Mutex::new(Slot::default());
+        let bundle = Thresholds { network: Some(0.61), photo: Some(0.8) };
+        let echo = |m: Message| -> serde_json::Value {
+            let Message::Text(t) = m else { panic!("not a text message") };
+            serde_json::from_str(t.as_str()).unwrap()
+        };
+        let v = echo(apply(&slot, config(r#"{"type":"config","query":"the mug"}"#), bundle, &limits).await);
+        assert_eq!((v["min_confidence"].as_f64(), v["photo_min_confidence"].as_f64(), v["depth_scale"].as_f64()), (Some(0.61), Some(0.8), Some(1000.0)), "{v}");
+        assert_eq!(v["channel_order"], "rgb", "{v}");
+        let v = echo(apply(&slot, config(r#"{"type":"config","min_confidence":0.3,"depth_scale":4000,"channel_order":"bgr"}"#), bundle, &limits).await);
+        assert_eq!((v["min_confidence"].as_f64(), v["photo_min_confidence"].as_f64(), v["depth_scale"].as_f64()), (Some(0.3), Some(0.3), Some(4000.0)), "{v}");
+        assert_eq!(v["channel_order"], "bgr", "{v}");
+    }
+
+    #[tokio::test]
     async fn a_stream_takes_a_camera_info_and_its_config_answer_echoes_every_setting() {
         let limits = Limits::default();
         let slot = Mutex::new(Slot::default());
         let ci = r#"{"type":"config","depth_scale":5000,"min_score":0.2,"camera_info":{"width":1280,"height":960,"K":[1140.6,0,640,0,1140.6,480,0,0,1]}}"#;
-        let Message::Text(answer) = apply(&slot, config(ci), false, &limits).await else { panic!("not a text message") };
+        let Message::Text(answer) = apply(&slot, config(ci), Thresholds::default(), &limits).await else { panic!("not a text message") };
         let v: serde_json::Value = serde_json::from_str(answer.as_str()).unwrap();
         assert_eq!(v["type"], "config", "{v}");
         assert_eq!((v["depth_scale"].as_f64(), v["min_score"].as_f64()), (Some(5000.0), Some(0.2)), "{v}");
         assert_eq!((v["intrinsics"]["fx"].as_f64(), v["intrinsics_for"].clone()), (Some(1140.6), serde_json::json!([1280, 960])), "{v}");
-        assert!(v["min_confidence"].is_null() && v["clahe"].is_null(), "{v}");
+        assert!(v["min_confidence"].is_null() && v["clahe"].is_null() && v.get("photo_min_confidence").is_none(), "{v}");
         // A 640×480 frame reads the 1280×960 calibration scaled by a half.
         let g = slot.lock().await.settings.intrinsics.unwrap();
         assert_eq!(g.for_frame((640, 480)).unwrap().cx, 320.0);
