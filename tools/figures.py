@@ -272,6 +272,11 @@ def agree(committed: dict, fresh: dict) -> list[str]:
     return bad
 
 
+def shown(path: Path) -> str:
+    """A path as a message names it: from the repository's root where it lies there."""
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+
+
 def check() -> list[str]:
     """Every disagreement between the committed text, the committed measurements and a fresh run."""
     committed = json.loads(FIGURES.read_text())
@@ -282,9 +287,9 @@ def check() -> list[str]:
         names = [m[1] for m in MARK.finditer(text)]
         for name in names:
             if name not in want:
-                bad.append(f"{doc.relative_to(ROOT)}: no figures named {name!r}")
+                bad.append(f"{shown(doc)}: no figures named {name!r}")
         if rewrite(text, {k: want.get(k, "") for k in names}) != text:
-            bad.append(f"{doc.relative_to(ROOT)}: a figures block is not what {FIGURES.relative_to(ROOT)} says (run tools/figures.py --write)")
+            bad.append(f"{shown(doc)}: a figures block is not what {shown(FIGURES)} says (run tools/figures.py --write)")
     m = json.loads((BUNDLE / "manifest.json").read_text())
     s = committed["real_test"]
     if m["provenance"]["test_accuracy_at_0.5"].get("real_photos_test_overall") != round(s["right_found"] / s["present"], 4):

@@ -164,6 +164,8 @@ def test_every_readme_example_shows_what_it_says(server, zsg, tmp_path) -> None:
             if not (scene and query and out.lstrip().startswith("{")):
                 continue
             answer, key = json.loads(out), (scene.group(1), query.group(1) or query.group(2))
+            # Several phrases: the first answer is the first phrase's.
+            answer = answer.get("answers", [answer])[0]
             if key in CLAIMS:
                 category, colour = CLAIMS[key]
                 record = next(json.loads(line) for line in (tmp_path / "scenes" / "scenes.jsonl").read_text().splitlines() if json.loads(line)["scene"] == key[0])
