@@ -66,8 +66,11 @@ async fn depth_gives_clouds_per_box_and_a_ply_with_the_same_points() {
     assert_eq!(ascii.split("end_header\n").nth(1).unwrap().lines().count(), n1);
 }
 
-/// The parts of a multipart/mixed body: each part's headers (lower-cased names) and content.
-fn parts(content_type: &str, body: &[u8]) -> Vec<(Vec<(String, String)>, Vec<u8>)> {
+/// A part of a multipart body: its headers (lower-cased names) and content.
+type BodyPart = (Vec<(String, String)>, Vec<u8>);
+
+/// The parts of a multipart/mixed body.
+fn parts(content_type: &str, body: &[u8]) -> Vec<BodyPart> {
     let boundary = content_type.strip_prefix("multipart/mixed; boundary=").unwrap_or_else(|| panic!("not multipart/mixed: {content_type}"));
     let delimiter = format!("--{boundary}").into_bytes();
     let at: Vec<usize> = (0..body.len()).filter(|&i| body[i..].starts_with(&delimiter)).collect();
