@@ -164,7 +164,7 @@ def fewshot(
         finetune_replay=f"zsg synth --scenes {replay_scenes} --seed 1002 --styles {REPLAY_STYLES}" if replay_scenes else None,
     )
     write_bundle(model.cpu(), tuned, m["name"] + "-ft", pre, words, m["words"]["max_query_len"], prov, decoding(m)[1])
-    calibration = carry_calibration(bundle, tuned)
+    calibration_said = carry_calibration(bundle, tuned)
     carry_composed(bundle, tuned, captures)
     precision = m.get("graph", {}).get("precision", "fp32")
     calibration = GroundingData(parts.train, pre, words) if precision == "int8" else None
@@ -173,7 +173,7 @@ def fewshot(
     after = score(tuned, parts.holdout, work / "after", threads)
     change = paired_change(before, after)
     better = change["gained"] > change["lost"]
-    result = dict(change, better=better, bundle=str(tuned), train_samples=parts.train_count, calibration=calibration, seconds=round(time.time() - started, 1))
+    result = dict(change, better=better, bundle=str(tuned), train_samples=parts.train_count, calibration=calibration_said, seconds=round(time.time() - started, 1))
     verdict = (
         f"better: {change['gained']} held-out queries gained, {change['lost']} lost"
         if better
