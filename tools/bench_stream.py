@@ -52,9 +52,11 @@ async def streams(url: str, data: Path, n: int, seconds: float, clouds: bool, de
             top_k=1,
             drain=1.0,
             json_out=None,
+            api_key=None,
         )
 
-    return await asyncio.gather(*(stream_client.stream(args()) for _ in range(n)))
+    # The example's stream is the Python client's, which blocks: one thread each.
+    return await asyncio.gather(*(asyncio.to_thread(stream_client.stream, args()) for _ in range(n)))
 
 
 def http_rate(addr: str, frames: list[bytes], seconds: float) -> float:
@@ -133,7 +135,7 @@ def main() -> None:
         p.wait(timeout=10)
         return
     # One stream against HTTP at concurrency 1, the same JPEG frames and query, no depth.
-    jpegs = [f[0] for f in stream_client.load_frames(data, "jpeg", False)]
+    jpegs = stream_client.load_frames(data, "jpeg", False)
     ratios, ws_rates, http_rates = [], [], []
     for _ in range(a.rounds):
         ws = asyncio.run(streams(url, data, 1, a.seconds, False, depth=False, fps=a.compare_fps))[0]["result_rate_hz"]

@@ -23,7 +23,9 @@ import websockets
 from conftest import ROOT, run
 
 sys.path.insert(0, str(ROOT / "examples"))
+sys.path.insert(0, str(ROOT / "clients" / "python" / "src"))
 import stream_client  # noqa: E402
+import zsg_client  # noqa: E402
 
 
 def call(url: str, method: str = "GET", body: dict | None = None) -> dict:
@@ -66,11 +68,9 @@ def test_captures_a_job_its_report_and_its_swap_under_continuous_requests(zsg, t
             pass
         base = f"http://{addr}"
         samples = wrongly_answered(base, data, all_samples, 20)
+        client = zsg_client.Client(base)
         for s in samples[:16]:
-            out = subprocess.run(
-                ["curl", "-sS", "-F", f"image=@{data / s['image']}", "-F", f"query={s['query']}", "-F", f"boxes={json.dumps(s['boxes'])}", f"{base}/captures"], check=True, capture_output=True
-            )
-            assert json.loads(out.stdout)["id"].startswith("cap-"), out.stdout
+            assert client.capture(data / s["image"], s["query"], s["boxes"]).id.startswith("cap-")
 
         async def over_the_stream() -> None:
             async with websockets.connect(f"ws://{addr}/ws") as ws:
@@ -84,7 +84,7 @@ def test_captures_a_job_its_report_and_its_swap_under_continuous_requests(zsg, t
                     assert got["type"] == "captured", got
 
         asyncio.run(over_the_stream())
-        assert call(f"{base}/captures")["count"] == 20
+        assert client.captures().count == 20
         old = call(f"{base}/info")["model"]
         answers: list[tuple[int, str]] = []
         stop = threading.Event()
@@ -98,13 +98,12 @@ def test_captures_a_job_its_report_and_its_swap_under_continuous_requests(zsg, t
 
         asker = threading.Thread(target=ask)
         asker.start()
-        started = call(f"{base}/finetune", "POST", {"steps": 6, "replay_scenes": 10, "holdout": str(captures)})
-        assert started["state"] == "running"
-        stages = set()
-        deadline = time.time() + 600
-        while (job := call(f"{base}/finetune"))["state"] == "running" and time.time() < deadline:
-            stages.add((job["progress"] or {}).get("stage"))
-            time.sleep(1)
+        # Through the client: it follows the job and shows each status to the callback.
+        seen: list[zsg_client.JobStatus] = []
+        done = client.finetune(steps=6, replay_scenes=10, holdout=str(captures), progress=seen.append, poll=1.0)
+        assert seen[0].state == "running" and seen[-1] == done
+        stages = {(j.progress or {}).get("stage") for j in seen}
+        job = call(f"{base}/finetune")
         time.sleep(1)
         stop.set()
         asker.join()
@@ -117,6 +116,9 @@ def test_captures_a_job_its_report_and_its_swap_under_continuous_requests(zsg, t
         assert all(code == 200 for code, _ in answers), [a for a in answers if a[0] != 200]
         assert answers[0][1] == old and answers[-1][1] == job["new_model"] != old
         assert call(f"{base}/info")["model"] == job["new_model"]
+        # Back, and forth again by name, through the client.
+        assert client.rollback().model == old
+        assert client.reload(job["progress"]["report"]["bundle"]).model == job["new_model"]
     finally:
         p.terminate()
         p.wait(timeout=10)

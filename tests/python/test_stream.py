@@ -22,6 +22,7 @@ from conftest import ROOT, run
 FIXTURE = ROOT / "target" / "fixture-bundle"
 sys.path.insert(0, str(ROOT / "examples"))
 import stream_client  # noqa: E402
+from zsg_client.stream import frame_message  # noqa: E402
 
 
 def start(zsg, *extra: str):
@@ -255,9 +256,8 @@ def test_a_client_that_sends_frames_but_never_reads_loses_its_slot_after_the_wri
                 await websockets.connect(f"ws://{addr}/ws")  # the one slot is taken
             start_t, freed_after = loop.time(), None
             for i in range(2000):  # it keeps sending: frames must not keep the slot either
-                rgb, rc, depth, dc, w, h = frames[i % len(frames)]
                 try:
-                    await asyncio.wait_for(stalled.send(stream_client.frame_message(i, rgb, rc, depth, dc, w, h)), 1)
+                    await asyncio.wait_for(stalled.send(frame_message(i, frames[i % len(frames)])), 1)
                 except (TimeoutError, websockets.ConnectionClosed):
                     pass
                 await asyncio.sleep(1 / 60)
@@ -312,9 +312,8 @@ def test_a_raw_client_that_never_reads_nor_closes_gives_its_slot_back_within_the
         began = last_frame = time.monotonic()
         i = 0
         while last_frame - began < 3:
-            rgb, rc, depth, dc, w, h = frames[i % len(frames)]
             try:
-                stalled.sendall(masked(2, stream_client.frame_message(i, rgb, rc, depth, dc, w, h)))
+                stalled.sendall(masked(2, frame_message(i, frames[i % len(frames)])))
             except (TimeoutError, OSError):
                 break  # the server has stopped reading it, or dropped it
             last_frame, i = time.monotonic(), i + 1
@@ -327,8 +326,7 @@ def test_a_raw_client_that_never_reads_nor_closes_gives_its_slot_back_within_the
                         assert json.loads(await asyncio.wait_for(ws.recv(), 5))["type"] == "hello"
                         await ws.send(json.dumps({"type": "config", "query": "the red mug"}))
                         assert json.loads(await asyncio.wait_for(ws.recv(), 5))["type"] == "config"
-                        rgb, rc, *_ = frames[0]
-                        await ws.send(stream_client.frame_message(0, rgb, rc, b"", 0))
+                        await ws.send(frame_message(0, frames[0][0]))
                         result = json.loads(await asyncio.wait_for(ws.recv(), 10))
                         assert result["type"] == "result", result
                         return time.monotonic() - last_frame
@@ -395,8 +393,7 @@ def test_each_result_announcing_a_ply_is_followed_by_it_even_when_the_reader_sta
 
             reader = asyncio.create_task(read_slowly())
             for i in range(240):
-                rgb, rc, depth, dc, w, h = frames[i % len(frames)]
-                await ws.send(stream_client.frame_message(i, rgb, rc, depth, dc, w, h))
+                await ws.send(frame_message(i, frames[i % len(frames)]))
                 await asyncio.sleep(1 / 60)
             await reader
         results = 0

@@ -35,6 +35,8 @@ class Result:
     skipped: int
     answer: Answer
     cloud: tuple[np.ndarray, np.ndarray] | None = None
+    # The result's JSON as the server sent it (the answer's fields, without the frame's).
+    raw: dict[str, Any] | None = None
 
 
 @dataclass(frozen=True)
@@ -64,8 +66,15 @@ Event = Result | Notice | StreamError
 Frame = np.ndarray | bytes | tuple[np.ndarray | bytes, np.ndarray | bytes]
 
 
+def encode_frame(frame_id: int, rgb: bytes, rgb_code: int, depth: bytes, depth_code: int, width: int = 0, height: int = 0) -> bytes:
+    """A frame message from its payloads and the protocol's codes (RGB: 0 JPEG, 1 PNG, 2 raw;
+    depth: 0 none, 1 16-bit PNG, 2 raw u16), as the 36-byte little-endian header says them."""
+    header = MAGIC + struct.pack("<BBBBQQHHII", VERSION, rgb_code, depth_code, 0, frame_id, time.time_ns() // 1000, width, height, len(rgb), len(depth))
+    return header + rgb + depth
+
+
 def frame_message(frame_id: int, frame: Frame) -> bytes:
-    """The 36-byte header and the payloads of one frame."""
+    """The message of one frame, its encodings read off what it is."""
     rgb, depth = frame if isinstance(frame, tuple) else (frame, None)
     w = h = 0
     if isinstance(rgb, np.ndarray):
@@ -81,8 +90,7 @@ def frame_message(frame_id: int, frame: Frame) -> bytes:
         depth_code, depth_data = 1, depth_bytes(depth)[0]
     else:
         depth_code, depth_data = 1, depth
-    header = MAGIC + struct.pack("<BBBBQQHHII", VERSION, rgb_code, depth_code, 0, frame_id, time.time_ns() // 1000, w, h, len(rgb_bytes), len(depth_data))
-    return header + rgb_bytes + depth_data
+    return encode_frame(frame_id, rgb_bytes, rgb_code, depth_data, depth_code, w, h)
 
 
 class Stream:
@@ -136,6 +144,12 @@ class Stream:
                 return m
             if m["type"] == "error":
                 raise error(422, m["error_type"], m["error"])
+
+    def ask(self, query: str) -> None:
+        """Sets the query; in `on_query` mode, grounds the newest frame with it (its `config`
+        echo updates `config`, its result comes from `send`). Callable from the frames' iterable."""
+        assert self.ws is not None, "use the stream as a context manager"
+        self.ws.send(json.dumps({"type": "query", "query": query}))
 
     def _reopen(self) -> bool:
         for attempt in range(self.reconnects):
@@ -209,7 +223,7 @@ class Stream:
             if kind == "result":
                 head = {k: m.pop(k) for k in ("frame_id", "timestamp_us", "latency_ms", "skipped")}
                 wants_ply = m.pop("ply", False)
-                result = Result(**head, answer=from_json(Answer, m))
+                result = Result(**head, answer=from_json(Answer, m), raw=m)
                 if wants_ply:
                     expect_ply = result
                     continue
@@ -224,4 +238,4 @@ class Stream:
                 self.config = m
 
 
-__all__ = ["Event", "Frame", "Notice", "Result", "Stream", "StreamError", "frame_message"]
+__all__ = ["Event", "Frame", "Notice", "Result", "Stream", "StreamError", "encode_frame", "frame_message"]
