@@ -272,3 +272,11 @@ def test_the_readmes_python_examples_run_as_written(server, scenes) -> None:
     exec(compile(code, "README.md (From Python)", "exec"), space)
     assert space["a"].found and space["a"].route == "zsg_network"
     assert space["cloud"] is not None and space["xyz"].shape[1] == 3
+
+
+def test_each_error_type_has_its_own_exception_class_under_zsg_error() -> None:
+    classes = {t: type(errors.error(400, t, "m")) for t in errors.ERROR_TYPES}
+    assert len(set(classes.values())) == len(errors.ERROR_TYPES)
+    for t, cls in classes.items():
+        assert issubclass(cls, zsg_client.ZsgError) and cls.error_type == t and cls is getattr(errors, cls.__name__)
+    assert errors.QueueFull is classes["queue_full"] and type(errors.error(500, "something_new", "m")) is zsg_client.ZsgError
