@@ -216,8 +216,8 @@ first box is the box around all of them, with `objects` listing each one's box a
     )
     sheet = f"{s['right_found'] + s['absent_not_found']} of its {s['present'] + s['absent']} queries right ({s['right_found']} of {s['present']} present objects, {s['absent_not_found']} of {s['absent']}\nabsent ones)"
 
-    def full(label: str, r: dict, absent: bool = True) -> str:
-        na = f"{pct(r['absent_not_found'], r['absent'])}" if absent and r["absent"] else "—"
+    def full(label: str, r: dict) -> str:
+        na = pct(r["absent_not_found"], r["absent"]) if r["absent"] else "—"
         return f"| {label} | {pct(r['right_found'], r['present'])} | {pct(r['right_any'], r['present'])} | {pct(r['wrong_found'], r['found'])} | {na} |"
 
     routes_table = "\n".join(

@@ -1,6 +1,7 @@
 //! Which part of a bundle answers a phrase, and its answer: on a frame the gate calls a render,
 //! or for a bundle without the composed route, the ZSG network; on a photograph, the composed
-//! route when the phrase's noun maps to detector classes, else nothing can be found for it.
+//! route when the phrase's noun maps to detector classes, else nothing can be found for it. A
+//! phrase whose noun the bundle cannot read at all is never found, whichever part would take it.
 
 use crate::compose::{Bank, CandidateFeatures, Route, Scene};
 use crate::frame::RgbFrame;
