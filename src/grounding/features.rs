@@ -30,11 +30,7 @@ impl FrameKey {
     /// The key of `frame` for `model` (hashing its pixels: run it off the async runtime).
     pub(crate) fn of(model: &str, frame: &RgbFrame) -> Self {
         let mut h = std::collections::hash_map::DefaultHasher::new();
-        for chunk in frame.pixels.chunks(8) {
-            let mut word = [0u8; 8];
-            word[..chunk.len()].copy_from_slice(chunk);
-            h.write_u64(u64::from_le_bytes(word));
-        }
+        h.write(&frame.pixels);
         Self { model: model.to_string(), size: (frame.width, frame.height), hash: h.finish() }
     }
 }

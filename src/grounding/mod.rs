@@ -280,9 +280,8 @@ impl Grounder {
         let timeout_ms = self.timeout.as_millis() as u64;
         let (m, pixels, (w, h)) = (model.clone(), frame.pixels.clone(), (frame.width as usize, frame.height as usize));
         let trunk_image = self.cpu.run_by(deadline, move || m.preprocessor.trunk_image(&pixels, w, h)).await?.ok_or(BatchError::Timeout { timeout_ms })?;
-        let p = &model.preprocessor;
-        // The network runs beside the trunk in every batch: it is given a blank frame and word.
-        let input = ModelInput { image: vec![0f32; 3 * p.width * p.height], qvec: vec![0f32; p.words.dim], detector_image: None, trunk_image };
+        // No network image: the batch runs the trunk alone for this item.
+        let input = ModelInput { image: Vec::new(), qvec: Vec::new(), detector_image: None, trunk_image };
         let done = model.batcher.infer(input, deadline, timeout_ms).await?;
         let Some(tokens) = done.output.tokens.as_deref() else { return Ok(None) };
         let fractions = [xyxy[0] / w as f32, xyxy[1] / h as f32, xyxy[2] / w as f32, xyxy[3] / h as f32];

@@ -70,6 +70,12 @@ def _form(
     return data, files
 
 
+def _form_of(image: Image, query: str | Sequence[str], depth: Image | None, options: dict[str, Any]) -> tuple[dict[str, Any], list[tuple[str, tuple[str, bytes]]]]:
+    """`_form` with the depth and colour options taken out of `options`, the rest sent as fields."""
+    named = {k: options.pop(k, None) for k in ("intrinsics", "camera_info", "depth_scale", "channel_order")}
+    return _form(image, query, depth, named["intrinsics"], named["camera_info"], named["depth_scale"], named["channel_order"], **options)
+
+
 def _answer(body: Any) -> Answer | list[Answer]:
     if "answers" in body:
         return [from_json(Answer, a) for a in body["answers"]]
@@ -180,14 +186,12 @@ class Client(_Base):
     def ground_with_cloud(self, image: Image, query: str, depth: Image, **options: Any) -> tuple[Answer, tuple[np.ndarray, np.ndarray] | None]:
         """The answer and the best box's points (N×3 float32) and colours (N×3 uint8) in one
         request (`format=multipart`); None for the cloud when nothing was found or it has no points."""
-        channel_order = options.pop("channel_order", None)
-        data, files = _form(image, query, depth, options.pop("intrinsics", None), options.pop("camera_info", None), options.pop("depth_scale", None), channel_order, **options)
+        data, files = _form_of(image, query, depth, options)
         return _parts(self._send(Request("POST", "/ground", params={"format": "multipart"}, data=data, files=files)))
 
     def cloud_points(self, image: Image, query: str, depth: Image, *, box: int = 0, **options: Any) -> tuple[np.ndarray, np.ndarray]:
         """Box `box`'s points and colours as arrays (`format=ply`)."""
-        channel_order = options.pop("channel_order", None)
-        data, files = _form(image, query, depth, options.pop("intrinsics", None), options.pop("camera_info", None), options.pop("depth_scale", None), channel_order, **options)
+        data, files = _form_of(image, query, depth, options)
         return ply.read(self._send(Request("POST", "/ground", params={"format": "ply", "box": str(box)}, data=data, files=files)).content)
 
     def info(self) -> dict[str, Any]:
@@ -276,14 +280,12 @@ class AsyncClient(_Base):
 
     async def ground(self, image: Image, query: str | Sequence[str], **options: Any) -> Answer | list[Answer]:
         """As `Client.ground`."""
-        channel_order = options.pop("channel_order", None)
-        data, files = _form(image, query, options.pop("depth", None), options.pop("intrinsics", None), options.pop("camera_info", None), options.pop("depth_scale", None), channel_order, **options)
+        data, files = _form_of(image, query, options.pop("depth", None), options)
         return _answer((await self._send(Request("POST", "/ground", data=data, files=files))).json())
 
     async def ground_with_cloud(self, image: Image, query: str, depth: Image, **options: Any) -> tuple[Answer, tuple[np.ndarray, np.ndarray] | None]:
         """As `Client.ground_with_cloud`."""
-        channel_order = options.pop("channel_order", None)
-        data, files = _form(image, query, depth, options.pop("intrinsics", None), options.pop("camera_info", None), options.pop("depth_scale", None), channel_order, **options)
+        data, files = _form_of(image, query, depth, options)
         return _parts(await self._send(Request("POST", "/ground", params={"format": "multipart"}, data=data, files=files)))
 
     async def info(self) -> dict[str, Any]:
