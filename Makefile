@@ -50,12 +50,16 @@ haproxy:
 container-test: build ort trunk
 	tools/container/test.sh
 
-# ROS 1 from Debian for the bridge (ros/zsg_ros), run by Debian's own Python (the one rospy is
-# built for): installed when missing, as Chromium is.
-ROS_PYTHON := /usr/bin/python3
+# ROS 1 from Debian for the bridge (ros/zsg_ros): installed when missing, as Chromium is. The
+# bridge runs on Debian's own Python (the one rospy is built for) in a venv that sees the system's
+# packages and adds the Python client's (ros/zsg_ros/requirements.txt), keyed by that lock's hash.
+ROS_SYSTEM_PYTHON := /usr/bin/python3
+ROS_LOCK := ros/zsg_ros/requirements.txt
+ROS_VENV := $(CACHE)/venv-ros-$(shell sha256sum $(ROS_LOCK) | cut -c1-16)
+ROS_PYTHON := $(ROS_VENV)/bin/python
 ROS_DEBS := ros-core python3-rospy python3-actionlib python3-message-filters python3-sensor-msgs python3-geometry-msgs \
 	python3-std-msgs python3-actionlib-msgs python3-genpy libactionlib-msgs-dev ros-sensor-msgs ros-geometry-msgs ros-std-msgs \
-	ros-actionlib-msgs python3-websocket python3-numpy python3-opencv python3-pytest
+	ros-actionlib-msgs python3-venv python3-numpy python3-opencv python3-pytest
 ROS_OUT := target/ros/python
 ros-deps:
 	@missing=$$(for p in $(ROS_DEBS); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null | grep -q "install ok installed" || echo $$p; done); \
@@ -63,19 +67,25 @@ ros-deps:
 		$$SUDO apt-get update -qq && $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$missing \
 		|| { echo "install ROS 1 for the bridge: sudo apt-get install $$missing"; exit 1; }; }
 
+$(ROS_VENV)/.ok: $(ROS_LOCK) | ros-deps
+	@mkdir -p $(CACHE)
+	$(ROS_SYSTEM_PYTHON) -m venv --system-site-packages $(ROS_VENV)
+	$(ROS_PYTHON) -m pip install --quiet --disable-pip-version-check -r $(ROS_LOCK)
+	touch $@
+
 # The Ground action's message classes, as catkin would generate them (without a workspace).
 ros-msgs: ros-deps
 	rm -rf $(ROS_OUT) target/ros/msg && mkdir -p $(ROS_OUT)/zsg_ros/msg target/ros/msg
-	$(ROS_PYTHON) /usr/lib/actionlib_msgs/genaction.py -o target/ros/msg ros/zsg_ros/action/Ground.action
-	for f in target/ros/msg/*.msg; do $(ROS_PYTHON) /usr/lib/genpy/genmsg_py.py -p zsg_ros -o $(ROS_OUT)/zsg_ros/msg \
+	$(ROS_SYSTEM_PYTHON) /usr/lib/actionlib_msgs/genaction.py -o target/ros/msg ros/zsg_ros/action/Ground.action
+	for f in target/ros/msg/*.msg; do $(ROS_SYSTEM_PYTHON) /usr/lib/genpy/genmsg_py.py -p zsg_ros -o $(ROS_OUT)/zsg_ros/msg \
 		-Izsg_ros:target/ros/msg -Istd_msgs:/usr/share/std_msgs/msg -Isensor_msgs:/usr/share/sensor_msgs/msg \
 		-Igeometry_msgs:/usr/share/geometry_msgs/msg -Iactionlib_msgs:/usr/share/actionlib_msgs/msg $$f || exit 1; done
-	$(ROS_PYTHON) /usr/lib/genpy/genmsg_py.py --initpy -p zsg_ros -o $(ROS_OUT)/zsg_ros/msg
+	$(ROS_SYSTEM_PYTHON) /usr/lib/genpy/genmsg_py.py --initpy -p zsg_ros -o $(ROS_OUT)/zsg_ros/msg
 	cp ros/zsg_ros/src/zsg_ros/__init__.py $(ROS_OUT)/zsg_ros/__init__.py
 
 # The bridge's tests: conversions, and the node against a real roscore and zsg serve.
-ros-test: build ort trunk ros-msgs
-	PYTHONPATH=$(CURDIR)/ros/zsg_ros/src:$(CURDIR)/$(ROS_OUT) ZSG_BIN=$(CURDIR)/target/release/zsg $(ROS_PYTHON) -m pytest -q -s -p no:cacheprovider -W ignore::DeprecationWarning ros/zsg_ros/test
+ros-test: build ort trunk ros-msgs $(ROS_VENV)/.ok
+	PYTHONPATH=$(CURDIR)/ros/zsg_ros/src:$(CURDIR)/$(ROS_OUT):$(CURDIR)/clients/python/src ZSG_BIN=$(CURDIR)/target/release/zsg $(ROS_PYTHON) -m pytest -q -s -p no:cacheprovider -W ignore::DeprecationWarning ros/zsg_ros/test
 
 $(TEST_VENV)/.ok: $(TEST_LOCK)
 	@mkdir -p $(CACHE)

@@ -21,6 +21,7 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-websocket</exec_depend>
+  <!-- The Python client of zsg-serve (clients/python: httpx, websockets >= 12) has no rosdep key:
+       pip install ./clients/python into the Python that runs rospy (a venv with its system site packages). -->
   <exec_depend>python3-opencv</exec_depend>
 </package>

@@ -224,6 +224,50 @@ def test_the_stream_reopens_after_a_server_restart_and_says_so(zsg, scenes) -> N
             q.wait()
 
 
+def test_live_answers_each_phrase_on_the_newest_frame_and_fails_a_bad_one(server, scenes) -> None:
+    frames = [cv2.cvtColor(cv2.imread(str(p), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB) for p in sorted((scenes / "rgb").glob("*.png"))]
+    seen: list[tuple[zsg_client.Result, zsg_client.Pending | None]] = []
+    with zsg_client.Client(server).live(lambda r, p: seen.append((r, p)), top_k=2) as live:
+        # A burst faster than the server answers: only the newest frame waiting is sent.
+        for i in range(60):
+            live.send_frame(frames[i % len(frames)], frame_id=100 + i, timestamp_us=5_000_000 + i)
+        time.sleep(0.5)
+        pending = live.ask("the red mug")
+        assert pending.wait(10) and pending.error is None, pending.error
+        result = pending.result
+        assert result is not None and result.frame_id == 159 and result.timestamp_us == 5_000_059, (result.frame_id, result.timestamp_us)
+        assert result.answer.query == "the red mug" and len(result.answer.boxes) <= 2 and result.raw["type"] == "result"
+        assert seen[-1] == (result, pending)
+        with zsg_client.Client(server) as c:
+            assert c.ground(frames[159 % len(frames)], "the red mug", channel_order="rgb", top_k=2).boxes == result.answer.boxes
+        # A phrase of its own top_k, then a phrase the server refuses: its error, as its exception.
+        one = live.ask("the blue cup", top_k=1)
+        bad = live.ask("x" * 5000)
+        assert one.wait(10) and one.result is not None and len(one.result.answer.boxes) <= 1
+        assert bad.wait(10) and bad.result is None and isinstance(bad.error, errors.QueryTooLong), bad.error
+        waiting = live.ask("the red mug")
+    assert waiting.wait(1) and (waiting.result is not None or isinstance(waiting.error, errors.ZsgError)), "close finishes what waits"
+
+
+def test_live_fails_a_phrase_the_server_never_answers_within_its_timeout() -> None:
+    from websockets.sync.server import serve
+
+    def mute(ws) -> None:
+        ws.send(json.dumps({"type": "hello", "model": "mute"}))
+        for _ in ws:
+            pass
+
+    with serve(mute, "127.0.0.1", 0) as srv:
+        threading.Thread(target=srv.serve_forever, daemon=True).start()
+        port = srv.socket.getsockname()[1]
+        with zsg_client.Client(f"http://127.0.0.1:{port}").live(lambda r, p: None, timeout=0.5) as live:
+            live.send_frame(b"\xff\xd8 a frame")
+            pending = live.ask("the mug")
+            assert pending.wait(5) and isinstance(pending.error, errors.Timeout) and "within 0.5 s" in pending.error.message
+            assert live.model == "mute"
+        srv.shutdown()
+
+
 def test_captures_and_the_model_routes(server, scenes) -> None:
     image = scenes / "rgb" / "000001.png"
     with zsg_client.Client(server) as c:

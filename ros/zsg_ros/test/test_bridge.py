@@ -11,6 +11,7 @@ import os
 import signal
 import socket
 import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -168,6 +169,8 @@ def test_the_bridge_answers_captions_and_goals_as_post_ground_does_and_survives_
     import actionlib
     import rospy
     from std_msgs.msg import String
+    from zsg_client import ply
+    from zsg_client.models import Box, from_json
     from zsg_ros import wire
     from zsg_ros.msg import GroundAction, GroundGoal
 
@@ -190,7 +193,7 @@ def test_the_bridge_answers_captions_and_goals_as_post_ground_does_and_survives_
         assert query is not None, "no phrase has clouds in two scenes"
         env = dict(ros, PYTHONPATH=os.environ.get("PYTHONPATH", ""))
         remaps = ["image:=/camera/rgb/image_raw", "depth:=/camera/depth_registered/image_raw", "camera_info:=/camera/depth_registered/camera_info", "caption:=/zsg/caption"]
-        node = subprocess.Popen(["/usr/bin/python3", str(NODE), f"_server:=ws://127.0.0.1:{port}/ws", "__name:=zsg_bridge", *remaps], env=env, start_new_session=True)
+        node = subprocess.Popen([sys.executable, str(NODE), f"_server:=ws://127.0.0.1:{port}/ws", "__name:=zsg_bridge", *remaps], env=env, start_new_session=True)
         listener = Listener()
         player = Player(played)
         caption = rospy.Publisher("/zsg/caption", String, queue_size=10)
@@ -214,12 +217,12 @@ def test_the_bridge_answers_captions_and_goals_as_post_ground_does_and_survives_
             assert len(result["boxes"]) == len(api["boxes"])
             for got, want in zip(result["boxes"], api["boxes"]):
                 assert all(abs(got[c] - want[c]) < 1e-3 for c in ("x1", "y1", "x2", "y2", "score")), (got, want)
-            ply = wire.parse_ply(post_ground(base, scene["rgb_path"], scene["depth_path"], scene["k"], result["query"], "ply"))
+            want_xyz, want_rgb = ply.read(post_ground(base, scene["rgb_path"], scene["depth_path"], scene["k"], result["query"], "ply"))
             assert cloud_msg.header.stamp.to_nsec() // 1000 == result["timestamp_us"], "the cloud carries the depth frame's stamp"
             assert cloud_msg.header.frame_id == "camera_depth_optical_frame"
-            points = wire.read_cloud_bytes(bytes(cloud_msg.data), cloud_msg.width)
-            assert cloud_msg.width == len(ply.xyz) > 0
-            assert np.abs(points.xyz - ply.xyz).max() <= 1e-6 and np.array_equal(points.rgb, ply.rgb)
+            xyz, rgb = wire.read_cloud_bytes(bytes(cloud_msg.data), cloud_msg.width)
+            assert cloud_msg.width == len(want_xyz) > 0
+            assert np.abs(xyz - want_xyz).max() <= 1e-6 and np.array_equal(rgb, want_rgb)
             return api
 
         def same_box(pose, extent, box: dict) -> None:
@@ -236,7 +239,7 @@ def test_the_bridge_answers_captions_and_goals_as_post_ground_does_and_survives_
         # ~pose and ~extent are the HTTP answer's oriented box on the same frame.
         same_box(listener.wait("pose", 1)[0][1], listener.wait("extent", 1)[0][1], api["boxes"][0]["cloud"]["oriented_box"])
         roi = listener.wait("roi", 1)[0][1]
-        assert (roi.x_offset, roi.y_offset, roi.width, roi.height) == wire.roi(first["boxes"][0], 640, 480)
+        assert (roi.x_offset, roi.y_offset, roi.width, roi.height) == wire.roi(from_json(Box, first["boxes"][0]), 640, 480)
         centroid = listener.wait("centroid", 1)[0][1]
         assert np.allclose([centroid.point.x, centroid.point.y, centroid.point.z], first["boxes"][0]["cloud"]["centroid"], atol=1e-6)
         assert listener.wait("annotated", 1)[0][1].encoding == "rgb8"

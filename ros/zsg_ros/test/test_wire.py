@@ -1,5 +1,5 @@
-"""The bridge's conversions, without a ROS master: images to frame payloads, the frame header,
-PLY to PointCloud2 data and back, boxes to regions and onto the annotated image."""
+"""The bridge's conversions, without a ROS master: images to arrays, the frame the client sends
+for them, PLY to PointCloud2 data and back, boxes to regions and onto the annotated image."""
 
 from __future__ import annotations
 
@@ -8,6 +8,9 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from zsg_client import ply
+from zsg_client.models import Box, OrientedBox
+from zsg_client.stream import frame_message
 from zsg_ros import wire
 
 
@@ -40,13 +43,20 @@ def test_depth_follows_rep_118_millimetres_as_they_are_metres_converted_and_bad_
         wire.depth_units(image(mm, "8UC1"))
 
 
-def test_the_frame_header_is_the_protocol_s_36_bytes() -> None:
-    msg = wire.frame_message(7, 1_700_000_000_000_000, wire.RGB_RAW, b"\x01" * 12, 2, 2, b"\x02" * 8)
-    magic, version, rgb, depth, _, fid, ts, w, h, nr, nd = struct.unpack("<4sBBBBQQHHII", msg[:36])
-    assert (magic, version, rgb, depth, fid, ts, w, h, nr, nd) == (b"ZSGF", 1, 2, 2, 7, 1_700_000_000_000_000, 2, 2, 12, 8)
-    assert msg[36:] == b"\x01" * 12 + b"\x02" * 8
-    assert wire.frame_message(1, 0, wire.RGB_JPEG, b"jpg", 0, 0)[6] == wire.DEPTH_NONE
-    assert wire.compressed_code("rgb8; jpeg compressed bgr8") == wire.RGB_JPEG and wire.compressed_code("png") == wire.RGB_PNG
+def test_the_frame_the_bridge_sends_carries_its_stamp_and_raw_depth_of_its_size_only() -> None:
+    rgb, mm = np.full((2, 3, 3), 1, np.uint8), np.full((2, 3), 2, np.uint16)
+    msg = frame_message(7, (rgb, mm), timestamp_us=1_700_000_000_000_000)
+    magic, version, rgb_code, depth_code, _, fid, ts, w, h, nr, nd = struct.unpack("<4sBBBBQQHHII", msg[:36])
+    assert (magic, version, rgb_code, depth_code, fid, ts, w, h, nr, nd) == (b"ZSGF", 1, 2, 2, 7, 1_700_000_000_000_000, 3, 2, 18, 12)
+    assert msg[36:] == b"\x01" * 18 + b"\x02\x00" * 6
+    # Depth of another size than the colour frame goes as a 16-bit PNG (the server scales it).
+    other = frame_message(8, (rgb, np.zeros((4, 6), np.uint16)))
+    assert other[5:7] == bytes([2, 1]) and other[36 + 18 : 36 + 22] == b"\x89PNG"
+    assert frame_message(1, b"\xff\xd8jpeg")[5:7] == bytes([0, 0])
+    wire.check_compressed("rgb8; jpeg compressed bgr8")
+    wire.check_compressed("png")
+    with pytest.raises(wire.UnsupportedImage, match="neither JPEG nor PNG"):
+        wire.check_compressed("tiff")
 
 
 def test_a_ply_becomes_pointcloud2_data_whose_points_and_colours_read_back_exactly() -> None:
@@ -56,22 +66,18 @@ def test_a_ply_becomes_pointcloud2_data_whose_points_and_colours_read_back_exact
         b"ply\nformat binary_little_endian 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
     )
     body = b"".join(struct.pack("<fffBBB", *p, *c) for p, c in zip(pts.tolist(), cols.tolist()))
-    cloud = wire.parse_ply(header + body)
-    assert np.array_equal(cloud.xyz, pts) and np.array_equal(cloud.rgb, cols)
-    data = wire.cloud_bytes(cloud)
+    data = wire.cloud_bytes(*ply.read(header + body))
     assert len(data) == 2 * 16
-    back = wire.read_cloud_bytes(data, 2)
-    assert np.array_equal(back.xyz, pts) and np.array_equal(back.rgb, cols)
+    xyz, rgb = wire.read_cloud_bytes(data, 2)
+    assert np.array_equal(xyz, pts) and np.array_equal(rgb, cols)
     assert struct.unpack_from("<I", data, 12)[0] == 0xFF000A
-    with pytest.raises(ValueError, match="binary_little_endian"):
-        wire.parse_ply(header.replace(b"binary_little_endian", b"ascii") + body)
 
 
 def test_boxes_become_whole_pixel_regions_within_the_image_and_are_drawn() -> None:
-    assert wire.roi({"x1": 10.4, "y1": 5.6, "x2": 20.2, "y2": 9.0}, 640, 480) == (10, 5, 11, 4)
-    assert wire.roi({"x1": -3, "y1": 470.5, "x2": 700, "y2": 490}, 640, 480) == (0, 470, 640, 10)
+    assert wire.roi(Box(10.4, 5.6, 20.2, 9.0, 1.0), 640, 480) == (10, 5, 11, 4)
+    assert wire.roi(Box(-3, 470.5, 700, 490, 1.0), 640, 480) == (0, 470, 640, 10)
     frame = np.zeros((20, 30, 3), np.uint8)
-    out = wire.annotate(frame, [{"x1": 5, "y1": 4, "x2": 25, "y2": 16}])
+    out = wire.annotate(frame, [Box(5, 4, 25, 16, 1.0)])
     assert tuple(out[4, 10]) == wire.COLOURS[0] and tuple(out[10, 5]) == wire.COLOURS[0]
     assert tuple(out[10, 15]) == (0, 0, 0), "inside the box stays as it was"
     assert frame.sum() == 0, "the frame itself is not drawn on"
@@ -91,11 +97,11 @@ def test_an_oriented_box_becomes_a_pose_and_an_extent_and_none_is_nan() -> None:
     from zsg_ros.bridge import nan_pose, oriented_box
 
     header = Header(frame_id="camera_depth_optical_frame")
-    box = {"centre": [0.1, -0.05, 0.9], "extents": [0.2, 0.08, 0.12], "rotation": [0.0, 0.7071068, 0.0, 0.7071068]}
+    box = OrientedBox(centre=[0.1, -0.05, 0.9], extents=[0.2, 0.08, 0.12], rotation=[0.0, 0.7071068, 0.0, 0.7071068])
     pose, extent = oriented_box(header, box)
     p, q, v = pose.pose.position, pose.pose.orientation, extent.vector
-    assert np.allclose([p.x, p.y, p.z], box["centre"])
-    assert np.allclose([q.x, q.y, q.z, q.w], box["rotation"]) and np.allclose([v.x, v.y, v.z], box["extents"])
+    assert np.allclose([p.x, p.y, p.z], box.centre)
+    assert np.allclose([q.x, q.y, q.z, q.w], box.rotation) and np.allclose([v.x, v.y, v.z], box.extents)
     assert pose.header.frame_id == extent.header.frame_id == "camera_depth_optical_frame"
     none_pose, none_extent = nan_pose(header)
     assert all(np.isnan(x) for x in (none_pose.pose.position.z, none_pose.pose.orientation.w, none_extent.vector.y))

@@ -19,6 +19,7 @@ import numpy as np
 from . import ply
 from .errors import ZsgError, error
 from .images import ChannelOrder, Image, depth_bytes, image_bytes
+from .live import Live, Log, OnResult
 from .models import Answer, CapturedSample, CaptureList, JobStatus, ModelInfo, from_json
 from .stream import Stream
 
@@ -251,6 +252,16 @@ class Client(_Base):
         `settings` are the protocol's `config` fields (mode, top_k, clouds, channel_order, ...)."""
         key = self.api_key
         return Stream(self._stream_url(), {"Authorization": f"Bearer {key}"} if key else {}, dict(settings, query=query) if query else settings)
+
+    def live(self, on_result: OnResult, *, log: Log | None = None, timeout: float = 10.0, **settings: Any) -> Live:
+        """A stream kept open in the background for callback-driven code (`live.send_frame(frame)`
+        from the camera's callback, `live.ask("the mug").wait()` from anywhere); `on_result` gets
+        every result. In `on_query` mode (the default here) each phrase grounds the newest frame
+        once; in `continuous` mode every frame is grounded with the last phrase. Close it (or use
+        it as a context manager) when done."""
+        key = self.api_key
+        settings = {"mode": "on_query", **settings}
+        return Live(self._stream_url(), {"Authorization": f"Bearer {key}"} if key else {}, settings, on_result, log, timeout)
 
 
 class AsyncClient(_Base):

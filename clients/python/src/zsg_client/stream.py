@@ -35,8 +35,14 @@ class Result:
     skipped: int
     answer: Answer
     cloud: tuple[np.ndarray, np.ndarray] | None = None
-    # The result's JSON as the server sent it (the answer's fields, without the frame's).
+    # The result message as the server sent it.
     raw: dict[str, Any] | None = None
+
+
+def result_of(message: dict[str, Any]) -> Result:
+    """A `result` message read (its cloud, when it has one, comes in the next message)."""
+    head = {k: message[k] for k in ("frame_id", "timestamp_us", "latency_ms", "skipped")}
+    return Result(**head, answer=from_json(Answer, message), raw=message)
 
 
 @dataclass(frozen=True)
@@ -66,15 +72,18 @@ Event = Result | Notice | StreamError
 Frame = np.ndarray | bytes | tuple[np.ndarray | bytes, np.ndarray | bytes]
 
 
-def encode_frame(frame_id: int, rgb: bytes, rgb_code: int, depth: bytes, depth_code: int, width: int = 0, height: int = 0) -> bytes:
+def encode_frame(frame_id: int, rgb: bytes, rgb_code: int, depth: bytes, depth_code: int, width: int = 0, height: int = 0, timestamp_us: int | None = None) -> bytes:
     """A frame message from its payloads and the protocol's codes (RGB: 0 JPEG, 1 PNG, 2 raw;
-    depth: 0 none, 1 16-bit PNG, 2 raw u16), as the 36-byte little-endian header says them."""
-    header = MAGIC + struct.pack("<BBBBQQHHII", VERSION, rgb_code, depth_code, 0, frame_id, time.time_ns() // 1000, width, height, len(rgb), len(depth))
+    depth: 0 none, 1 16-bit PNG, 2 raw u16), as the 36-byte little-endian header says them; the
+    capture time is now unless given."""
+    stamp = time.time_ns() // 1000 if timestamp_us is None else timestamp_us
+    header = MAGIC + struct.pack("<BBBBQQHHII", VERSION, rgb_code, depth_code, 0, frame_id, stamp, width, height, len(rgb), len(depth))
     return header + rgb + depth
 
 
-def frame_message(frame_id: int, frame: Frame) -> bytes:
-    """The message of one frame, its encodings read off what it is."""
+def frame_message(frame_id: int, frame: Frame, timestamp_us: int | None = None) -> bytes:
+    """The message of one frame, its encodings read off what it is (depth goes raw beside a raw
+    frame of its own size, as a 16-bit PNG otherwise)."""
     rgb, depth = frame if isinstance(frame, tuple) else (frame, None)
     w = h = 0
     if isinstance(rgb, np.ndarray):
@@ -84,13 +93,13 @@ def frame_message(frame_id: int, frame: Frame) -> bytes:
         rgb_code, rgb_bytes = (1 if rgb[:4] == b"\x89PNG" else 0), rgb
     if depth is None:
         depth_code, depth_data = 0, b""
-    elif isinstance(depth, np.ndarray) and depth.dtype == np.uint16 and w:
+    elif isinstance(depth, np.ndarray) and depth.dtype == np.uint16 and depth.shape == (h, w) and w:
         depth_code, depth_data = 2, np.ascontiguousarray(depth, dtype="<u2").tobytes()
     elif isinstance(depth, np.ndarray):
         depth_code, depth_data = 1, depth_bytes(depth)[0]
     else:
         depth_code, depth_data = 1, depth
-    return encode_frame(frame_id, rgb_bytes, rgb_code, depth_data, depth_code, w, h)
+    return encode_frame(frame_id, rgb_bytes, rgb_code, depth_data, depth_code, w, h, timestamp_us)
 
 
 class Stream:
@@ -219,12 +228,10 @@ class Stream:
                         return
                 continue
             m = json.loads(msg)
-            kind = m.pop("type")
+            kind = m["type"]
             if kind == "result":
-                head = {k: m.pop(k) for k in ("frame_id", "timestamp_us", "latency_ms", "skipped")}
-                wants_ply = m.pop("ply", False)
-                result = Result(**head, answer=from_json(Answer, m), raw=m)
-                if wants_ply:
+                result = result_of(m)
+                if m.get("ply"):
                     expect_ply = result
                     continue
                 yield result
@@ -238,4 +245,4 @@ class Stream:
                 self.config = m
 
 
-__all__ = ["Event", "Frame", "Notice", "Result", "Stream", "StreamError", "encode_frame", "frame_message"]
+__all__ = ["Event", "Frame", "Notice", "Result", "Stream", "StreamError", "encode_frame", "frame_message", "result_of"]

@@ -5,7 +5,8 @@ Subscribes (remap them in the launch file) to `image` (`sensor_msgs/Image`, or
 `sensor_msgs/CompressedImage` with `~compressed`), `depth` (`sensor_msgs/Image`, 16UC1 mm or
 32FC1 m, registered to the colour image) and `camera_info` (the depth camera's), synchronised
 by approximate time, and to `caption` (`std_msgs/String`). Every synchronised frame goes to
-zsg-serve over one WebSocket stream (`zsg_ros.link`: newest frame only, reconnecting). In
+zsg-serve over one WebSocket stream (the Python client's `zsg_client.Live`: newest frame only,
+reconnecting). In
 `on_query` mode (the default, the paper's) a caption grounds the newest frame; in `continuous`
 mode every frame is grounded with the last caption. Each answer is published on `~result`
 (the answer as JSON), `~roi` (the best box), `~annotated` (the frame with its boxes), `~cloud`
@@ -28,9 +29,11 @@ import rospy
 from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2, PointField, RegionOfInterest
 from std_msgs.msg import String
+from zsg_client import models
+from zsg_client.live import Live, Pending
+from zsg_client.stream import Frame, Result
 
 from zsg_ros import wire
-from zsg_ros.link import Link, Request
 from zsg_ros.msg import GroundAction, GroundFeedback, GroundResult
 
 # Frames kept for publishing their answers (headers, pixels): a few seconds at 30 Hz.
@@ -52,13 +55,13 @@ def nan_pose(header) -> tuple[PoseStamped, Vector3Stamped]:
     return pose, extent
 
 
-def oriented_box(header, box: dict) -> tuple[PoseStamped, Vector3Stamped]:
+def oriented_box(header, box: models.OrientedBox) -> tuple[PoseStamped, Vector3Stamped]:
     """zsg-serve's `oriented_box` (centre, rotation as x y z w, extents) as ROS messages."""
     pose, extent = PoseStamped(header=header), Vector3Stamped(header=header)
     o, q, v = pose.pose.position, pose.pose.orientation, extent.vector
-    o.x, o.y, o.z = (float(c) for c in box["centre"])
-    q.x, q.y, q.z, q.w = (float(c) for c in box["rotation"])
-    v.x, v.y, v.z = (float(c) for c in box["extents"])
+    o.x, o.y, o.z = (float(c) for c in box.centre)
+    q.x, q.y, q.z, q.w = (float(c) for c in box.rotation)
+    v.x, v.y, v.z = (float(c) for c in box.extents)
     return pose, extent
 
 
@@ -117,7 +120,8 @@ class Bridge:
         self.pub_centroid = rospy.Publisher("~centroid", PointStamped, queue_size=10)
         self.pub_pose = rospy.Publisher("~pose", PoseStamped, queue_size=10)
         self.pub_extent = rospy.Publisher("~extent", Vector3Stamped, queue_size=10)
-        self.link = Link(self.server, rospy.get_param("~api_key", "") or None, settings, self.on_result, self.log, self.timeout_s)
+        key = rospy.get_param("~api_key", "") or None
+        self.link = Live(self.server, {"Authorization": f"Bearer {key}"} if key else {}, settings, self.on_result, self.log, self.timeout_s)
         rospy.on_shutdown(self.link.close)
         image_type = CompressedImage if self.compressed else Image
         image_topic = "image/compressed" if self.compressed else "image"
@@ -140,7 +144,7 @@ class Bridge:
 
     def on_frame(self, image, depth: Image | None = None, info: CameraInfo | None = None) -> None:
         try:
-            message, sent = self.encode(image, depth)
+            frame, sent = self.encode(image, depth)
         except wire.UnsupportedImage as e:
             rospy.logwarn_throttle(10, f"zsg_bridge: frame not sent: {e}")
             return
@@ -155,35 +159,28 @@ class Bridge:
             self.frames[fid] = sent
             while len(self.frames) > KEEP_FRAMES:
                 self.frames.popitem(last=False)
-        self.link.send_frame(wire.frame_message(fid, image.header.stamp.to_nsec() // 1000, *message))
+        self.link.send_frame(frame, frame_id=fid, timestamp_us=image.header.stamp.to_nsec() // 1000)
 
-    def encode(self, image, depth: Image | None) -> tuple[tuple, Sent]:
-        """The frame message's fields after its id and stamp, and what is kept of the frame."""
+    def encode(self, image, depth: Image | None) -> tuple[Frame, Sent]:
+        """The frame as the client sends it (colour raw or encoded, depth in millimetres), and what
+        is kept of it."""
         if self.compressed:
-            rgb, code, (w, h), pixels, compressed = bytes(image.data), wire.compressed_code(image.format), (0, 0), None, bytes(image.data)
+            wire.check_compressed(image.format)
+            pixels, compressed = None, bytes(image.data)
+            rgb: np.ndarray | bytes = compressed
         else:
-            pixels = wire.rgb_pixels(image)
-            h, w = pixels.shape[:2]
-            code, rgb, compressed = self.encode_rgb(pixels)
-        depth_bytes, depth_code = b"", wire.DEPTH_NONE
-        if depth is not None:
-            units, _ = wire.depth_units(depth)
-            if code == wire.RGB_RAW and units.shape == (h, w):
-                depth_bytes, depth_code = units.tobytes(), wire.DEPTH_RAW16
-            else:
-                depth_bytes, depth_code = png16(units), wire.DEPTH_PNG16
+            pixels, compressed = wire.rgb_pixels(image), None
+            rgb = pixels if self.rgb_encoding == "raw" else self.encode_rgb(pixels)
         sent = Sent(image.header, depth.header if depth is not None else None, pixels, compressed)
-        return (code, rgb, w, h, depth_bytes, depth_code), sent
+        return (rgb, wire.depth_units(depth)[0]) if depth is not None else rgb, sent
 
-    def encode_rgb(self, pixels: np.ndarray) -> tuple[int, bytes, bytes | None]:
-        if self.rgb_encoding == "raw":
-            return wire.RGB_RAW, pixels.tobytes(), None
+    def encode_rgb(self, pixels: np.ndarray) -> bytes:
         import cv2  # only for jpeg / png sending
 
         ok, buf = cv2.imencode(".jpg" if self.rgb_encoding == "jpeg" else ".png", pixels[:, :, ::-1])
         if not ok:
             raise wire.UnsupportedImage("the frame could not be encoded")
-        return (wire.RGB_JPEG if self.rgb_encoding == "jpeg" else wire.RGB_PNG), buf.tobytes(), None
+        return buf.tobytes()
 
     # ------------------------------------------------------------------ phrases in
 
@@ -192,17 +189,17 @@ class Bridge:
             self.link.ask(msg.data)
 
     def on_goal(self, goal) -> None:
-        req = self.link.ask(goal.phrase, goal.top_k or None)
+        pending = self.link.ask(goal.phrase, goal.top_k or None)
         self.action.publish_feedback(GroundFeedback(state="sent"))
-        while not req.done.wait(0.05):
+        while not pending.wait(0.05):
             if self.action.is_preempt_requested() or rospy.is_shutdown():
                 self.action.set_preempted(text="preempted before zsg-serve answered")
                 return
-        if req.error is not None or req.result is None:
-            self.action.set_aborted(text=req.error or "no answer")
+        if pending.result is None:
+            self.action.set_aborted(text=str(pending.error or "no answer"))
             return
-        a = self.answer(req.result, req.ply)
-        res = GroundResult(found=bool(req.result.get("found")), boxes=a.rois, scores=a.scores, confidences=a.confidences, json=json.dumps(req.result))
+        a = self.answer(pending.result)
+        res = GroundResult(found=pending.result.answer.found, boxes=a.rois, scores=a.scores, confidences=a.confidences, json=json.dumps(pending.result.raw))
         if a.cloud is not None:
             res.cloud = a.cloud
         # No point a client could reach for: NaN, not the camera's origin, when there is no cloud.
@@ -212,33 +209,32 @@ class Bridge:
 
     # ------------------------------------------------------------------ answers out
 
-    def answer(self, result: dict, ply: bytes | None) -> Answer:
+    def answer(self, result: Result) -> Answer:
         """The ROS messages of one answer, with the headers of the frame it answers."""
         with self.lock:
-            sent = self.frames.get(result.get("frame_id", -1))
-        size = result.get("image", {})
-        w, h = int(size.get("width", 0)), int(size.get("height", 0))
-        boxes = result.get("boxes", [])
-        rois = [region(*wire.roi(b, w, h)) for b in boxes]
-        scores = [float(b["score"]) for b in boxes]
-        confidences = [float(b["confidence"]) for b in boxes if b.get("confidence") is not None]
+            sent = self.frames.get(result.frame_id)
+        boxes, size = result.answer.boxes, result.answer.image
+        rois = [region(*wire.roi(b, size.width, size.height)) for b in boxes]
+        scores = [float(b.score) for b in boxes]
+        confidences = [float(b.confidence) for b in boxes if b.confidence is not None]
         cloud = centroid = pose = extent = None
         header = (sent.depth_header or sent.rgb_header) if sent is not None else None
-        if ply is not None and header is not None:
-            c = wire.parse_ply(ply)
+        if result.cloud is not None and header is not None:
+            xyz, rgb = result.cloud
             fields = [PointField(name=n, offset=o, datatype=PointField.FLOAT32, count=1) for n, o in wire.cloud_fields()]
-            cloud = PointCloud2(header=header, height=1, width=len(c.xyz), fields=fields, is_bigendian=False, point_step=16, row_step=16 * len(c.xyz), data=wire.cloud_bytes(c), is_dense=True)
-        if boxes and boxes[0].get("cloud") and header is not None:
+            cloud = PointCloud2(header=header, height=1, width=len(xyz), fields=fields, is_bigendian=False, point_step=16, row_step=16 * len(xyz), data=wire.cloud_bytes(xyz, rgb), is_dense=True)
+        best = boxes[0].cloud if boxes else None
+        if best is not None and header is not None:
             centroid = PointStamped(header=header)
-            centroid.point.x, centroid.point.y, centroid.point.z = (float(v) for v in boxes[0]["cloud"]["centroid"])
-            if boxes[0]["cloud"].get("oriented_box"):
-                pose, extent = oriented_box(header, boxes[0]["cloud"]["oriented_box"])
+            centroid.point.x, centroid.point.y, centroid.point.z = (float(v) for v in best.centroid)
+            if best.oriented_box is not None:
+                pose, extent = oriented_box(header, best.oriented_box)
         return Answer(rois, scores, confidences, cloud, centroid, pose, extent)
 
-    def on_result(self, result: dict, ply: bytes | None, _req: Request | None) -> None:
+    def on_result(self, result: Result, _pending: Pending | None) -> None:
         """Publishes every answer, whether a caption, a goal or continuous mode asked for it."""
-        a = self.answer(result, ply)
-        self.pub_result.publish(String(json.dumps(result)))
+        a = self.answer(result)
+        self.pub_result.publish(String(json.dumps(result.raw)))
         if a.rois:
             self.pub_roi.publish(a.rois[0])
         if a.cloud is not None:
@@ -251,9 +247,9 @@ class Bridge:
         if self.pub_annotated.get_num_connections() > 0:
             self.publish_annotated(result)
 
-    def publish_annotated(self, result: dict) -> None:
+    def publish_annotated(self, result: Result) -> None:
         with self.lock:
-            sent = self.frames.get(result.get("frame_id", -1))
+            sent = self.frames.get(result.frame_id)
         if sent is None:
             return
         pixels = sent.pixels
@@ -264,7 +260,7 @@ class Bridge:
             pixels = None if bgr is None else bgr[:, :, ::-1]
         if pixels is None:
             return
-        out = wire.annotate(pixels, result.get("boxes", []))
+        out = wire.annotate(pixels, result.answer.boxes)
         h, w = out.shape[:2]
         self.pub_annotated.publish(Image(header=sent.rgb_header, height=h, width=w, encoding="rgb8", is_bigendian=0, step=w * 3, data=np.ascontiguousarray(out).tobytes()))
 
@@ -272,16 +268,6 @@ class Bridge:
 def region(x: int, y: int, width: int, height: int) -> RegionOfInterest:
     """A RegionOfInterest by name (its fields run x, y, height, width)."""
     return RegionOfInterest(x_offset=x, y_offset=y, width=width, height=height, do_rectify=False)
-
-
-def png16(units: np.ndarray) -> bytes:
-    """A 16-bit PNG of depth units (for depth of another size than the colour frame)."""
-    import cv2
-
-    ok, buf = cv2.imencode(".png", units)
-    if not ok:
-        raise wire.UnsupportedImage("the depth frame could not be encoded")
-    return buf.tobytes()
 
 
 def main() -> None:

@@ -1,18 +1,12 @@
-"""Conversions between ROS messages and zsg-serve's stream protocol (docs/websocket.md): colour
-and depth images to frame payloads, the binary frame header, PLY clouds to PointCloud2, boxes
-to RegionOfInterest and onto an annotated image. Plain functions of numpy arrays and message
-objects, so they are tested without a ROS master."""
+"""Conversions between ROS messages and what the Python client (`zsg_client`) sends and reads:
+colour and depth images to arrays, clouds to PointCloud2 data, boxes to RegionOfInterest and
+onto an annotated image. Plain functions of NumPy arrays and message objects, so they are tested
+without a ROS master."""
 
 from __future__ import annotations
 
-import struct
-from dataclasses import dataclass
-
 import numpy as np
-
-MAGIC = b"ZSGF"
-RGB_JPEG, RGB_PNG, RGB_RAW = 0, 1, 2
-DEPTH_NONE, DEPTH_PNG16, DEPTH_RAW16 = 0, 1, 2
+from zsg_client.models import Box
 
 # Channel order of the colour encodings the bridge accepts (sensor_msgs/image_encodings).
 _CHANNELS = {"rgb8": (3, [0, 1, 2]), "bgr8": (3, [2, 1, 0]), "rgba8": (4, [0, 1, 2]), "bgra8": (4, [2, 1, 0]), "mono8": (1, [0, 0, 0])}
@@ -53,22 +47,12 @@ def depth_units(msg) -> tuple[np.ndarray, float]:
     raise UnsupportedImage(f"depth encoding {msg.encoding!r} is not supported: publish 16UC1 (millimetres) or 32FC1 (metres), as REP 118 says")
 
 
-def frame_message(frame_id: int, stamp_us: int, rgb_code: int, rgb: bytes, width: int, height: int, depth: bytes = b"", depth_code: int = DEPTH_RAW16) -> bytes:
-    """One binary frame message: the 36-byte header, the RGB payload, the depth payload (raw
-    little-endian u16 of the header's size, or a 16-bit PNG of any size)."""
-    depth_code = depth_code if depth else DEPTH_NONE
-    header = MAGIC + struct.pack("<BBBBQQHHII", 1, rgb_code, depth_code, 0, frame_id, stamp_us, width, height, len(rgb), len(depth))
-    return header + rgb + depth
-
-
-def compressed_code(fmt: str) -> int:
-    """The RGB encoding of a `sensor_msgs/CompressedImage` by its `format` ("jpeg", "png", "rgb8; jpeg compressed bgr8")."""
+def check_compressed(fmt: str) -> None:
+    """Refuses a `sensor_msgs/CompressedImage` that is neither JPEG nor PNG, by its `format`
+    ("jpeg", "png", "rgb8; jpeg compressed bgr8")."""
     f = fmt.lower()
-    if "jpeg" in f or "jpg" in f:
-        return RGB_JPEG
-    if "png" in f:
-        return RGB_PNG
-    raise UnsupportedImage(f"compressed format {fmt!r} is neither JPEG nor PNG")
+    if not any(name in f for name in ("jpeg", "jpg", "png")):
+        raise UnsupportedImage(f"compressed format {fmt!r} is neither JPEG nor PNG")
 
 
 def intrinsics(camera_info) -> dict[str, float]:
@@ -77,57 +61,33 @@ def intrinsics(camera_info) -> dict[str, float]:
     return {"fx": float(k[0]), "fy": float(k[4]), "cx": float(k[2]), "cy": float(k[5])}
 
 
-@dataclass
-class Cloud:
-    """Points as zsg-serve's PLY carries them."""
-
-    xyz: np.ndarray  # (n, 3) float32, metres, in the depth camera's optical frame
-    rgb: np.ndarray  # (n, 3) uint8
-
-
-def parse_ply(data: bytes) -> Cloud:
-    """zsg-serve's binary PLY (`float x y z`, `uchar red green blue`, little-endian)."""
-    end = data.find(b"end_header\n")
-    if not data.startswith(b"ply\n") or end < 0:
-        raise ValueError("not a PLY file")
-    header = data[:end].decode("ascii").splitlines()
-    if "format binary_little_endian 1.0" not in header:
-        raise ValueError("the PLY is not binary_little_endian 1.0")
-    count = next(int(line.split()[2]) for line in header if line.startswith("element vertex"))
-    props = [line.split()[2] for line in header if line.startswith("property")]
-    if props != ["x", "y", "z", "red", "green", "blue"]:
-        raise ValueError(f"unexpected PLY properties {props}")
-    rec = np.frombuffer(data, np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("r", "u1"), ("g", "u1"), ("b", "u1")]), count, end + len("end_header\n"))
-    return Cloud(np.stack([rec["x"], rec["y"], rec["z"]], axis=1), np.stack([rec["r"], rec["g"], rec["b"]], axis=1))
-
-
 def cloud_fields() -> list[tuple[str, int]]:
     """PointCloud2 field names and byte offsets: x y z float32 and rgb packed in a float32 (as PCL does)."""
     return [("x", 0), ("y", 4), ("z", 8), ("rgb", 12)]
 
 
-def cloud_bytes(cloud: Cloud) -> bytes:
-    """The points as PointCloud2 data, 16 bytes each: x, y, z, then 0x00RRGGBB as a float32's bits."""
-    n = len(cloud.xyz)
-    out = np.zeros(n, np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgb", "<u4")]))
-    out["x"], out["y"], out["z"] = cloud.xyz[:, 0], cloud.xyz[:, 1], cloud.xyz[:, 2]
-    c = cloud.rgb.astype(np.uint32)
+def cloud_bytes(xyz: np.ndarray, rgb: np.ndarray) -> bytes:
+    """Points (N×3 metres) and their colours (N×3 uint8) as PointCloud2 data, 16 bytes each: x, y,
+    z, then 0x00RRGGBB as a float32's bits."""
+    out = np.zeros(len(xyz), np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgb", "<u4")]))
+    out["x"], out["y"], out["z"] = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+    c = rgb.astype(np.uint32)
     out["rgb"] = (c[:, 0] << 16) | (c[:, 1] << 8) | c[:, 2]
     return out.tobytes()
 
 
-def read_cloud_bytes(data: bytes, count: int) -> Cloud:
+def read_cloud_bytes(data: bytes, count: int) -> tuple[np.ndarray, np.ndarray]:
     """The inverse of `cloud_bytes`, for a subscriber (and the tests)."""
     rec = np.frombuffer(data, np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgb", "<u4")]), count)
     rgb = np.stack([(rec["rgb"] >> 16) & 255, (rec["rgb"] >> 8) & 255, rec["rgb"] & 255], axis=1).astype(np.uint8)
-    return Cloud(np.stack([rec["x"], rec["y"], rec["z"]], axis=1), rgb)
+    return np.stack([rec["x"], rec["y"], rec["z"]], axis=1), rgb
 
 
-def roi(box: dict, width: int, height: int) -> tuple[int, int, int, int]:
+def roi(box: Box, width: int, height: int) -> tuple[int, int, int, int]:
     """A box (x1, y1, x2, y2 in pixels, x2/y2 exclusive) as RegionOfInterest's x_offset, y_offset,
     width, height: whole pixels covering it, within the image."""
-    x1, y1 = max(0, int(np.floor(box["x1"]))), max(0, int(np.floor(box["y1"])))
-    x2, y2 = min(width, int(np.ceil(box["x2"]))), min(height, int(np.ceil(box["y2"])))
+    x1, y1 = max(0, int(np.floor(box.x1))), max(0, int(np.floor(box.y1)))
+    x2, y2 = min(width, int(np.ceil(box.x2))), min(height, int(np.ceil(box.y2)))
     return x1, y1, max(0, x2 - x1), max(0, y2 - y1)
 
 
@@ -135,7 +95,7 @@ def roi(box: dict, width: int, height: int) -> tuple[int, int, int, int]:
 COLOURS = [(0, 200, 255), (255, 170, 0), (120, 220, 90), (230, 90, 200)]
 
 
-def annotate(rgb: np.ndarray, boxes: list[dict], thickness: int = 3) -> np.ndarray:
+def annotate(rgb: np.ndarray, boxes: list[Box], thickness: int = 3) -> np.ndarray:
     """A copy of the frame with each box outlined, best first in the first colour."""
     out = rgb.copy()
     h, w = out.shape[:2]
