@@ -2,7 +2,8 @@
 #   make run    build the release binary, install ONNX Runtime, serve the bundled default model
 #               on 127.0.0.1:8080 (honours ZSG_PORT, ZSG_HOST and every other ZSG_ variable)
 #   make test   every test: formatting and lints (rustfmt, clippy, ruff), Rust unit + integration,
-#               Python (server side and training side), the browser tests, the ROS bridge's tests
+#               Python (server side and training side), the browser tests, the ROS 1 bridge's and
+#               the ROS 2 node's tests
 # Python environments live outside the clone, keyed by their lock file's hash, so fresh clones
 # reuse them: ~/.cache/zsg-serve/venv-test-<hash> (small) and venv-train-<hash> (PyTorch, ~5 GB).
 
@@ -21,7 +22,7 @@ export ZSG_ORT_LIB ?= $(ORT_LIB)
 
 CHROMIUM ?= /usr/bin/chromium
 
-.PHONY: run test lint build ort trunk fixture openapi bench bench-peer venv-test venv-train cutouts retrain-dinov2 finetune-env test-python train-python chromium haproxy ros-deps ros-msgs ros-test container-test
+.PHONY: run test lint build ort trunk fixture openapi bench bench-peer venv-test venv-train cutouts retrain-dinov2 finetune-env test-python train-python chromium haproxy ros-deps ros-msgs ros-test ros2-test container-test
 
 run: build ort trunk
 	$(BIN) serve
@@ -86,6 +87,19 @@ ros-msgs: ros-deps
 # The bridge's tests: conversions, and the node against a real roscore and zsg serve.
 ros-test: build ort trunk ros-msgs $(ROS_VENV)/.ok
 	PYTHONPATH=$(CURDIR)/ros/zsg_ros/src:$(CURDIR)/$(ROS_OUT):$(CURDIR)/clients/python/src ZSG_BIN=$(CURDIR)/target/release/zsg $(ROS_PYTHON) -m pytest -q -s -p no:cacheprovider -W ignore::DeprecationWarning ros/zsg_ros/test
+
+# The ROS 2 node (ros2/zsg_ros2) and its interoperability test against a Cyclone DDS peer: no ROS 2
+# installation, only PyPI's cyclonedds (and mcap for recorded traffic) in a venv of its own.
+ROS2_LOCK := ros2/requirements.txt
+ROS2_VENV := $(CACHE)/venv-ros2-$(shell sha256sum $(ROS2_LOCK) | cut -c1-16)
+$(ROS2_VENV)/.ok: $(ROS2_LOCK)
+	@mkdir -p $(CACHE)
+	$(PYTHON) -m venv $(ROS2_VENV)
+	$(ROS2_VENV)/bin/pip install --quiet --disable-pip-version-check -r $(ROS2_LOCK)
+	touch $@
+
+ros2-test: build ort trunk $(ROS2_VENV)/.ok
+	PYTHONPATH=$(CURDIR)/ros2/zsg_ros2/src:$(CURDIR)/clients/python/src ZSG_BIN=$(CURDIR)/target/release/zsg $(ROS2_VENV)/bin/python -m pytest -q -s -p no:cacheprovider ros2/test
 
 $(TEST_VENV)/.ok: $(TEST_LOCK)
 	@mkdir -p $(CACHE)
@@ -191,6 +205,7 @@ test: lint build ort trunk fixture venv-train chromium haproxy ros-msgs
 	cd training && $(TRAIN_VENV)/bin/python -m pytest -q tests
 	CHROMIUM=$(CHROMIUM) PYTHON=$(TEST_VENV)/bin/python node --test tests/browser/
 	$(MAKE) --no-print-directory ros-test
+	$(MAKE) --no-print-directory ros2-test
 
 # The real-photo model's recipe (issue 31; training/experiments/train_dinov2.sh): hours on a CPU,
 # resumable, every input from the pinned packages `make venv-train` unpacks.

@@ -249,7 +249,7 @@ def test_live_answers_each_phrase_on_the_newest_frame_and_fails_a_bad_one(server
     assert waiting.wait(1) and (waiting.result is not None or isinstance(waiting.error, errors.ZsgError)), "close finishes what waits"
 
 
-def test_live_fails_a_phrase_the_server_never_answers_within_its_timeout() -> None:
+def test_live_fails_a_phrase_the_server_never_answers_and_bounds_those_waiting() -> None:
     from websockets.sync.server import serve
 
     def mute(ws) -> None:
@@ -265,6 +265,13 @@ def test_live_fails_a_phrase_the_server_never_answers_within_its_timeout() -> No
             pending = live.ask("the mug")
             assert pending.wait(5) and isinstance(pending.error, errors.Timeout) and "within 0.5 s" in pending.error.message
             assert live.model == "mute"
+            # Phrases waiting behind an unanswered one are bounded: the oldest give way.
+            live.max_waiting = 3
+            asked = [live.ask("the mug 0")]
+            time.sleep(0.2)  # sent, and unanswered
+            asked += [live.ask(f"the mug {i}") for i in range(1, 6)]
+            dropped = [p for p in asked if p.wait(0.1) and isinstance(p.error, errors.QueueFull)]
+            assert len(dropped) == 2 and dropped[0].query == "the mug 1", [p.query for p in dropped]
         srv.shutdown()
 
 

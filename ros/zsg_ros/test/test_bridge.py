@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -25,20 +24,13 @@ ZSG = os.environ.get("ZSG_BIN", str(ROOT / "target" / "release" / "zsg"))
 NODE = ROOT / "ros" / "zsg_ros" / "nodes" / "zsg_bridge"
 FPS = 30.0
 
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+sys.path.insert(0, str(ROOT / "tools"))
+import zsg_process  # noqa: E402
+from zsg_process import free_port  # noqa: E402
 
 
 def start_server(port: int) -> subprocess.Popen:
-    p = subprocess.Popen([ZSG, "serve", "--port", str(port), "--model", str(ROOT / "models" / "zsg-lite-synth")], stdout=subprocess.PIPE, text=True)
-    assert p.stdout is not None
-    while (line := p.stdout.readline()) and line.strip() != "ready":
-        pass
-    assert p.poll() is None, "zsg serve did not start"
-    return p
+    return zsg_process.start_server(ZSG, port, ROOT / "models" / "zsg-lite-synth")
 
 
 def post_ground(base: str, rgb: Path, depth: Path, k: dict, query: str, fmt: str = "json", top_k: int = 1) -> bytes:
@@ -170,8 +162,8 @@ def test_the_bridge_answers_captions_and_goals_as_post_ground_does_and_survives_
     import rospy
     from std_msgs.msg import String
     from zsg_client import ply
+    from zsg_client import ros as wire
     from zsg_client.models import Box, from_json
-    from zsg_ros import wire
     from zsg_ros.msg import GroundAction, GroundGoal
 
     data = tmp_path / "scenes"

@@ -57,15 +57,26 @@ def _log_to_logging(level: str, text: str) -> None:
 
 class Live:
     """One stream to `url`, kept open until `close`; `settings` (the protocol's `config` fields)
-    go out on every connect. An answer overdue by `timeout` seconds fails its phrase."""
+    go out on every connect. An answer overdue by `timeout` seconds fails its phrase; at most
+    `max_waiting` phrases wait their turn (while the server is away, say): a newer one fails the
+    oldest, whose answer would come too late to matter."""
 
     def __init__(
-        self, url: str, headers: dict[str, str], settings: dict[str, Any], on_result: OnResult, log: Log | None = None, timeout: float = 10.0, backoff: float = 0.5, max_backoff: float = 5.0
+        self,
+        url: str,
+        headers: dict[str, str],
+        settings: dict[str, Any],
+        on_result: OnResult,
+        log: Log | None = None,
+        timeout: float = 10.0,
+        backoff: float = 0.5,
+        max_backoff: float = 5.0,
+        max_waiting: int = 8,
     ) -> None:
         self.url, self.headers = url, headers
         self.settings = {k: v for k, v in settings.items() if v is not None}
         self.on_result, self.log, self.timeout = on_result, log or _log_to_logging, timeout
-        self.backoff, self.max_backoff = backoff, max_backoff
+        self.backoff, self.max_backoff, self.max_waiting = backoff, max_backoff, max_waiting
         self.model: str | None = None  # the served bundle, as the server's hello names it
         self.config: dict[str, Any] = {}  # the settings in force, as the server last echoed them
         self._cv = threading.Condition()
@@ -118,7 +129,10 @@ class Live:
         pending = Pending(query, top_k or int(self.settings.get("top_k", 1)))
         with self._cv:
             self._queue.append(pending)
+            dropped = self._queue.popleft() if len(self._queue) > self.max_waiting else None
             self._cv.notify_all()
+        if dropped is not None:
+            dropped._finish(None, error(0, "queue_full", f"dropped unanswered: {self.max_waiting} newer phrases were waiting (is zsg-serve reachable?)"))
         return pending
 
     def close(self) -> None:

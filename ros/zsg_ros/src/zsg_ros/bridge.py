@@ -30,10 +30,10 @@ from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2, PointField, RegionOfInterest
 from std_msgs.msg import String
 from zsg_client import models
+from zsg_client import ros as wire
 from zsg_client.live import Live, Pending
 from zsg_client.stream import Frame, Result
 
-from zsg_ros import wire
 from zsg_ros.msg import GroundAction, GroundFeedback, GroundResult
 
 # Frames kept for publishing their answers (headers, pixels): a few seconds at 30 Hz.

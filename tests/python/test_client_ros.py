@@ -1,17 +1,22 @@
-"""The bridge's conversions, without a ROS master: images to arrays, the frame the client sends
-for them, PLY to PointCloud2 data and back, boxes to regions and onto the annotated image."""
+"""The client's ROS conversions (`zsg_client.ros`), on stand-ins for the messages (ROS 1 and 2
+share these fields): images to arrays, the frame sent for them, camera info to intrinsics, PLY to
+PointCloud2 data and back, boxes to regions and onto the annotated image."""
 
 from __future__ import annotations
 
 import struct
+import sys
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from zsg_client import ply
-from zsg_client.models import Box, OrientedBox
-from zsg_client.stream import frame_message
-from zsg_ros import wire
+from conftest import ROOT
+
+sys.path.insert(0, str(ROOT / "clients" / "python" / "src"))
+from zsg_client import ply  # noqa: E402
+from zsg_client import ros as wire  # noqa: E402
+from zsg_client.models import Box  # noqa: E402
+from zsg_client.stream import frame_message  # noqa: E402
 
 
 def image(arr: np.ndarray, encoding: str, pad: int = 0, bigendian: bool = False) -> SimpleNamespace:
@@ -83,25 +88,7 @@ def test_boxes_become_whole_pixel_regions_within_the_image_and_are_drawn() -> No
     assert frame.sum() == 0, "the frame itself is not drawn on"
 
 
-def test_an_answer_without_a_cloud_carries_a_nan_centroid_not_the_origin() -> None:
-    from std_msgs.msg import Header
-    from zsg_ros.bridge import nan_point
-
-    p = nan_point(Header(frame_id="camera_depth_optical_frame"))
-    assert p.header.frame_id == "camera_depth_optical_frame"
-    assert all(np.isnan(v) for v in (p.point.x, p.point.y, p.point.z))
-
-
-def test_an_oriented_box_becomes_a_pose_and_an_extent_and_none_is_nan() -> None:
-    from std_msgs.msg import Header
-    from zsg_ros.bridge import nan_pose, oriented_box
-
-    header = Header(frame_id="camera_depth_optical_frame")
-    box = OrientedBox(centre=[0.1, -0.05, 0.9], extents=[0.2, 0.08, 0.12], rotation=[0.0, 0.7071068, 0.0, 0.7071068])
-    pose, extent = oriented_box(header, box)
-    p, q, v = pose.pose.position, pose.pose.orientation, extent.vector
-    assert np.allclose([p.x, p.y, p.z], box.centre)
-    assert np.allclose([q.x, q.y, q.z, q.w], box.rotation) and np.allclose([v.x, v.y, v.z], box.extents)
-    assert pose.header.frame_id == extent.header.frame_id == "camera_depth_optical_frame"
-    none_pose, none_extent = nan_pose(header)
-    assert all(np.isnan(x) for x in (none_pose.pose.position.z, none_pose.pose.orientation.w, none_extent.vector.y))
+def test_intrinsics_come_from_k_as_ros_1_and_ros_2_spell_it() -> None:
+    k = [570.3, 0, 320.5, 0, 571.0, 240.5, 0, 0, 1]
+    want = {"fx": 570.3, "fy": 571.0, "cx": 320.5, "cy": 240.5}
+    assert wire.intrinsics(SimpleNamespace(K=k)) == want == wire.intrinsics(SimpleNamespace(k=k))

@@ -1,19 +1,21 @@
-"""Conversions between ROS messages and what the Python client (`zsg_client`) sends and reads:
-colour and depth images to arrays, clouds to PointCloud2 data, boxes to RegionOfInterest and
-onto an annotated image. Plain functions of NumPy arrays and message objects, so they are tested
-without a ROS master."""
+"""ROS messages to what this client sends and back, for ROS 1 and ROS 2 alike: a
+`sensor_msgs/Image` (colour, or depth as REP 118 says) to arrays, a `CameraInfo` to intrinsics,
+clouds to `PointCloud2` data, boxes to `RegionOfInterest` fields and onto an annotated image.
+Plain functions of NumPy arrays and any object with the message's fields (rospy's, rclpy's, or
+DDS samples), so no ROS installation is needed to use or test them."""
 
 from __future__ import annotations
 
 import numpy as np
-from zsg_client.models import Box
 
-# Channel order of the colour encodings the bridge accepts (sensor_msgs/image_encodings).
+from .models import Box
+
+# Channel order of the colour encodings taken (sensor_msgs/image_encodings).
 _CHANNELS = {"rgb8": (3, [0, 1, 2]), "bgr8": (3, [2, 1, 0]), "rgba8": (4, [0, 1, 2]), "bgra8": (4, [2, 1, 0]), "mono8": (1, [0, 0, 0])}
 
 
 class UnsupportedImage(ValueError):
-    """An image the bridge cannot send; the message says which encodings it takes."""
+    """An image that cannot be sent; the message says which encodings are taken."""
 
 
 def _rows(msg, dtype: np.dtype, channels: int) -> np.ndarray:
@@ -56,8 +58,8 @@ def check_compressed(fmt: str) -> None:
 
 
 def intrinsics(camera_info) -> dict[str, float]:
-    """fx, fy, cx, cy from a `sensor_msgs/CameraInfo`'s K (row-major 3x3)."""
-    k = list(camera_info.K)
+    """fx, fy, cx, cy from a `sensor_msgs/CameraInfo`'s K (row-major 3x3; `K` in ROS 1, `k` in ROS 2)."""
+    k = list(camera_info.K if hasattr(camera_info, "K") else camera_info.k)
     return {"fx": float(k[0]), "fy": float(k[4]), "cx": float(k[2]), "cy": float(k[5])}
 
 
