@@ -9,10 +9,12 @@ node, sampling its memory."""
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import random
 import signal
+import struct
 import subprocess
 import sys
 import threading
@@ -108,6 +110,51 @@ def test_uint8_sequences_are_the_cdr_of_element_by_element_encoding() -> None:
 
     decoded = generate_dynamic("sensor_msgs/Image", idl.definition("sensor_msgs/Image"))["sensor_msgs/Image"](data)
     assert bytes(decoded.data) == bytes([1, 2, 3, 250, 251, 252]) and decoded.encoding == "rgb8"
+
+
+def test_compressed_images_and_depth_in_metres_reach_the_server_as_the_protocol_says(tmp_path) -> None:
+    """The node's inputs other than raw rgb8 and 16UC1 (the DDS test's): a CompressedImage goes
+    as it is (JPEG), 32FC1 metres as 16-bit PNG millimetres, the camera info as intrinsics."""
+    from websockets.sync.server import serve
+    from zsg_ros2.node import Node
+
+    got: list[object] = []
+
+    def server(ws) -> None:
+        ws.send(json.dumps({"type": "hello", "model": "recorder"}))
+        for message in ws:
+            got.append(message)
+
+    with serve(server, "127.0.0.1", 0) as srv:
+        threading.Thread(target=srv.serve_forever, daemon=True).start()
+        port = srv.socket.getsockname()[1]
+        args = names.parse(["--ros-args", "-p", f"server:=ws://127.0.0.1:{port}/ws", "-p", "compressed:=true"], "zsg_input_test")
+        node = Node(args, log_stream=io.StringIO())
+        try:
+            m = idl.message
+            header = m("std_msgs/Header")(stamp=m("builtin_interfaces/Time")(sec=12, nanosec=345_678_000), frame_id="cam")
+            jpeg = b"\xff\xd8\xff\xe0 a JPEG"
+            metres = np.array([[0.5, np.nan], [1.25, -1.0]], np.float32)
+            node.on_frame(
+                idl.new(m("sensor_msgs/CompressedImage"), header=header, format="rgb8; jpeg compressed bgr8", data=jpeg),
+                idl.new(m("sensor_msgs/Image"), header=header, height=2, width=2, encoding="32FC1", step=8, data=metres.tobytes()),
+                idl.new(m("sensor_msgs/CameraInfo"), header=header, k=[500.0, 0.0, 1.0, 0.0, 501.0, 0.5, 0.0, 0.0, 1.0]),
+            )
+            deadline = time.time() + 10
+            while not any(isinstance(x, bytes) for x in got) and time.time() < deadline:
+                time.sleep(0.05)
+        finally:
+            node.close()
+        srv.shutdown()
+    frame = next(x for x in got if isinstance(x, bytes))
+    _, _, rgb_code, depth_code, _, _, stamp_us, _, _, n_rgb, n_depth = struct.unpack("<4sBBBBQQHHII", frame[:36])
+    assert (rgb_code, depth_code, stamp_us) == (0, 1, 12_345_678) and frame[36 : 36 + n_rgb] == jpeg
+    from PIL import Image
+
+    depth = np.asarray(Image.open(io.BytesIO(frame[36 + n_rgb : 36 + n_rgb + n_depth])))
+    assert depth.tolist() == [[500, 0], [1250, 0]], "metres to millimetres, NaN and negatives invalid"
+    configs = [json.loads(x) for x in got if isinstance(x, str)]
+    assert {"fx": 500.0, "fy": 501.0, "cx": 1.0, "cy": 0.5} in [c.get("intrinsics") for c in configs]
 
 
 # ---------------------------------------------------------------------- the node over DDS
