@@ -31,8 +31,7 @@ from cyclonedds.qos import Policy, Qos
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 from cyclonedds.util import duration
-from zsg_client import ply
-from zsg_client import ros as conv
+from zsg_client import ply, ros
 from zsg_ros2 import idl, names, pairing
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -293,7 +292,7 @@ def same_answer(det, cloud, pose, extent, found, api: dict, xyz: np.ndarray, que
         assert np.allclose([c.x - sx / 2, c.y - sy / 2, c.x + sx / 2, c.y + sy / 2], [b["x1"], b["y1"], b["x2"], b["y2"]], atol=1e-6), (d.bbox, b)
         assert d.results[0].hypothesis.class_id == query and abs(d.results[0].hypothesis.score - b["confidence"]) < 1e-9
     assert det.header.frame_id == "camera_color_optical_frame"
-    got_xyz, _ = conv.read_cloud_bytes(bytes(cloud.data), cloud.width)
+    got_xyz, _ = ros.read_cloud_bytes(bytes(cloud.data), cloud.width)
     assert cloud.width == len(xyz) > 0 and np.abs(got_xyz - xyz).max() <= 1e-6
     assert cloud.header.frame_id == pose.header.frame_id == "camera_depth_optical_frame"
     box = api["boxes"][0]["cloud"]["oriented_box"]

@@ -162,7 +162,7 @@ def test_the_bridge_answers_captions_and_goals_as_post_ground_does_and_survives_
     import rospy
     from std_msgs.msg import String
     from zsg_client import ply
-    from zsg_client import ros as wire
+    from zsg_client import ros as convert
     from zsg_client.models import Box, from_json
     from zsg_ros.msg import GroundAction, GroundGoal
 
@@ -212,7 +212,7 @@ def test_the_bridge_answers_captions_and_goals_as_post_ground_does_and_survives_
             want_xyz, want_rgb = ply.read(post_ground(base, scene["rgb_path"], scene["depth_path"], scene["k"], result["query"], "ply"))
             assert cloud_msg.header.stamp.to_nsec() // 1000 == result["timestamp_us"], "the cloud carries the depth frame's stamp"
             assert cloud_msg.header.frame_id == "camera_depth_optical_frame"
-            xyz, rgb = wire.read_cloud_bytes(bytes(cloud_msg.data), cloud_msg.width)
+            xyz, rgb = convert.read_cloud_bytes(bytes(cloud_msg.data), cloud_msg.width)
             assert cloud_msg.width == len(want_xyz) > 0
             assert np.abs(xyz - want_xyz).max() <= 1e-6 and np.array_equal(rgb, want_rgb)
             return api
@@ -231,7 +231,7 @@ def test_the_bridge_answers_captions_and_goals_as_post_ground_does_and_survives_
         # ~pose and ~extent are the HTTP answer's oriented box on the same frame.
         same_box(listener.wait("pose", 1)[0][1], listener.wait("extent", 1)[0][1], api["boxes"][0]["cloud"]["oriented_box"])
         roi = listener.wait("roi", 1)[0][1]
-        assert (roi.x_offset, roi.y_offset, roi.width, roi.height) == wire.roi(from_json(Box, first["boxes"][0]), 640, 480)
+        assert (roi.x_offset, roi.y_offset, roi.width, roi.height) == convert.roi(from_json(Box, first["boxes"][0]), 640, 480)
         centroid = listener.wait("centroid", 1)[0][1]
         assert np.allclose([centroid.point.x, centroid.point.y, centroid.point.z], first["boxes"][0]["cloud"]["centroid"], atol=1e-6)
         assert listener.wait("annotated", 1)[0][1].encoding == "rgb8"
@@ -253,7 +253,7 @@ def test_the_bridge_answers_captions_and_goals_as_post_ground_does_and_survives_
         same_box(res.pose, res.extent, api["boxes"][0]["cloud"]["oriented_box"])
         # A phrase with no word vector: where the model finds nothing (it may still answer some
         # frame with confidence), the result has no cloud and a centroid no client can mistake for
-        # a point (test_wire.py checks that centroid on its own).
+        # a point (test_messages.py checks that centroid on its own).
         client.send_goal(GroundGoal(phrase="the xyzzy", top_k=1))
         assert client.wait_for_result(rospy.Duration(20))
         res = client.get_result()

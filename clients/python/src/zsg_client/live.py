@@ -266,7 +266,8 @@ class Live:
                     self._expire()
                 if self._stopped:
                     return
-                ws, out = self._ws, list[bytes | str](self._controls)
+                ws = self._ws
+                out: list[bytes | str] = list(self._controls)
                 self._controls = []
                 if self._frame is not None:
                     out.append(self._frame)

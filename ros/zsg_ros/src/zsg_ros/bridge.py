@@ -6,9 +6,8 @@ Subscribes (remap them in the launch file) to `image` (`sensor_msgs/Image`, or
 32FC1 m, registered to the colour image) and `camera_info` (the depth camera's), synchronised
 by approximate time, and to `caption` (`std_msgs/String`). Every synchronised frame goes to
 zsg-serve over one WebSocket stream (the Python client's `zsg_client.Live`: newest frame only,
-reconnecting). In
-`on_query` mode (the default, the paper's) a caption grounds the newest frame; in `continuous`
-mode every frame is grounded with the last caption. Each answer is published on `~result`
+reconnecting). In `on_query` mode (the default, the paper's) a caption grounds the newest
+frame; in `continuous` mode every frame is grounded with the last caption. Each answer is published on `~result`
 (the answer as JSON), `~roi` (the best box), `~annotated` (the frame with its boxes), `~cloud`
 (the best box's object as x y z rgb, in the depth image's frame and stamp), `~centroid`, `~pose`
 (the object's oriented box: centre and rotation, z up along the plane it stands on) and
@@ -29,8 +28,7 @@ import rospy
 from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2, PointField, RegionOfInterest
 from std_msgs.msg import String
-from zsg_client import models
-from zsg_client import ros as wire
+from zsg_client import models, ros
 from zsg_client.live import Live, Pending
 from zsg_client.stream import Frame, Result
 
@@ -105,7 +103,7 @@ class Bridge:
         settings: dict[str, object] = {"mode": self.mode, "top_k": self.top_k, "min_score": float(rospy.get_param("~min_score", 0.0))}
         settings["clouds"] = self.use_depth and bool(rospy.get_param("~clouds", True))
         if self.use_depth:
-            settings["depth_scale"] = 1000.0  # wire.depth_units sends millimetres
+            settings["depth_scale"] = 1000.0  # ros.depth_units sends millimetres
         if rospy.has_param("~min_confidence"):
             settings["min_confidence"] = float(rospy.get_param("~min_confidence"))
         self.timeout_s = float(rospy.get_param("~timeout", 10.0))
@@ -145,11 +143,11 @@ class Bridge:
     def on_frame(self, image, depth: Image | None = None, info: CameraInfo | None = None) -> None:
         try:
             frame, sent = self.encode(image, depth)
-        except wire.UnsupportedImage as e:
+        except ros.UnsupportedImage as e:
             rospy.logwarn_throttle(10, f"zsg_bridge: frame not sent: {e}")
             return
         if info is not None:
-            k = wire.intrinsics(info)
+            k = ros.intrinsics(info)
             if k != self.intrinsics:
                 self.intrinsics = k
                 self.link.configure(intrinsics=k)
@@ -165,21 +163,21 @@ class Bridge:
         """The frame as the client sends it (colour raw or encoded, depth in millimetres), and what
         is kept of it."""
         if self.compressed:
-            wire.check_compressed(image.format)
+            ros.check_compressed(image.format)
             pixels, compressed = None, bytes(image.data)
             rgb: np.ndarray | bytes = compressed
         else:
-            pixels, compressed = wire.rgb_pixels(image), None
+            pixels, compressed = ros.rgb_pixels(image), None
             rgb = pixels if self.rgb_encoding == "raw" else self.encode_rgb(pixels)
         sent = Sent(image.header, depth.header if depth is not None else None, pixels, compressed)
-        return (rgb, wire.depth_units(depth)[0]) if depth is not None else rgb, sent
+        return (rgb, ros.depth_units(depth)[0]) if depth is not None else rgb, sent
 
     def encode_rgb(self, pixels: np.ndarray) -> bytes:
         import cv2  # only for jpeg / png sending
 
         ok, buf = cv2.imencode(".jpg" if self.rgb_encoding == "jpeg" else ".png", pixels[:, :, ::-1])
         if not ok:
-            raise wire.UnsupportedImage("the frame could not be encoded")
+            raise ros.UnsupportedImage("the frame could not be encoded")
         return buf.tobytes()
 
     # ------------------------------------------------------------------ phrases in
@@ -214,15 +212,15 @@ class Bridge:
         with self.lock:
             sent = self.frames.get(result.frame_id)
         boxes, size = result.answer.boxes, result.answer.image
-        rois = [region(*wire.roi(b, size.width, size.height)) for b in boxes]
+        rois = [region(*ros.roi(b, size.width, size.height)) for b in boxes]
         scores = [float(b.score) for b in boxes]
         confidences = [float(b.confidence) for b in boxes if b.confidence is not None]
         cloud = centroid = pose = extent = None
         header = (sent.depth_header or sent.rgb_header) if sent is not None else None
         if result.cloud is not None and header is not None:
             xyz, rgb = result.cloud
-            fields = [PointField(name=n, offset=o, datatype=PointField.FLOAT32, count=1) for n, o in wire.cloud_fields()]
-            cloud = PointCloud2(header=header, height=1, width=len(xyz), fields=fields, is_bigendian=False, point_step=16, row_step=16 * len(xyz), data=wire.cloud_bytes(xyz, rgb), is_dense=True)
+            fields = [PointField(name=n, offset=o, datatype=PointField.FLOAT32, count=1) for n, o in ros.cloud_fields()]
+            cloud = PointCloud2(header=header, height=1, width=len(xyz), fields=fields, is_bigendian=False, point_step=16, row_step=16 * len(xyz), data=ros.cloud_bytes(xyz, rgb), is_dense=True)
         best = boxes[0].cloud if boxes else None
         if best is not None and header is not None:
             centroid = PointStamped(header=header)
@@ -260,7 +258,7 @@ class Bridge:
             pixels = None if bgr is None else bgr[:, :, ::-1]
         if pixels is None:
             return
-        out = wire.annotate(pixels, result.answer.boxes)
+        out = ros.annotate(pixels, result.answer.boxes)
         h, w = out.shape[:2]
         self.pub_annotated.publish(Image(header=sent.rgb_header, height=h, width=w, encoding="rgb8", is_bigendian=0, step=w * 3, data=np.ascontiguousarray(out).tobytes()))
 
