@@ -132,14 +132,20 @@ def new(cls: type[IdlStruct], **values: Any) -> Any:
 
 
 def _default(f: Field) -> Any:
+    octets = f.base in ("uint8", "byte")
     if f.is_list and f.array is None:
-        return b"" if f.base in ("uint8", "byte") else []
-    one = f.default if f.default is not None else _ZERO.get(f.base, 0.0 if f.base.startswith("float") else 0)
-    if f.base not in _PRIMITIVES:
-        one = None
-    if f.is_list:
-        return [new(message(f.base)) if one is None else one for _ in range(f.array or 0)]
-    return new(message(f.base)) if one is None else one
+        return b"" if octets else []
+    if f.is_list and octets:
+        return bytes(f.array or 0)  # a fixed octet array is read and written as bytes
+
+    def one() -> Any:
+        if f.base not in _PRIMITIVES:
+            return new(message(f.base))
+        if f.default is not None:
+            return f.default
+        return _ZERO.get(f.base, 0.0 if f.base.startswith("float") else 0)
+
+    return [one() for _ in range(f.array or 0)] if f.is_list else one()
 
 
 @functools.cache

@@ -249,15 +249,13 @@ class Node:
         """The ROS 2 messages of one answer, with the headers of the frame it answers."""
         with self.lock:
             sent = self.frames.get(result.frame_id)
-        H, Header = idl.message("std_msgs/Header"), None
         override = str(self.p["frame_id"])
 
         def header(h: Any) -> Any:
-            return H(stamp=h.stamp, frame_id=override or h.frame_id)
+            return idl.message("std_msgs/Header")(stamp=h.stamp, frame_id=override or h.frame_id)
 
-        if sent is not None:
-            Header = header(sent.image_header)
-        depth_header = header(sent.depth_header) if sent is not None and sent.depth_header is not None else Header
+        image_header = header(sent.image_header) if sent is not None else None
+        depth_header = header(sent.depth_header) if sent is not None and sent.depth_header is not None else image_header
         a = result.answer
         found = a.found and bool(a.boxes)
         out: dict[str, Any] = {"found": idl.new(idl.message("std_msgs/Bool"), data=found)}
@@ -268,10 +266,10 @@ class Node:
                 centre = idl.new(idl.message("vision_msgs/Pose2D"), position=idl.new(idl.message("vision_msgs/Point2D"), x=(b.x1 + b.x2) / 2, y=(b.y1 + b.y2) / 2))
                 bbox = idl.new(idl.message("vision_msgs/BoundingBox2D"), center=centre, size_x=b.x2 - b.x1, size_y=b.y2 - b.y1)
                 results = [idl.new(idl.message("vision_msgs/ObjectHypothesisWithPose"), hypothesis=hypothesis)]
-                detections.append(idl.new(idl.message("vision_msgs/Detection2D"), header=Header, results=results, bbox=bbox, id=str(i)))
-        if Header is None:
+                detections.append(idl.new(idl.message("vision_msgs/Detection2D"), header=image_header, results=results, bbox=bbox, id=str(i)))
+        if image_header is None:  # a frame too old to be kept: its headers are gone
             return out
-        out["detections"] = idl.new(idl.message("vision_msgs/Detection2DArray"), header=Header, detections=detections)
+        out["detections"] = idl.new(idl.message("vision_msgs/Detection2DArray"), header=image_header, detections=detections)
         if sent is not None and sent.depth_header is not None:
             xyz, rgb = result.cloud if (found and result.cloud is not None) else (np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint8))
             PointField = idl.message("sensor_msgs/PointField")
