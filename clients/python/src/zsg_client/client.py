@@ -92,6 +92,20 @@ def _parts(response: httpx.Response) -> tuple[Answer, tuple[np.ndarray, np.ndarr
     return answer, cloud
 
 
+def bearer(key: str | None) -> dict[str, str]:
+    """The `Authorization` header for a key (none without one)."""
+    return {"Authorization": f"Bearer {key}"} if key else {}
+
+
+def stream_url(url: str) -> str:
+    """The stream's address for a server's: `http(s)://host:port` becomes `ws(s)://host:port/ws`;
+    a `ws(s)://` address is taken as it is."""
+    url = url.rstrip("/")
+    if url.startswith(("ws://", "wss://")):
+        return url
+    return ("wss" if url.startswith("https") else "ws") + url[url.index(":") :] + "/ws"
+
+
 class _Base:
     """What both clients share: the address, the keys, the retry rule."""
 
@@ -102,8 +116,7 @@ class _Base:
         self.retries = retries
 
     def _headers(self, admin: bool) -> dict[str, str]:
-        key = (self.admin_key or self.api_key) if admin else self.api_key
-        return {"Authorization": f"Bearer {key}"} if key else {}
+        return bearer((self.admin_key or self.api_key) if admin else self.api_key)
 
     def _check(self, r: httpx.Response) -> httpx.Response:
         if r.status_code < 400:
@@ -127,9 +140,6 @@ class _Base:
         if r.status_code not in (429, 503) or attempt >= self.retries:
             return None
         return self._retry_after(r) or 0.25 * 2**attempt
-
-    def _stream_url(self) -> str:
-        return ("wss" if self.url.startswith("https") else "ws") + self.url[self.url.index(":") :] + "/ws"
 
 
 class Client(_Base):
@@ -250,8 +260,7 @@ class Client(_Base):
     def stream(self, query: str | None = None, **settings: Any) -> Stream:
         """A WebSocket stream (`with client.stream(query="the mug") as s: for event in s.send(frames)`);
         `settings` are the protocol's `config` fields (mode, top_k, clouds, channel_order, ...)."""
-        key = self.api_key
-        return Stream(self._stream_url(), {"Authorization": f"Bearer {key}"} if key else {}, dict(settings, query=query) if query else settings)
+        return Stream(stream_url(self.url), bearer(self.api_key), dict(settings, query=query) if query else settings)
 
     def live(self, on_result: OnResult, *, log: Log | None = None, timeout: float = 10.0, **settings: Any) -> Live:
         """A stream kept open in the background for callback-driven code (`live.send_frame(frame)`
@@ -259,9 +268,7 @@ class Client(_Base):
         every result. In `on_query` mode (the default here) each phrase grounds the newest frame
         once; in `continuous` mode every frame is grounded with the last phrase. Close it (or use
         it as a context manager) when done."""
-        key = self.api_key
-        settings = {"mode": "on_query", **settings}
-        return Live(self._stream_url(), {"Authorization": f"Bearer {key}"} if key else {}, settings, on_result, log, timeout)
+        return Live(stream_url(self.url), bearer(self.api_key), {"mode": "on_query", **settings}, on_result, log, timeout)
 
 
 class AsyncClient(_Base):

@@ -29,6 +29,7 @@ from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2, PointField, RegionOfInterest
 from std_msgs.msg import String
 from zsg_client import models, ros
+from zsg_client.client import bearer
 from zsg_client.live import Live, Pending
 from zsg_client.stream import Frame, Result
 
@@ -118,8 +119,7 @@ class Bridge:
         self.pub_centroid = rospy.Publisher("~centroid", PointStamped, queue_size=10)
         self.pub_pose = rospy.Publisher("~pose", PoseStamped, queue_size=10)
         self.pub_extent = rospy.Publisher("~extent", Vector3Stamped, queue_size=10)
-        key = rospy.get_param("~api_key", "") or None
-        self.link = Live(self.server, {"Authorization": f"Bearer {key}"} if key else {}, settings, self.on_result, self.log, self.timeout_s)
+        self.link = Live(self.server, bearer(rospy.get_param("~api_key", "") or None), settings, self.on_result, self.log, self.timeout_s)
         rospy.on_shutdown(self.link.close)
         image_type = CompressedImage if self.compressed else Image
         image_topic = "image/compressed" if self.compressed else "image"

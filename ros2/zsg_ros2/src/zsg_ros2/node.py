@@ -33,6 +33,7 @@ from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 from cyclonedds.util import duration
 from zsg_client import ros
+from zsg_client.client import bearer, stream_url
 from zsg_client.live import Live, Pending
 from zsg_client.stream import Frame, Result
 
@@ -120,8 +121,7 @@ class Node:
             settings["depth_scale"] = 1000.0  # ros.depth_units sends millimetres
         if float(self.p["min_confidence"]) >= 0:
             settings["min_confidence"] = float(self.p["min_confidence"])
-        key = str(self.p["api_key"]) or None
-        self.link = Live(self._stream_url(), {"Authorization": f"Bearer {key}"} if key else {}, settings, self.on_result, self.log, float(self.p["timeout"]))
+        self.link = Live(stream_url(str(self.p["server"])), bearer(str(self.p["api_key"]) or None), settings, self.on_result, self.log, float(self.p["timeout"]))
         self.readers = []
         image_name, image_type = ("image/compressed", "sensor_msgs/CompressedImage") if self.p["compressed"] else ("image", "sensor_msgs/Image")
         if self.p["use_depth"]:
@@ -132,15 +132,9 @@ class Node:
             self._reader(image_name, image_type, qos(sensor_qos, 5), lambda m: self.on_frame(m, None, None))
         self._reader("~/caption", "std_msgs/String", qos(result_qos, 10), self.on_caption)
         self._service("~/ground", "zsg_interfaces/srv/Ground")
-        self.log("info", f"{self.p['mode']} mode, streaming to {self._stream_url()} (ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')})")
+        self.log("info", f"{self.p['mode']} mode, streaming to {self.link.url} (ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')})")
 
     # ------------------------------------------------------------------ DDS entities
-
-    def _stream_url(self) -> str:
-        url = str(self.p["server"]).rstrip("/")
-        if url.startswith(("ws://", "wss://")):
-            return url
-        return ("wss" if url.startswith("https") else "ws") + url[url.index(":") :] + "/ws"
 
     def _topic(self, fqn_dds: str, cls: type) -> Topic:
         if fqn_dds not in self.topics:
