@@ -32,7 +32,7 @@ define make_venv
 	touch $@
 endef
 
-.PHONY: run test lint build ort trunk fixture openapi bench bench-peer venv-test venv-train cutouts retrain-dinov2 finetune-env test-python train-python chromium haproxy ros-deps ros-msgs ros-test ros2-test container-test
+.PHONY: run test lint build test-build ort trunk fixture openapi bench bench-peer venv-test venv-train cutouts retrain-dinov2 finetune-env test-python train-python chromium haproxy postgres ros-deps ros-msgs ros-test ros2-test container-test
 
 run: build ort trunk
 	$(BIN) serve
@@ -43,6 +43,12 @@ node_modules/.package-lock.json: package.json package-lock.json
 
 build: node_modules/.package-lock.json
 	cargo build --release --locked
+
+# Every Rust target the tests need, the release binary among them, in one cargo run: the library
+# and its unit-test build compile side by side on two cores (and since the dependencies' features
+# are the same for both, `build` after it has nothing left to do).
+test-build: node_modules/.package-lock.json
+	cargo test --release --locked --no-run
 
 # Debian's Chromium for the browser test (no browser download: Playwright drives this one).
 chromium:
@@ -55,6 +61,12 @@ haproxy:
 	@command -v haproxy >/dev/null || [ -x /usr/sbin/haproxy ] || { SUDO=$$([ "$$(id -u)" = 0 ] || echo sudo); \
 		$$SUDO apt-get update -qq && $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq haproxy \
 		|| { echo "install HAProxy for the multi-replica test: sudo apt-get install haproxy"; exit 1; }; }
+
+# Debian's PostgreSQL for the fleet test (tests/python/test_fleet.py starts a private cluster).
+postgres:
+	@ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || { SUDO=$$([ "$$(id -u)" = 0 ] || echo sudo); \
+		$$SUDO apt-get update -qq && $$SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql \
+		|| { echo "install PostgreSQL for the fleet test: sudo apt-get install postgresql"; exit 1; }; }
 
 # The container: build the Dockerfile with podman against base images made locally from Debian
 # packages, and test it from outside (not part of `make test`: it compiles everything again).
@@ -197,7 +209,7 @@ lint: venv-test node_modules/.package-lock.json
 	$(TEST_VENV)/bin/ruff format --check .
 	$(TEST_VENV)/bin/python tools/check_licences.py
 
-test: lint build ort trunk fixture venv-train chromium haproxy ros-msgs
+test: lint test-build ort trunk fixture venv-train chromium haproxy postgres ros-msgs
 	cargo test --release --locked
 	$(TEST_VENV)/bin/python -m pytest -q tests/python
 	cd training && $(TRAIN_VENV)/bin/python -m pytest -q tests

@@ -90,8 +90,75 @@ struct State {
     next: u64,
 }
 
-/// The ids this store gives: `cap-` and a number.
+/// The ids captures get: `cap-` and a number.
 const ID_PREFIX: &str = "cap-";
+
+/// The id of the `n`-th capture.
+pub fn id_of(n: u64) -> String {
+    format!("{ID_PREFIX}{n:06}")
+}
+
+/// Whether a set holding `count` samples of `bytes` has room for one more of `size` bytes.
+pub fn check_room(limits: CaptureLimits, count: usize, bytes: u64, size: u64) -> Result<(), CaptureError> {
+    if count >= limits.max_samples {
+        return Err(CaptureError::Full { what: format!("{} samples, the limit (ZSG_CAPTURE_MAX_SAMPLES)", limits.max_samples) });
+    }
+    if bytes + size > limits.max_bytes {
+        return Err(CaptureError::Full { what: format!("{} MiB held, {} MiB more would pass the limit of {} MiB (ZSG_CAPTURE_MAX_MIB)", bytes >> 20, size.div_ceil(1 << 20), limits.max_bytes >> 20) });
+    }
+    Ok(())
+}
+
+impl NewCapture {
+    /// Bytes its files take.
+    pub fn size(&self) -> u64 {
+        (self.rgb.len() + self.depth_png.as_ref().map_or(0, Vec::len)) as u64
+    }
+
+    /// Its dataset record under `id`, its files named after it.
+    pub fn record(&self, id: String) -> Sample {
+        Sample {
+            version: FORMAT_VERSION,
+            image: format!("rgb/{id}.{}", self.rgb_ext),
+            depth: self.depth_png.as_ref().map(|_| format!("depth/{id}.png")),
+            id,
+            depth_scale: self.depth_scale,
+            intrinsics: self.intrinsics,
+            width: self.width,
+            height: self.height,
+            query: self.query.clone(),
+            absent: self.boxes.is_empty(),
+            boxes: self.boxes.clone(),
+            target_kind: crate::dataset::TargetKind::Category,
+            needs: crate::dataset::Needs::Category,
+            disambiguation: false,
+            heldout_words: false,
+            style: None,
+            split: None,
+            scene: None,
+            target_ids: Vec::new(),
+            reference: None,
+            twin_of: None,
+        }
+    }
+}
+
+/// Writes a dataset directory: `files` (path relative to `dir`, bytes) and the records. For a
+/// job's copy of a shared capture set, written once and read by the job.
+pub fn write_dataset(dir: &Path, records: &[Sample], files: &[(String, Vec<u8>)]) -> std::io::Result<()> {
+    for sub in ["rgb", "depth"] {
+        fs::create_dir_all(dir.join(sub))?;
+    }
+    for (rel, bytes) in files {
+        fs::write(dir.join(rel), bytes)?;
+    }
+    let mut text = String::new();
+    for r in records {
+        text.push_str(&serde_json::to_string(r).map_err(std::io::Error::other)?);
+        text.push('\n');
+    }
+    fs::write(dir.join(SAMPLES_FILE), text)
+}
 
 impl CaptureStore {
     /// A store over `dir` (made when first written), within `limits`.
@@ -154,49 +221,13 @@ impl CaptureStore {
     /// (appended and synced). Returns the record as stored.
     pub fn add(&self, c: NewCapture) -> Result<Sample, CaptureError> {
         self.with(|st| {
-            let size = (c.rgb.len() + c.depth_png.as_ref().map_or(0, Vec::len)) as u64;
-            if st.samples.len() >= self.limits.max_samples {
-                return Err(CaptureError::Full { what: format!("{} samples, the limit (ZSG_CAPTURE_MAX_SAMPLES)", self.limits.max_samples) });
+            let size = c.size();
+            check_room(self.limits, st.samples.len(), st.bytes, size)?;
+            let sample = c.record(id_of(st.next));
+            self.write_file(&sample.image, &c.rgb)?;
+            if let (Some(rel), Some(d)) = (&sample.depth, &c.depth_png) {
+                self.write_file(rel, d)?;
             }
-            if st.bytes + size > self.limits.max_bytes {
-                return Err(CaptureError::Full {
-                    what: format!("{} MiB held, {} MiB more would pass the limit of {} MiB (ZSG_CAPTURE_MAX_MIB)", st.bytes >> 20, size.div_ceil(1 << 20), self.limits.max_bytes >> 20),
-                });
-            }
-            let id = format!("{ID_PREFIX}{:06}", st.next);
-            let image = format!("rgb/{id}.{}", c.rgb_ext);
-            self.write_file(&image, &c.rgb)?;
-            let depth = match &c.depth_png {
-                Some(d) => {
-                    let rel = format!("depth/{id}.png");
-                    self.write_file(&rel, d)?;
-                    Some(rel)
-                }
-                None => None,
-            };
-            let sample = Sample {
-                version: FORMAT_VERSION,
-                id,
-                image,
-                depth,
-                depth_scale: c.depth_scale,
-                intrinsics: c.intrinsics,
-                width: c.width,
-                height: c.height,
-                query: c.query,
-                absent: c.boxes.is_empty(),
-                boxes: c.boxes,
-                target_kind: crate::dataset::TargetKind::Category,
-                needs: crate::dataset::Needs::Category,
-                disambiguation: false,
-                heldout_words: false,
-                style: None,
-                split: None,
-                scene: None,
-                target_ids: Vec::new(),
-                reference: None,
-                twin_of: None,
-            };
             let mut line = serde_json::to_string(&sample).map_err(|e| self.io("cannot write a record", e))?;
             line.push('\n');
             let mut f = OpenOptions::new().create(true).append(true).open(self.dir.join(SAMPLES_FILE)).map_err(|e| self.io("cannot open samples.jsonl", e))?;

@@ -110,6 +110,11 @@ impl ModelArgs {
     }
 }
 
+/// This machine's name (in a Kubernetes pod, the pod's), for naming a replica.
+pub fn host_name() -> String {
+    std::env::var("HOSTNAME").ok().or_else(|| std::fs::read_to_string("/etc/hostname").ok()).map(|h| h.trim().to_string()).filter(|h| !h.is_empty()).unwrap_or_else(|| "zsg".into())
+}
+
 /// `zsg serve` options.
 #[derive(clap::Args, Clone, Debug)]
 pub struct ServeArgs {
@@ -153,6 +158,14 @@ pub struct ServeArgs {
     /// dataset format; made when the first sample is recorded.
     #[arg(long, env = "ZSG_CAPTURE_DIR", default_value_os_t = default_capture_dir())]
     pub capture_dir: std::path::PathBuf,
+    /// PostgreSQL URL of the store a fleet of replicas shares (`postgres://user:password@host:port/db`):
+    /// captures, what they taught and the bundle registry live there and reach every replica
+    /// within a second. Unset: one machine, the capture set in ZSG_CAPTURE_DIR.
+    #[arg(long, env = "ZSG_DATABASE_URL", hide_env_values = true)]
+    pub database_url: Option<String>,
+    /// This replica's name in the shared store's records (default: the host name and port).
+    #[arg(long, env = "ZSG_REPLICA_NAME")]
+    pub replica_name: Option<String>,
     /// Most samples the capture set holds; beyond, 409.
     #[arg(long, env = "ZSG_CAPTURE_MAX_SAMPLES", default_value_t = 1000)]
     pub capture_max_samples: usize,

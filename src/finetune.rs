@@ -12,8 +12,31 @@ use std::sync::{Arc, Mutex};
 use serde::Serialize;
 use utoipa::ToSchema;
 
-use crate::capture::CaptureStore;
 use crate::models::Models;
+
+/// Where a job's better bundle goes: into service on this server, or on every replica of a fleet.
+pub trait Deploy: Send + Sync {
+    /// Puts the bundle in `dir` in service; says its version, or why not.
+    fn deploy(&self, dir: PathBuf) -> futures::future::BoxFuture<'_, Result<String, String>>;
+}
+
+impl Deploy for Models {
+    fn deploy(&self, dir: PathBuf) -> futures::future::BoxFuture<'_, Result<String, String>> {
+        Box::pin(async move { self.swap_in(dir).await.map(|info| info.version).map_err(|e| e.to_string()) })
+    }
+}
+
+/// What a job trains on and where its result goes.
+pub struct JobInputs {
+    /// The dataset directory of the samples it fine-tunes on.
+    pub captures: PathBuf,
+    /// How many samples that directory holds.
+    pub samples: usize,
+    /// Where a better bundle is put in service.
+    pub deploy: Arc<dyn Deploy>,
+    /// Held while the job runs and dropped when it ends (a fleet's job lock).
+    pub lease: Option<Box<dyn Send + Sync>>,
+}
 
 /// Where and how jobs run.
 #[derive(Clone, Debug)]
@@ -93,6 +116,9 @@ pub enum JobError {
     /// One is running.
     #[error("a fine-tuning job is running (job {0}); wait for it or stop it (DELETE /finetune)")]
     Running(u64),
+    /// Another replica of the fleet runs one.
+    #[error("a fine-tuning job is running on {0} of this fleet (one job at a time for all replicas); wait for it: its bundle reaches every replica when it passes its gate")]
+    RunningElsewhere(String),
     /// The training environment is not installed.
     #[error("the training environment is not installed: run `make finetune-env` (the next job finds it), or point ZSG_TRAIN_PYTHON at its Python ($(make -s train-python)) and restart the server")]
     NoTrainingEnv,
@@ -114,10 +140,8 @@ pub enum JobError {
 pub struct Jobs {
     /// How jobs run.
     settings: FinetuneSettings,
-    /// Where a better bundle is put in service.
+    /// The bundles in service: a job fine-tunes the serving one.
     models: Arc<Models>,
-    /// The samples jobs train on.
-    captures: Arc<CaptureStore>,
     /// The current or last job.
     job: Mutex<Option<Job>>,
 }
@@ -130,6 +154,8 @@ struct Job {
     progress_file: PathBuf,
     /// Tells the runner to stop the process.
     cancel: Option<tokio::sync::oneshot::Sender<()>>,
+    /// What the job holds while it runs (a fleet's job lock), let go when it ends.
+    lease: Option<Box<dyn Send + Sync>>,
 }
 
 /// A job's progress: its file's report, or, before the job wrote one, that it is starting
@@ -155,9 +181,27 @@ fn check_set_warning(n: usize) -> Option<String> {
 }
 
 impl Jobs {
-    /// A job slot running jobs as `settings` says.
-    pub fn new(settings: FinetuneSettings, models: Arc<Models>, captures: Arc<CaptureStore>) -> Self {
-        Self { settings, models, captures, job: Mutex::new(None) }
+    /// A job slot running jobs as `settings` says, on the bundle `models` serve.
+    pub fn new(settings: FinetuneSettings, models: Arc<Models>) -> Self {
+        Self { settings, models, job: Mutex::new(None) }
+    }
+
+    /// The directory the next job gets: jobs are numbered within this server's process.
+    fn job_dir(&self, id: u64) -> PathBuf {
+        // Absolute: the job runs in the training directory.
+        let dir = self.settings.work_dir.join(format!("job-{}-{id}", std::process::id()));
+        std::path::absolute(&dir).unwrap_or(dir)
+    }
+
+    /// Where the next job's copy of a shared capture set goes.
+    pub fn next_captures_dir(&self) -> PathBuf {
+        let id = self.lock().as_ref().map_or(1, |j| j.status.id + 1);
+        self.job_dir(id).join("captures")
+    }
+
+    /// Whether a job runs on this server, and its number.
+    pub fn running(&self) -> Option<u64> {
+        self.lock().as_ref().filter(|j| j.status.state == JobState::Running).map(|j| j.status.id)
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, Option<Job>> {
@@ -171,8 +215,8 @@ impl Jobs {
         Ok(JobStatus { progress: read_progress(&job.progress_file), ..job.status.clone() })
     }
 
-    /// Starts a job on the serving bundle and the capture set.
-    pub fn start(self: &Arc<Self>, req: JobRequest) -> Result<JobStatus, JobError> {
+    /// Starts a job on the serving bundle and the samples of `inputs`.
+    pub fn start(self: &Arc<Self>, req: JobRequest, inputs: JobInputs) -> Result<JobStatus, JobError> {
         let python = match &self.settings.python {
             Some(p) if p.exists() => p.clone(),
             Some(p) => return Err(JobError::NoSuchPython(p.clone())),
@@ -184,9 +228,8 @@ impl Jobs {
             return Err(JobError::Running(j.status.id));
         }
         let id = guard.as_ref().map_or(1, |j| j.status.id + 1);
-        // Absolute: the job runs in the training directory.
         let abs = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
-        let dir = abs(&self.settings.work_dir.join(format!("job-{}-{id}", std::process::id())));
+        let dir = self.job_dir(id);
         std::fs::create_dir_all(&dir).map_err(|e| JobError::Start(format!("cannot create {}: {e}", dir.display())))?;
         let log = std::fs::File::create(dir.join("log.txt")).map_err(|e| JobError::Start(e.to_string()))?;
         let err = log.try_clone().map_err(|e| JobError::Start(e.to_string()))?;
@@ -196,7 +239,7 @@ impl Jobs {
         cmd.args(["-m", "zsg_train", "fewshot", "--bundle"])
             .arg(&bundle)
             .arg("--captures")
-            .arg(abs(self.captures.dir()))
+            .arg(abs(&inputs.captures))
             .arg("--work")
             .arg(&dir)
             .args(["--steps", &req.steps.to_string(), "--holdout-every", &req.holdout_every.to_string(), "--replay-scenes", &req.replay_scenes.to_string()])
@@ -221,14 +264,14 @@ impl Jobs {
         let (tx, rx) = tokio::sync::oneshot::channel();
         let checked = match &req.holdout {
             Some(h) => std::fs::read_to_string(h.join("samples.jsonl")).map_or(0, |t| t.lines().filter(|l| !l.trim().is_empty()).count()),
-            None => self.captures.list().map_or(0, |(samples, _)| samples.len() / req.holdout_every),
+            None => inputs.samples / req.holdout_every,
         };
         let warnings = check_set_warning(checked).into_iter().collect();
         let status = JobStatus { id, state: JobState::Running, progress: starting(), warnings, message: "started".into(), new_model: None, dir: dir.display().to_string() };
-        *guard = Some(Job { status: status.clone(), progress_file: progress_file.clone(), cancel: Some(tx) });
+        *guard = Some(Job { status: status.clone(), progress_file: progress_file.clone(), cancel: Some(tx), lease: inputs.lease });
         drop(guard);
-        let jobs = self.clone();
-        tokio::spawn(async move { jobs.run(child, rx, progress_file).await });
+        let (jobs, deploy) = (self.clone(), inputs.deploy);
+        tokio::spawn(async move { jobs.run(child, rx, progress_file, deploy).await });
         Ok(status)
     }
 
@@ -249,11 +292,12 @@ impl Jobs {
             job.status.message = message;
             job.status.new_model = new_model;
             job.cancel = None;
+            job.lease = None;
         }
     }
 
     /// Waits for the process (or a cancel), then acts on its report.
-    async fn run(&self, mut child: tokio::process::Child, cancel: tokio::sync::oneshot::Receiver<()>, progress_file: PathBuf) {
+    async fn run(&self, mut child: tokio::process::Child, cancel: tokio::sync::oneshot::Receiver<()>, progress_file: PathBuf, deploy: Arc<dyn Deploy>) {
         let exit = tokio::select! {
             status = child.wait() => status,
             _ = cancel => {
@@ -279,8 +323,8 @@ impl Jobs {
             return self.finish(JobState::Rejected, said, None);
         }
         let Some(bundle) = report["bundle"].as_str() else { return self.finish(JobState::Failed, "the job's report names no bundle".into(), None) };
-        match self.models.swap_in(PathBuf::from(bundle)).await {
-            Ok(info) => self.finish(JobState::Deployed, format!("{said}; {} is in service", info.version), Some(info.version)),
+        match deploy.deploy(PathBuf::from(bundle)).await {
+            Ok(version) => self.finish(JobState::Deployed, format!("{said}; {version} is in service"), Some(version)),
             Err(e) => self.finish(JobState::Failed, format!("{said}, but the new bundle was not put in service: {e}"), None),
         }
     }

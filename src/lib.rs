@@ -7,6 +7,7 @@
 //!
 //! The rule, kept by `tests/layering.rs`: a module uses only modules below it, never one beside
 //! or above it. From the top: `server` (assembles and runs everything) → `listen` → `api` →
+//! `fleet` (replicas sharing captures and bundles through PostgreSQL) → `finetune`, `evaluate` →
 //! `models` (bundles in service, the hot swap) → `bundle` (loads a model directory) →
 //! `grounding`, `synth` (the renderer, a tool beside the core), `capture` (the fine-tuning
 //! samples) → `input`, `compose` (the composed route for photographs) → `preprocess` → `batcher` → `model` → `dataset`, `geometry` → the leaves
@@ -26,6 +27,7 @@ pub mod connection;
 pub mod dataset;
 pub mod evaluate;
 pub mod finetune;
+pub mod fleet;
 pub mod frame;
 #[cfg(test)]
 mod fuzz;

@@ -16,6 +16,7 @@ use crate::bundle::BundleError;
 use crate::capture::{CaptureLimits, CaptureStore};
 use crate::config::ServeArgs;
 use crate::finetune::{FinetuneSettings, Jobs};
+use crate::fleet::{CaptureSet, Fleet, Store};
 use crate::grounding::{Grounder, MemoryBudget, ModelHandle};
 use crate::input::Limits;
 use crate::listen::ConnectionLimits;
@@ -47,7 +48,7 @@ async fn keep_taught(state: &Arc<AppState>, capture_dir: &std::path::Path) {
         return;
     }
     let Some(bank) = state.grounder.taught().snapshot() else { return };
-    let Ok((samples, _)) = crate::api::capture::on_disk(&state.captures, |s| s.list()).await else { return };
+    let Ok((samples, _)) = state.captures.list().await else { return };
     let mut sources: Vec<&str> = bank.examples().iter().map(|e| e.source.as_str()).collect();
     sources.dedup();
     for gone in sources.into_iter().filter(|src| !samples.iter().any(|s| s.id == *src)) {
@@ -77,7 +78,8 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
     })?;
     let handle = ModelHandle::new(model);
     let models = Arc::new(Models::new(handle.clone(), bundle.clone(), settings, metrics.clone()));
-    let captures = Arc::new(CaptureStore::new(args.capture_dir.clone(), CaptureLimits { max_samples: args.capture_max_samples, max_bytes: args.capture_max_mib << 20 }));
+    let limits = CaptureLimits { max_samples: args.capture_max_samples, max_bytes: args.capture_max_mib << 20 };
+    let store = args.database_url.as_deref().map(Store::new).transpose().map_err(anyhow::Error::msg)?;
     let ready = Arc::new(AtomicBool::new(false));
     let listener = tokio::net::TcpListener::bind((args.host.as_str(), args.port)).await.with_context(|| format!("cannot bind {}:{}", args.host, args.port))?;
     let addr = listener.local_addr()?;
@@ -90,6 +92,23 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
     let non_empty = |dirs: &[std::path::PathBuf], default: Vec<std::path::PathBuf>| if dirs.iter().all(|d| d.as_os_str().is_empty()) { default } else { dirs.to_vec() };
     let bundle_roots = non_empty(&args.bundle_roots, vec![bundle.dir.parent().map(std::path::Path::to_path_buf).unwrap_or_default(), args.finetune_dir.clone()]);
     let dataset_roots = non_empty(&args.dataset_roots, vec![args.capture_dir.clone()]);
+    // Requests in decode, preprocessing and the queue, plus the batch running.
+    let grounder = Arc::new(Grounder::new(
+        handle,
+        metrics.clone(),
+        Duration::from_millis(args.request_timeout_ms),
+        batching.max_queue + batching.max_batch,
+        MemoryBudget::new(args.frame_budget_mib << 20, "ZSG_FRAME_BUDGET_MIB"),
+    ));
+    let fleet = store.map(|store| {
+        let replica = args.replica_name.clone().unwrap_or_else(|| format!("{}:{}", crate::config::host_name(), addr.port()));
+        tracing::info!(replica, store = store.at(), "a replica of a fleet: captures, what they teach and the bundle in service are shared");
+        Arc::new(Fleet::new(store, replica, limits, grounder.clone(), models.clone(), args.finetune_dir.join("fleet-bundles")))
+    });
+    let captures = match &fleet {
+        Some(f) => CaptureSet::Shared(f.clone()),
+        None => CaptureSet::Local(Arc::new(CaptureStore::new(args.capture_dir.clone(), limits))),
+    };
     let state = Arc::new(AppState {
         ready: ready.clone(),
         models: models.clone(),
@@ -102,18 +121,11 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
                 threads: crate::config::cores(),
             },
             models,
-            captures.clone(),
         )),
-        // Requests in decode, preprocessing and the queue, plus the batch running.
-        grounder: Grounder::new(
-            handle,
-            metrics.clone(),
-            Duration::from_millis(args.request_timeout_ms),
-            batching.max_queue + batching.max_batch,
-            MemoryBudget::new(args.frame_budget_mib << 20, "ZSG_FRAME_BUDGET_MIB"),
-        ),
+        grounder,
         metrics,
         captures,
+        fleet: fleet.clone(),
         uploads: MemoryBudget::new(args.upload_budget_mib << 20, "ZSG_UPLOAD_BUDGET_MIB"),
         limits: Limits { body_bytes: args.body_limit, image_pixels: args.max_pixels, ..Limits::default() },
         access,
@@ -129,7 +141,12 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
         ws_slots: Arc::new(tokio::sync::Semaphore::new(args.max_ws.max(1))),
         shutdown: tokio::sync::broadcast::channel(1).0,
     });
-    keep_taught(&state, &args.capture_dir).await;
+    match &state.fleet {
+        Some(fleet) => {
+            tokio::spawn(crate::fleet::follow(fleet.clone(), state.shutdown.subscribe()));
+        }
+        None => keep_taught(&state, &args.capture_dir).await,
+    }
     println!("zsg serving {} on http://{addr} (docs at http://{addr}/docs)", bundle.version);
 
     // Warm-up: one real inference through the batcher before reporting ready.

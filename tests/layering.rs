@@ -17,6 +17,7 @@ const LAYERS: &[&[&str]] = &[
     &["bundle"],
     &["models"],
     &["finetune", "evaluate"],
+    &["fleet"],
     &["api"],
     &["listen"],
     &["server"],

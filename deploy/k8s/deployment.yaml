@@ -35,6 +35,15 @@ spec:
           envFrom:
             - configMapRef: {name: zsg-serve}
             - secretRef: {name: zsg-serve, optional: true}
+          env:
+            # The fleet's shared store (postgres-statefulset.yaml): captures and bundles reach
+            # every replica. The replica's name in its records is the pod's.
+            - name: ZSG_DATABASE_URL
+              valueFrom:
+                secretKeyRef: {name: zsg-postgres, key: ZSG_DATABASE_URL}
+            - name: ZSG_REPLICA_NAME
+              valueFrom:
+                fieldRef: {fieldPath: metadata.name}
           readinessProbe:
             httpGet: {path: /readyz, port: http}
             periodSeconds: 2
@@ -62,7 +71,7 @@ spec:
             readOnlyRootFilesystem: true
             capabilities: {drop: [ALL]}
           volumeMounts:
-            # Captured samples and fine-tuning jobs (per pod; use a PersistentVolumeClaim to keep them).
+            # Fine-tuning jobs and the bundles fetched from the shared store (the captures live there).
             - {name: data, mountPath: /var/lib/zsg}
             - {name: tmp, mountPath: /tmp}
       volumes:

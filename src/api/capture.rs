@@ -8,7 +8,7 @@ use std::sync::Arc;
 use axum::extract::multipart::{Multipart, MultipartRejection};
 use axum::extract::rejection::PathRejection;
 use axum::extract::{Path, State};
-use axum::http::{header, StatusCode};
+use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::Serialize;
@@ -16,7 +16,7 @@ use utoipa::ToSchema;
 
 use super::error::{ApiError, ErrorBody};
 use super::AppState;
-use crate::capture::{CaptureLimits, CaptureStore, NewCapture};
+use crate::capture::{CaptureLimits, NewCapture};
 use crate::dataset::Sample;
 use crate::input::{self, options as check, InputError};
 
@@ -50,28 +50,40 @@ impl From<&Sample> for CapturedSample {
     }
 }
 
-/// Teaches the prototype bank each box of a stored capture, at once: a capture is a correction,
-/// and the next frame should already know it. A capture whose teaching fails stays stored (it
-/// still serves fine-tuning); the failure is logged and the answer says nothing was taught.
-pub(crate) async fn teach(app: &AppState, frame: &crate::frame::RgbFrame, sample: &Sample) -> CapturedSample {
-    let mut out = CapturedSample::from(sample);
-    for b in &sample.boxes {
-        match app.grounder.teach(frame, &sample.query, *b, &sample.id).await {
-            Ok(noun) => out.taught = noun,
-            Err(e) => {
-                tracing::warn!(capture = %sample.id, error = %e, "the capture was stored but not taught");
-                out.taught = None;
-                break;
-            }
-        }
+/// Stores a capture and teaches the prototype bank each of its boxes at once: a capture is a
+/// correction, and the next frame should already know it (on a fleet, every replica's next
+/// frame). The examples are made first and stored with the capture in one step; a capture whose
+/// examples could not be made is stored untaught (it still serves fine-tuning), and says so.
+pub(crate) async fn record(app: &AppState, frame: &crate::frame::RgbFrame, new: NewCapture, sent_by: &str) -> Result<CapturedSample, ApiError> {
+    let examples = app.grounder.examples(frame, &new.query, &new.boxes).await.unwrap_or_else(|e| {
+        tracing::warn!(error = %e, "the capture will be stored but not taught");
+        Vec::new()
+    });
+    let (sample, examples) = app.captures.add(new, examples, sent_by).await?;
+    let mut out = CapturedSample::from(&sample);
+    out.taught = examples.first().map(|e| e.noun.clone());
+    if let Err(e) = app.grounder.remember(examples) {
+        tracing::warn!(capture = %sample.id, error = %e, "the capture was stored but not taught here");
+        out.taught = None;
     }
-    out
+    Ok(out)
+}
+
+/// Who sent a request, as the capture records it: the client's own name and, behind a balancer,
+/// the address it forwards.
+pub(crate) fn sender(headers: &HeaderMap) -> String {
+    let get = |h: &str| headers.get(h).and_then(|v| v.to_str().ok()).map(str::to_string);
+    match (get("user-agent"), get("x-forwarded-for")) {
+        (Some(a), Some(f)) => format!("{a} from {f}"),
+        (a, f) => a.or(f).unwrap_or_else(|| "unknown".into()),
+    }
 }
 
 /// The capture set.
 #[derive(Serialize, ToSchema)]
 pub(crate) struct CaptureList {
-    /// The dataset directory (`ZSG_CAPTURE_DIR`), usable as `finetune` data.
+    /// Where the set is kept: the dataset directory (`ZSG_CAPTURE_DIR`), or on a fleet the
+    /// shared store (`postgres://host:port/database`).
     pub dir: String,
     /// Samples held.
     pub count: usize,
@@ -81,12 +93,6 @@ pub(crate) struct CaptureList {
     pub limits: CaptureLimits,
     /// Every sample, oldest first.
     pub samples: Vec<CapturedSample>,
-}
-
-/// Runs a capture-set operation off the async runtime.
-pub(crate) async fn on_disk<T: Send + 'static>(store: &Arc<CaptureStore>, f: impl FnOnce(&CaptureStore) -> Result<T, crate::capture::CaptureError> + Send + 'static) -> Result<T, ApiError> {
-    let store = store.clone();
-    tokio::task::spawn_blocking(move || f(&store)).await.map_err(|e| ApiError::Internal(e.to_string()))?.map_err(ApiError::from)
 }
 
 /// Record a fine-tuning sample: a frame, its phrase and the right box(es).
@@ -104,16 +110,17 @@ pub(crate) async fn on_disk<T: Send + 'static>(store: &Arc<CaptureStore>, f: imp
         (status = 409, description = "The capture set is at its limit (ZSG_CAPTURE_MAX_SAMPLES, ZSG_CAPTURE_MAX_MIB)", body = ErrorBody),
         (status = 413, description = "Body or frame over its limit", body = ErrorBody),
         (status = 422, description = "Unreadable frame, boxes outside it, depth that is not a registered 16-bit PNG, bad query", body = ErrorBody),
-        (status = 503, description = "The capture directory cannot be written", body = ErrorBody),
+        (status = 503, description = "The capture directory cannot be written, or the fleet's shared store is away", body = ErrorBody),
     ),
     security((), ("bearer" = []))
 )]
-pub(crate) async fn add(State(app): State<Arc<AppState>>, multipart: Result<Multipart, MultipartRejection>) -> Result<(StatusCode, Json<CapturedSample>), ApiError> {
-    let (frame, sample) = add_capture(&app, multipart).await?;
-    Ok((StatusCode::CREATED, Json(teach(&app, &frame, &sample).await)))
+pub(crate) async fn add(State(app): State<Arc<AppState>>, headers: HeaderMap, multipart: Result<Multipart, MultipartRejection>) -> Result<(StatusCode, Json<CapturedSample>), ApiError> {
+    let (frame, new) = checked_capture(&app, multipart).await?;
+    Ok((StatusCode::CREATED, Json(record(&app, &frame, new, &sender(&headers)).await?)))
 }
 
-async fn add_capture(app: &Arc<AppState>, multipart: Result<Multipart, MultipartRejection>) -> Result<(crate::frame::RgbFrame, Sample), ApiError> {
+/// The upload read and checked: its frame decoded, and the capture to store.
+async fn checked_capture(app: &Arc<AppState>, multipart: Result<Multipart, MultipartRejection>) -> Result<(crate::frame::RgbFrame, NewCapture), ApiError> {
     let mp = multipart.map_err(|e| InputError::InvalidMultipart(e.body_text()))?;
     let form = input::form::read_capture(mp, &app.limits).await?;
     let limits = app.limits;
@@ -147,20 +154,19 @@ async fn add_capture(app: &Arc<AppState>, multipart: Result<Multipart, Multipart
         })
         .await
         .map_err(|e| ApiError::Internal(e.to_string()))??;
-    let (frame, new) = checked;
-    Ok((frame, on_disk(&app.captures, move |store| store.add(new)).await?))
+    Ok(checked)
 }
 
 /// List the captured samples.
 #[utoipa::path(get, path = "/captures", tag = "few-shot", responses(
     (status = 200, body = CaptureList),
     (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
-    (status = 503, description = "The capture directory cannot be read", body = ErrorBody),
+    (status = 503, description = "The capture directory cannot be read, or the fleet's shared store is away", body = ErrorBody),
 ), security((), ("bearer" = [])))]
 pub(crate) async fn list(State(app): State<Arc<AppState>>) -> Result<Json<CaptureList>, ApiError> {
     let limits = app.captures.limits();
-    let dir = app.captures.dir().display().to_string();
-    let (samples, bytes) = on_disk(&app.captures, |s| s.list()).await?;
+    let dir = app.captures.place();
+    let (samples, bytes) = app.captures.list().await?;
     Ok(Json(CaptureList { dir, count: samples.len(), bytes, limits, samples: samples.iter().map(CapturedSample::from).collect() }))
 }
 
@@ -169,10 +175,11 @@ pub(crate) async fn list(State(app): State<Arc<AppState>>) -> Result<Json<Captur
     (status = 200, body = CapturedSample),
     (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
     (status = 404, description = "No such sample", body = ErrorBody),
+    (status = 503, description = "The fleet's shared store is away", body = ErrorBody),
 ), security((), ("bearer" = [])))]
 pub(crate) async fn get_one(State(app): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Result<Json<CapturedSample>, ApiError> {
     let Path(id) = id.map_err(|_| ApiError::NotFound)?;
-    Ok(Json(CapturedSample::from(&on_disk(&app.captures, move |s| s.get(&id)).await?)))
+    Ok(Json(CapturedSample::from(&app.captures.get(id).await?)))
 }
 
 /// A captured sample's frame, as stored (for thumbnails).
@@ -180,15 +187,12 @@ pub(crate) async fn get_one(State(app): State<Arc<AppState>>, id: Result<Path<St
     (status = 200, description = "The frame (PNG or JPEG)", content_type = "image/*"),
     (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
     (status = 404, description = "No such sample", body = ErrorBody),
+    (status = 503, description = "The capture directory cannot be read, or the fleet's shared store is away", body = ErrorBody),
 ), security((), ("bearer" = [])))]
 pub(crate) async fn image(State(app): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Result<Response, ApiError> {
     let Path(id) = id.map_err(|_| ApiError::NotFound)?;
-    let (bytes, path) = on_disk(&app.captures, move |s| {
-        let path = s.image_path(&id)?;
-        std::fs::read(&path).map(|b| (b, path)).map_err(|e| crate::capture::CaptureError::Io { dir: s.dir().display().to_string(), problem: e.to_string() })
-    })
-    .await?;
-    let kind = if path.extension().is_some_and(|e| e == "jpg") { "image/jpeg" } else { "image/png" };
+    let (bytes, sample) = app.captures.image(id).await?;
+    let kind = if sample.image.ends_with(".jpg") { "image/jpeg" } else { "image/png" };
     Ok((StatusCode::OK, [(header::CONTENT_TYPE, kind)], bytes).into_response())
 }
 
@@ -198,13 +202,13 @@ pub(crate) async fn image(State(app): State<Arc<AppState>>, id: Result<Path<Stri
     (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
     (status = 403, description = "Not an administrator's key, or administration is off (a server beyond loopback without ZSG_ADMIN_KEY)", body = ErrorBody),
     (status = 404, description = "No such sample", body = ErrorBody),
-    (status = 503, description = "The capture directory cannot be written", body = ErrorBody),
+    (status = 503, description = "The capture directory cannot be written, or the fleet's shared store is away", body = ErrorBody),
 ), security((), ("bearer" = [])))]
 pub(crate) async fn delete(State(app): State<Arc<AppState>>, id: Result<Path<String>, PathRejection>) -> Result<StatusCode, ApiError> {
     let Path(id) = id.map_err(|_| ApiError::NotFound)?;
     let gone = id.clone();
-    on_disk(&app.captures, move |s| s.delete(&id)).await?;
-    // What it taught goes with it.
+    app.captures.delete(id).await?;
+    // What it taught goes with it (on a fleet, every replica forgets it as it follows the store).
     app.grounder.forget(&gone)?;
     Ok(StatusCode::NO_CONTENT)
 }

@@ -10,6 +10,7 @@ use super::ws::protocol::FrameError;
 use crate::batcher::BatchError;
 use crate::capture::CaptureError;
 use crate::finetune::JobError;
+use crate::fleet::{FleetError, StoreError};
 use crate::grounding::{BudgetError, GroundError};
 use crate::input::InputError;
 use crate::models::LoadError;
@@ -66,6 +67,7 @@ pub(crate) enum ErrorType {
     JobRunning,
     TrainingUnavailable,
     NoPreviousModel,
+    StoreUnavailable,
     Internal,
 }
 
@@ -110,6 +112,7 @@ impl ErrorType {
             Self::TrainingUnavailable => "training_unavailable",
             Self::ModelBusy => "model_busy",
             Self::NoPreviousModel => "no_previous_model",
+            Self::StoreUnavailable => "store_unavailable",
             Self::Internal => "internal",
         }
     }
@@ -157,6 +160,9 @@ pub(crate) enum ApiError {
     /// Model not loaded yet, or shutting down.
     #[error("the model is not ready (starting up or shutting down); retry shortly")]
     NotReady,
+    /// A replica of a fleet that has not read the shared store since it started.
+    #[error("this replica has not caught up with its fleet's shared store yet ({0}); it takes traffic once it has")]
+    CatchingUp(String),
     /// A route that does not exist.
     #[error("no such route; see /docs for the API")]
     NotFound,
@@ -178,6 +184,9 @@ pub(crate) enum ApiError {
     /// The capture set refused or failed an operation.
     #[error(transparent)]
     Capture(#[from] CaptureError),
+    /// A fleet's shared store is away, or could not do its part.
+    #[error(transparent)]
+    Store(StoreError),
     /// A request's upload or frames do not fit the memory budget (now, or ever).
     #[error("this request does not fit the server's memory budget: {0}")]
     Memory(BudgetError),
@@ -206,7 +215,7 @@ impl ApiError {
             }
             ApiError::Batch(BatchError::QueueFull { .. }) => StatusCode::TOO_MANY_REQUESTS,
             ApiError::Batch(BatchError::Timeout { .. }) => StatusCode::GATEWAY_TIMEOUT,
-            ApiError::Batch(BatchError::Closed) | ApiError::NotReady | ApiError::TooManyStreams(_) => StatusCode::SERVICE_UNAVAILABLE,
+            ApiError::Batch(BatchError::Closed) | ApiError::NotReady | ApiError::CatchingUp(_) | ApiError::TooManyStreams(_) => StatusCode::SERVICE_UNAVAILABLE,
             ApiError::Batch(BatchError::Model(_) | BatchError::Panicked(_)) | ApiError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
             ApiError::Unauthorized => StatusCode::UNAUTHORIZED,
             ApiError::NotAdministrator | ApiError::AdministrationOff => StatusCode::FORBIDDEN,
@@ -214,7 +223,9 @@ impl ApiError {
             ApiError::MethodNotAllowed(_) => StatusCode::METHOD_NOT_ALLOWED,
             ApiError::NotAWebsocket(_) => StatusCode::UPGRADE_REQUIRED,
             ApiError::SlowUpload(_) => StatusCode::REQUEST_TIMEOUT,
-            ApiError::Job(JobError::Running(_)) => StatusCode::CONFLICT,
+            ApiError::Job(JobError::Running(_) | JobError::RunningElsewhere(_)) => StatusCode::CONFLICT,
+            ApiError::Store(StoreError::Refused { .. }) => StatusCode::INTERNAL_SERVER_ERROR,
+            ApiError::Store(_) => StatusCode::SERVICE_UNAVAILABLE,
             ApiError::Job(JobError::NoTrainingEnv | JobError::NoSuchPython(_) | JobError::ServingImage | JobError::Start(_)) => StatusCode::SERVICE_UNAVAILABLE,
             ApiError::Job(JobError::NoJob) => StatusCode::NOT_FOUND,
             ApiError::Load(LoadError::Busy | LoadError::NoPrevious) => StatusCode::CONFLICT,
@@ -258,7 +269,7 @@ impl ApiError {
             ApiError::Preprocess(PreprocessError::NoWords) => T::EmptyQuery,
             ApiError::Batch(BatchError::QueueFull { .. }) => T::QueueFull,
             ApiError::Batch(BatchError::Timeout { .. }) => T::Timeout,
-            ApiError::Batch(BatchError::Closed) | ApiError::NotReady => T::NotReady,
+            ApiError::Batch(BatchError::Closed) | ApiError::NotReady | ApiError::CatchingUp(_) => T::NotReady,
             ApiError::Batch(BatchError::Model(_)) => T::InferenceFailed,
             ApiError::Unauthorized => T::Unauthorized,
             ApiError::NotAdministrator => T::Forbidden,
@@ -267,7 +278,9 @@ impl ApiError {
             ApiError::MethodNotAllowed(_) => T::MethodNotAllowed,
             ApiError::NotAWebsocket(_) => T::NotAWebsocket,
             ApiError::SlowUpload(_) => T::RequestTimeout,
-            ApiError::Job(JobError::Running(_)) => T::JobRunning,
+            ApiError::Job(JobError::Running(_) | JobError::RunningElsewhere(_)) => T::JobRunning,
+            ApiError::Store(StoreError::Refused { .. }) => T::Internal,
+            ApiError::Store(_) => T::StoreUnavailable,
             ApiError::Job(JobError::NoTrainingEnv | JobError::NoSuchPython(_) | JobError::ServingImage | JobError::Start(_)) => T::TrainingUnavailable,
             ApiError::Job(JobError::NoJob) => T::NotFound,
             ApiError::Load(LoadError::Busy) => T::ModelBusy,
@@ -321,6 +334,26 @@ impl From<GroundError> for ApiError {
             GroundError::Internal(why) => ApiError::Internal(why.to_string()),
             GroundError::Memory(e) => ApiError::Memory(e),
             GroundError::Taught(why) => ApiError::Internal(format!("the taught examples could not be saved: {why}")),
+        }
+    }
+}
+
+impl From<StoreError> for ApiError {
+    fn from(e: StoreError) -> Self {
+        match e {
+            StoreError::Capture(e) => ApiError::Capture(e),
+            other => ApiError::Store(other),
+        }
+    }
+}
+
+impl From<FleetError> for ApiError {
+    fn from(e: FleetError) -> Self {
+        match e {
+            FleetError::Store(e) => e.into(),
+            FleetError::Load(e) => ApiError::Load(e),
+            FleetError::Taught(e) => e.into(),
+            FleetError::Job(e) => ApiError::Job(e),
         }
     }
 }

@@ -41,9 +41,9 @@ pub(crate) struct StartJob {
     (status = 202, description = "Started; follow it with GET /finetune", body = JobStatus),
     (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
     (status = 403, description = "Not an administrator's key, or administration is off (a server beyond loopback without ZSG_ADMIN_KEY)", body = ErrorBody),
-    (status = 409, description = "A job is running", body = ErrorBody),
+    (status = 409, description = "A job is running (here, or on another replica of the fleet)", body = ErrorBody),
     (status = 422, description = "A bad setting", body = ErrorBody),
-    (status = 503, description = "The training environment is not installed", body = ErrorBody),
+    (status = 503, description = "The training environment is not installed, or the fleet's shared store is away", body = ErrorBody),
 ), security((), ("bearer" = [])))]
 pub(crate) async fn start(State(app): State<Arc<AppState>>, headers: HeaderMap, body: Bytes) -> Result<(StatusCode, Json<JobStatus>), ApiError> {
     // No body at all means the defaults, as `{}` does; a body is JSON.
@@ -56,7 +56,8 @@ pub(crate) async fn start(State(app): State<Arc<AppState>>, headers: HeaderMap, 
         let problem = format!("{} holds no samples.jsonl: name a dataset directory (format v1) on the server", h.display());
         return Err(InputError::InvalidField { field: "holdout", problem }.into());
     }
-    Ok((StatusCode::ACCEPTED, Json(app.jobs.start(JobRequest { steps, holdout_every, replay_scenes, holdout })?)))
+    let inputs = app.captures.job_inputs(&app.jobs, &app.models).await?;
+    Ok((StatusCode::ACCEPTED, Json(app.jobs.start(JobRequest { steps, holdout_every, replay_scenes, holdout }, inputs)?)))
 }
 
 /// A refused JSON body, said as the JSON extractor says it (a missing content type named first).

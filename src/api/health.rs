@@ -18,16 +18,19 @@ use crate::input::Limits;
 /// The process is alive.
 #[utoipa::path(get, path = "/healthz", tag = "operations", responses((status = 200, body = Status)))]
 pub(crate) async fn healthz() -> Json<Status> {
-    Json(Status { status: "ok".into() })
+    Json(Status { status: "ok".into(), store: None })
 }
 
-/// The model is loaded and warmed, and the server is not shutting down.
+/// The model is loaded and warmed, the server is not shutting down, and, on a replica of a
+/// fleet, it has read the shared store since it started (after that it stays ready while the
+/// store is away, answering from what it holds, and says how it stands in `store`).
 #[utoipa::path(get, path = "/readyz", tag = "operations", responses((status = 200, body = Status), (status = 503, body = ErrorBody)))]
 pub(crate) async fn readyz(State(app): State<Arc<AppState>>) -> impl IntoResponse {
-    if app.is_ready() {
-        (StatusCode::OK, Json(Status { status: "ready".into() })).into_response()
-    } else {
-        super::error::ApiError::NotReady.into_response()
+    let store = app.fleet.as_ref().map(|f| f.following());
+    match &store {
+        _ if !app.is_ready() => super::error::ApiError::NotReady.into_response(),
+        Some(f) if !f.caught_up => super::error::ApiError::CatchingUp(f.error.clone().unwrap_or_else(|| "reading it now".into())).into_response(),
+        _ => (StatusCode::OK, Json(Status { status: "ready".into(), store })).into_response(),
     }
 }
 

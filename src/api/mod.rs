@@ -37,15 +37,18 @@ pub struct AppState {
     /// False until warm-up has run a real inference, and again from shutdown on.
     pub ready: Arc<AtomicBool>,
     /// The grounding core every inference route calls.
-    pub grounder: Grounder,
+    pub grounder: Arc<Grounder>,
     /// Metrics sink.
     pub metrics: Arc<Metrics>,
     /// Upload limits.
     pub limits: Limits,
     /// The fine-tuning job slot.
     pub jobs: Arc<crate::finetune::Jobs>,
-    /// The fine-tuning samples recorded through `/captures` and the stream.
-    pub captures: Arc<crate::capture::CaptureStore>,
+    /// The fine-tuning samples recorded through `/captures` and the stream: in their directory,
+    /// or in the fleet's store.
+    pub captures: crate::fleet::CaptureSet,
+    /// This replica's fleet, when the service runs as several sharing one store.
+    pub fleet: Option<Arc<crate::fleet::Fleet>>,
     /// The bytes request bodies being read may hold at once (reserved before reading).
     pub uploads: crate::grounding::MemoryBudget,
     /// The bundles in service: the serving one's version and files, swaps and rollback.

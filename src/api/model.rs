@@ -1,6 +1,7 @@
 //! `/model`: put another bundle in service without a restart, or go back to the one before.
 //! The new bundle is loaded, checked and warmed before it takes a single request; requests in
-//! flight finish on the model they started with (`crate::models`).
+//! flight finish on the model they started with (`crate::models`). On a fleet the swap is the
+//! fleet's: made here, recorded in the shared store, and followed by every replica.
 
 use std::sync::Arc;
 
@@ -30,6 +31,7 @@ pub(crate) struct Reload {
     (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
     (status = 403, description = "Not an administrator's key, or administration is off (a server beyond loopback without ZSG_ADMIN_KEY)", body = ErrorBody),
     (status = 409, description = "Another bundle is being loaded", body = ErrorBody),
+    (status = 503, description = "On a fleet: the shared store is away (the serving model is unchanged)", body = ErrorBody),
     (status = 422, description = "Not a bundle this server can serve, or a directory outside the bundle roots, with the reason; the serving model is unchanged", body = ErrorBody),
 ), security((), ("bearer" = [])))]
 pub(crate) async fn reload(State(app): State<Arc<AppState>>, body: Result<Json<serde_json::Value>, JsonRejection>) -> Result<Json<ModelInfo>, ApiError> {
@@ -43,7 +45,11 @@ pub(crate) async fn reload(State(app): State<Arc<AppState>>, body: Result<Json<s
         Some(asked) => app.bundle_roots.confine("dir", &asked)?,
         None => app.models.current().dir,
     };
-    Ok(Json(ModelInfo::from(&app.models.swap_in(dir).await?)))
+    let info = match &app.fleet {
+        Some(fleet) => fleet.activate(dir).await?,
+        None => app.models.swap_in(dir).await?,
+    };
+    Ok(Json(ModelInfo::from(&info)))
 }
 
 /// Put the bundle that served before the last swap back in service.
@@ -52,8 +58,13 @@ pub(crate) async fn reload(State(app): State<Arc<AppState>>, body: Result<Json<s
     (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
     (status = 403, description = "Not an administrator's key, or administration is off (a server beyond loopback without ZSG_ADMIN_KEY)", body = ErrorBody),
     (status = 409, description = "Nothing to go back to, or another bundle is being loaded", body = ErrorBody),
+    (status = 503, description = "On a fleet: the shared store is away (the serving model is unchanged)", body = ErrorBody),
     (status = 422, description = "The previous bundle no longer loads or has changed", body = ErrorBody),
 ), security((), ("bearer" = [])))]
 pub(crate) async fn rollback(State(app): State<Arc<AppState>>) -> Result<Json<ModelInfo>, ApiError> {
-    Ok(Json(ModelInfo::from(&app.models.roll_back().await?)))
+    let info = match &app.fleet {
+        Some(fleet) => fleet.roll_back().await?,
+        None => app.models.roll_back().await?,
+    };
+    Ok(Json(ModelInfo::from(&info)))
 }

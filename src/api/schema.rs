@@ -356,4 +356,7 @@ pub struct GroundParams {
 pub struct Status {
     /// "ok", "ready" or "not_ready".
     pub status: String,
+    /// On a replica of a fleet (`ZSG_DATABASE_URL`): how it stands with the shared store.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub store: Option<crate::fleet::Following>,
 }

@@ -192,6 +192,11 @@ impl Bank {
 
     /// Teaches the object in box `b` (fractions of the frame) under `noun`.
     pub fn add(&mut self, frame: &FramePatches, b: [f32; 4], noun: &str, source: &str) {
+        self.push(Self::example(frame, b, noun, source));
+    }
+
+    /// The example the object in box `b` (fractions of the frame) makes, under `noun`.
+    pub fn example(frame: &FramePatches, b: [f32; 4], noun: &str, source: &str) -> Example {
         let (cx, cy, hw, hh) = ((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0, (b[2] - b[0]) / 2.0 * EXAMPLE_SHRINK, (b[3] - b[1]) / 2.0 * EXAMPLE_SHRINK);
         let cover = coverage(frame.grid, [cx - hw, cy - hh, cx + hw, cy + hh]);
         let mut inside: Vec<usize> = (0..cover.len()).filter(|&i| cover[i] >= 0.5).collect();
@@ -202,7 +207,15 @@ impl Bank {
         let patches = inside.iter().step_by(step).map(|&i| frame.tokens[i * frame.dim..][..frame.dim].to_vec()).collect();
         // A compound's head names it too: a taught "road sign" is a "sign".
         let also = noun.rsplit_once(' ').map(|(_, head)| vec![head.to_string()]).unwrap_or_default();
-        let e = Example { noun: noun.to_string(), source: source.to_string(), patches, also };
+        Example { noun: noun.to_string(), source: source.to_string(), patches, also }
+    }
+
+    /// Adds an example made elsewhere (by another replica of the same bundle), unless the bank
+    /// holds one from the same source under the same noun already.
+    pub fn push(&mut self, e: Example) {
+        if self.examples.iter().any(|x| x.source == e.source && x.noun == e.noun && x.patches == e.patches) {
+            return;
+        }
         self.descriptors.push(descriptor(e.patches.iter().map(|p| (p.as_slice(), 1.0)), self.mean.len()));
         self.examples.push(e);
     }

@@ -23,7 +23,7 @@ use crate::model::trunk::PatchTokens;
 use crate::model::ScoredBox;
 use crate::preprocess::phrase::{Phrase, Place, Relation};
 use crate::preprocess::words::WordVectors;
-pub use bank::{Bank, FramePatches};
+pub use bank::{Bank, Example, FramePatches};
 pub use gate::Gate;
 pub use lexicon::{Kind, Lexicon, PartError, Resolved};
 

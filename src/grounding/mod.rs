@@ -20,7 +20,7 @@ pub use taught::Taught;
 
 use crate::batcher::{BatchError, ModelInput};
 use crate::camera::Intrinsics;
-use crate::compose::{CandidateFeatures, Route};
+use crate::compose::{Bank, CandidateFeatures, Example, Route};
 use crate::frame::{DepthFrame, RgbFrame};
 use crate::geometry::{self, Cloud, NoCloud};
 use crate::metrics::Metrics;
@@ -267,12 +267,23 @@ impl Grounder {
     /// coming from `source` (a capture's id). Says the noun taught, or None where the bundle has
     /// no trunk or the phrase names no kind of object.
     pub async fn teach(&self, frame: &RgbFrame, phrase: &str, xyxy: [f32; 4], source: &str) -> Result<Option<String>, GroundError> {
+        let mut examples = self.examples(frame, phrase, &[xyxy]).await?;
+        examples.iter_mut().for_each(|e| e.source = source.to_string());
+        let noun = examples.first().map(|e| e.noun.clone());
+        self.remember(examples)?;
+        Ok(noun)
+    }
+
+    /// The examples the objects in `boxes` (frame pixels) of `frame` make under the noun of
+    /// `phrase`, their source left empty for the caller to name; none where the bundle has no
+    /// trunk or the phrase names no kind of object. Changes nothing.
+    pub async fn examples(&self, frame: &RgbFrame, phrase: &str, boxes: &[[f32; 4]]) -> Result<Vec<Example>, GroundError> {
         let model = self.model.current();
-        let (Some(composer), Some(_)) = (model.composer.as_ref(), model.preprocessor.trunk_size) else { return Ok(None) };
-        let Some(bank) = composer.bank() else { return Ok(None) };
+        let (Some(composer), Some(_)) = (model.composer.as_ref(), model.preprocessor.trunk_size) else { return Ok(Vec::new()) };
+        let Some(bank) = composer.bank() else { return Ok(Vec::new()) };
         let parsed = phrase::parse(phrase);
-        if parsed.noun.is_empty() {
-            return Ok(None);
+        if parsed.noun.is_empty() || boxes.is_empty() {
+            return Ok(Vec::new());
         }
         let noun = parsed.noun.join(" ");
         let start = Instant::now();
@@ -283,11 +294,19 @@ impl Grounder {
         // No network image: the batch runs the trunk alone for this item.
         let input = ModelInput { image: Vec::new(), qvec: Vec::new(), detector_image: None, trunk_image };
         let done = model.batcher.infer(input, deadline, timeout_ms).await?;
-        let Some(tokens) = done.output.tokens.as_deref() else { return Ok(None) };
-        let fractions = [xyxy[0] / w as f32, xyxy[1] / h as f32, xyxy[2] / w as f32, xyxy[3] / h as f32];
+        let Some(tokens) = done.output.tokens.as_deref() else { return Ok(Vec::new()) };
         let patches = bank.frame(tokens);
-        self.taught.change(|| bank.empty_like(), |b| b.add(&patches, fractions, &noun, source)).map_err(|e| GroundError::Taught(e.to_string()))?;
-        Ok(Some(noun))
+        Ok(boxes.iter().map(|b| Bank::example(&patches, [b[0] / w as f32, b[1] / h as f32, b[2] / w as f32, b[3] / h as f32], &noun, "")).collect())
+    }
+
+    /// Adds examples to what this server was taught (saved where it keeps them).
+    pub fn remember(&self, examples: Vec<Example>) -> Result<(), GroundError> {
+        if examples.is_empty() {
+            return Ok(());
+        }
+        let base = self.model.current().composer.as_ref().and_then(|c| c.bank().map(Bank::empty_like));
+        let Some(base) = base else { return Ok(()) };
+        self.taught.change(|| base, |b| examples.into_iter().for_each(|e| b.push(e))).map_err(|e| GroundError::Taught(e.to_string()))
     }
 
     /// Forgets what `source` taught; says whether it had taught anything.
@@ -297,6 +316,16 @@ impl Grounder {
             self.taught.change(|| unreachable!("a bank that holds the source exists"), |b| had = b.forget(source)).map_err(|e| GroundError::Taught(e.to_string()))?;
         }
         Ok(had)
+    }
+
+    /// Replaces everything taught with `examples` (a replica catching up with its fleet's store);
+    /// a bundle without a prototype bank keeps none.
+    pub fn replace_taught(&self, examples: Vec<Example>) {
+        let base = self.model.current().composer.as_ref().and_then(|c| c.bank().map(Bank::empty_like));
+        self.taught.set(base.map(|mut b| {
+            examples.into_iter().for_each(|e| b.push(e));
+            Arc::new(b)
+        }));
     }
 
     /// Grounds the request's phrase in its frame.

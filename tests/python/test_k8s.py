@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import copy
 import re
+import shutil
+import subprocess
 
 import kubernetes_validate
 import pytest
@@ -80,3 +82,32 @@ def test_the_compose_file_runs_the_image_as_the_dockerfile_builds_it() -> None:
     assert compose["build"] == "." and compose["read_only"] is True
     assert any(v.endswith(":/var/lib/zsg") for v in compose["volumes"])
     assert "EXPOSE 8080" in (ROOT / "Dockerfile").read_text() and "8080:8080" in compose["ports"]
+
+
+def test_the_fleet_store_is_started_and_named_alike_by_kubernetes_and_compose() -> None:
+    m = manifests()
+    pod = m["deployment.yaml"]["spec"]["template"]["spec"]
+    env = {e["name"]: e for e in pod["containers"][0]["env"]}
+    secret = m["postgres-secret.example.yaml"]
+    ref = env["ZSG_DATABASE_URL"]["valueFrom"]["secretKeyRef"]
+    assert (ref["name"], ref["key"] in secret["stringData"]) == (secret["metadata"]["name"], True)
+    db = m["postgres-statefulset.yaml"]
+    service = m["postgres-service.yaml"]
+    url = secret["stringData"]["ZSG_DATABASE_URL"]
+    host, port = re.match(r"postgres://[^@]+@([^:/]+):(\d+)/", url).groups()
+    assert (host, int(port)) == (service["metadata"]["name"], service["spec"]["ports"][0]["port"]), url
+    assert db["spec"]["serviceName"] == service["metadata"]["name"] and db["spec"]["volumeClaimTemplates"], "a volume outlives the pod"
+    pw = {e["name"]: e for e in db["spec"]["template"]["spec"]["containers"][0]["env"]}["POSTGRES_PASSWORD"]
+    assert pw["valueFrom"]["secretKeyRef"]["name"] == secret["metadata"]["name"], "the password comes from the Secret"
+    assert '"ZSG_DATABASE_URL"' in (ROOT / "src" / "config.rs").read_text()
+    fleet = yaml.safe_load((ROOT / "deploy" / "compose" / "fleet.yaml").read_text())["services"]
+    assert fleet["zsg"]["deploy"]["replicas"] == 3 and "@postgres:5432/" in fleet["zsg"]["environment"]["ZSG_DATABASE_URL"]
+    assert any(v.endswith(":/var/lib/postgresql/data") for v in fleet["postgres"]["volumes"])
+
+
+def test_the_fleet_balancer_configuration_is_one_haproxy_accepts() -> None:
+    haproxy = shutil.which("haproxy") or "/usr/sbin/haproxy"
+    cfg = ROOT / "deploy" / "compose" / "haproxy.cfg"
+    out = subprocess.run([haproxy, "-c", "-f", str(cfg)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "option httpchk GET /readyz" in cfg.read_text()

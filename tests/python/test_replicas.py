@@ -29,15 +29,12 @@ from conftest import ROOT
 sys.path.insert(0, str(ROOT / "examples"))
 import stream_client  # noqa: E402
 
+sys.path.insert(0, str(ROOT / "tools"))
+from zsg_process import free_port, haproxy_config  # noqa: E402
+
 BUNDLE = Path(os.environ.get("ZSG_TEST_BUNDLE", ROOT / "target" / "fixture-bundle"))
 FRAME = (ROOT / "tests" / "data" / "clahe" / "scene_320x240_in.png").read_bytes()
 CLIENTS = 4
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def multipart(query: str) -> tuple[bytes, str]:
@@ -67,36 +64,6 @@ class Replica:
         assert self.proc is not None
         self.proc.send_signal(sig)
         return self.proc.wait(timeout=30)
-
-
-HAPROXY_CFG = """
-global
-    log stdout format raw local0
-    maxconn 4096
-defaults
-    mode http
-    log global
-    option httplog
-    timeout connect 1s
-    timeout client 30s
-    timeout server 30s
-    timeout tunnel 1h
-    # A request whose connection to a replica fails is sent to another one.
-    retries 3
-    option redispatch 1
-    retry-on conn-failure empty-response
-    option http-server-close
-frontend zsg
-    bind 127.0.0.1:{port}
-    default_backend replicas
-backend replicas
-    balance roundrobin
-    option httpchk GET /readyz
-    http-check expect status 200
-    default-server inter 250ms fall 1 rise 2
-    http-response set-header X-Replica %s
-{servers}
-"""
 
 
 @dataclass
@@ -158,7 +125,7 @@ def cluster(zsg, tmp_path):
         r.start()
     port = free_port()
     cfg = tmp_path / "haproxy.cfg"
-    cfg.write_text(HAPROXY_CFG.format(port=port, servers="\n".join(f"    server {r.name} 127.0.0.1:{r.port} check" for r in replicas)))
+    cfg.write_text(haproxy_config(port, servers="\n".join(f"    server {r.name} 127.0.0.1:{r.port} check" for r in replicas)))
     log = open(tmp_path / "haproxy.log", "w")  # closed below
     lb = subprocess.Popen([haproxy, "-db", "-f", str(cfg)], stdout=log, stderr=subprocess.STDOUT)
     for _ in range(100):

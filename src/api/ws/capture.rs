@@ -57,8 +57,7 @@ pub(super) async fn capture(app: &AppState, frame: Option<Frame>, st: Settings, 
         .await
         .map_err(|e| ApiError::Internal(e.to_string()))??;
     let (rgb, new) = new;
-    let sample = crate::api::capture::on_disk(&app.captures, move |store| store.add(new)).await?;
-    Ok(crate::api::capture::teach(app, &rgb, &sample).await)
+    crate::api::capture::record(app, &rgb, new, "a stream").await
 }
 
 /// A raw frame (its size already checked by the parser) as PNG.
