@@ -20,6 +20,7 @@ RUN pip3 download --no-deps --only-binary=:all: --dest /tmp/wheel --python-versi
     && unzip -j /tmp/wheel/onnxruntime-*.whl 'onnxruntime/capi/libonnxruntime.so.1.32.0' -d /opt/ort
 COPY Cargo.toml Cargo.lock build.rs ./
 COPY src src
+COPY migrations migrations
 COPY static static
 COPY benches benches
 RUN cargo build --release --locked --bin zsg && strip target/release/zsg
