@@ -120,6 +120,8 @@ def answers(port: int) -> bool:
 def within(seconds: float, check) -> float | None:
     """Seconds until `check()` holds, or None if it did not within `seconds`."""
     t0 = time.monotonic()
+    if check():
+        return 0.0
     while True:
         if check():
             return time.monotonic() - t0
@@ -229,7 +231,9 @@ def test_a_capture_taught_through_one_replica_is_used_by_the_others_within_a_sec
     # Round-robin: each replica took its share of the teaching.
     assert {teachers.count(n) for n in "abc"} <= set(range(25, 43)), teachers
     for what, took in (("taught", taught_in), ("deleted", forgotten_in)):
-        print(f"fleet: {what} through one replica, used by the others after: median {statistics.median(took) * 1000:.0f} ms, max {max(took) * 1000:.0f} ms over {len(took)} checks")
+        later = [t for t in took if t > 0]
+        rest = f"the others within {max(later) * 1000:.0f} ms (median {statistics.median(later) * 1000:.0f} ms)" if later else "all of them"
+        print(f"fleet: {what} through one replica: {len(took) - len(later)} of {len(took)} other replicas' first answers after the acknowledgement showed it; {rest}")
     status, listed, _ = call(fleet.balancer, "GET", "/captures")
     assert (status, listed["count"]) == (200, 0), listed
 

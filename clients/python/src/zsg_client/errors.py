@@ -27,7 +27,7 @@ ERROR_TYPES = [
     "invalid_message", "needs_query", "queue_full", "timeout", "not_ready", "inference_failed",
     "unauthorized", "forbidden", "administration_off", "not_found", "method_not_allowed", "not_a_websocket",
     "request_timeout", "capture_full", "capture_unavailable", "invalid_bundle", "model_busy", "job_running",
-    "training_unavailable", "no_previous_model", "internal",
+    "training_unavailable", "no_previous_model", "store_unavailable", "internal",
 ]  # fmt: skip
 
 
