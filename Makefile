@@ -32,7 +32,7 @@ define make_venv
 	touch $@
 endef
 
-.PHONY: run test lint build test-build server-python-test training-python-test ort trunk fixture openapi bench bench-peer venv-test venv-train cutouts retrain-dinov2 finetune-env test-python train-python chromium haproxy postgres ros-deps ros-msgs ros-test ros2-test container-test
+.PHONY: run test lint build test-build server-python-test after-server-python-test training-python-test ort trunk fixture openapi bench bench-peer venv-test venv-train cutouts retrain-dinov2 finetune-env test-python train-python chromium haproxy postgres ros-deps ros-msgs ros-test ros2-test container-test
 
 run: build ort trunk
 	$(BIN) serve
@@ -211,16 +211,19 @@ lint: venv-test node_modules/.package-lock.json
 
 test: lint test-build ort trunk fixture venv-train chromium haproxy postgres ros-msgs
 	cargo test --release --locked
-	# Side by side: the server side's Python tests wait on streams and servers much of the time,
-	# and the training side's, at the lowest CPU priority, take the core they leave idle.
-	$(MAKE) --no-print-directory -j2 --output-sync=target server-python-test training-python-test
-	CHROMIUM=$(CHROMIUM) PYTHON=$(TEST_VENV)/bin/python node --test tests/browser/
-	# Side by side: the ROS 2 test is mostly a 60 s stream at 30 fps, which leaves room for the ROS 1 one.
-	$(MAKE) --no-print-directory -j2 --output-sync=target ros-test ros2-test
+	# Side by side: the server side's Python tests, then the browser's and the ROS ones, wait on
+	# streams and servers much of the time; the training side's, at the lowest CPU priority, take
+	# the core they leave idle.
+	$(MAKE) --no-print-directory -j3 --output-sync=target training-python-test after-server-python-test
 
 # Parts of `make test`, which makes what they need before them.
 server-python-test:
 	$(TEST_VENV)/bin/python -m pytest -q tests/python
+
+after-server-python-test: server-python-test
+	CHROMIUM=$(CHROMIUM) PYTHON=$(TEST_VENV)/bin/python node --test tests/browser/
+	# Side by side: the ROS 2 test is mostly a 60 s stream at 30 fps, which leaves room for the ROS 1 one.
+	$(MAKE) --no-print-directory -j2 --output-sync=target ros-test ros2-test
 
 training-python-test:
 	cd training && nice -n 19 $(TRAIN_VENV)/bin/python -m pytest -q tests
