@@ -29,7 +29,9 @@ services:
       ZSG_ADMIN_KEY: ${ZSG_ADMIN_KEY:-}
     read_only: true
     tmpfs:
-      - /var/lib/zsg   # jobs and bundles fetched from the store: the store keeps what matters
+      # Jobs and the bundles fetched from the store (the store keeps what matters), writable by
+      # the image's user.
+      - /var/lib/zsg:uid=10001,gid=10001,mode=0700
     depends_on:
       postgres: {condition: service_healthy}
     stop_grace_period: 20s
