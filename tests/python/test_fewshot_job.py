@@ -95,6 +95,8 @@ def test_captures_a_job_its_report_and_its_swap_under_continuous_requests(zsg, t
                 out = subprocess.run(["curl", "-sS", "-o", "-", "-w", "\n%{http_code}", "-F", f"image=@{frame}", "-F", "query=the mug", f"{base}/ground"], capture_output=True, text=True)
                 body, code = out.stdout.rsplit("\n", 1)
                 answers.append((int(code), json.loads(body).get("model", "") if code == "200" else body))
+                # A robot's pace (about ten a second), not a loop that takes the job's cores.
+                stop.wait(0.1)
 
         asker = threading.Thread(target=ask)
         asker.start()
