@@ -249,11 +249,6 @@ impl CaptureStore {
         self.with(|st| st.samples.iter().find(|s| s.id == id).cloned().ok_or_else(|| CaptureError::NoSuchSample(id.to_string())))
     }
 
-    /// The path of a record's RGB frame.
-    pub fn image_path(&self, id: &str) -> Result<PathBuf, CaptureError> {
-        Ok(self.dir.join(self.get(id)?.image))
-    }
-
     /// Deletes a record: the record file is rewritten without it (through a synced temporary
     /// file and a rename), then its images are removed.
     pub fn delete(&self, id: &str) -> Result<(), CaptureError> {

@@ -96,11 +96,6 @@ impl Fleet {
         Self { store, replica, limits, grounder, models, bundle_dir, following, wake: tokio::sync::Notify::new() }
     }
 
-    /// This replica's name.
-    pub fn replica(&self) -> &str {
-        &self.replica
-    }
-
     /// How this replica stands with the store.
     pub fn following(&self) -> Following {
         self.following.lock().unwrap_or_else(|p| p.into_inner()).clone()
