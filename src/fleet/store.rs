@@ -136,7 +136,7 @@ pub struct Store {
 /// closed (and the lock with it) when this is dropped, or when the replica dies.
 pub struct JobLease {
     /// The connection holding the lock.
-    _client: tokio_postgres::Client,
+    client: tokio_postgres::Client,
     /// Its driver, stopped with the lease.
     driver: tokio::task::JoinHandle<()>,
 }
@@ -444,14 +444,14 @@ impl Store {
     /// The fleet's job lock, if no other replica holds it; records who took it.
     pub(crate) async fn lease_job(&self, replica: &str) -> Result<Result<JobLease, String>, StoreError> {
         let (client, driver) = self.connect_listening(tokio::sync::mpsc::unbounded_channel().0).await?;
-        let lease = JobLease { _client: client, driver };
-        let got: bool = lease._client.query_one("SELECT pg_try_advisory_lock($1)", &[&JOB_LOCK]).await.map_err(|e| self.sql(e))?.get(0);
+        let lease = JobLease { client, driver };
+        let got: bool = lease.client.query_one("SELECT pg_try_advisory_lock($1)", &[&JOB_LOCK]).await.map_err(|e| self.sql(e))?.get(0);
         if !got {
             let c = self.client().await?;
             let who = c.query_opt("SELECT replica, started_at::text FROM zsg_jobs ORDER BY id DESC LIMIT 1", &[]).await.map_err(|e| self.sql(e))?;
             return Ok(Err(who.map_or_else(|| "another replica".to_string(), |r| format!("replica {} (since {})", r.get::<_, String>(0), r.get::<_, String>(1)))));
         }
-        lease._client.execute("INSERT INTO zsg_jobs (replica) VALUES ($1)", &[&replica]).await.map_err(|e| self.sql(e))?;
+        lease.client.execute("INSERT INTO zsg_jobs (replica) VALUES ($1)", &[&replica]).await.map_err(|e| self.sql(e))?;
         Ok(Ok(lease))
     }
 }
