@@ -218,7 +218,7 @@ test: lint test-build ort trunk fixture venv-train chromium haproxy postgres ros
 
 # Parts of `make test`, which makes what they need before them.
 server-python-test:
-	$(TEST_VENV)/bin/python -m pytest -q tests/python
+	$(TEST_VENV)/bin/python -m pytest -q --durations=12 tests/python
 
 after-server-python-test: server-python-test
 	CHROMIUM=$(CHROMIUM) PYTHON=$(TEST_VENV)/bin/python node --test tests/browser/
@@ -226,7 +226,7 @@ after-server-python-test: server-python-test
 	$(MAKE) --no-print-directory -j2 --output-sync=target ros-test ros2-test
 
 training-python-test:
-	cd training && nice -n 19 $(TRAIN_VENV)/bin/python -m pytest -q tests
+	cd training && nice -n 19 $(TRAIN_VENV)/bin/python -m pytest -q --durations=12 tests
 
 # The real-photo model's recipe (issue 31; training/experiments/train_dinov2.sh): hours on a CPU,
 # resumable, every input from the pinned packages `make venv-train` unpacks.

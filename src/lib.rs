@@ -5,7 +5,7 @@
 //! `geometry`). `api` decodes a request's uploads with `input` and hands the frames to the
 //! grounding core, which knows nothing of HTTP; `zsg ground` calls the same core.
 //!
-//! The rule, kept by `tests/layering.rs`: a module uses only modules below it, never one beside
+//! The rule, kept by `tests/integration/layering.rs`: a module uses only modules below it, never one beside
 //! or above it. From the top: `server` (assembles and runs everything) → `listen` → `api` →
 //! `fleet` (replicas sharing captures and bundles through PostgreSQL) → `finetune`, `evaluate` →
 //! `models` (bundles in service, the hot swap) → `bundle` (loads a model directory) →

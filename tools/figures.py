@@ -42,6 +42,10 @@ CHECK_SCENES = 40
 # The README's worked example: a rendered scene and the phrases asked of it.
 EXAMPLE_SCENE = ["--scenes", "1", "--seed", "7"]
 EXAMPLE_QUERIES = ["the blue flashlight", "the bowl", "the red mug", "the apples"]
+# CPU flags that give ONNX Runtime's int8 products (uint8 x int8) an instruction of their own.
+# Without them (AVX2, AVX-512 BW) each pair of products is summed into 16 bits first, which
+# saturates: the int8 network's answers differ between the two kinds of CPU by more than noise.
+EXACT_INT8_FLAGS = {"avx512_vnni", "avx_vnni", "amx_int8"}
 
 
 @dataclass
@@ -113,6 +117,12 @@ def example(tmp: Path) -> dict:
     return out
 
 
+def int8_kernels(cpuinfo: Path = Path("/proc/cpuinfo")) -> str:
+    """Which of ONNX Runtime's int8 product kernels this CPU runs: "vnni" or "avx2" (saturating)."""
+    flags = set(next((line.split(":", 1)[1].split() for line in cpuinfo.read_text().splitlines() if line.startswith("flags")), []))
+    return "vnni" if flags & EXACT_INT8_FLAGS else "avx2"
+
+
 def measure(whole: bool) -> dict:
     """Every figure: the synthetic sets whole, or (`whole` false) their first scenes."""
     real = ROOT / "tests" / "data" / "real_photos"
@@ -126,6 +136,7 @@ def measure(whole: bool) -> dict:
             "real_test_routes": {route: asdict(Rates.of([r for r in test if r["route"] == route])) for route in routes},
             "real_test_network_alone": asdict(Rates.of(answers(real / "test", network_alone(tmp)))),
             "example": example(tmp),
+            "int8_kernels": int8_kernels(),
             "synthetic_scenes": {},
         }
         for name, args in SYNTHETIC.items():
@@ -245,15 +256,22 @@ def rewrite(text: str, new: dict[str, str]) -> str:
 def agree(committed: dict, fresh: dict) -> list[str]:
     """Where a fresh run and the committed measurements disagree beyond noise."""
     bad = []
-    # Int8 kernels differ a little from CPU to CPU: a query may cross a threshold.
+    # The int8 network's answers differ with the CPU's int8 kernels (`int8_kernels`): on a CPU of
+    # the kind the figures were measured on, a query may cross a threshold; on the other kind
+    # (measured: 2 of the network-alone test half's 81 answers, the worked example's boxes by up
+    # to 160 px) its figures are compared loosely and its example boxes not at all. The composed
+    # route's figures (a float detector) are compared as tightly everywhere.
+    same = same_kernels(committed, fresh)
     for key in ("real_val", "real_test", "real_test_network_alone"):
         for field, want in committed[key].items():
-            if abs(fresh[key][field] - want) > 1:
+            if abs(fresh[key][field] - want) > (1 if same or key != "real_test_network_alone" else 3):
                 bad.append(f"{key}.{field}: committed {want}, fresh {fresh[key][field]}")
     for q in EXAMPLE_QUERIES:
         c, g = committed["example"][q], fresh["example"][q]
-        if c["served"]["found"] != g["served"]["found"] and abs(c["best"]["confidence"] - threshold()) > 0.02:
+        if c["served"]["found"] != g["served"]["found"] and abs(c["best"]["confidence"] - threshold()) > (0.02 if same else 0.15):
             bad.append(f"example {q!r}: found {c['served']['found']} committed, {g['served']['found']} now")
+        if not same:
+            continue
         for k in ("x1", "y1", "x2", "y2"):
             if abs(c["best"][k] - g["best"][k]) > 2:
                 bad.append(f"example {q!r}: box {k} committed {c['best'][k]:.1f}, now {g['best'][k]:.1f}")
@@ -270,6 +288,11 @@ def agree(committed: dict, fresh: dict) -> list[str]:
             if abs(p - q) > 3 * sd:
                 bad.append(f"{name}.{num}: committed {p:.3f} on the whole set, {q:.3f} on its first {fresh['synthetic_scenes'][name]} scenes (3 sd = {3 * sd:.3f})")
     return bad
+
+
+def same_kernels(committed: dict, fresh: dict) -> bool:
+    """Whether the fresh run's CPU has the int8 kernels the committed figures were measured with."""
+    return committed["int8_kernels"] == fresh["int8_kernels"]
 
 
 def shown(path: Path) -> str:

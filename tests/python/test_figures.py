@@ -47,3 +47,24 @@ def test_a_fresh_run_off_by_more_than_noise_is_caught(committed) -> None:
     fresh["natural"] = dict(committed["natural"], right_found=committed["natural"]["right_found"] // 2)
     bad = figures.agree(committed, fresh)
     assert [b.split(":")[0] for b in bad] == ["real_test.right_found", "example 'the red mug'", "natural.right_found"], bad
+
+
+def test_on_a_cpu_with_other_int8_kernels_only_the_networks_figures_are_compared_loosely(committed, tmp_path) -> None:
+    other = "vnni" if committed["int8_kernels"] == "avx2" else "avx2"
+    fresh = copy.deepcopy(committed)
+    fresh["int8_kernels"] = other
+    # As measured on an AVX-512 VNNI machine against the AVX2 figures.
+    fresh["real_test_network_alone"]["found"] += 2
+    fresh["example"]["the apples"]["best"]["x1"] -= 160
+    fresh["example"]["the red mug"]["best"]["confidence"] += 0.12
+    assert figures.agree(committed, fresh) == []
+    assert figures.agree(committed, dict(fresh, int8_kernels=committed["int8_kernels"])) != []
+    # The composed route's figures and a larger change of the network's are still caught.
+    fresh["real_test"]["right_found"] += 2
+    fresh["real_test_network_alone"]["found"] += 2
+    assert [b.split(":")[0] for b in figures.agree(committed, fresh)] == ["real_test.right_found", "real_test_network_alone.found"]
+    info = tmp_path / "cpuinfo"
+    info.write_text("processor : 0\nflags : fpu sse2 avx2 fma avx512f avx512bw\n")
+    assert figures.int8_kernels(info) == "avx2"
+    info.write_text("processor : 0\nflags : fpu sse2 avx2 fma avx512f avx512bw avx512_vnni\n")
+    assert figures.int8_kernels(info) == "vnni"

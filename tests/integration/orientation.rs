@@ -3,7 +3,7 @@
 //! stored pixels) with a turned image is refused.
 #![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
 
-mod common;
+use crate::common;
 
 use common::{form, Server};
 use reqwest::multipart::Part;

@@ -2,7 +2,7 @@
 //! `zsg ground` piped into a reader that stops early exits quietly, and its errors name flags.
 #![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
 
-mod common;
+use crate::common;
 
 use std::io::Read;
 use std::process::{Command, Stdio};

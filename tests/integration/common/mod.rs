@@ -1,8 +1,6 @@
 //! Shared helpers for tests that run the real `zsg serve` binary on an ephemeral port against
 //! the fixture bundle (tools/make_fixture_bundle.py; `make test` builds it first).
 
-#![allow(dead_code)]
-
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};

@@ -4,7 +4,7 @@
 //! scene goes to the ZSG network; the server says so over HTTP and in `/info`.
 #![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::process::Command;

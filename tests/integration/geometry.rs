@@ -116,7 +116,7 @@ fn a_box_over_millions_of_depth_pixels_is_read_on_a_grid_with_the_same_object_an
     assert_eq!(geometry::cloud_step(1200, 1200), 3);
 }
 
-#[path = "../examples/grasp_eval/measure.rs"]
+#[path = "../../examples/grasp_eval/measure.rs"]
 #[allow(dead_code)] // the example reads fields this test does not
 mod measure;
 

@@ -1,7 +1,7 @@
 //! HTTP integration tests: the real `zsg serve` binary, real ONNX Runtime, the fixture bundle.
 #![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
 
-mod common;
+use crate::common;
 
 use std::time::{Duration, Instant};
 

@@ -1,7 +1,7 @@
 //! Depth uploads over HTTP: clouds in the JSON, PLY downloads, and every kind of bad depth.
 #![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
 
-mod common;
+use crate::common;
 
 use std::io::Cursor;
 

@@ -46,7 +46,7 @@ fn uses(source: &str) -> Vec<(usize, String)> {
 /// `file:line: module -> other` for each import that does not point down.
 fn violations(module: &str, file: &str, source: &str) -> Vec<String> {
     let Some(mine) = layer(module) else {
-        return vec![format!("{file}: module `{module}` has no layer in tests/layering.rs")];
+        return vec![format!("{file}: module `{module}` has no layer in tests/integration/layering.rs")];
     };
     uses(source)
         .into_iter()
@@ -93,7 +93,7 @@ fn the_check_refuses_upward_sideways_and_unplaced_imports() {
     assert_eq!(violations("geometry", "g.rs", "use crate::camera::Intrinsics;\nlet x = crate::api::schema::X;"), vec!["g.rs:2: geometry -> api"]);
     assert_eq!(violations("geometry", "g.rs", "use crate::dataset::Sample;"), vec!["g.rs:1: geometry -> dataset"], "same layer is sideways");
     assert_eq!(violations("geometry", "g.rs", "// crate::api in a comment\nuse crate::robot::Arm;"), vec!["g.rs:2: geometry -> robot"]);
-    assert_eq!(violations("robot", "r.rs", ""), vec!["r.rs: module `robot` has no layer in tests/layering.rs"]);
+    assert_eq!(violations("robot", "r.rs", ""), vec!["r.rs: module `robot` has no layer in tests/integration/layering.rs"]);
 }
 
 #[test]

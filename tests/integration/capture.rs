@@ -2,7 +2,7 @@
 //! on what is recorded, the limits, and durability when the server is killed mid-write.
 #![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 
