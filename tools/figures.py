@@ -256,11 +256,10 @@ def rewrite(text: str, new: dict[str, str]) -> str:
 def agree(committed: dict, fresh: dict) -> list[str]:
     """Where a fresh run and the committed measurements disagree beyond noise."""
     bad = []
-    # The int8 network's answers differ with the CPU's int8 kernels (`int8_kernels`): on a CPU of
-    # the kind the figures were measured on, a query may cross a threshold; on the other kind
-    # (measured: 2 of the network-alone test half's 81 answers, the worked example's boxes by up
-    # to 160 px) its figures are compared loosely and its example boxes not at all. The composed
-    # route's figures (a float detector) are compared as tightly everywhere.
+    # The int8 network's answers differ with the CPU's int8 kernels (`int8_kernels`; the model
+    # README says by how much): on a CPU of the kind the figures were measured on, a query may
+    # cross a threshold; on the other kind its figures are compared loosely and its example boxes
+    # not at all. The composed route's figures (a float detector) are compared as tightly everywhere.
     same = same_kernels(committed, fresh)
     for key in ("real_val", "real_test", "real_test_network_alone"):
         for field, want in committed[key].items():

@@ -133,8 +133,8 @@ def test_the_trunk_is_rebuilt_to_the_manifests_digest_and_the_bank_is_its_mean_t
     mean = mean_token(trunk, images_in(ROOT / "tests" / "data" / "real_photos" / "val" / "rgb"))
     bank = json.loads((BUNDLE / COMPOSED["bank"]).read_text())
     assert (bank["format"], bank["format_version"], bank["dim"]) == ("zsg-bank", 1, mean.shape[0])
-    # The int8 trunk's tokens differ with the CPU's int8 kernels (measured: 5.7e-4 at most between
-    # an AVX2 and an AVX-512 VNNI machine), less than leaving one photograph out (2.8e-3).
+    # The int8 trunk's tokens differ with the CPU's int8 kernels (AVX2 or VNNI: the model README),
+    # by less than leaving one of the photographs out would move the mean.
     assert np.abs(np.array(bank["mean_token"]) - mean).max() < 1.5e-3
     # Tokens of a photograph differ from the mean: what is left after it is taken away names things.
     tokens = trunk(np.zeros((224, 224, 3), np.uint8) + 128)
