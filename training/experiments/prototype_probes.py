@@ -35,8 +35,10 @@ import onnxruntime as ort
 ROOT = Path(__file__).resolve().parents[2]
 sys.path[:0] = [str(ROOT / "training"), str(ROOT / "tools")]
 
+from real_photo_sheet import iou  # noqa: E402
 from teach_pairs import samples  # noqa: E402
 from zsg_train.bank import MEAN, STD, _paste  # noqa: E402
+from zsg_train.detector import decode  # noqa: E402
 from zsg_train.stamps import catalogue, default_dir, load_rgba  # noqa: E402
 from zsg_train.wordnet import WordNet  # noqa: E402
 
@@ -44,12 +46,6 @@ BUNDLE = ROOT / "models" / "zsg-lite-synth"
 REAL = ROOT / "tests" / "data" / "real_photos"
 COLOURS = ("red", "orange", "yellow", "green", "blue", "purple", "pink", "brown", "black", "white", "gray", "grey", "silver")
 Box = list[float]
-
-
-def iou(a: Box, b: Box) -> float:
-    ix, iy = max(0.0, min(a[2], b[2]) - max(a[0], b[0])), max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    u = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - ix * iy
-    return ix * iy / u if u > 0 else 0.0
 
 
 def unit(v: np.ndarray) -> np.ndarray:
@@ -76,18 +72,13 @@ class Parts:
         s = self.size
         x = cv2.resize(img, (s, s), interpolation=cv2.INTER_LINEAR).astype(np.float32).transpose(2, 0, 1)[None]
         heat, sides = (o[0] for o in self.detector.run(["heat", "sides"], {"image": x}))
-        best = heat.max(0)
-        rows, cols = best.shape
-        pad = np.pad(best, 1, constant_values=-1.0)
-        neigh = np.max([pad[r : r + rows, c : c + cols] for r in range(3) for c in range(3)], 0)
         h, w = img.shape[:2]
-        found = []
-        for r, c in zip(*np.nonzero((best >= 0.03) & (best >= neigh))):
-            cx, cy = (c + 0.5) * 4, (r + 0.5) * 4
-            d = sides[:, r, c] * 16
-            found.append((float(best[r, c]), [np.clip((cx - d[0]) / s, 0, 1) * w, np.clip((cy - d[1]) / s, 0, 1) * h, np.clip((cx + d[2]) / s, 0, 1) * w, np.clip((cy + d[3]) / s, 0, 1) * h]))
+        found = [
+            (score, [np.clip(b[0] / s, 0, 1) * w, np.clip(b[1] / s, 0, 1) * h, np.clip(b[2] / s, 0, 1) * w, np.clip(b[3] / s, 0, 1) * h])
+            for score, _, b, _ in decode(heat, sides, list(range(heat.shape[0])), min_score=0.03, top=heat[0].size)
+        ]
         kept: list[tuple[float, Box]] = []
-        for p in sorted(found, key=lambda t: -t[0]):
+        for p in found:
             if p[1][2] - p[1][0] >= 1 and p[1][3] - p[1][1] >= 1 and all(iou(p[1], k[1]) <= 0.6 for k in kept):
                 kept.append(p)
         return kept[:100]
