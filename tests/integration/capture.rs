@@ -1,6 +1,5 @@
 //! The capture set over HTTP: recording samples, listing, fetching and deleting them, the checks
 //! on what is recorded, the limits, and durability when the server is killed mid-write.
-#![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
 
 use crate::common;
 

@@ -1,6 +1,5 @@
 //! The server's CLAHE against golden outputs of OpenCV's `createCLAHE(...).apply` on the same Y
 //! planes (made by tools/make_clahe_goldens.py): within ±1 grey level on ≥ 99% of pixels.
-#![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
 
 use zsg_serve::preprocess::clahe::{apply, ClaheParams};
 

@@ -1,6 +1,5 @@
 //! The command line as a user meets it: `zsg synth` never mixes a new dataset into an old one,
 //! `zsg ground` piped into a reader that stops early exits quietly, and its errors name flags.
-#![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
 
 use crate::common;
 

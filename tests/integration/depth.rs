@@ -1,5 +1,4 @@
 //! Depth uploads over HTTP: clouds in the JSON, PLY downloads, and every kind of bad depth.
-#![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
 
 use crate::common;
 

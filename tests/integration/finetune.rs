@@ -3,7 +3,6 @@
 //! put in service under continuous requests with none failing, a worse one not, one job at a
 //! time, cancelling, and a missing training environment. The real trainer runs in
 //! tests/python/test_fewshot_job.py.
-#![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
 
 use crate::common;
 

@@ -1,7 +1,6 @@
 //! Point-cloud extraction on rendered scenes with ground-truth masks, using the ground-truth box:
 //! precision and recall of the object's visible points and the centroid error, over 200 scenes;
 //! and each object's oriented box and supporting plane against the renderer's true pose.
-#![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
 
 use zsg_serve::frame::DepthFrame;
 use zsg_serve::geometry::{self, clouds, extract};

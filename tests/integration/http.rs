@@ -1,5 +1,4 @@
 //! HTTP integration tests: the real `zsg serve` binary, real ONNX Runtime, the fixture bundle.
-#![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
 
 use crate::common;
 

@@ -1,7 +1,6 @@
 //! The data flow of `src/lib.rs` holds in the imports: every `crate::` path in a module points
 //! to a module of a lower layer. A new module must be given a layer here; a `use` that points
 //! up or sideways fails with its file and line.
-#![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
 
 use std::path::Path;
 

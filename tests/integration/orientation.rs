@@ -1,7 +1,6 @@
 //! Phone photos: a JPEG's EXIF orientation is applied on decode, every door answers in the
 //! upright image's pixels and says which orientation it applied, and depth (registered to the
 //! stored pixels) with a turned image is refused.
-#![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
 
 use crate::common;
 

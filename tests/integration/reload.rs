@@ -1,7 +1,6 @@
 //! Hot swap: another bundle put in service while requests keep coming, none failing; versions
 //! in `/info` and in every answer; rollback; bundles that must be refused, the old model
 //! answering on.
-#![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
 
 use crate::common;
 

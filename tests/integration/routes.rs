@@ -2,7 +2,6 @@
 //! photograph's phrase goes to the composed route when its noun names a detector class, a noun
 //! no part knows on a photograph is "not found" with a warning that says why, and a rendered
 //! scene goes to the ZSG network; the server says so over HTTP and in `/info`.
-#![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
 
 use crate::common;
 

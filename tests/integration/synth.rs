@@ -1,6 +1,5 @@
 //! Rendered-scene tests of `zsg synth`: determinism, ground truth consistency, uniqueness of
 //! every query's target, the disambiguation knob and the vocabulary.
-#![allow(clippy::unwrap_used)] // a failed unwrap in a test or benchmark is a failure, as it should be
 
 use std::collections::HashSet;
 use std::path::Path;
