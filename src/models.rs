@@ -137,6 +137,7 @@ pub async fn warm_up(model: &LoadedModel) -> Result<Duration, LoadError> {
         qvec: vec![0f32; p.words.dim],
         detector_image: p.detector_size.map(|s| vec![0f32; 3 * s * s]),
         trunk_image: p.trunk_size.map(|s| vec![0f32; 3 * s * s]),
+        classifier_crops: p.classifier_size.map(|s| vec![0f32; 3 * s * s]),
     };
     let started = Instant::now();
     model.batcher.infer(input, started + Duration::from_secs(120), 120_000).await.map_err(|e| LoadError::WarmUp(e.to_string()))?;

@@ -50,6 +50,8 @@ pub struct ModelInput {
     pub detector_image: Option<Vec<f32>>,
     /// The trunk's image (phrases matched against taught examples), or none.
     pub trunk_image: Option<Vec<f32>>,
+    /// Crops of the frame for the classifier (phrases whose noun only ImageNet's classes name), or none.
+    pub classifier_crops: Option<Vec<f32>>,
 }
 
 /// A finished inference.
@@ -249,6 +251,7 @@ async fn worker<B: Backend>(mut backend: B, shared: Arc<Shared<B>>) {
                 queries: jobs.iter().map(|j| j.input.qvec.as_slice()).collect(),
                 detector_images: jobs.iter().map(|j| j.input.detector_image.as_deref()).collect(),
                 trunk_images: jobs.iter().map(|j| j.input.trunk_image.as_deref()).collect(),
+                classifier_crops: jobs.iter().map(|j| j.input.classifier_crops.as_deref()).collect(),
             };
             let result = match sh.solo.as_ref().filter(|_| solo) {
                 Some(s) => std::panic::catch_unwind(AssertUnwindSafe(|| lock(s).run(&batch))),

@@ -28,7 +28,7 @@ fn setup(delay_ms: u64, cfg: BatchConfig) -> (Batcher, Arc<Mutex<Vec<Vec<f32>>>>
 }
 
 fn input(tag: f32) -> ModelInput {
-    ModelInput { image: vec![tag; 4], qvec: vec![0.0; 2], detector_image: None, trunk_image: None }
+    ModelInput { image: vec![tag; 4], qvec: vec![0.0; 2], detector_image: None, trunk_image: None, classifier_crops: None }
 }
 
 fn later(ms: u64) -> Instant {

@@ -71,6 +71,27 @@ struct File {
     classes: Vec<String>,
     kinds: Vec<String>,
     nouns: HashMap<String, Vec<(usize, usize, u32)>>,
+    #[serde(default)]
+    imagenet: Option<ImageNetFile>,
+}
+
+/// The lexicon's ImageNet part: the classifier's class names and each noun's classes.
+#[derive(Deserialize)]
+struct ImageNetFile {
+    classes: Vec<String>,
+    /// Noun → (how many hypernym steps it climbed to reach classes, the classes).
+    nouns: HashMap<String, (u8, Vec<usize>)>,
+}
+
+/// What a noun resolved to among the ImageNet classifier's classes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ImageNetResolved {
+    /// The words of the noun that were found.
+    pub noun: String,
+    /// The classes that are kinds of it.
+    pub classes: Vec<usize>,
+    /// Hypernym steps the noun climbed to reach them (0: they are kinds of the noun itself).
+    pub level: u8,
 }
 
 /// The lexicon, with each class name's word vector for the nearest-name reading.
@@ -81,6 +102,10 @@ pub struct Lexicon {
     nouns: HashMap<String, (Vec<usize>, Kind)>,
     /// Each class name's unit word vector (the mean of its words'), none when a word is unknown.
     class_vectors: Vec<Option<Vec<f32>>>,
+    /// The ImageNet classifier's class names (empty where the lexicon has no ImageNet part).
+    pub imagenet_classes: Vec<String>,
+    /// Noun → its ImageNet classes and the steps climbed to reach them.
+    imagenet_nouns: HashMap<String, (u8, Vec<usize>)>,
 }
 
 fn unit(v: Vec<f32>) -> Option<Vec<f32>> {
@@ -97,6 +122,25 @@ fn phrase_vector(words: &WordVectors, text: &str) -> Option<Vec<f32>> {
         }
     }
     unit(sum)
+}
+
+/// The ways a noun phrase may be known, longest first: its endings ("coffee mug", then "mug"),
+/// written apart or together ("flower pot", "flowerpot"), then the last word as said and that
+/// without its plural "s".
+fn endings(noun: &[String], said: &str) -> Vec<String> {
+    let mut out: Vec<String> = Vec::new();
+    for start in 0..noun.len() {
+        let part = &noun[start..];
+        out.push(part.join(" "));
+        if part.len() > 1 {
+            out.push(part.concat());
+        }
+    }
+    if noun.last().is_some_and(|last| said != last) && !said.is_empty() {
+        out.push(said.to_string());
+        out.push(said.trim_end_matches('s').to_string());
+    }
+    out
 }
 
 impl Lexicon {
@@ -126,7 +170,21 @@ impl Lexicon {
             nouns.insert(noun, (maps.iter().map(|m| m.0).collect(), kinds[kind]));
         }
         let class_vectors = f.classes.iter().map(|c| phrase_vector(words, c)).collect();
-        Ok(Self { classes: f.classes, nouns, class_vectors })
+        let (imagenet_classes, imagenet_nouns) = match f.imagenet {
+            Some(i) => {
+                if let Some((noun, _)) = i.nouns.iter().find(|(_, (_, cs))| cs.iter().any(|&c| c >= i.classes.len())) {
+                    return Err(bad(format!("{noun:?} names an ImageNet class out of range")));
+                }
+                (i.classes, i.nouns)
+            }
+            None => (Vec::new(), HashMap::new()),
+        };
+        Ok(Self { classes: f.classes, nouns, class_vectors, imagenet_classes, imagenet_nouns })
+    }
+
+    /// The ImageNet classes a noun phrase names, by its longest known ending (as `resolve`).
+    pub fn resolve_imagenet(&self, noun: &[String], said: &str) -> Option<ImageNetResolved> {
+        endings(noun, said).into_iter().find_map(|e| self.imagenet_nouns.get(&e).map(|(level, classes)| ImageNetResolved { noun: e.clone(), classes: classes.clone(), level: *level }))
     }
 
     /// The classes a noun phrase names: its longest known ending ("coffee mug", then "mug"),
@@ -134,19 +192,7 @@ impl Lexicon {
     /// singular; else the class name nearest its last word's vector, if at least `min_similarity`.
     pub fn resolve(&self, noun: &[String], said: &str, words: &WordVectors, min_similarity: f32) -> Option<Resolved> {
         let last = noun.last()?;
-        let mut endings: Vec<String> = Vec::new();
-        for start in 0..noun.len() {
-            let part = &noun[start..];
-            endings.push(part.join(" "));
-            if part.len() > 1 {
-                endings.push(part.concat());
-            }
-        }
-        if said != last && !said.is_empty() {
-            endings.push(said.to_string());
-            endings.push(said.trim_end_matches('s').to_string());
-        }
-        for e in &endings {
+        for e in &endings(noun, said) {
             if let Some((classes, kind)) = self.nouns.get(e) {
                 return Some(Resolved { noun: e.clone(), classes: classes.clone(), kind: *kind, similarity: vec![1.0; classes.len()] });
             }

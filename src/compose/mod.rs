@@ -17,6 +17,7 @@ pub mod lexicon;
 use std::path::Path;
 
 use crate::model::anchors::iou;
+use crate::model::classifier::ClassifiedBoxes;
 use crate::model::detector::DetectorMaps;
 use crate::model::manifest::ComposedConfidence;
 use crate::model::trunk::PatchTokens;
@@ -25,7 +26,7 @@ use crate::preprocess::phrase::{Phrase, Place, Relation};
 use crate::preprocess::words::WordVectors;
 pub use bank::{Bank, Example, FramePatches};
 pub use gate::Gate;
-pub use lexicon::{Kind, Lexicon, PartError, Resolved};
+pub use lexicon::{ImageNetResolved, Kind, Lexicon, PartError, Resolved};
 
 /// Classes the detector scores (COCO's 80); the lexicon must name as many.
 pub const DETECTOR_CLASSES: usize = 80;
@@ -64,7 +65,14 @@ pub const FEATURES: &[&str] = &[
     "taught_name",
     "taught_name_margin",
     "taught_objectness",
+    "imagenet",
+    "imagenet_prob",
+    "imagenet_margin",
+    "imagenet_objectness",
+    "imagenet_level",
 ];
+/// The most of the noun's ImageNet classes an answer names (those the box is most likely of).
+const NAMED_CLASSES: usize = 3;
 
 /// Which part of the service answered a phrase.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -81,6 +89,8 @@ pub enum Route {
     UnknownNoun,
     /// The noun's taught examples in the prototype bank, matched on the trunk's patch tokens.
     Prototype,
+    /// The detector's strongest boxes, whatever their class, named by the ImageNet classifier.
+    ImageNetClass,
 }
 
 impl Route {
@@ -92,6 +102,7 @@ impl Route {
             Self::NearestNoun => "nearest_noun",
             Self::UnknownNoun => "unknown_noun",
             Self::Prototype => "prototype",
+            Self::ImageNetClass => "imagenet_class",
         }
     }
 }
@@ -107,6 +118,8 @@ struct Candidate {
     strength: f32,
     /// Feature values in `FEATURES` order.
     features: Vec<f32>,
+    /// Which of the frame's classified boxes it is (the ImageNet route).
+    classified: Option<usize>,
     /// The calibrated confidence.
     confidence: f32,
     /// Its logit, which orders candidates where confidences round to the same float.
@@ -151,6 +164,9 @@ enum Source<'a> {
     /// Taught examples: the noun as taught, how the frame's patches light up for it, and the
     /// frame's patches with the banks to name a box by.
     Taught(String, bank::NounMap, Box<TaughtFrame<'a>>),
+    /// ImageNet classes, on the frame's boxes the classifier named, beside the detector classes
+    /// of the lexicon's looser reading of the noun (a group, a sibling, the nearest name), if any.
+    ImageNet(ImageNetResolved, &'a ClassifiedBoxes, Option<Resolved>),
 }
 
 /// A frame's patches and the banks that name its boxes.
@@ -169,6 +185,8 @@ pub struct Scene<'a> {
     pub tokens: Option<&'a PatchTokens>,
     /// The server's taught examples (captures), beside the bundle's own bank.
     pub taught: Option<&'a Bank>,
+    /// The frame's strongest boxes as the classifier named them, when the phrase needs them.
+    pub classified: Option<&'a ClassifiedBoxes>,
     /// The frame, RGB8.
     pub rgb: &'a [u8],
     /// Its width.
@@ -187,6 +205,19 @@ pub struct Composer {
     gate: Option<Gate>,
     /// The bundle's prototype bank (bundles with a trunk): its mean token and taught examples.
     bank: Option<Bank>,
+    /// How many of a frame's boxes the ImageNet classifier names (0: the bundle has none).
+    classified_boxes: usize,
+}
+
+/// Sets a candidate's ImageNet features from its box's class probabilities and detector score;
+/// returns the noun's probability (the sum over its classes).
+fn imagenet_features(features: &mut [f32], r: &ImageNetResolved, probs: &[f32], objectness: f32) -> f32 {
+    let prob: f32 = r.classes.iter().map(|&c| probs[c]).sum();
+    let rival = probs.iter().enumerate().filter(|(c, _)| !r.classes.contains(c)).map(|(_, &p)| p).fold(0.0, f32::max);
+    for (name, v) in [("imagenet", 1.0), ("imagenet_prob", prob), ("imagenet_margin", prob - rival), ("imagenet_objectness", objectness), ("imagenet_level", r.level as f32)] {
+        features[FEATURES.iter().position(|n| *n == name).expect("a feature of FEATURES")] = v;
+    }
+    prob
 }
 
 /// Whether `a` stands to `b` as `rel` says (boxes in pixels, y down).
@@ -217,7 +248,12 @@ impl Composer {
             }
             (None, _) => None,
         };
-        Ok(Self { lexicon: Lexicon::load(&dir.join(&spec.lexicon), classes, words)?, rule: spec.confidence.clone(), gate, bank })
+        let lexicon = Lexicon::load(&dir.join(&spec.lexicon), classes, words)?;
+        let classified_boxes = spec.classifier.as_ref().map_or(0, |c| c.boxes);
+        if classified_boxes > 0 && lexicon.imagenet_classes.is_empty() {
+            return Err(PartError::Format { path: dir.join(&spec.lexicon).display().to_string(), problem: "`composed.classifier` needs the lexicon's `imagenet` part (its nouns' classes)".into() });
+        }
+        Ok(Self { lexicon, rule: spec.confidence.clone(), gate, bank, classified_boxes })
     }
 
     /// Whether the gate sends the frame with these detector maps to the ZSG network.
@@ -263,7 +299,43 @@ impl Composer {
                 return Some(Source::Taught(noun, map, Box::new(TaughtFrame { patches: frame, taught: scene.taught })));
             }
         }
+        if let (Some(classified), Some(r)) = (scene.classified, self.imagenet(phrase)) {
+            return Some(Source::ImageNet(r, classified, lexical));
+        }
         lexical.map(Source::Classes)
+    }
+
+    /// The noun's ImageNet classes, where the bundle has a classifier.
+    fn imagenet(&self, phrase: &Phrase) -> Option<ImageNetResolved> {
+        (self.classified_boxes > 0).then(|| self.lexicon.resolve_imagenet(&phrase.noun, &phrase.said)).flatten()
+    }
+
+    /// Whether answering the phrase needs the frame's boxes named by the classifier: its noun
+    /// (or its landmark's) has ImageNet classes, no detector class names it and it was not taught.
+    pub fn wants_classes(&self, phrase: &Phrase, words: &WordVectors, taught: Option<&Bank>) -> bool {
+        let named = |p: &Phrase| self.resolve(p, words).is_some_and(|r| matches!(r.kind, Kind::Name | Kind::KindOf));
+        let wants = |p: &Phrase| !named(p) && self.taught_noun(p, taught).is_none() && self.imagenet(p).is_some();
+        wants(phrase) || phrase.landmark.as_ref().is_some_and(|(_, l)| wants(l))
+    }
+
+    /// The boxes of a frame the classifier names: the detector's strongest peaks, whatever their
+    /// class (a box around a thing the detector cannot name still scores as some thing), each in
+    /// frame pixels with that score.
+    pub fn classifier_boxes(&self, maps: &DetectorMaps, width: u32, height: u32) -> Vec<([f32; 4], f32)> {
+        let all: Vec<usize> = (0..maps.classes).collect();
+        let (w, h) = (width as f32, height as f32);
+        let mut out: Vec<([f32; 4], f32)> = Vec::new();
+        for p in maps.peaks(&all, MIN_OBJECT_PEAK, MAX_OBJECT_PEAKS) {
+            if out.len() == self.classified_boxes {
+                break;
+            }
+            let b = maps.box_at(p.row, p.col);
+            let xyxy = [b[0] * w, b[1] * h, b[2] * w, b[3] * h];
+            if xyxy[2] - xyxy[0] >= 2.0 && xyxy[3] - xyxy[1] >= 2.0 && !out.iter().any(|(o, _)| iou(*o, xyxy) > SAME_OBJECT_IOU) {
+                out.push((xyxy, p.score));
+            }
+        }
+        out
     }
 
     /// The noun (or its longest ending) that the bundle's bank or the server's taught examples know.
@@ -289,19 +361,34 @@ impl Composer {
     fn candidates(&self, phrase: &Phrase, source: &Source, scene: &Scene, landmark: Option<(Relation, [f32; 4])>) -> Vec<Candidate> {
         let maps = scene.maps;
         let (w, h) = (scene.width as f32, scene.height as f32);
-        let boxes: Vec<(crate::model::detector::Peak, [f32; 4])> = match source {
-            Source::Classes(r) => maps.peaks(&r.classes, MIN_PEAK, MAX_CANDIDATES).into_iter().map(|p| (p, maps.box_at(p.row, p.col))).collect(),
+        let none = crate::model::detector::Peak { row: 0, col: 0, score: 0.0, class: usize::MAX };
+        let boxes: Vec<(crate::model::detector::Peak, [f32; 4], Option<usize>)> = match source {
+            Source::Classes(r) => maps.peaks(&r.classes, MIN_PEAK, MAX_CANDIDATES).into_iter().map(|p| (p, maps.box_at(p.row, p.col), None)).collect(),
+            Source::ImageNet(_, classified, lexical) => {
+                let peaks = lexical.iter().flat_map(|r| maps.peaks(&r.classes, MIN_PEAK, MAX_CANDIDATES)).map(|p| (p, maps.box_at(p.row, p.col), None));
+                let named = classified.boxes.iter().zip(&classified.objectness).enumerate();
+                peaks.chain(named.map(|(k, (b, &score))| (crate::model::detector::Peak { score, ..none }, [b[0] / w, b[1] / h, b[2] / w, b[3] / h], Some(k)))).collect()
+            }
             Source::Taught(_, map, _) => {
                 let all: Vec<usize> = (0..maps.classes).collect();
-                let peaks = maps.peaks(&all, MIN_OBJECT_PEAK, MAX_OBJECT_PEAKS).into_iter().map(|p| (p, maps.box_at(p.row, p.col)));
-                let none = crate::model::detector::Peak { row: 0, col: 0, score: 0.0, class: usize::MAX };
-                peaks.chain(map.regions().into_iter().map(|b| (none, b))).collect()
+                let peaks = maps.peaks(&all, MIN_OBJECT_PEAK, MAX_OBJECT_PEAKS).into_iter().map(|p| (p, maps.box_at(p.row, p.col), None));
+                peaks.chain(map.regions().into_iter().map(|b| (none, b, None))).collect()
             }
         };
         let mut out: Vec<Candidate> = Vec::new();
-        for (p, b) in boxes {
+        for (p, b, classified) in boxes {
             let xyxy = [b[0] * w, b[1] * h, b[2] * w, b[3] * h];
-            if xyxy[2] - xyxy[0] < 1.0 || xyxy[3] - xyxy[1] < 1.0 || out.iter().any(|c| iou(c.xyxy, xyxy) > SAME_OBJECT_IOU) {
+            if xyxy[2] - xyxy[0] < 1.0 || xyxy[3] - xyxy[1] < 1.0 {
+                continue;
+            }
+            if let Some(same) = out.iter_mut().find(|c| iou(c.xyxy, xyxy) > SAME_OBJECT_IOU) {
+                // The classifier's names of a box on a detector class's candidate join its features.
+                if let (Source::ImageNet(r, named, _), Some(k), None) = (source, classified, same.classified) {
+                    imagenet_features(&mut same.features, r, &named.probs[k], p.score);
+                    same.classified = Some(k);
+                    same.logit = self.logit(&same.features);
+                    same.confidence = 1.0 / (1.0 + (-same.logit).exp());
+                }
                 continue;
             }
             let colour = match phrase.colours.as_slice() {
@@ -315,8 +402,8 @@ impl Composer {
             set("colour_asked", (!phrase.colours.is_empty()) as u8 as f32);
             set("relation", relation);
             set("relation_asked", landmark.is_some() as u8 as f32);
-            let strength = match source {
-                Source::Classes(r) => {
+            let strength = match (source, classified) {
+                (Source::Classes(r), _) | (Source::ImageNet(_, _, Some(r)), None) => {
                     let rival = maps.best_among(p.row, p.col, |c| !r.classes.contains(&c)).map_or(0.0, |(_, s)| s);
                     set("score", p.score);
                     set("margin", p.score - rival);
@@ -331,7 +418,7 @@ impl Composer {
                     set("similarity", r.classes.iter().position(|&c| c == p.class).map_or(0.0, |i| r.similarity[i]));
                     p.score
                 }
-                Source::Taught(noun, map, frame) => {
+                (Source::Taught(noun, map, frame), _) => {
                     let fit = map.fit(b);
                     let bank = self.bank.as_ref().expect("a taught source comes from a bundle with a bank");
                     let (mut own, mut other) = bank.names(&frame.patches, b, noun);
@@ -354,9 +441,11 @@ impl Composer {
                     // Place words choose among every candidate that passes.
                     1.0
                 }
+                (Source::ImageNet(r, named, _), Some(k)) => imagenet_features(&mut features, r, &named.probs[k], p.score),
+                (Source::ImageNet(_, _, None), None) => unreachable!("without a lexical reading every ImageNet candidate is a classified box"),
             };
             let logit = self.logit(&features);
-            out.push(Candidate { xyxy, score: p.score, strength, features, confidence: 1.0 / (1.0 + (-logit).exp()), logit });
+            out.push(Candidate { xyxy, score: p.score, strength, features, classified, confidence: 1.0 / (1.0 + (-logit).exp()), logit });
         }
         out.sort_by(|a, b| b.logit.total_cmp(&a.logit));
         out
@@ -418,12 +507,25 @@ impl Composer {
         boxes.truncate(top_k.max(1));
         let best_box = Some(boxes.first().map_or(best.xyxy, |b| b.xyxy));
         let mut a = self.empty(&source);
+        match (&source, best.classified) {
+            (Source::ImageNet(r, classified, _), Some(k)) => a.classes = self.named_classes(r, &classified.probs[k]),
+            // The best is a detector class's candidate the classifier did not name: that reading answered.
+            (Source::ImageNet(_, _, Some(r)), None) => a = self.empty(&Source::Classes(r.clone())),
+            _ => {}
+        }
         a.boxes = boxes;
         a.found = found;
         a.best_confidence = best_confidence;
         a.best_box = best_box;
         a.candidates = candidates;
         Some(a)
+    }
+
+    /// The noun's classes a box is most likely of, most likely first.
+    fn named_classes(&self, r: &ImageNetResolved, probs: &[f32]) -> Vec<String> {
+        let mut classes = r.classes.clone();
+        classes.sort_by(|&a, &b| probs[b].total_cmp(&probs[a]));
+        classes.iter().take(NAMED_CLASSES).map(|&c| self.lexicon.imagenet_classes[c].clone()).collect()
     }
 
     /// The answer with nothing found, naming what was searched.
@@ -433,6 +535,7 @@ impl Composer {
                 (if r.kind == Kind::Nearest { Route::NearestNoun } else { Route::DetectorClass }, r.noun.clone(), r.classes.iter().map(|&c| self.lexicon.classes[c].clone()).collect())
             }
             Source::Taught(noun, _, _) => (Route::Prototype, noun.clone(), Vec::new()),
+            Source::ImageNet(r, _, _) => (Route::ImageNetClass, r.noun.clone(), r.classes.iter().take(NAMED_CLASSES).map(|&c| self.lexicon.imagenet_classes[c].clone()).collect()),
         };
         ComposedAnswer { boxes: Vec::new(), found: false, best_confidence: 0.0, best_box: None, route, noun, classes, candidates: Vec::new() }
     }
@@ -470,6 +573,7 @@ mod tests {
             gate: None,
             trunk: None,
             bank: None,
+            classifier: None,
             confidence: ComposedConfidence { weights, bias: -3.0, min_confidence: 0.5, min_similarity: 0.6 },
         };
         let composer = Composer::load(dir.path(), &spec, 3, &words).unwrap();
@@ -492,7 +596,7 @@ mod tests {
     }
 
     fn ask(f: &Fixture, maps: &DetectorMaps, rgb: &[u8], text: &str) -> Option<ComposedAnswer> {
-        let scene = Scene { maps, rgb, width: 32, height: 32, tokens: None, taught: None };
+        let scene = Scene { maps, rgb, width: 32, height: 32, tokens: None, taught: None, classified: None };
         f.composer.answer(&parse(text), &scene, &f.words, 3, None)
     }
 

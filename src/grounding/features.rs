@@ -1,4 +1,5 @@
-//! The features of recent frames: the detector's maps and the trunk's tokens, by the frame's
+//! The features of recent frames: the detector's maps, the trunk's tokens and the classifier's
+//! names of the strongest boxes, by the frame's
 //! pixels. A second phrase on the same frame (several queries in one request, a stream whose
 //! phrase changes while its camera shows the same image, or a client that asks again) reuses
 //! them instead of running the detector and the trunk again. Bounded to a few frames: the
@@ -9,6 +10,7 @@ use std::hash::Hasher;
 use std::sync::{Arc, Mutex};
 
 use crate::frame::RgbFrame;
+use crate::model::classifier::ClassifiedBoxes;
 use crate::model::detector::DetectorMaps;
 use crate::model::trunk::PatchTokens;
 
@@ -42,6 +44,8 @@ pub(crate) struct Features {
     pub maps: Option<Arc<DetectorMaps>>,
     /// The trunk's tokens, once run.
     pub tokens: Option<Arc<PatchTokens>>,
+    /// The strongest boxes as the classifier named them, once run.
+    pub classes: Option<Arc<ClassifiedBoxes>>,
 }
 
 /// The features of the last few frames, newest last.
@@ -62,7 +66,7 @@ impl FeatureCache {
     pub(crate) fn put(&self, key: FrameKey, new: Features) {
         let mut frames = self.frames.lock().unwrap_or_else(|e| e.into_inner());
         let old = frames.iter().position(|(k, _)| *k == key).and_then(|i| frames.remove(i)).map(|(_, f)| f).unwrap_or_default();
-        frames.push_back((key, Features { maps: new.maps.or(old.maps), tokens: new.tokens.or(old.tokens) }));
+        frames.push_back((key, Features { maps: new.maps.or(old.maps), tokens: new.tokens.or(old.tokens), classes: new.classes.or(old.classes) }));
         while frames.len() > FRAMES {
             frames.pop_front();
         }

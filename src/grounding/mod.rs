@@ -24,6 +24,7 @@ use crate::compose::{Bank, CandidateFeatures, Example, Route};
 use crate::frame::{DepthFrame, RgbFrame};
 use crate::geometry::{self, Cloud, NoCloud};
 use crate::metrics::Metrics;
+use crate::model::classifier::ClassifiedBoxes;
 use crate::model::session::RawOutput;
 use crate::model::ScoredBox;
 use crate::preprocess::{phrase, PreprocessError};
@@ -192,6 +193,7 @@ impl Spent {
         let p = done.output.parts;
         self.parts.detector += p.detector;
         self.parts.trunk += p.trunk;
+        self.parts.classifier += p.classifier;
         self.parts.network += p.network;
         self.batch_size = self.batch_size.max(done.batch_size);
     }
@@ -292,7 +294,7 @@ impl Grounder {
         let (m, pixels, (w, h)) = (model.clone(), frame.pixels.clone(), (frame.width as usize, frame.height as usize));
         let trunk_image = self.cpu.run_by(deadline, move || m.preprocessor.trunk_image(&pixels, w, h)).await?.ok_or(BatchError::Timeout { timeout_ms })?;
         // No network image: the batch runs the trunk alone for this item.
-        let input = ModelInput { image: Vec::new(), qvec: Vec::new(), detector_image: None, trunk_image };
+        let input = ModelInput { image: Vec::new(), qvec: Vec::new(), detector_image: None, trunk_image, classifier_crops: None };
         let done = model.batcher.infer(input, deadline, timeout_ms).await?;
         let Some(tokens) = done.output.tokens.as_deref() else { return Ok(Vec::new()) };
         let patches = bank.frame(tokens);
@@ -347,11 +349,39 @@ impl Grounder {
 
     /// What is known of a frame after an inference: its new features added to the old, and kept.
     fn learn(&self, key: FrameKey, known: Features, out: &RawOutput) -> Features {
-        let now = Features { maps: out.detections.clone().or(known.maps), tokens: out.tokens.clone().or(known.tokens) };
+        let now = Features { maps: out.detections.clone().or(known.maps), tokens: out.tokens.clone().or(known.tokens), classes: known.classes };
         if now.maps.is_some() || now.tokens.is_some() {
             self.features.put(key, now.clone());
         }
         now
+    }
+
+    /// The frame's strongest boxes (on the detector's maps in `known`) as the classifier names them.
+    async fn classify(&self, model: &Arc<LoadedModel>, frame: &Arc<RgbFrame>, known: &Features, deadline: Instant, spent: &mut Spent) -> Result<Arc<ClassifiedBoxes>, GroundError> {
+        let timeout_ms = self.timeout.as_millis() as u64;
+        let (Some(composer), Some(maps)) = (model.composer.as_ref(), known.maps.as_ref()) else {
+            return Ok(Arc::new(ClassifiedBoxes { boxes: Vec::new(), objectness: Vec::new(), probs: Vec::new() }));
+        };
+        let (boxes, objectness): (Vec<[f32; 4]>, Vec<f32>) = composer.classifier_boxes(maps, frame.width, frame.height).into_iter().unzip();
+        if boxes.is_empty() {
+            return Ok(Arc::new(ClassifiedBoxes { boxes, objectness, probs: Vec::new() }));
+        }
+        let (m, f, b) = (model.clone(), frame.clone(), boxes.clone());
+        let (crops, millis) = self
+            .cpu
+            .run_by(deadline, move || {
+                let began = Instant::now();
+                (m.preprocessor.classifier_crops(&f.pixels, f.width as usize, f.height as usize, &b), began.elapsed().as_secs_f64() * 1e3)
+            })
+            .await?
+            .ok_or(BatchError::Timeout { timeout_ms })?;
+        let done = model.batcher.infer(ModelInput { image: Vec::new(), qvec: Vec::new(), detector_image: None, trunk_image: None, classifier_crops: crops }, deadline, timeout_ms).await?;
+        spent.add(millis, &done);
+        let probs = done.output.class_probs.unwrap_or_default();
+        if probs.len() != boxes.len() {
+            return Err(GroundError::Batch(BatchError::Model(crate::model::ModelError::Inference(format!("the classifier named {} of {} boxes", probs.len(), boxes.len())))));
+        }
+        Ok(Arc::new(ClassifiedBoxes { boxes, objectness, probs }))
     }
 
     /// One phrase on a frame: its features from the cache where the frame was seen, the rest
@@ -385,9 +415,16 @@ impl Grounder {
                 })
                 .await?
                 .ok_or(BatchError::Timeout { timeout_ms })?;
-            let done = model.batcher.infer(ModelInput { image: Vec::new(), qvec: Vec::new(), detector_image, trunk_image }, deadline, timeout_ms).await?;
+            let done = model.batcher.infer(ModelInput { image: Vec::new(), qvec: Vec::new(), detector_image, trunk_image, classifier_crops: None }, deadline, timeout_ms).await?;
             spent.add(millis, &done);
             known = self.learn(key.clone(), known, &done.output);
+        }
+        // On a photograph, a noun only ImageNet's classes name: the classifier names the frame's
+        // strongest boxes, once a frame.
+        if known.classes.is_none() && is_photo(&known) && route::needs_classes(&model, &phrase, taught.as_deref()) {
+            let classes = self.classify(&model, frame, &known, deadline, &mut spent).await?;
+            known.classes = Some(classes);
+            self.features.put(key.clone(), known.clone());
         }
         let (m, f, q, photo) = (model.clone(), frame.clone(), query.to_string(), is_photo(&known));
         let (wanted_maps, wanted_tokens) = (detect && known.maps.is_none(), tokens && known.tokens.is_none());
@@ -407,14 +444,26 @@ impl Grounder {
             })
             .await?
             .ok_or(BatchError::Timeout { timeout_ms })?;
+        let classified = known.classes.clone();
         let (prepared_query, out) = match work? {
             Work::Known(q, ms) => {
                 spent.preprocess += ms;
-                (q, RawOutput { logits: Vec::new(), regression: Vec::new(), plural_logit: None, detections: known.maps, tokens: known.tokens, parts: Default::default() })
+                (
+                    q,
+                    RawOutput {
+                        logits: Vec::new(),
+                        regression: Vec::new(),
+                        plural_logit: None,
+                        detections: known.maps.clone(),
+                        tokens: known.tokens.clone(),
+                        class_probs: None,
+                        parts: Default::default(),
+                    },
+                )
             }
             Work::Infer(p, trunk_image) => {
                 self.metrics.preprocess_seconds.observe(p.millis / 1e3);
-                let input = ModelInput { image: p.image, qvec: p.query.vectors.clone(), detector_image: p.detector_image, trunk_image };
+                let input = ModelInput { image: p.image, qvec: p.query.vectors.clone(), detector_image: p.detector_image, trunk_image, classifier_crops: None };
                 let done = model.batcher.infer(input, deadline, timeout_ms).await?;
                 spent.add(p.millis, &done);
                 let learned = self.learn(key, known, &done.output);
@@ -422,7 +471,7 @@ impl Grounder {
             }
         };
         let matching = Instant::now();
-        let route::Routed { answer, route, noun, candidates, best_box, warning } = route::answer(&model, &phrase, &prepared_query, &out, frame, taught.as_deref(), options)?;
+        let route::Routed { answer, route, noun, candidates, best_box, warning } = route::answer(&model, &phrase, &prepared_query, &out, classified.as_deref(), frame, taught.as_deref(), options)?;
         let matching_ms = matching.elapsed().as_secs_f64() * 1e3;
         let (image, orientation) = ((frame.width, frame.height), frame.orientation);
         let cloud = Instant::now();

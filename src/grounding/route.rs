@@ -5,6 +5,7 @@
 
 use crate::compose::{Bank, CandidateFeatures, Route, Scene};
 use crate::frame::RgbFrame;
+use crate::model::classifier::ClassifiedBoxes;
 use crate::model::session::RawOutput;
 use crate::model::{Answer, ScoredBox};
 use crate::preprocess::phrase::Phrase;
@@ -31,7 +32,13 @@ pub(crate) struct Routed {
 /// Whether the detector must run for this phrase: always where the gate decides on the frame,
 /// else only for phrases the composed route can map.
 pub(crate) fn needs_detector(model: &LoadedModel, phrase: &Phrase) -> bool {
-    model.composer.as_ref().is_some_and(|c| c.gates() || c.resolve(phrase, &model.preprocessor.words).is_some())
+    model.composer.as_ref().is_some_and(|c| c.gates() || c.resolve(phrase, &model.preprocessor.words).is_some() || c.wants_classes(phrase, &model.preprocessor.words, None))
+}
+
+/// Whether the classifier must name the frame's strongest boxes for this phrase: its noun (or
+/// its landmark's) has ImageNet classes, no detector class names it and it was not taught.
+pub(crate) fn needs_classes(model: &LoadedModel, phrase: &Phrase, taught: Option<&Bank>) -> bool {
+    model.preprocessor.classifier_size.is_some() && model.composer.as_ref().is_some_and(|c| c.wants_classes(phrase, &model.preprocessor.words, taught))
 }
 
 /// Whether the trunk must run for this phrase: its noun (or its landmark's) is taught and no
@@ -68,11 +75,21 @@ fn nothing(warning: String) -> Routed {
 }
 
 /// The answer of the part that takes this phrase on this frame.
-pub(crate) fn answer(model: &LoadedModel, phrase: &Phrase, query: &PreparedQuery, out: &RawOutput, frame: &RgbFrame, taught: Option<&Bank>, options: Options) -> Result<Routed, GroundError> {
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn answer(
+    model: &LoadedModel,
+    phrase: &Phrase,
+    query: &PreparedQuery,
+    out: &RawOutput,
+    classified: Option<&ClassifiedBoxes>,
+    frame: &RgbFrame,
+    taught: Option<&Bank>,
+    options: Options,
+) -> Result<Routed, GroundError> {
     let words = &model.preprocessor.words;
     if let (Some(c), Some(maps)) = (model.composer.as_ref(), out.detections.as_deref()) {
         if !c.is_render(maps) {
-            let scene = Scene { maps, rgb: &frame.pixels, width: frame.width, height: frame.height, tokens: out.tokens.as_deref(), taught };
+            let scene = Scene { maps, rgb: &frame.pixels, width: frame.width, height: frame.height, tokens: out.tokens.as_deref(), taught, classified };
             if let Some(a) = c.answer(phrase, &scene, words, options.top_k, options.min_confidence) {
                 let boxes: Vec<ScoredBox> = a.boxes.into_iter().filter(|b| b.score >= options.min_score).collect();
                 let answer = Answer { found: a.found && !boxes.is_empty(), boxes, best_confidence: Some(a.best_confidence) };

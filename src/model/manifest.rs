@@ -245,8 +245,29 @@ pub struct ComposedSpec {
     /// the bundle was taught; required with `trunk`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bank: Option<String>,
+    /// The ImageNet-1k classifier that names the detector's boxes for nouns no COCO class names
+    /// (absent: such nouns are read as their nearest class name, or not at all).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub classifier: Option<ClassifierSpec>,
     /// The answer's features weighed into its confidence.
     pub confidence: ComposedConfidence,
+}
+
+/// The ImageNet-1k classifier: too large to commit, so built on each machine (`make classifier`)
+/// and checked against the digest recorded here.
+#[derive(Clone, Debug, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ClassifierSpec {
+    /// The ONNX file: input `image` f32 [B,3,S,S] (RGB, 0..255), output `logits` [B,1000] (the
+    /// classes in the order of their WordNet ids, as the lexicon's `imagenet.classes` lists them).
+    pub file: String,
+    /// Its SHA-256.
+    pub sha256: String,
+    /// The square side S each box is resized to.
+    pub size: usize,
+    /// How many of a frame's boxes it names: the detector's strongest, whatever their class.
+    pub boxes: usize,
+    /// The command that builds it.
+    pub build: String,
 }
 
 /// The patch-feature trunk: too large to commit, so built on each machine (`make trunk`) and

@@ -2,6 +2,7 @@
 //! raw outputs into scored boxes.
 
 pub mod anchors;
+pub mod classifier;
 pub mod detector;
 pub mod manifest;
 pub mod session;

@@ -9,6 +9,7 @@ use ort::environment::Environment;
 use ort::session::Session;
 use ort::value::{Tensor, ValueType};
 
+use super::classifier::Classifier;
 use super::detector::{Detector, DetectorMaps};
 use super::manifest::Manifest;
 use super::trunk::{PatchTokens, Trunk};
@@ -41,6 +42,9 @@ pub struct BatchInputs<'a> {
     /// The trunk's image per item (3×S×S, ImageNet-normalised), for items whose phrase is matched
     /// against taught examples; `None` for the rest (the trunk costs more than everything else).
     pub trunk_images: Vec<Option<&'a [f32]>>,
+    /// Crops of the item's frame for the classifier (each 3×S×S, 0..255, one after another), for
+    /// items whose phrase needs boxes named by ImageNet's classes; `None` for the rest.
+    pub classifier_crops: Vec<Option<&'a [f32]>>,
 }
 
 /// Raw outputs for one item.
@@ -56,6 +60,8 @@ pub struct RawOutput {
     pub detections: Option<std::sync::Arc<DetectorMaps>>,
     /// The trunk's patch tokens of the item's frame, when its trunk image was given.
     pub tokens: Option<std::sync::Arc<PatchTokens>>,
+    /// The classifier's probabilities for each of the item's crops, when it brought crops.
+    pub class_probs: Option<Vec<Vec<f32>>>,
     /// How long each part of the batch took (the same for every item of a batch).
     pub parts: PartTimes,
 }
@@ -67,6 +73,8 @@ pub struct PartTimes {
     pub detector: f64,
     /// The trunk (0 when no item needed it).
     pub trunk: f64,
+    /// The classifier (0 when no item needed it).
+    pub classifier: f64,
     /// The ZSG network.
     pub network: f64,
 }
@@ -83,6 +91,9 @@ pub struct OrtModel {
     /// session shared by every instance of the bundle: it runs only for taught nouns, and each
     /// session of it holds tens of megabytes.
     trunk: Option<Arc<Mutex<Trunk>>>,
+    /// The composed route's ImageNet classifier (bundles whose `composed` names one): each
+    /// instance has its own, since every phrase a COCO class does not name runs it.
+    classifier: Option<Classifier>,
 }
 
 /// The trunk sessions loaded, by file: instances of a bundle share one.
@@ -137,7 +148,11 @@ impl OrtModel {
             Some(t) => Some(shared_trunk(env, &path.with_file_name(&t.file), t.size, &t.sha256, threads)?),
             None => None,
         };
-        let model = Self { session, manifest: manifest.clone(), detector, trunk };
+        let classifier = match manifest.composed.as_ref().and_then(|c| c.classifier.as_ref()) {
+            Some(c) => Some(Classifier::load(env, &path.with_file_name(&c.file), c.size, &c.sha256, threads)?),
+            None => None,
+        };
+        let model = Self { session, manifest: manifest.clone(), detector, trunk, classifier };
         model.check_signature()?;
         Ok(model)
     }
@@ -196,16 +211,19 @@ impl OrtModel {
         let started = std::time::Instant::now();
         let mut tokens = self.patch_tokens(batch)?.into_iter();
         let trunk_ms = ms(started);
+        let started = std::time::Instant::now();
+        let mut classes = self.classify(batch)?.into_iter();
+        let classifier_ms = ms(started);
         let network_start = std::time::Instant::now();
         // Items with an empty image want only the detector or the trunk (a photograph: the
         // gate decides on the detector's maps whether the network runs at all).
         let wanted: Vec<usize> = (0..batch.images.len()).filter(|&i| !batch.images[i].is_empty()).collect();
         let mut network = if wanted.is_empty() { Vec::new() } else { self.network(batch, &wanted)? }.into_iter();
-        let parts = PartTimes { detector: detector_ms, trunk: trunk_ms, network: if wanted.is_empty() { 0.0 } else { ms(network_start) } };
+        let parts = PartTimes { detector: detector_ms, trunk: trunk_ms, classifier: classifier_ms, network: if wanted.is_empty() { 0.0 } else { ms(network_start) } };
         Ok((0..batch.images.len())
             .map(|i| {
                 let (logits, regression, plural_logit) = if wanted.contains(&i) { network.next().unwrap_or_default() } else { Default::default() };
-                RawOutput { logits, regression, plural_logit, detections: detections.next().flatten(), tokens: tokens.next().flatten(), parts }
+                RawOutput { logits, regression, plural_logit, detections: detections.next().flatten(), tokens: tokens.next().flatten(), class_probs: classes.next().flatten(), parts }
             })
             .collect())
     }
@@ -263,6 +281,18 @@ impl OrtModel {
         let images: Vec<&[f32]> = batch.detector_images.iter().flatten().copied().collect();
         let mut maps = detector.run(&images)?.into_iter();
         Ok(batch.detector_images.iter().map(|im| im.and_then(|_| maps.next().map(std::sync::Arc::new))).collect())
+    }
+
+    /// The classifier's probabilities for the crops of the items that brought crops, in one run
+    /// (none without a classifier).
+    fn classify(&mut self, batch: &BatchInputs) -> Result<Vec<Option<Vec<Vec<f32>>>>, ModelError> {
+        let (Some(classifier), true) = (self.classifier.as_mut(), batch.classifier_crops.iter().any(Option::is_some)) else {
+            return Ok(Vec::new());
+        };
+        let per = 3 * classifier.size * classifier.size;
+        let crops: Vec<&[f32]> = batch.classifier_crops.iter().flatten().flat_map(|c| c.chunks(per)).collect();
+        let mut probs = classifier.run(&crops)?.into_iter();
+        Ok(batch.classifier_crops.iter().map(|c| c.map(|c| probs.by_ref().take(c.len() / per).collect())).collect())
     }
 
     /// The trunk's tokens for the items that brought a trunk image (none without a trunk).

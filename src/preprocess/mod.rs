@@ -49,7 +49,15 @@ pub struct Preprocessor {
     pub detector_size: Option<usize>,
     /// The composed route's trunk input side (bundles whose `composed` names a trunk).
     pub trunk_size: Option<usize>,
+    /// The side of the ImageNet classifier's crops (bundles whose `composed` names a classifier).
+    pub classifier_size: Option<usize>,
 }
+
+/// What each side of a box grows by, as a share of its size, before it is cut for the
+/// classifier: ImageNet's photographs show their object with some of its surroundings.
+const CROP_MARGIN: f32 = 0.1;
+/// Pixel values as they are (the classifier's graph normalises them itself).
+const RAW: Normalise = Normalise { scale: 1.0, mean: [0.0; 3], std: [1.0; 3] };
 
 /// The trunk's normalisation (DINOv2's: ImageNet's channel statistics).
 const TRUNK_NORMALISE: Normalise = Normalise { scale: 255.0, mean: [0.485, 0.456, 0.406], std: [0.229, 0.224, 0.225] };
@@ -76,6 +84,7 @@ impl Preprocessor {
             max_query_len: w.max_query_len,
             detector_size: manifest.composed.as_ref().map(|c| c.detector_size),
             trunk_size: manifest.composed.as_ref().and_then(|c| c.trunk.as_ref()).map(|t| t.size),
+            classifier_size: manifest.composed.as_ref().and_then(|c| c.classifier.as_ref()).map(|c| c.size),
         })
     }
 }
@@ -161,6 +170,27 @@ impl Preprocessor {
     /// The detector's input for an RGB8 frame (squeezed to its square), for bundles with the composed route.
     pub fn detector_image(&self, rgb: &[u8], width: usize, height: usize) -> Option<Vec<f32>> {
         self.detector_size.map(|s| resize::resize_normalise(rgb, width, height, s, s, Normalise { scale: 1.0, mean: [0.0; 3], std: [1.0; 3] }))
+    }
+
+    /// The classifier's inputs for boxes (x1, y1, x2, y2 in pixels) of an RGB8 frame: each box,
+    /// grown by its margin and clipped to the frame, resized to the classifier's square (RGB in
+    /// 0..255), one after another; for bundles with a classifier.
+    pub fn classifier_crops(&self, rgb: &[u8], width: usize, height: usize, boxes: &[[f32; 4]]) -> Option<Vec<f32>> {
+        let s = self.classifier_size?;
+        let mut out = Vec::with_capacity(boxes.len() * 3 * s * s);
+        for b in boxes {
+            let (mx, my) = (CROP_MARGIN * (b[2] - b[0]), CROP_MARGIN * (b[3] - b[1]));
+            let x1 = ((b[0] - mx).floor().max(0.0) as usize).min(width.saturating_sub(1));
+            let y1 = ((b[1] - my).floor().max(0.0) as usize).min(height.saturating_sub(1));
+            let x2 = ((b[2] + mx).ceil() as usize).clamp(x1 + 1, width);
+            let y2 = ((b[3] + my).ceil() as usize).clamp(y1 + 1, height);
+            let mut crop = Vec::with_capacity(3 * (x2 - x1) * (y2 - y1));
+            for y in y1..y2 {
+                crop.extend_from_slice(&rgb[3 * (y * width + x1)..3 * (y * width + x2)]);
+            }
+            out.extend(resize::resize_normalise(&crop, x2 - x1, y2 - y1, s, s, RAW));
+        }
+        Some(out)
     }
 
     /// The trunk's input for an RGB8 frame (squeezed to its square), for bundles with a trunk.

@@ -212,6 +212,7 @@ def main(argv: list[str] | None = None) -> None:
     cc.add_argument("--bundle", type=Path, required=True)
     cc.add_argument("--rows", type=Path, nargs="+", required=True, help="`zsg eval --out` files of validation sets (never the test half)")
     cc.add_argument("--max-wrong", type=float, default=0.15, help="most wrong answers among those found, on these rows")
+    cc.add_argument("--route", choices=["imagenet_class"], help="fit only this route's own weights, on its queries (the rest of the rule kept)")
 
     bk = sub.add_parser("bank", help="write the composed route's prototype bank (the trunk's mean token) into a bundle and name the trunk in its manifest")
     bk.add_argument("--bundle", type=Path, required=True)
@@ -402,7 +403,7 @@ def composed_command(a: argparse.Namespace) -> None:
     elif a.cmd == "calibrate-composed":
         from .calibrate_composed import update_manifest
 
-        rule = update_manifest(a.bundle, a.rows, a.max_wrong)
+        rule = update_manifest(a.bundle, a.rows, a.max_wrong, a.route)
         print(f"composed confidence: bias {rule['bias']}, weights {json.dumps(rule['weights'])}; not found below {rule['min_confidence']}")
     elif a.cmd == "lexicon":
         from .lexicon import write

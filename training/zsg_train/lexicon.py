@@ -18,6 +18,7 @@ import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from . import imagenet
 from .coco import COCO_CLASSES
 from .wordnet import PACKAGE, PACKAGE_VERSION, WordNet
 
@@ -101,15 +102,21 @@ def _sense_mappings(wn: WordNet, off: int, by_offset: dict[int, int], class_anc:
     return sorted(found, key=lambda m: (KINDS.index(m.kind), m.depth))
 
 
+def visible_senses(wn: WordNet, lemma: str) -> list[int]:
+    """A noun's senses that name something one can see, most frequent first: its senses as a
+    person ("mug": a dupe, "whale": a big man) count only when most of its senses are people
+    ("man", "astronaut")."""
+    every = wn.offsets(lemma)
+    people = sum(wn.synset(o).lexfile in PEOPLE for o in every)
+    return [o for o in every if wn.synset(o).lexfile in VISIBLE and (2 * people > len(every) or wn.synset(o).lexfile not in PEOPLE)]
+
+
 def _mappings(wn: WordNet, lemma: str, by_offset: dict[int, int], class_anc: dict[int, dict[int, int]], below: dict[int, set[int]], parents: dict[int, set[int]]) -> list[Mapping]:
     """A noun's classes from what it mostly means, its most frequent visible sense ("can" is a tin
     before it is a toilet, a "box" a container before it is a theatre's seat, a "wheel" a wheel
-    before it is a bicycle). Its senses as a person ("mug": a dupe, "whale": a big man) count
-    only when most of its senses are people ("man", "astronaut"). A later sense that is the very
-    name of a class joins a first that is one ("bike": a bicycle and a motorcycle)."""
-    every = wn.offsets(lemma)
-    people = sum(wn.synset(o).lexfile in PEOPLE for o in every)
-    senses = [o for o in every if wn.synset(o).lexfile in VISIBLE and (2 * people > len(every) or wn.synset(o).lexfile not in PEOPLE)]
+    before it is a bicycle), among its `visible_senses`. A later sense that is the very name of a
+    class joins a first that is one ("bike": a bicycle and a motorcycle)."""
+    senses = visible_senses(wn, lemma)
     if not senses:
         return []
     best = _sense_mappings(wn, senses[0], by_offset, class_anc, below, parents)
@@ -141,8 +148,12 @@ def build(wn: WordNet) -> dict[str, list[Mapping]]:
 
 
 def write(path: Path, wn: WordNet | None = None) -> int:
-    """Writes `lexicon.json` (format zsg-lexicon 1); returns how many nouns it holds."""
-    nouns = build(wn or WordNet())
+    """Writes `lexicon.json` (format zsg-lexicon 1) with its ImageNet part; returns how many
+    nouns it holds."""
+    wn = wn or WordNet()
+    nouns = build(wn)
+    pinned = {name: _class_sense(wn, *CLASS_SENSES[name]) for name in COCO_CLASSES}
+    inet = imagenet.build(wn, pinned, lambda lemma: visible_senses(wn, lemma))
     doc = {
         "format": "zsg-lexicon",
         "format_version": 1,
@@ -150,6 +161,11 @@ def write(path: Path, wn: WordNet | None = None) -> int:
         "classes": list(COCO_CLASSES),
         "kinds": list(KINDS),
         "nouns": {w: [[m.cls, KINDS.index(m.kind), m.depth] for m in ms] for w, ms in sorted(nouns.items())},
+        "imagenet": {
+            "source": f"{imagenet.SOURCE}; nouns onto them by WordNet hyponyms (training/zsg_train/imagenet.py)",
+            "classes": imagenet.class_names(wn),
+            "nouns": {w: [m.level, list(m.classes)] for w, m in inet.items()},
+        },
     }
     path.write_text(json.dumps(doc, separators=(",", ":")) + "\n")
     return len(nouns)
