@@ -25,6 +25,7 @@ fn bench(c: &mut Criterion) {
         plural_logit: None,
         detections: None,
         tokens: None,
+        class_probs: None,
         parts: Default::default(),
     };
     let plain = Decoder { anchors: anchors.clone(), voting: None, plural: None, confidence: None };

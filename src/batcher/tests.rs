@@ -17,7 +17,11 @@ impl Backend for Recorder {
         std::thread::sleep(self.delay);
         self.batches.lock().unwrap().push(batch.images.iter().map(|i| i[0]).collect());
         // Echo the tag so each caller can check it got its own answer.
-        Ok(batch.images.iter().map(|i| RawOutput { logits: vec![i[0]], regression: vec![0.0; 4], plural_logit: None, detections: None, tokens: None, parts: Default::default() }).collect())
+        Ok(batch
+            .images
+            .iter()
+            .map(|i| RawOutput { logits: vec![i[0]], regression: vec![0.0; 4], plural_logit: None, detections: None, tokens: None, class_probs: None, parts: Default::default() })
+            .collect())
     }
 }
 
@@ -164,7 +168,11 @@ struct Fragile {
 impl Backend for Fragile {
     fn run(&mut self, batch: &BatchInputs) -> Result<Vec<RawOutput>, ModelError> {
         assert!(batch.images[0][0] >= 0.0, "stand-in backend crash");
-        Ok(batch.images.iter().map(|i| RawOutput { logits: vec![i[0]], regression: vec![0.0; 4], plural_logit: None, detections: None, tokens: None, parts: Default::default() }).collect())
+        Ok(batch
+            .images
+            .iter()
+            .map(|i| RawOutput { logits: vec![i[0]], regression: vec![0.0; 4], plural_logit: None, detections: None, tokens: None, class_probs: None, parts: Default::default() })
+            .collect())
     }
 
     fn recover(&mut self) -> Result<(), ModelError> {
@@ -221,7 +229,11 @@ impl Backend for Overlap {
         }
         std::thread::sleep(Duration::from_millis(150));
         self.running.lock().unwrap().0 -= 1;
-        Ok(batch.images.iter().map(|i| RawOutput { logits: vec![i[0]], regression: vec![0.0; 4], plural_logit: None, detections: None, tokens: None, parts: Default::default() }).collect())
+        Ok(batch
+            .images
+            .iter()
+            .map(|i| RawOutput { logits: vec![i[0]], regression: vec![0.0; 4], plural_logit: None, detections: None, tokens: None, class_probs: None, parts: Default::default() })
+            .collect())
     }
 }
 
@@ -248,7 +260,11 @@ struct Named(f32, Arc<Mutex<(usize, usize)>>);
 impl Backend for Named {
     fn run(&mut self, batch: &BatchInputs) -> Result<Vec<RawOutput>, ModelError> {
         Overlap { running: self.1.clone() }.run(batch)?;
-        Ok(batch.images.iter().map(|i| RawOutput { logits: vec![i[0]], regression: vec![self.0; 4], plural_logit: None, detections: None, tokens: None, parts: Default::default() }).collect())
+        Ok(batch
+            .images
+            .iter()
+            .map(|i| RawOutput { logits: vec![i[0]], regression: vec![self.0; 4], plural_logit: None, detections: None, tokens: None, class_probs: None, parts: Default::default() })
+            .collect())
     }
 }
 

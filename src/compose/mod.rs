@@ -556,16 +556,33 @@ mod tests {
     }
 
     fn fixture() -> Fixture {
+        fixture_with(None)
+    }
+
+    /// With an ImageNet part (ladybug, coffee mug, daisy) naming `boxes` boxes a frame.
+    fn fixture_with(classified_boxes: Option<usize>) -> Fixture {
         let dir = tempfile::tempdir().unwrap();
         let lexicon = r#"{"format":"zsg-lexicon","format_version":1,"classes":["person","cup","dog"],"kinds":["name","kind_of","group","sibling"],
-            "nouns":{"person":[[0,0,0]],"man":[[0,1,2]],"cup":[[1,0,0]],"dog":[[2,0,0]],"animal":[[2,2,3]]}}"#;
+            "nouns":{"person":[[0,0,0]],"man":[[0,1,2]],"cup":[[1,0,0]],"dog":[[2,0,0]],"animal":[[2,2,3]],"mug":[[1,3,2]]},
+            "imagenet":{"classes":["ladybug","coffee mug","daisy"],"nouns":{"beetle":[0,[0]],"mug":[0,[1]],"dahlia":[1,[2]],"dog":[0,[]]}}}"#;
         std::fs::write(dir.path().join("lexicon.json"), lexicon).unwrap();
         let words =
             WordVectors::from_words(&[("person", vec![1.0, 0.0, 0.0]), ("cup", vec![0.0, 1.0, 0.0]), ("dog", vec![0.0, 0.0, 1.0]), ("puppy", vec![0.1, 0.0, 0.9]), ("tractor", vec![0.5, 0.5, -0.7])]);
-        let weights: BTreeMap<String, f32> = [("score", 20.0), ("margin", 15.0), ("colour", 4.0), ("colour_asked", -2.0), ("kind_nearest", -1.0), ("relation", 2.0), ("relation_asked", -1.0)]
-            .into_iter()
-            .map(|(k, v)| (k.to_string(), v))
-            .collect();
+        let weights: BTreeMap<String, f32> = [
+            ("score", 20.0),
+            ("margin", 15.0),
+            ("colour", 4.0),
+            ("colour_asked", -2.0),
+            ("kind_nearest", -1.0),
+            ("kind_sibling", -2.0),
+            ("relation", 2.0),
+            ("relation_asked", -1.0),
+            ("imagenet_prob", 6.0),
+            ("imagenet_objectness", 2.0),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
         let spec = crate::model::manifest::ComposedSpec {
             detector: "detector.onnx".into(),
             detector_size: 32,
@@ -573,7 +590,7 @@ mod tests {
             gate: None,
             trunk: None,
             bank: None,
-            classifier: None,
+            classifier: classified_boxes.map(|boxes| crate::model::manifest::ClassifierSpec { file: "classifier.onnx".into(), sha256: String::new(), size: 8, boxes, build: String::new() }),
             confidence: ComposedConfidence { weights, bias: -3.0, min_confidence: 0.5, min_similarity: 0.6 },
         };
         let composer = Composer::load(dir.path(), &spec, 3, &words).unwrap();
@@ -596,8 +613,18 @@ mod tests {
     }
 
     fn ask(f: &Fixture, maps: &DetectorMaps, rgb: &[u8], text: &str) -> Option<ComposedAnswer> {
-        let scene = Scene { maps, rgb, width: 32, height: 32, tokens: None, taught: None, classified: None };
+        ask_named(f, maps, rgb, text, None)
+    }
+
+    fn ask_named(f: &Fixture, maps: &DetectorMaps, rgb: &[u8], text: &str, classified: Option<&ClassifiedBoxes>) -> Option<ComposedAnswer> {
+        let scene = Scene { maps, rgb, width: 32, height: 32, tokens: None, taught: None, classified };
         f.composer.answer(&parse(text), &scene, &f.words, 3, None)
+    }
+
+    /// The classifier's names of the frame's boxes: each box with its objectness and its
+    /// probabilities of ladybug, coffee mug and daisy.
+    fn classified(boxes: &[([f32; 4], f32, [f32; 3])]) -> ClassifiedBoxes {
+        ClassifiedBoxes { boxes: boxes.iter().map(|b| b.0).collect(), objectness: boxes.iter().map(|b| b.1).collect(), probs: boxes.iter().map(|b| b.2.to_vec()).collect() }
     }
 
     fn centre(b: &ScoredBox) -> (f32, f32) {
@@ -682,5 +709,51 @@ mod tests {
         assert!(a.candidates[0].values[FEATURES.iter().position(|n| *n == "kind_nearest").unwrap()] == 1.0);
         // "tractor" is no nearer any class name than 0.6.
         assert!(ask(&f, &m, &GREY, "the tractor").is_none());
+    }
+
+    #[test]
+    fn a_noun_only_imagenet_names_is_found_on_the_box_the_classifier_calls_it() {
+        let f = fixture_with(Some(2));
+        let m = maps(&[(0, 1, 1, 0.4), (2, 6, 6, 0.5)]);
+        let p = parse("the beetle");
+        assert!(f.composer.wants_classes(&p, &f.words, None));
+        // A detector class names "dog": the classifier is not needed for it.
+        assert!(!f.composer.wants_classes(&parse("the dog"), &f.words, None));
+        let boxes = f.composer.classifier_boxes(&m, 32, 32);
+        assert_eq!(boxes.len(), 2, "the two strongest peaks, whatever their class");
+        let named = classified(&[([20.0, 20.0, 32.0, 32.0], 0.5, [0.05, 0.9, 0.05]), ([0.0, 0.0, 12.0, 12.0], 0.4, [0.95, 0.0, 0.05])]);
+        let a = ask_named(&f, &m, &GREY, "the beetle", Some(&named)).unwrap();
+        assert!(a.found && a.route == Route::ImageNetClass && a.classes == ["ladybug"]);
+        assert_eq!(centre(&a.boxes[0]), (6.0, 6.0));
+        // Where no box looks like one, nothing is found.
+        let other = classified(&[([20.0, 20.0, 32.0, 32.0], 0.5, [0.02, 0.9, 0.08]), ([0.0, 0.0, 12.0, 12.0], 0.4, [0.01, 0.01, 0.98])]);
+        let a = ask_named(&f, &m, &GREY, "the beetle", Some(&other)).unwrap();
+        assert!(!a.found && a.route == Route::ImageNetClass && a.best_confidence < 0.5);
+    }
+
+    #[test]
+    fn a_looser_detector_reading_competes_with_the_classifiers_and_a_box_both_name_has_both_features() {
+        let f = fixture_with(Some(2));
+        // "mug" is only a sibling of the detector's cup; the classifier names a coffee mug.
+        let m = maps(&[(1, 1, 1, 0.6), (2, 6, 6, 0.5)]);
+        let named = classified(&[([0.0, 0.0, 12.0, 12.0], 0.6, [0.0, 0.9, 0.1]), ([20.0, 20.0, 32.0, 32.0], 0.5, [0.1, 0.1, 0.8])]);
+        let a = ask_named(&f, &m, &GREY, "the mug", Some(&named)).unwrap();
+        assert!(a.found && a.route == Route::ImageNetClass && a.classes == ["coffee mug"]);
+        let at = |n: &str| FEATURES.iter().position(|x| *x == n).unwrap();
+        let best = &a.candidates[0];
+        assert_eq!(best.values[at("kind_sibling")], 1.0, "the detector's cup peak");
+        assert!((best.values[at("imagenet_prob")] - 0.9).abs() < 1e-6, "named by the classifier too");
+        assert_eq!(a.candidates.len(), 2, "the box only the classifier named is a candidate of its own");
+    }
+
+    #[test]
+    fn a_noun_that_climbed_to_reach_its_classes_carries_the_climb() {
+        let f = fixture_with(Some(1));
+        let m = maps(&[(0, 1, 1, 0.4)]);
+        let named = classified(&[([0.0, 0.0, 12.0, 12.0], 0.4, [0.0, 0.0, 1.0])]);
+        let a = ask_named(&f, &m, &GREY, "the dahlia", Some(&named)).unwrap();
+        assert_eq!(a.candidates[0].values[FEATURES.iter().position(|x| *x == "imagenet_level").unwrap()], 1.0);
+        // Without the classifier's names of the frame the route is not this one.
+        assert!(ask_named(&f, &m, &GREY, "the dahlia", None).is_none());
     }
 }

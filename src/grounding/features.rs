@@ -88,7 +88,7 @@ mod tests {
     #[test]
     fn the_same_pixels_find_their_features_and_other_pixels_or_another_model_do_not() {
         let cache = FeatureCache::default();
-        cache.put(FrameKey::of("m", &frame(1)), Features { maps: None, tokens: Some(tokens()) });
+        cache.put(FrameKey::of("m", &frame(1)), Features { maps: None, tokens: Some(tokens()), classes: None });
         assert!(cache.get(&FrameKey::of("m", &frame(1))).tokens.is_some());
         assert!(cache.get(&FrameKey::of("m", &frame(2))).tokens.is_none());
         assert!(cache.get(&FrameKey::of("other", &frame(1))).tokens.is_none());
@@ -98,7 +98,7 @@ mod tests {
     fn only_the_newest_frames_are_kept() {
         let cache = FeatureCache::default();
         for v in 0..=FRAMES as u8 {
-            cache.put(FrameKey::of("m", &frame(v)), Features { maps: None, tokens: Some(tokens()) });
+            cache.put(FrameKey::of("m", &frame(v)), Features { maps: None, tokens: Some(tokens()), classes: None });
         }
         assert!(cache.get(&FrameKey::of("m", &frame(0))).tokens.is_none());
         assert!(cache.get(&FrameKey::of("m", &frame(FRAMES as u8))).tokens.is_some());

@@ -184,7 +184,7 @@ mod tests {
     /// Three anchors: two overlapping on the left half, one apart on the right; zero regression.
     fn output(logits: [f32; 3]) -> (Vec<anchors::YxBox>, session::RawOutput) {
         let anchors = vec![[-1.0, -1.0, 1.0, 0.0], [-1.0, -1.0, 1.0, 0.2], [-1.0, 0.5, 1.0, 1.0]];
-        (anchors, session::RawOutput { logits: logits.to_vec(), regression: vec![0.0; 12], plural_logit: None, detections: None, tokens: None, parts: Default::default() })
+        (anchors, session::RawOutput { logits: logits.to_vec(), regression: vec![0.0; 12], plural_logit: None, detections: None, tokens: None, class_probs: None, parts: Default::default() })
     }
 
     #[test]
@@ -219,7 +219,7 @@ mod tests {
             let rule = manifest::PluralUnion { min_score: f(&c["min_score"]), nms_iou: f(&c["nms_iou"]), max_boxes: c["max_boxes"].as_u64().unwrap() as usize };
             let decoder = Decoder { anchors: anchors.clone(), voting, plural: Some(rule), confidence: None };
             let e: Vec<f32> = c["expected"].as_array().unwrap().iter().map(f).collect();
-            let out = session::RawOutput { logits, regression: vec![0.0; rows.len() * 4], plural_logit: Some(2.0), detections: None, tokens: None, parts: Default::default() };
+            let out = session::RawOutput { logits, regression: vec![0.0; rows.len() * 4], plural_logit: Some(2.0), detections: None, tokens: None, class_probs: None, parts: Default::default() };
             let b = decoder.boxes(&out, 1, 0.0, 2, 2);
             let want = [e[1] + 1.0, e[0] + 1.0, e[3] + 1.0, e[2] + 1.0];
             assert!(b.len() == 1 && b[0].xyxy.iter().zip(want).all(|(g, w)| (g - w).abs() < 1e-5), "{}: {:?} vs {want:?}", c["why"], b[0].xyxy);

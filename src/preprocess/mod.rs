@@ -177,20 +177,7 @@ impl Preprocessor {
     /// 0..255), one after another; for bundles with a classifier.
     pub fn classifier_crops(&self, rgb: &[u8], width: usize, height: usize, boxes: &[[f32; 4]]) -> Option<Vec<f32>> {
         let s = self.classifier_size?;
-        let mut out = Vec::with_capacity(boxes.len() * 3 * s * s);
-        for b in boxes {
-            let (mx, my) = (CROP_MARGIN * (b[2] - b[0]), CROP_MARGIN * (b[3] - b[1]));
-            let x1 = ((b[0] - mx).floor().max(0.0) as usize).min(width.saturating_sub(1));
-            let y1 = ((b[1] - my).floor().max(0.0) as usize).min(height.saturating_sub(1));
-            let x2 = ((b[2] + mx).ceil() as usize).clamp(x1 + 1, width);
-            let y2 = ((b[3] + my).ceil() as usize).clamp(y1 + 1, height);
-            let mut crop = Vec::with_capacity(3 * (x2 - x1) * (y2 - y1));
-            for y in y1..y2 {
-                crop.extend_from_slice(&rgb[3 * (y * width + x1)..3 * (y * width + x2)]);
-            }
-            out.extend(resize::resize_normalise(&crop, x2 - x1, y2 - y1, s, s, RAW));
-        }
-        Some(out)
+        Some(boxes.iter().flat_map(|&b| resize::crop_resize_normalise(rgb, width, height, b, CROP_MARGIN, s, RAW)).collect())
     }
 
     /// The trunk's input for an RGB8 frame (squeezed to its square), for bundles with a trunk.

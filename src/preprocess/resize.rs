@@ -50,6 +50,22 @@ pub fn resize_normalise(rgb: &[u8], width: usize, height: usize, out_w: usize, o
     out
 }
 
+/// The box (x1, y1, x2, y2 in pixels) of interleaved RGB8 `width`×`height`, grown on each side
+/// by `margin` of its size and clipped to the image (at least one pixel), resized to
+/// `side`×`side` and normalised.
+pub fn crop_resize_normalise(rgb: &[u8], width: usize, height: usize, b: [f32; 4], margin: f32, side: usize, n: Normalise) -> Vec<f32> {
+    let (mx, my) = (margin * (b[2] - b[0]), margin * (b[3] - b[1]));
+    let x1 = ((b[0] - mx).floor().max(0.0) as usize).min(width.saturating_sub(1));
+    let y1 = ((b[1] - my).floor().max(0.0) as usize).min(height.saturating_sub(1));
+    let x2 = ((b[2] + mx).ceil().max(0.0) as usize).clamp(x1 + 1, width);
+    let y2 = ((b[3] + my).ceil().max(0.0) as usize).clamp(y1 + 1, height);
+    let mut crop = Vec::with_capacity(3 * (x2 - x1) * (y2 - y1));
+    for y in y1..y2 {
+        crop.extend_from_slice(&rgb[3 * (y * width + x1)..3 * (y * width + x2)]);
+    }
+    resize_normalise(&crop, x2 - x1, y2 - y1, side, side, n)
+}
+
 /// Resizes interleaved RGB8 `width`×`height` to `out_w`×`out_h`, still RGB8 (rounded, as
 /// OpenCV's 8-bit resize keeps it): for work that must follow the resize, such as CLAHE at the
 /// model's input size.
@@ -111,5 +127,20 @@ mod tests {
         let rgb = vec![10u8, 20, 30, 50, 60, 70];
         let out = resize_normalise(&rgb, 2, 1, 4, 1, RAW);
         assert_eq!(&out[..4], &[10.0, 20.0, 40.0, 50.0]);
+    }
+
+    #[test]
+    fn a_crop_holds_its_boxs_pixels_with_the_margin_and_stays_inside_the_image() {
+        // 8×4: the left half red, the right half blue.
+        let rgb: Vec<u8> = (0..32).flat_map(|i| if i % 8 < 4 { [200, 0, 0] } else { [0, 0, 200] }).collect();
+        let raw = Normalise { scale: 1.0, mean: [0.0; 3], std: [1.0; 3] };
+        let left = crop_resize_normalise(&rgb, 8, 4, [0.0, 0.0, 3.0, 4.0], 0.1, 2, raw);
+        assert_eq!(left.len(), 3 * 2 * 2);
+        assert!(left[..4].iter().all(|&v| v == 200.0) && left[8..].iter().all(|&v| v == 0.0), "red only: {left:?}");
+        // The margin reaches into the blue half.
+        let wide = crop_resize_normalise(&rgb, 8, 4, [0.0, 0.0, 3.5, 4.0], 0.25, 2, raw);
+        assert!(wide[8..].iter().any(|&v| v > 0.0));
+        // A box outside the image still gives a crop of the right size, from its edge.
+        assert_eq!(crop_resize_normalise(&rgb, 8, 4, [20.0, 20.0, 30.0, 30.0], 0.1, 2, raw).len(), 12);
     }
 }

@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import ROOT, ZSG
-from zsg_train.calibrate_composed import Candidate, threshold
+from zsg_train.calibrate_composed import Candidate, confidence, rescale, threshold
+from zsg_train.calibrate_composed import fit as fit_confidence
 from zsg_train.coco import COCO_CLASSES
 from zsg_train.detector import decode, export
 from zsg_train.fewshot import carry_composed
@@ -173,3 +174,27 @@ def test_no_photograph_of_the_real_photo_test_half_is_among_the_gates_examples()
     walls = images_in(Path.home() / ".cache" / "zsg-serve" / "wallpapers")
     assert walls, "the wallpapers are unpacked by `make venv-train` (make cutouts)"
     assert not {p.name.lower() for p in walls} & test_files
+
+
+def test_the_imagenet_route_is_fitted_alone_and_its_best_answers_are_right_as_often_as_they_say() -> None:
+    rng = np.random.default_rng(1)
+    fixed = {"score": 20.0, "colour": 2.0, "": -3.0}
+    # Each query: one candidate on the object (the classifier names it, p near 0.8) or none
+    # (an absent object), beside three others it does not name.
+    queries = []
+    for k in range(60):
+        present = k % 3 != 0
+        q = [Candidate({"imagenet": 1.0, "imagenet_prob": float(rng.uniform(0, 0.2)), "colour": float(rng.uniform())}, False) for _ in range(3)]
+        if present:
+            q.append(Candidate({"imagenet": 1.0, "imagenet_prob": float(rng.uniform(0.6, 1.0)), "colour": float(rng.uniform())}, True))
+        queries.append(q)
+    names = ("imagenet", "imagenet_prob")
+    weights, bias = fit_confidence(queries, names=names, fixed=fixed)
+    assert bias == -3.0 and set(weights) == set(names) and weights["imagenet_prob"] > 0
+    full = {**fixed, **weights}
+    full.pop("")
+    scaled = {**full, **rescale(queries, full, bias, names)}
+    best = [max(q, key=lambda c: confidence(scaled, bias, c.features)) for q in queries]
+    said = np.mean([confidence(scaled, bias, c.features) for c in best])
+    assert abs(said - np.mean([c.right for c in best])) < 0.05, said
+    assert scaled["score"] == fixed["score"] and scaled["colour"] == fixed["colour"]

@@ -43,7 +43,9 @@ def read_queries(paths: list[Path], routes: tuple[str, ...] = COMPOSED_ROUTES) -
     return out
 
 
-def fit(queries: list[list[Candidate]], l2: float = 1e-3, steps: int = 20000, lr: float = 1.0, names: tuple[str, ...] = FITTED, fixed: dict[str, float] | None = None) -> tuple[dict[str, float], float]:
+def fit(
+    queries: list[list[Candidate]], l2: float = 1e-3, steps: int = 20000, lr: float = 1.0, names: tuple[str, ...] = FITTED, fixed: dict[str, float] | None = None
+) -> tuple[dict[str, float], float]:
     """Weights per feature of `names` and the bias, by L2-penalised logistic regression over every
     candidate, each query weighing as much as any other (plain features: the server applies the
     weights to the features as they are). With `fixed` (weights, the bias under ""), those stay
@@ -113,7 +115,9 @@ def update_manifest(bundle: Path, rows_from: list[Path], max_wrong: float, route
         weights, _ = fit(queries, names=IMAGENET_FITTED, fixed={**c["weights"], "": c["bias"]})
         c["weights"].update(weights)
         c["weights"].update(rescale(queries, c["weights"], c["bias"], IMAGENET_FITTED))
-        m.setdefault("provenance", {})["imagenet_confidence_chosen_on"] = f"{len(queries)} {route} queries of {sources}: its own features' weights (ranking every candidate, then scaled so that each query's best is right as often as its confidence says), the rest of the rule and its threshold as they were"
+        m.setdefault("provenance", {})["imagenet_confidence_chosen_on"] = (
+            f"{len(queries)} {route} queries of {sources}: its own features' weights (ranking every candidate, then scaled so that each query's best is right as often as its confidence says), the rest of the rule and its threshold as they were"
+        )
     elif route is None:
         queries = read_queries(rows_from)
         if len(queries) < 10:
