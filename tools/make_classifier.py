@@ -107,9 +107,10 @@ class _Graph:
         self.inits.append(numpy_helper.from_array(np.ascontiguousarray(value, np.float32), name))
         return name
 
-    def node(self, op: str, inputs: list[str], **attrs) -> str:
+    def node(self, op: str, inputs: list[str], out: str | None = None, **attrs) -> str:
+        """Appends a node; its output is named `out`, or after its place."""
         self.n += 1
-        out = f"t{self.n}"
+        out = out or f"t{self.n}"
         self.nodes.append(self.helper.make_node(op, inputs, [out], name=f"{op.lower()}{self.n}", **attrs))
         return out
 
@@ -150,11 +151,8 @@ def build_graph(sd: dict[str, np.ndarray]):
         raise ValueError(f"the state dict has {stage + 1} stages; an EfficientNet-Lite has {len(STAGE_STRIDES)}")
     x = g.conv_bn(x, sd, "_conv_head", "_bn1")
     fc_w, fc_b = sd["_fc.weight"], sd["_fc.bias"]
-    cells = g.node("Conv", [x, g.const(fc_w[:, :, None, None]), g.const(fc_b)], kernel_shape=[1, 1])
-    g.nodes[-1].output[0] = "cell_logits"
-    logits = g.node("Flatten", [g.node("GlobalAveragePool", ["cell_logits"])])
-    g.nodes[-1].output[0] = "logits"
-    del logits
+    cells = g.node("Conv", [x, g.const(fc_w[:, :, None, None]), g.const(fc_b)], "cell_logits", kernel_shape=[1, 1])
+    g.node("Flatten", [g.node("GlobalAveragePool", [cells])], "logits")
     classes = fc_w.shape[0]
     graph = helper.make_graph(
         g.nodes,
