@@ -229,6 +229,7 @@ function summarise(a) {
 const ROUTES = {
   detector_class: "the COCO detector, through the noun's class",
   nearest_noun: "the COCO detector, through the class whose name is nearest the noun (a guess)",
+  imagenet_class: "the ImageNet classifier, naming the detector's strongest boxes (a noun no COCO class names)",
   prototype: "the examples captures taught for this noun, matched on the frame's DINOv2 patch features",
   zsg_network: "the ZSG network (a rendered scene)",
   unknown_noun: "nothing: no part of the model knows this noun in a photograph",

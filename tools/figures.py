@@ -199,7 +199,7 @@ first box is the box around all of them, with `objects` listing each one's box a
         return f"| {label} | {pct(r['right_found'], r['present'])} ({r['right_found']}) | {pct(r['wrong_found'], r['found'])} ({r['wrong_found']} of {r['found']}) | {pct(r['absent_not_found'], r['absent'])} ({r['absent_not_found']} of {r['absent']}) |"
 
     routes = f["real_test_routes"]
-    dc, nn, un = (routes.get(k, asdict(Rates(0, 0, 0, 0, 0, 0, 0))) for k in ("detector_class", "nearest_noun", "unknown_noun"))
+    dc, inet, nn, un = (routes.get(k, asdict(Rates(0, 0, 0, 0, 0, 0, 0))) for k in ("detector_class", "imagenet_class", "nearest_noun", "unknown_noun"))
     real = "\n".join(
         [
             '| real photographs | right and found | wrong among found | absent answered "not found" |',
@@ -210,7 +210,8 @@ first box is the box around all of them, with `objects` listing each one's box a
             "",
             f"Where the lexicon maps the noun to a COCO class ({dc['present']} of the test half's present objects), the",
             f"composed route finds {dc['right_found']} and has the right box for {dc['right_any']} at any confidence; the nearest class",
-            f"names found {nn['right_found']} of {nn['present']}, and for {un['present']} no part knows the noun.",
+            f"names found {nn['right_found']} of {nn['present']}, the ImageNet classifier {inet['right_found']} of {inet['present']} (the box right at any",
+            f'confidence for {inet["right_any"]}; {inet["absent_not_found"]} of its {inet["absent"]} absent objects "not found"), and for {un["present"]} no part knows the noun.',
         ]
     )
     n, nt, d, ab = f["natural"], f["natural_without_twins"], f["disambiguation"], f["absent"]

@@ -73,6 +73,9 @@ pub(crate) struct ComposedInfo {
     pub gate: bool,
     /// The confidence under which a composed answer is "not found".
     pub min_confidence: f32,
+    /// How many of a frame's strongest boxes the ImageNet classifier names, for nouns no COCO
+    /// class names (0: the bundle has no classifier).
+    pub classified_boxes: usize,
 }
 
 impl From<&crate::models::BundleInfo> for ModelInfo {
@@ -88,7 +91,12 @@ impl From<&crate::models::BundleInfo> for ModelInfo {
             max_query_tokens: m.words.max_query_len,
             anchors: m.anchor_count(),
             precision: m.precision().to_string(),
-            composed: m.composed.as_ref().map(|c| ComposedInfo { detector_size: c.detector_size, gate: c.gate.is_some(), min_confidence: c.confidence.min_confidence }),
+            composed: m.composed.as_ref().map(|c| ComposedInfo {
+                detector_size: c.detector_size,
+                gate: c.gate.is_some(),
+                min_confidence: c.confidence.min_confidence,
+                classified_boxes: c.classifier.as_ref().map_or(0, |k| k.boxes),
+            }),
             provenance: m.provenance.clone(),
         }
     }

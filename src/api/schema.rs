@@ -130,6 +130,10 @@ pub struct Timing {
     /// Of the inference: the patch-feature trunk (run only for taught nouns; 0 when known or not needed).
     #[serde(default)]
     pub trunk: f64,
+    /// Of the inference: the ImageNet classifier naming the frame's strongest boxes (run only for
+    /// nouns no COCO class names; 0 when known or not needed).
+    #[serde(default)]
+    pub classifier: f64,
     /// Of the inference: the ZSG network.
     #[serde(default)]
     pub network: f64,
@@ -167,7 +171,9 @@ pub struct GroundResponse {
     pub model: String,
     /// Which part of the model answered: `detector_class` (the COCO detector's class the phrase's
     /// noun names), `nearest_noun` (the class whose name is nearest a noun the lexicon lacks: a
-    /// guess, at a lower confidence), `prototype` (a noun the detector has no class for, matched
+    /// guess, at a lower confidence), `imagenet_class` (a noun no COCO class names, that ImageNet's
+    /// classes do: the detector's strongest boxes named by the ImageNet classifier; `classes` are
+    /// the ImageNet classes the box is most likely of), `prototype` (a noun the detector has no class for, matched
     /// against the examples captures taught: `POST /captures`), `zsg_network` (the grounding
     /// network: rendered scenes, and bundles without the composed route) or `unknown_noun` (nothing
     /// was searched for, and a warning says why: the phrase's noun is not a word the model knows, or on
@@ -230,6 +236,7 @@ impl GroundResponse {
                 inference: round_ms(t.inference),
                 detector: round_ms(t.detector),
                 trunk: round_ms(t.trunk),
+                classifier: round_ms(t.classifier),
                 network: round_ms(t.network),
                 matching: round_ms(t.matching),
                 cloud: round_ms(t.cloud),

@@ -70,6 +70,8 @@ pub struct StageTimes {
     pub detector: f64,
     /// Of the inference: the trunk (0 when not needed or known).
     pub trunk: f64,
+    /// Of the inference: the classifier (0 when not needed or known).
+    pub classifier: f64,
     /// Of the inference: the ZSG network.
     pub network: f64,
     /// Choosing among the candidates (the composed route) or decoding the network's boxes.
@@ -514,6 +516,7 @@ impl Grounder {
                 inference: spent.inference,
                 detector: spent.parts.detector,
                 trunk: spent.parts.trunk,
+                classifier: spent.parts.classifier,
                 network: spent.parts.network,
                 matching: matching_ms,
                 cloud: cloud_ms,

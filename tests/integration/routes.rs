@@ -38,6 +38,20 @@ fn a_photographs_phrase_naming_a_detector_class_is_found_by_the_composed_route()
 }
 
 #[test]
+fn a_photographs_noun_no_coco_class_names_is_found_by_the_imagenet_classifier() {
+    // Labels from tests/data/real_photos/val/samples.jsonl.
+    let a = ground(&photo("butterfly.jpg"), "the butterfly");
+    assert_eq!((a["route"].as_str(), a["noun"].as_str(), a["found"].as_bool()), (Some("imagenet_class"), Some("butterfly"), Some(true)), "{a}");
+    assert!(iou(&a["boxes"][0], [8.0, 28.0, 470.0, 300.0]) >= 0.5, "{a}");
+    let classes: Vec<&str> = a["classes"].as_array().unwrap().iter().filter_map(|c| c.as_str()).collect();
+    assert!(classes.iter().any(|c| ["monarch", "admiral", "ringlet", "cabbage butterfly", "sulphur butterfly", "lycaenid"].contains(c)), "{a}");
+    assert!(a["timing_ms"]["classifier"].as_f64().unwrap() > 0.0, "{a}");
+    // A noun ImageNet names that the photograph does not show is not found.
+    let absent = ground(&photo("squirrel.jpg"), "the cereal box");
+    assert_eq!((absent["route"].as_str(), absent["found"].as_bool()), (Some("imagenet_class"), Some(false)), "{absent}");
+}
+
+#[test]
 fn a_class_absent_from_a_photograph_is_not_found() {
     let a = ground(&photo("dog.jpg"), "the bicycle");
     assert_eq!((a["route"].as_str(), a["found"].as_bool()), (Some("detector_class"), Some(false)), "{a}");

@@ -155,7 +155,7 @@ def test_the_default_bundle_finds_real_photos_at_its_floor(tmp_path) -> None:
     assert sum(r["right"] for r in present) >= 15
     assert sum(not r["found"] for r in absent) >= 18
     assert sum(not r["right"] for r in found) <= 0.25 * len(found)
-    assert {"detector_class", "nearest_noun", "unknown_noun"} <= {r["route"] for r in rows}
+    assert {"detector_class", "imagenet_class", "nearest_noun", "unknown_noun"} <= {r["route"] for r in rows}
 
 
 def test_no_photograph_of_the_real_photo_test_half_is_among_the_gates_examples() -> None:
