@@ -4,7 +4,8 @@
 //! bounded time, and prints requests/s and p50/p99 latency, with the CPU and its flags.
 //!
 //! `cargo bench --bench http_load` (env: ZSG_BENCH_BUNDLE, ZSG_BENCH_SECONDS, ZSG_BENCH_BATCHES;
-//! ZSG_BENCH_PHOTOS=tests/data/real_photos/val sends that set's photographs and phrases instead).
+//! ZSG_BENCH_PHOTOS=tests/data/real_photos/val sends that set's photographs and phrases instead,
+//! ZSG_BENCH_QUERY="the butterfly" one phrase on each of them: a noun only the ImageNet classifier names).
 //! With ZSG_BENCH_BASELINE=path/to/another/zsg it also compares that binary with this one: both
 //! serve at once, and alternating rounds drive one then the other (medians and their ratio).
 //! ZSG_BENCH_ARGS and ZSG_BENCH_BASELINE_ARGS add `serve` flags to either side (the baseline may
@@ -112,8 +113,8 @@ struct Run {
     /// Medians of the server's own `timing_ms.queue` and `.inference` (NaN for the peer).
     queue_ms: f64,
     inference_ms: f64,
-    /// Medians of the server's `timing_ms` parts: detector, trunk, network, matching (NaN for the peer).
-    parts_ms: [f64; 4],
+    /// Medians of the server's `timing_ms` parts: detector, trunk, classifier, network, matching (NaN for the peer).
+    parts_ms: [f64; 5],
 }
 
 /// A `POST /ground` body with the frame and the query, as one buffer: sent with its length in
@@ -151,7 +152,7 @@ async fn load(url: String, bodies: Vec<Vec<u8>>, concurrency: usize, secs: f64) 
                             batches.push(v["batch_size"].as_f64().unwrap_or(1.0));
                             let t = &v["timing_ms"];
                             let ms = |k: &str| t[k].as_f64().unwrap_or(f64::NAN);
-                            timings.push((ms("queue"), ms("inference"), [ms("detector"), ms("trunk"), ms("network"), ms("matching")]));
+                            timings.push((ms("queue"), ms("inference"), [ms("detector"), ms("trunk"), ms("classifier"), ms("network"), ms("matching")]));
                         }
                         _ => errors += 1,
                     }
@@ -178,7 +179,7 @@ async fn load(url: String, bodies: Vec<Vec<u8>>, concurrency: usize, secs: f64) 
         mean_batch: batches.iter().sum::<f64>() / batches.len().max(1) as f64,
         queue_ms: median(timings.iter().map(|t| t.0).collect()),
         inference_ms: median(timings.iter().map(|t| t.1).collect()),
-        parts_ms: [0, 1, 2, 3].map(|k| median(timings.iter().map(|t| t.2[k]).collect())),
+        parts_ms: [0, 1, 2, 3, 4].map(|k| median(timings.iter().map(|t| t.2[k]).collect())),
     }
 }
 
@@ -403,6 +404,7 @@ fn frames() -> Vec<(Vec<u8>, String)> {
     let count: usize = std::env::var("ZSG_BENCH_FRAMES").ok().and_then(|s| s.parse().ok()).unwrap_or(240).max(1);
     let Ok(dir) = std::env::var("ZSG_BENCH_PHOTOS") else { return (1..=count).map(|seed| (jpeg_frame(seed), "the red coffee mug".to_string())).collect() };
     let dir = std::path::Path::new(&dir);
+    let query = std::env::var("ZSG_BENCH_QUERY").ok();
     let all: Vec<zsg_serve::dataset::Sample> = zsg_serve::dataset::read_jsonl(&dir.join("samples.jsonl")).unwrap();
     let samples: Vec<zsg_serve::dataset::Sample> = all.into_iter().filter(|s| !s.absent).collect();
     let photos: std::collections::HashMap<String, image::RgbImage> =
@@ -416,7 +418,7 @@ fn frames() -> Vec<(Vec<u8>, String)> {
             }
             let mut out = Vec::new();
             im.write_with_encoder(image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 90)).unwrap();
-            (out, s.query.clone())
+            (out, query.clone().unwrap_or_else(|| s.query.clone()))
         })
         .collect()
 }
@@ -441,14 +443,14 @@ fn main() {
     if !batches.is_empty() {
         let (ort1, ort4) = (raw_ort_batch(&bundle, &ort, secs, 1), raw_ort_batch(&bundle, &ort, secs, 4));
         println!("raw ONNX Runtime, 1 session x {} threads: batch 1 {ort1:.1} images/s; batch 4 {ort4:.1} images/s", cores());
-        println!("\n| max batch | concurrency | requests/s | p50 ms | p99 ms | mean batch | errors | vs raw ORT b1 | detector ms | trunk ms | network ms | matching ms |\n|---|---|---|---|---|---|---|---|---|---|---|---|");
+        println!("\n| max batch | concurrency | requests/s | p50 ms | p99 ms | mean batch | errors | vs raw ORT b1 | detector ms | trunk ms | classifier ms | network ms | matching ms |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|");
         for &mb in &batches {
             let (mut child, url) = serve(&bin, &bundle, &ort, mb, 256, "");
             for c in [1usize, 4, 16] {
                 let r = rt.block_on(load(url.clone(), bodies.clone(), c, secs));
                 let p = r.parts_ms;
                 println!(
-                    "| {mb} | {c} | {:.1} | {:.1} | {:.1} | {:.2} | {} | {:.2} | {:.1} | {:.1} | {:.1} | {:.2} |",
+                    "| {mb} | {c} | {:.1} | {:.1} | {:.1} | {:.2} | {} | {:.2} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} |",
                     r.rps,
                     r.p50,
                     r.p99,
@@ -458,9 +460,11 @@ fn main() {
                     p[0],
                     p[1],
                     p[2],
-                    p[3]
+                    p[3],
+                    p[4]
                 );
             }
+            println!("\nmax batch {mb}: server RSS after the load {:.1} MiB", rss_mib(child.id()));
             let (first, second) = rt.block_on(second_phrase(&url, &frames[..frames.len().min(40)]));
             println!("\nmax batch {mb}: a frame's first phrase {first:.1} ms, a second phrase on it {second:.1} ms (client-side medians, one at a time, {} frames)", frames.len().min(40));
             let _ = child.kill();
