@@ -9,7 +9,8 @@
 //! With ZSG_BENCH_BASELINE=path/to/another/zsg it also compares that binary with this one: both
 //! serve at once, and alternating rounds drive one then the other (medians and their ratio).
 //! ZSG_BENCH_ARGS and ZSG_BENCH_BASELINE_ARGS add `serve` flags to either side (the baseline may
-//! be this binary: e.g. `--instances 2 --threads 1` against the defaults). ZSG_BENCH_PEER=PYTHON
+//! be this binary: e.g. `--instances 2 --threads 1` against the defaults; ZSG_BENCH_BASELINE_BUNDLE
+//! serves it another bundle, its own commit's). ZSG_BENCH_PEER=PYTHON
 //! makes the baseline the FastAPI service of `tools/peer/app.py` run by that Python instead.
 #![allow(clippy::unwrap_used, missing_docs)] // a failed unwrap in a benchmark is a failure; criterion generates its entry points
 
@@ -56,7 +57,8 @@ impl RawOrt {
                 .iter_mut()
                 .map(|b| {
                     s.spawn(move || {
-                        let inputs = BatchInputs { images: vec![image.as_slice()], queries: vec![query.as_slice()], detector_images: Vec::new(), trunk_images: Vec::new() };
+                        let inputs =
+                            BatchInputs { images: vec![image.as_slice()], queries: vec![query.as_slice()], detector_images: Vec::new(), trunk_images: Vec::new(), classifier_crops: Vec::new() };
                         let mut lat = Vec::new();
                         while start.elapsed().as_secs_f64() < secs {
                             let t = Instant::now();
@@ -81,7 +83,7 @@ fn raw_ort_batch(bundle: &std::path::Path, ort: &std::path::Path, secs: f64, bat
     let p = &b.preprocessor;
     let image = vec![0.1f32; 3 * p.width * p.height];
     let q = p.query("the red coffee mug").unwrap().vectors;
-    let inputs = BatchInputs { images: vec![&image; batch], queries: vec![&q; batch], detector_images: Vec::new(), trunk_images: Vec::new() };
+    let inputs = BatchInputs { images: vec![&image; batch], queries: vec![&q; batch], detector_images: Vec::new(), trunk_images: Vec::new(), classifier_crops: Vec::new() };
     b.model.run(&inputs).unwrap();
     let (start, mut n) = (Instant::now(), 0);
     while start.elapsed().as_secs_f64() < secs {
@@ -238,7 +240,11 @@ fn compare(rt: &tokio::runtime::Runtime, bin: &std::path::Path, baseline: &std::
     let peer = std::env::var("ZSG_BENCH_PEER").ok();
     let (mut old, old_url) = match &peer {
         Some(python) => serve_peer(python, bundle),
-        None => serve(baseline, bundle, ort, 4, 256, &baseline_args),
+        None => {
+            // A baseline from another commit may need that commit's bundle (ZSG_BENCH_BASELINE_BUNDLE).
+            let theirs = std::env::var("ZSG_BENCH_BASELINE_BUNDLE").map(std::path::PathBuf::from).unwrap_or_else(|_| bundle.to_path_buf());
+            serve(baseline, &theirs, ort, 4, 256, &baseline_args)
+        }
     };
     // Raw ONNX Runtime's two reference points: one session on every core (what a lone request can
     // get), and one single-threaded session per core side by side (the most the cores give).
@@ -296,7 +302,7 @@ fn compare(rt: &tokio::runtime::Runtime, bin: &std::path::Path, baseline: &std::
         median(p.iter().map(|r| r.3 .0).collect()),
         median(p.iter().map(|r| r.1 / r.3 .0).collect()),
     );
-    println!("this binary's server RSS after the rounds: {:.1} MiB", rss_mib(new.id()));
+    println!("server RSS after the rounds: this binary {:.1} MiB, the baseline {:.1} MiB", rss_mib(new.id()), rss_mib(old.id()));
     for child in [&mut new, &mut old] {
         let _ = child.kill();
         let _ = child.wait();

@@ -48,7 +48,10 @@ fn main() {
             let id = q.target_ids[0];
             let obj = &s.record.objects[id as usize - 1];
             let prepared = b.preprocessor.prepare(&s.rgb, w as usize, h as usize, &q.query, None).expect("synth queries prepare");
-            let out = b.model.run(&BatchInputs { images: vec![&prepared.image], queries: vec![&prepared.query.vectors], detector_images: Vec::new(), trunk_images: Vec::new() }).expect("inference");
+            let out = b
+                .model
+                .run(&BatchInputs { images: vec![&prepared.image], queries: vec![&prepared.query.vectors], detector_images: Vec::new(), trunk_images: Vec::new(), classifier_crops: Vec::new() })
+                .expect("inference");
             let predicted = b.decoder.boxes(&out[0], 1, 0.0, w, h)[0].xyxy;
             for (tally, bbox) in [(&mut gt, obj.bbox), (&mut model, predicted)] {
                 match extract(&depth, &s.record.intrinsics, &s.rgb, w, h, bbox) {

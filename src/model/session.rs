@@ -91,31 +91,49 @@ pub struct OrtModel {
     /// session shared by every instance of the bundle: it runs only for taught nouns, and each
     /// session of it holds tens of megabytes.
     trunk: Option<Arc<Mutex<Trunk>>>,
-    /// The composed route's ImageNet classifier (bundles whose `composed` names one): each
-    /// instance has its own, since every phrase a COCO class does not name runs it.
-    classifier: Option<Classifier>,
+    /// The composed route's ImageNet classifier (bundles whose `composed` names one), shared like
+    /// the trunk: a session of it per instance held its own memory for activations, several
+    /// hundred megabytes more under load for little more speed.
+    classifier: Option<Arc<Mutex<Classifier>>>,
 }
 
-/// The trunk sessions loaded, by file: instances of a bundle share one.
-static TRUNKS: Mutex<Vec<(PathBuf, Weak<Mutex<Trunk>>)>> = Mutex::new(Vec::new());
+/// Sessions loaded once and shared by every instance of a bundle, by file.
+type Registry<T> = Mutex<Vec<(PathBuf, Weak<Mutex<T>>)>>;
 
-/// The trunk at `path`, shared with every other instance that loaded it and still holds it.
-fn shared_trunk(env: &Environment, path: &Path, size: usize, sha256: &str, threads: usize) -> Result<Arc<Mutex<Trunk>>, ModelError> {
-    let mut loaded = TRUNKS.lock().unwrap_or_else(|e| e.into_inner());
+/// The trunk sessions loaded.
+static TRUNKS: Registry<Trunk> = Mutex::new(Vec::new());
+/// The classifier sessions loaded.
+static CLASSIFIERS: Registry<Classifier> = Mutex::new(Vec::new());
+
+/// The session of the file at `path` in `registry`, shared with every other instance that
+/// loaded it and still holds it; `load` makes it where none does.
+fn shared<T>(registry: &Registry<T>, path: &Path, load: impl FnOnce() -> Result<T, ModelError>) -> Result<Arc<Mutex<T>>, ModelError> {
+    let mut loaded = registry.lock().unwrap_or_else(|e| e.into_inner());
     loaded.retain(|(_, w)| w.strong_count() > 0);
     if let Some(t) = loaded.iter().find(|(p, _)| p == path).and_then(|(_, w)| w.upgrade()) {
         return Ok(t);
     }
-    let t = Arc::new(Mutex::new(Trunk::load(env, path, size, sha256, threads)?));
+    let t = Arc::new(Mutex::new(load()?));
     loaded.push((path.to_path_buf(), Arc::downgrade(&t)));
     Ok(t)
 }
 
 /// An ONNX Runtime session on the graph at `path`, `threads` intra-op threads, spinning or not.
 pub(super) fn open(env: &Environment, path: &Path, threads: usize, spin: bool) -> Result<Session, ModelError> {
+    open_with(env, path, threads, spin, true)
+}
+
+/// `open`, with or without ONNX Runtime's memory arena: without it a session returns its
+/// activations' memory after each run instead of keeping its largest run's for the next (for a
+/// graph every instance holds and few requests run).
+pub(super) fn open_with(env: &Environment, path: &Path, threads: usize, spin: bool, arena: bool) -> Result<Session, ModelError> {
     let ort_err = |e: ort::Error| ModelError::Onnx { path: path.display().to_string(), problem: e.to_string() };
     Session::builder(env)
         .map_err(ort_err)?
+        .with_execution_providers([ort::ep::CPU::default().with_arena_allocator(arena).build()])
+        .map_err(|e| ort_err(e.into()))?
+        .with_memory_pattern(arena)
+        .map_err(|e| ort_err(e.into()))?
         .with_intra_threads(threads.max(1))
         .map_err(|e| ort_err(e.into()))?
         .with_intra_op_spinning(spin && threads > 1)
@@ -145,11 +163,18 @@ impl OrtModel {
             None => None,
         };
         let trunk = match manifest.composed.as_ref().and_then(|c| c.trunk.as_ref()) {
-            Some(t) => Some(shared_trunk(env, &path.with_file_name(&t.file), t.size, &t.sha256, threads)?),
+            Some(t) => {
+                let file = path.with_file_name(&t.file);
+                Some(shared(&TRUNKS, &file, || Trunk::load(env, &file, t.size, &t.sha256, threads))?)
+            }
             None => None,
         };
         let classifier = match manifest.composed.as_ref().and_then(|c| c.classifier.as_ref()) {
-            Some(c) => Some(Classifier::load(env, &path.with_file_name(&c.file), c.size, &c.sha256, threads)?),
+            Some(c) => {
+                let file = path.with_file_name(&c.file);
+                // Every core: the one session serves every instance, one run at a time.
+                Some(shared(&CLASSIFIERS, &file, || Classifier::load(env, &file, c.size, c.boxes, &c.sha256, threads.max(crate::config::cores())))?)
+            }
             None => None,
         };
         let model = Self { session, manifest: manifest.clone(), detector, trunk, classifier };
@@ -286,9 +311,10 @@ impl OrtModel {
     /// The classifier's probabilities for the crops of the items that brought crops, in one run
     /// (none without a classifier).
     fn classify(&mut self, batch: &BatchInputs) -> Result<Vec<Option<Vec<Vec<f32>>>>, ModelError> {
-        let (Some(classifier), true) = (self.classifier.as_mut(), batch.classifier_crops.iter().any(Option::is_some)) else {
+        let (Some(classifier), true) = (self.classifier.as_ref(), batch.classifier_crops.iter().any(Option::is_some)) else {
             return Ok(Vec::new());
         };
+        let mut classifier = classifier.lock().unwrap_or_else(|e| e.into_inner());
         let per = 3 * classifier.size * classifier.size;
         let crops: Vec<&[f32]> = batch.classifier_crops.iter().flatten().flat_map(|c| c.chunks(per)).collect();
         let mut probs = classifier.run(&crops)?.into_iter();

@@ -307,9 +307,9 @@ pub(crate) enum Event {
         skipped: u64,
         /// Whether a binary PLY message of box 0 follows.
         ply: bool,
-        /// The same fields as POST /ground.
+        /// The same fields as POST /ground (boxed: the other events are small).
         #[serde(flatten)]
-        result: GroundResponse,
+        result: Box<GroundResponse>,
     },
     /// A `capture` was recorded.
     Captured {

@@ -308,7 +308,7 @@ async fn ground(app: &AppState, frame: Frame, arrived: Instant, skipped: u64, st
                 latency_ms: round_ms(arrived.elapsed().as_secs_f64() * 1e3),
                 skipped,
                 ply: cloud.is_some(),
-                result: GroundResponse::from_grounding(&g).with_warnings(warnings),
+                result: Box::new(GroundResponse::from_grounding(&g).with_warnings(warnings)),
             });
             // Result and PLY are one item of the queue: both go out, back to back, or neither.
             let item = match cloud {
