@@ -94,6 +94,9 @@ pub enum Route {
 }
 
 impl Route {
+    /// Every route, for what must name each one (the demo page's descriptions).
+    pub const ALL: [Route; 6] = [Self::ZsgNetwork, Self::DetectorClass, Self::NearestNoun, Self::UnknownNoun, Self::Prototype, Self::ImageNetClass];
+
     /// Its name in answers.
     pub fn name(self) -> &'static str {
         match self {
@@ -755,5 +758,15 @@ mod tests {
         assert_eq!(a.candidates[0].values[FEATURES.iter().position(|x| *x == "imagenet_level").unwrap()], 1.0);
         // Without the classifier's names of the frame the route is not this one.
         assert!(ask_named(&f, &m, &GREY, "the dahlia", None).is_none());
+    }
+
+    #[test]
+    fn the_demo_page_describes_every_route_an_answer_can_name() {
+        let page = include_str!("../../static/app.js");
+        let table = &page[page.find("const ROUTES = {").expect("the page's route table")..];
+        let table = &table[..table.find("};").unwrap()];
+        for r in Route::ALL {
+            assert!(table.contains(&format!("\n  {}: \"", r.name())), "static/app.js's ROUTES lacks {}", r.name());
+        }
     }
 }
