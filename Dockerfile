@@ -37,7 +37,7 @@ COPY --from=build /src/target/release/zsg /usr/local/bin/zsg
 COPY --from=build /opt/ort/libonnxruntime.so.1.32.0 /usr/local/lib/zsg/libonnxruntime.so.1.32.0
 COPY models/zsg-lite-synth/manifest.json models/zsg-lite-synth/model.onnx models/zsg-lite-synth/vectors.i8 models/zsg-lite-synth/vocab.txt models/zsg-lite-synth/README.md \
      models/zsg-lite-synth/detector.onnx models/zsg-lite-synth/lexicon.json models/zsg-lite-synth/gate.json \
-     models/zsg-lite-synth/trunk.onnx models/zsg-lite-synth/bank.json /usr/share/zsg/models/zsg-lite-synth/
+     models/zsg-lite-synth/trunk.onnx models/zsg-lite-synth/bank.json models/zsg-lite-synth/classifier.onnx /usr/share/zsg/models/zsg-lite-synth/
 # The root filesystem may be read-only: the server writes only under /var/lib/zsg (captured
 # samples; mount a volume there to keep them), and only when asked to. The image serves: it
 # holds no training environment, so POST /finetune answers how to fine-tune outside it.
