@@ -27,13 +27,13 @@ from __future__ import annotations
 import argparse
 import collections
 import hashlib
-import json
 import pickle
 import struct
 import sys
 from pathlib import Path
 
 import numpy as np
+from bundle_part import build_checked
 
 # The storages the state dict may hold, as numpy types.
 STORAGES = {"FloatStorage": np.float32, "DoubleStorage": np.float64, "HalfStorage": np.float16, "LongStorage": np.int64, "IntStorage": np.int32}
@@ -189,17 +189,7 @@ def main() -> int:
         return 0
     if a.bundle is None:
         ap.error("give the bundle directory or --out")
-    spec = json.loads((a.bundle / "manifest.json").read_text())["composed"]["classifier"]
-    out = a.bundle / spec["file"]
-    if out.exists() and hashlib.sha256(out.read_bytes()).hexdigest() == spec["sha256"]:
-        return 0
-    digest = build(a.source, out)
-    if digest != spec["sha256"]:
-        out.unlink()
-        print(f"{out}: built with SHA-256 {digest}, but the manifest records {spec['sha256']}: the pinned onnx or the wheel differ from the ones it was made with", file=sys.stderr)
-        return 1
-    print(f"{out}: built, SHA-256 matches the manifest")
-    return 0
+    return build_checked(a.bundle, "classifier", lambda out: build(a.source, out), "the pinned onnx or the wheel")
 
 
 if __name__ == "__main__":

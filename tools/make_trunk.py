@@ -14,10 +14,11 @@ machine rebuilds the same bytes.
 from __future__ import annotations
 
 import hashlib
-import json
 import sys
 import tempfile
 from pathlib import Path
+
+from bundle_part import build_checked
 
 BACKBONE_OUT = "/backbone/layernorm/Add_1_output_0"
 
@@ -46,17 +47,7 @@ def build(source: Path, out: Path) -> str:
 
 def main() -> int:
     source, bundle = Path(sys.argv[1]), Path(sys.argv[2])
-    spec = json.loads((bundle / "manifest.json").read_text())["composed"]["trunk"]
-    out = bundle / spec["file"]
-    if out.exists() and hashlib.sha256(out.read_bytes()).hexdigest() == spec["sha256"]:
-        return 0
-    digest = build(source, out)
-    if digest != spec["sha256"]:
-        out.unlink()
-        print(f"{out}: built with SHA-256 {digest}, but the manifest records {spec['sha256']}: the pinned onnx/onnxruntime or the wheel differ from the ones it was made with", file=sys.stderr)
-        return 1
-    print(f"{out}: built, SHA-256 matches the manifest")
-    return 0
+    return build_checked(bundle, "trunk", lambda out: build(source, out), "the pinned onnx/onnxruntime or the wheel")
 
 
 if __name__ == "__main__":

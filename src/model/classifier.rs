@@ -8,7 +8,6 @@ use std::path::Path;
 
 use ort::environment::Environment;
 use ort::session::Session;
-use ort::value::Tensor;
 
 use super::trunk::sha256_file;
 use super::ModelError;
@@ -66,16 +65,10 @@ impl Classifier {
 
     /// Class probabilities of `crops` in one run.
     fn run_one(&mut self, crops: &[&[f32]]) -> Result<Vec<Vec<f32>>, ModelError> {
-        let (b, s) = (crops.len(), self.size);
-        let mut x = Vec::with_capacity(b * 3 * s * s);
-        for c in crops {
-            if c.len() != 3 * s * s {
-                return Err(ModelError::Inference(format!("a classifier crop holds {} values; the classifier takes 3×{s}×{s}", c.len())));
-            }
-            x.extend_from_slice(c);
-        }
+        let b = crops.len();
+        let x = super::session::square_batch(crops, self.size, "a classifier crop")?;
         let run_err = |e: ort::Error| ModelError::Inference(e.to_string());
-        let outputs = self.session.run(ort::inputs!["image" => Tensor::from_array((vec![b as i64, 3, s as i64, s as i64], x)).map_err(run_err)?]).map_err(run_err)?;
+        let outputs = self.session.run(ort::inputs!["image" => x]).map_err(run_err)?;
         let (shape, logits) = outputs["logits"].try_extract_tensor::<f32>().map_err(run_err)?;
         let dims = shape.to_vec();
         if dims.len() != 2 || dims[0] != b as i64 {

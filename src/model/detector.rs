@@ -8,7 +8,6 @@ use std::path::Path;
 
 use ort::environment::Environment;
 use ort::session::Session;
-use ort::value::Tensor;
 
 use super::ModelError;
 
@@ -129,15 +128,9 @@ impl Detector {
     /// Runs the detector on `images` (each 3×size×size, RGB in 0..255).
     pub fn run(&mut self, images: &[&[f32]]) -> Result<Vec<DetectorMaps>, ModelError> {
         let (b, s) = (images.len(), self.size);
-        let mut x = Vec::with_capacity(b * 3 * s * s);
-        for im in images {
-            if im.len() != 3 * s * s {
-                return Err(ModelError::Inference(format!("a detector image holds {} values; the detector takes 3×{s}×{s}", im.len())));
-            }
-            x.extend_from_slice(im);
-        }
+        let x = super::session::square_batch(images, s, "a detector image")?;
         let run_err = |e: ort::Error| ModelError::Inference(e.to_string());
-        let outputs = self.session.run(ort::inputs!["image" => Tensor::from_array((vec![b as i64, 3, s as i64, s as i64], x)).map_err(run_err)?]).map_err(run_err)?;
+        let outputs = self.session.run(ort::inputs!["image" => x]).map_err(run_err)?;
         let (h_shape, heat) = outputs["heat"].try_extract_tensor::<f32>().map_err(run_err)?;
         let (s_shape, sides) = outputs["sides"].try_extract_tensor::<f32>().map_err(run_err)?;
         let (p_shape, pooled) = outputs["pooled"].try_extract_tensor::<f32>().map_err(run_err)?;

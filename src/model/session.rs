@@ -97,6 +97,19 @@ pub struct OrtModel {
     classifier: Option<Arc<Mutex<Classifier>>>,
 }
 
+/// Images of `side`×`side` (3 planes each) laid out as one batch tensor, refusing one of
+/// another size (`what` names them in the error).
+pub(super) fn square_batch(images: &[&[f32]], side: usize, what: &str) -> Result<Tensor<f32>, ModelError> {
+    let mut x = Vec::with_capacity(images.len() * 3 * side * side);
+    for im in images {
+        if im.len() != 3 * side * side {
+            return Err(ModelError::Inference(format!("{what} holds {} values; it must hold 3×{side}×{side}", im.len())));
+        }
+        x.extend_from_slice(im);
+    }
+    Tensor::from_array((vec![images.len() as i64, 3, side as i64, side as i64], x)).map_err(|e| ModelError::Inference(e.to_string()))
+}
+
 /// Sessions loaded once and shared by every instance of a bundle, by file.
 type Registry<T> = Mutex<Vec<(PathBuf, Weak<Mutex<T>>)>>;
 

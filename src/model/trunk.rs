@@ -8,7 +8,6 @@ use std::path::Path;
 
 use ort::environment::Environment;
 use ort::session::Session;
-use ort::value::Tensor;
 use sha2::Digest;
 
 use super::ModelError;
@@ -78,15 +77,9 @@ impl Trunk {
     /// Runs the trunk on `images` (each 3×size×size, ImageNet-normalised RGB).
     pub fn run(&mut self, images: &[&[f32]]) -> Result<Vec<PatchTokens>, ModelError> {
         let (b, s) = (images.len(), self.size);
-        let mut x = Vec::with_capacity(b * 3 * s * s);
-        for im in images {
-            if im.len() != 3 * s * s {
-                return Err(ModelError::Inference(format!("a trunk image holds {} values; the trunk takes 3×{s}×{s}", im.len())));
-            }
-            x.extend_from_slice(im);
-        }
+        let x = super::session::square_batch(images, s, "a trunk image")?;
         let run_err = |e: ort::Error| ModelError::Inference(e.to_string());
-        let outputs = self.session.run(ort::inputs!["input_image" => Tensor::from_array((vec![b as i64, 3, s as i64, s as i64], x)).map_err(run_err)?]).map_err(run_err)?;
+        let outputs = self.session.run(ort::inputs!["input_image" => x]).map_err(run_err)?;
         let (shape, t) = outputs["tokens"].try_extract_tensor::<f32>().map_err(run_err)?;
         let grid = s / PATCH;
         let dims = shape.to_vec();
