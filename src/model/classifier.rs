@@ -92,8 +92,11 @@ mod tests {
 
     #[test]
     fn softmax_sums_to_one_and_keeps_the_order_of_the_logits() {
-        let p = softmax(&[2.0, 0.0, 1000.0, -5.0]);
+        let p = softmax(&[2.0, 0.0, 9.0, -5.0]);
         assert!((p.iter().sum::<f32>() - 1.0).abs() < 1e-6);
-        assert!(p[2] > 0.999 && p[0] > p[1] && p[1] > p[3]);
+        assert!(p[2] > 0.99 && p[0] > p[1] && p[1] > p[3], "{p:?}");
+        // Logits far from zero neither overflow nor lose their order.
+        let q = softmax(&[1000.0, 999.0]);
+        assert!(q.iter().all(|v| v.is_finite()) && (q[0] - 0.731).abs() < 1e-3, "{q:?}");
     }
 }
