@@ -132,7 +132,7 @@ async fn a_bundle_whose_lexicon_or_gate_is_broken_is_refused_with_the_file_named
 }
 
 #[tokio::test]
-async fn a_capture_teaches_a_noun_no_part_knew_at_once_and_deleting_it_forgets_it() {
+async fn a_capture_teaches_a_noun_no_part_found_at_once_and_deleting_it_forgets_it() {
     let dir = tempfile::tempdir().unwrap();
     let bundle = Path::new(env!("CARGO_MANIFEST_DIR")).join(zsg_serve::config::DEFAULT_MODEL);
     let flag = [0.0, 0.0, 182.0, 380.0]; // tests/data/real_photos/val/samples.jsonl, real-grace_hopper-4
@@ -141,8 +141,9 @@ async fn a_capture_teaches_a_noun_no_part_knew_at_once_and_deleting_it_forgets_i
     let ask =
         async |server: &common::Server| -> serde_json::Value { client.post(server.url("/ground")).multipart(common::form(image.clone(), "the flag")).send().await.unwrap().json().await.unwrap() };
     let server = common::Server::start_bundle(&bundle, &["--capture-dir", dir.path().to_str().unwrap()], true);
+    // No detector class names a flag; ImageNet's classes reach it only by a climb, and nothing is found.
     let before = ask(&server).await;
-    assert_eq!((before["route"].as_str(), before["found"].as_bool()), (Some("unknown_noun"), Some(false)), "{before}");
+    assert_eq!((before["route"].as_str(), before["found"].as_bool()), (Some("imagenet_class"), Some(false)), "{before}");
     let form = common::form(image.clone(), "the flag").text("boxes", serde_json::json!([flag]).to_string());
     let captured: serde_json::Value = client.post(server.url("/captures")).multipart(form).send().await.unwrap().json().await.unwrap();
     assert_eq!(captured["taught"].as_str(), Some("flag"), "{captured}");
@@ -155,7 +156,8 @@ async fn a_capture_teaches_a_noun_no_part_knew_at_once_and_deleting_it_forgets_i
     assert_eq!(ask(&server).await["route"].as_str(), Some("prototype"));
     let id = captured["id"].as_str().unwrap();
     assert_eq!(client.delete(server.url(&format!("/captures/{id}"))).send().await.unwrap().status(), 204);
-    assert_eq!(ask(&server).await["route"].as_str(), Some("unknown_noun"));
+    let forgotten = ask(&server).await;
+    assert_eq!((forgotten["route"].as_str(), forgotten["found"].as_bool()), (Some("imagenet_class"), Some(false)), "{forgotten}");
 }
 
 #[tokio::test]
