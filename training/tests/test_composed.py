@@ -113,7 +113,8 @@ def test_a_fine_tuned_bundle_keeps_the_composed_route_and_what_the_captures_taug
     assert json.loads((tuned / "manifest.json").read_text())["composed"] == COMPOSED
     for key in ("detector", "lexicon", "gate"):
         assert (tuned / COMPOSED[key]).read_bytes() == (BUNDLE / COMPOSED[key]).read_bytes()
-    assert (tuned / COMPOSED["trunk"]["file"]).read_bytes() == (BUNDLE / COMPOSED["trunk"]["file"]).read_bytes()
+    for part in ("trunk", "classifier"):
+        assert (tuned / COMPOSED[part]["file"]).read_bytes() == (BUNDLE / COMPOSED[part]["file"]).read_bytes(), part
     carried = json.loads((tuned / COMPOSED["bank"]).read_text())
     assert carried["mean_token"] == bank["mean_token"]
     assert [e["source"] for e in carried["examples"]] == [e["source"] for e in bank["examples"]] + ["cap-000001"]

@@ -205,7 +205,7 @@ def carry_calibration(bundle: Path, tuned: Path) -> str:
 
 def carry_composed(bundle: Path, tuned: Path, captures: Path | None = None) -> None:
     """Copies the composed route (its manifest section and the files it names: detector, lexicon,
-    gate, trunk, bank) from `bundle` into the fine-tuned bundle `tuned`: fine-tuning changes the
+    gate, trunk, classifier, bank) from `bundle` into the fine-tuned bundle `tuned`: fine-tuning changes the
     ZSG network only, and the route must keep answering photographs after the swap. The examples
     the server was taught (`bank.json` beside the captures) join the bundle's bank."""
     composed = json.loads((bundle / "manifest.json").read_text()).get("composed")
@@ -214,13 +214,14 @@ def carry_composed(bundle: Path, tuned: Path, captures: Path | None = None) -> N
     for key in ("detector", "lexicon", "gate", "bank"):
         if composed.get(key):
             shutil.copyfile(bundle / composed[key], tuned / composed[key])
-    if composed.get("trunk"):
-        trunk = composed["trunk"]["file"]
-        try:
-            # The trunk is the largest file and never changes: a link where the disk allows.
-            os.link(bundle / trunk, tuned / trunk)
-        except OSError:
-            shutil.copyfile(bundle / trunk, tuned / trunk)
+    for part in ("trunk", "classifier"):
+        if composed.get(part):
+            name = composed[part]["file"]
+            try:
+                # The largest files, which never change: a link where the disk allows.
+                os.link(bundle / name, tuned / name)
+            except OSError:
+                shutil.copyfile(bundle / name, tuned / name)
     taught = captures / "bank.json" if captures else None
     if composed.get("bank") and taught and taught.exists():
         own = json.loads((tuned / composed["bank"]).read_text())

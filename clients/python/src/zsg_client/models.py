@@ -60,6 +60,7 @@ class Timing:
     total: float
     detector: float = 0.0
     trunk: float = 0.0
+    classifier: float = 0.0
     network: float = 0.0
     matching: float = 0.0
     cloud: float = 0.0
