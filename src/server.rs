@@ -80,7 +80,7 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
     let models = Arc::new(Models::new(handle.clone(), bundle.clone(), settings, metrics.clone()));
     let limits = CaptureLimits { max_samples: args.capture_max_samples, max_bytes: args.capture_max_mib << 20 };
     let store = args.database_url.as_deref().map(Store::new).transpose().map_err(anyhow::Error::msg)?;
-    let ready = Arc::new(AtomicBool::new(false));
+    let (ready, draining) = (Arc::new(AtomicBool::new(false)), Arc::new(AtomicBool::new(false)));
     let listener = tokio::net::TcpListener::bind((args.host.as_str(), args.port)).await.with_context(|| format!("cannot bind {}:{}", args.host, args.port))?;
     let addr = listener.local_addr()?;
     let access = Access::new(args.api_key.clone(), args.admin_key.clone(), !addr.ip().is_loopback());
@@ -111,6 +111,7 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
     };
     let state = Arc::new(AppState {
         ready: ready.clone(),
+        draining: draining.clone(),
         models: models.clone(),
         jobs: Arc::new(Jobs::new(
             FinetuneSettings {
@@ -163,10 +164,10 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
     });
 
     let app = api::router(state.clone(), &args.cors_origins);
-    let (flag, streams) = (ready.clone(), state.shutdown.clone());
+    let (flag, streams) = (draining.clone(), state.shutdown.clone());
     let stop = async move {
         crate::shutdown::signal().await;
-        flag.store(false, Ordering::Release);
+        flag.store(true, Ordering::Release);
         println!("shutting down: readiness off, draining in-flight requests and streams");
         // Streams finish their grounding in flight, send it, and close with 1001.
         let _ = streams.send(());

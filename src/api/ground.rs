@@ -129,7 +129,7 @@ async fn discard(mut mp: Multipart) {
 }
 
 async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, multipart: Result<Multipart, MultipartRejection>, start: Instant) -> Result<Reply, ApiError> {
-    if !app.is_ready() {
+    if !app.can_answer() {
         return Err(ApiError::NotReady);
     }
     // A body announced over the limit is refused before a byte of it is read.

@@ -34,8 +34,11 @@ use error::ApiError;
 
 /// Everything a request handler may use.
 pub struct AppState {
-    /// False until warm-up has run a real inference, and again from shutdown on.
+    /// False until warm-up has run a real inference.
     pub ready: Arc<AtomicBool>,
+    /// True from shutdown on: `/readyz` then says 503 so that balancers send no more, while a
+    /// request already on an accepted connection is still answered, not refused.
+    pub draining: Arc<AtomicBool>,
     /// The grounding core every inference route calls.
     pub grounder: Arc<Grounder>,
     /// Metrics sink.
@@ -68,8 +71,14 @@ pub struct AppState {
 }
 
 impl AppState {
-    /// Warmed up, not shutting down, and the inference worker healthy.
+    /// Warmed up, not shutting down, and the inference worker healthy: ready for new traffic.
     pub fn is_ready(&self) -> bool {
+        self.can_answer() && !self.draining.load(std::sync::atomic::Ordering::Acquire)
+    }
+
+    /// Warmed up and the inference worker healthy: a request that has arrived can be answered
+    /// (while draining too).
+    pub fn can_answer(&self) -> bool {
         self.ready.load(std::sync::atomic::Ordering::Acquire) && self.grounder.model().current().batcher.healthy()
     }
 }

@@ -386,6 +386,30 @@ async fn sigterm_turns_readiness_off_and_drains_in_flight_requests() {
     assert!(said.iter().any(|l| l.contains("readiness off")), "{said:?}");
 }
 
+#[tokio::test]
+async fn a_request_that_was_arriving_when_sigterm_came_is_answered_not_refused() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let s = Server::start(&[]);
+    let addr = s.url("").trim_start_matches("http://").trim_end_matches('/').to_string();
+    let boundary = "zsg-drain-test";
+    let mut body = format!("--{boundary}\r\nContent-Disposition: form-data; name=\"image\"; filename=\"f.png\"\r\nContent-Type: image/png\r\n\r\n").into_bytes();
+    body.extend(square());
+    body.extend(format!("\r\n--{boundary}\r\nContent-Disposition: form-data; name=\"query\"\r\n\r\nmug\r\n--{boundary}--\r\n").into_bytes());
+    // Half its head before the signal (the connection is accepted and the request under way),
+    // the rest after: a balancer sent it before readiness went off.
+    let mut c = tokio::net::TcpStream::connect(&addr).await.unwrap();
+    c.write_all(format!("POST /ground HTTP/1.1\r\nHost: {addr}\r\n").as_bytes()).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert!(std::process::Command::new("kill").args(["-TERM", &s.child.id().to_string()]).status().unwrap().success());
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    c.write_all(format!("Content-Type: multipart/form-data; boundary={boundary}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n", body.len()).as_bytes()).await.unwrap();
+    c.write_all(&body).await.unwrap();
+    let mut got = Vec::new();
+    let _ = tokio::time::timeout(Duration::from_secs(10), c.read_to_end(&mut got)).await;
+    let text = String::from_utf8_lossy(&got);
+    assert!(text.starts_with("HTTP/1.1 200"), "{text}");
+}
+
 /// Sends `head` (a request without its body) on a fresh connection and reads the answer.
 async fn raw_exchange(s: &Server, head: &str) -> (u16, String, Value) {
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
