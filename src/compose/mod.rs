@@ -212,6 +212,12 @@ pub struct Composer {
     classified_boxes: usize,
 }
 
+/// The detector's peaks of any class, strongest first: boxes around things, whatever it calls them.
+fn object_peaks(maps: &DetectorMaps) -> Vec<crate::model::detector::Peak> {
+    let all: Vec<usize> = (0..maps.classes).collect();
+    maps.peaks(&all, MIN_OBJECT_PEAK, MAX_OBJECT_PEAKS)
+}
+
 /// Sets a candidate's ImageNet features from its box's class probabilities and detector score;
 /// returns the noun's probability (the sum over its classes).
 fn imagenet_features(features: &mut [f32], r: &ImageNetResolved, probs: &[f32], objectness: f32) -> f32 {
@@ -308,6 +314,11 @@ impl Composer {
         lexical.map(Source::Classes)
     }
 
+    /// Whether a detector class is the phrase's noun or a kind of it (the lexicon's firm readings).
+    fn names_a_class(&self, phrase: &Phrase, words: &WordVectors) -> bool {
+        self.resolve(phrase, words).is_some_and(|r| matches!(r.kind, Kind::Name | Kind::KindOf))
+    }
+
     /// The noun's ImageNet classes, where the bundle has a classifier.
     fn imagenet(&self, phrase: &Phrase) -> Option<ImageNetResolved> {
         (self.classified_boxes > 0).then(|| self.lexicon.resolve_imagenet(&phrase.noun, &phrase.said)).flatten()
@@ -316,8 +327,7 @@ impl Composer {
     /// Whether answering the phrase needs the frame's boxes named by the classifier: its noun
     /// (or its landmark's) has ImageNet classes, no detector class names it and it was not taught.
     pub fn wants_classes(&self, phrase: &Phrase, words: &WordVectors, taught: Option<&Bank>) -> bool {
-        let named = |p: &Phrase| self.resolve(p, words).is_some_and(|r| matches!(r.kind, Kind::Name | Kind::KindOf));
-        let wants = |p: &Phrase| !named(p) && self.taught_noun(p, taught).is_none() && self.imagenet(p).is_some();
+        let wants = |p: &Phrase| !self.names_a_class(p, words) && self.taught_noun(p, taught).is_none() && self.imagenet(p).is_some();
         wants(phrase) || phrase.landmark.as_ref().is_some_and(|(_, l)| wants(l))
     }
 
@@ -325,10 +335,9 @@ impl Composer {
     /// class (a box around a thing the detector cannot name still scores as some thing), each in
     /// frame pixels with that score.
     pub fn classifier_boxes(&self, maps: &DetectorMaps, width: u32, height: u32) -> Vec<([f32; 4], f32)> {
-        let all: Vec<usize> = (0..maps.classes).collect();
         let (w, h) = (width as f32, height as f32);
         let mut out: Vec<([f32; 4], f32)> = Vec::new();
-        for p in maps.peaks(&all, MIN_OBJECT_PEAK, MAX_OBJECT_PEAKS) {
+        for p in object_peaks(maps) {
             if out.len() == self.classified_boxes {
                 break;
             }
@@ -350,8 +359,7 @@ impl Composer {
     /// Whether answering the phrase needs the trunk's tokens of the frame: its noun is taught
     /// and the detector has no class that names it.
     pub fn wants_tokens(&self, phrase: &Phrase, words: &WordVectors, taught: Option<&Bank>) -> bool {
-        let named = |p: &Phrase| self.resolve(p, words).is_some_and(|r| matches!(r.kind, Kind::Name | Kind::KindOf));
-        let wants = |p: &Phrase| !named(p) && self.taught_noun(p, taught).is_some();
+        let wants = |p: &Phrase| !self.names_a_class(p, words) && self.taught_noun(p, taught).is_some();
         wants(phrase) || phrase.landmark.as_ref().is_some_and(|(_, l)| wants(l))
     }
 
@@ -373,8 +381,7 @@ impl Composer {
                 peaks.chain(named.map(|(k, (b, &score))| (crate::model::detector::Peak { score, ..none }, [b[0] / w, b[1] / h, b[2] / w, b[3] / h], Some(k)))).collect()
             }
             Source::Taught(_, map, _) => {
-                let all: Vec<usize> = (0..maps.classes).collect();
-                let peaks = maps.peaks(&all, MIN_OBJECT_PEAK, MAX_OBJECT_PEAKS).into_iter().map(|p| (p, maps.box_at(p.row, p.col), None));
+                let peaks = object_peaks(maps).into_iter().map(|p| (p, maps.box_at(p.row, p.col), None));
                 peaks.chain(map.regions().into_iter().map(|b| (none, b, None))).collect()
             }
         };

@@ -446,22 +446,11 @@ impl Grounder {
             })
             .await?
             .ok_or(BatchError::Timeout { timeout_ms })?;
-        let classified = known.classes.clone();
+        let classified = known.classes.take();
         let (prepared_query, out) = match work? {
             Work::Known(q, ms) => {
                 spent.preprocess += ms;
-                (
-                    q,
-                    RawOutput {
-                        logits: Vec::new(),
-                        regression: Vec::new(),
-                        plural_logit: None,
-                        detections: known.maps.clone(),
-                        tokens: known.tokens.clone(),
-                        class_probs: None,
-                        parts: Default::default(),
-                    },
-                )
+                (q, RawOutput { logits: Vec::new(), regression: Vec::new(), plural_logit: None, detections: known.maps, tokens: known.tokens, class_probs: None, parts: Default::default() })
             }
             Work::Infer(p, trunk_image) => {
                 self.metrics.preprocess_seconds.observe(p.millis / 1e3);

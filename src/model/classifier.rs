@@ -42,8 +42,7 @@ impl Classifier {
         if digest != sha256 {
             return Err(missing(format!("its SHA-256 is {digest}, the manifest's {sha256}: rebuild it with `make classifier`")));
         }
-        // Without the arena: a batch of crops from several frames would keep its memory for good.
-        let session = super::session::open_with(env, path, threads, false, true)?;
+        let session = super::session::open(env, path, threads, false)?;
         let ins: Vec<&str> = session.inputs().iter().map(|o| o.name()).collect();
         let outs: Vec<&str> = session.outputs().iter().map(|o| o.name()).collect();
         if ins != ["image"] || !outs.contains(&"logits") {

@@ -133,20 +133,9 @@ fn shared<T>(registry: &Registry<T>, path: &Path, load: impl FnOnce() -> Result<
 
 /// An ONNX Runtime session on the graph at `path`, `threads` intra-op threads, spinning or not.
 pub(super) fn open(env: &Environment, path: &Path, threads: usize, spin: bool) -> Result<Session, ModelError> {
-    open_with(env, path, threads, spin, true)
-}
-
-/// `open`, with or without ONNX Runtime's memory arena: without it a session returns its
-/// activations' memory after each run instead of keeping its largest run's for the next (for a
-/// graph every instance holds and few requests run).
-pub(super) fn open_with(env: &Environment, path: &Path, threads: usize, spin: bool, arena: bool) -> Result<Session, ModelError> {
     let ort_err = |e: ort::Error| ModelError::Onnx { path: path.display().to_string(), problem: e.to_string() };
     Session::builder(env)
         .map_err(ort_err)?
-        .with_execution_providers([ort::ep::CPU::default().with_arena_allocator(arena).build()])
-        .map_err(|e| ort_err(e.into()))?
-        .with_memory_pattern(arena)
-        .map_err(|e| ort_err(e.into()))?
         .with_intra_threads(threads.max(1))
         .map_err(|e| ort_err(e.into()))?
         .with_intra_op_spinning(spin && threads > 1)
