@@ -309,6 +309,9 @@ impl Composer {
             }
         }
         if let (Some(classified), Some(r)) = (scene.classified, self.imagenet(phrase)) {
+            // The nearest class name by word vectors is a guess the classifier's own names of the
+            // noun overrule; a group or sibling reading still says what the detector can see.
+            let lexical = lexical.filter(|l| l.kind != Kind::Nearest);
             return Some(Source::ImageNet(r, classified, lexical));
         }
         lexical.map(Source::Classes)
@@ -574,7 +577,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let lexicon = r#"{"format":"zsg-lexicon","format_version":1,"classes":["person","cup","dog"],"kinds":["name","kind_of","group","sibling"],
             "nouns":{"person":[[0,0,0]],"man":[[0,1,2]],"cup":[[1,0,0]],"dog":[[2,0,0]],"animal":[[2,2,3]],"mug":[[1,3,2]]},
-            "imagenet":{"classes":["ladybug","coffee mug","daisy"],"nouns":{"beetle":[0,[0]],"mug":[0,[1]],"dahlia":[1,[2]],"dog":[0,[]]}}}"#;
+            "imagenet":{"classes":["ladybug","coffee mug","daisy"],"nouns":{"beetle":[0,[0]],"mug":[0,[1]],"dahlia":[1,[2]],"dog":[0,[]],"puppy":[0,[0]]}}}"#;
         std::fs::write(dir.path().join("lexicon.json"), lexicon).unwrap();
         let words =
             WordVectors::from_words(&[("person", vec![1.0, 0.0, 0.0]), ("cup", vec![0.0, 1.0, 0.0]), ("dog", vec![0.0, 0.0, 1.0]), ("puppy", vec![0.1, 0.0, 0.9]), ("tractor", vec![0.5, 0.5, -0.7])]);
@@ -754,6 +757,18 @@ mod tests {
         assert_eq!(best.values[at("kind_sibling")], 1.0, "the detector's cup peak");
         assert!((best.values[at("imagenet_prob")] - 0.9).abs() < 1e-6, "named by the classifier too");
         assert_eq!(a.candidates.len(), 2, "the box only the classifier named is a candidate of its own");
+    }
+
+    #[test]
+    fn a_noun_the_classifier_names_is_not_also_read_as_its_nearest_detector_class() {
+        // "puppy" is nearest the detector's dog by word vectors; the (fixture's) classifier names it.
+        let f = fixture_with(Some(1));
+        let m = maps(&[(2, 1, 1, 0.9)]);
+        let named = classified(&[([20.0, 20.0, 32.0, 32.0], 0.5, [0.9, 0.05, 0.05])]);
+        let a = ask_named(&f, &m, &GREY, "the puppy", Some(&named)).unwrap();
+        assert_eq!(a.route, Route::ImageNetClass);
+        assert_eq!(a.candidates.len(), 1, "the dog peak is no candidate: {:?}", a.candidates.iter().map(|c| c.xyxy).collect::<Vec<_>>());
+        assert_eq!(a.candidates[0].values[FEATURES.iter().position(|n| *n == "kind_nearest").unwrap()], 0.0);
     }
 
     #[test]
