@@ -72,6 +72,7 @@ def main() -> int:
                         "right_any": r["right_any"],
                         "iou": r["iou"],
                         "confidence": r["confidence"],
+                        "candidates": r["candidates"],
                     }
                 )
                 x = rows[-1]

@@ -57,6 +57,9 @@ struct BankFile {
     dim: usize,
     mean_token: Vec<f32>,
     examples: Vec<Example>,
+    /// What untaught things look like: each one descriptor (its only patch), under its own name.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    background: Vec<Example>,
 }
 
 /// Taught examples and how to compare with them.
@@ -68,6 +71,11 @@ pub struct Bank {
     examples: Vec<Example>,
     /// Each example's descriptor: the unit mean of its patches (what a whole box is compared with).
     descriptors: Vec<Vec<f32>>,
+    /// Descriptors of things nobody taught (the bundle's cut-outs and wallpapers), each with the
+    /// names it answers to: every box is also compared with these, so that a box is named by a
+    /// taught noun only if it looks more like that noun's examples than like things in general,
+    /// however many nouns are taught.
+    background: Vec<Example>,
 }
 
 /// The unit mean of some tokens, weighted.
@@ -130,12 +138,31 @@ impl Bank {
         if f.mean_token.len() != f.dim || f.examples.iter().flat_map(|e| &e.patches).any(|p| p.len() != f.dim) {
             return Err(bad(format!("a token is not {} values long", f.dim)));
         }
-        Ok(Self::new(f.mean_token, f.examples))
+        if f.background.iter().any(|e| e.patches.len() != 1) {
+            return Err(bad("a background entry is not one descriptor".into()));
+        }
+        let mut bank = Self::new(f.mean_token, f.examples);
+        bank.background = f
+            .background
+            .into_iter()
+            .map(|mut e| {
+                e.patches[0] = unit(std::mem::take(&mut e.patches[0]));
+                e
+            })
+            .collect();
+        Ok(bank)
     }
 
     /// Writes the bank through a temporary file and a rename, so a reader never sees half of it.
     pub fn save(&self, path: &Path) -> std::io::Result<()> {
-        let f = BankFile { format: FORMAT.into(), format_version: FORMAT_VERSION, dim: self.mean.len(), mean_token: self.mean.clone(), examples: self.examples.clone() };
+        let f = BankFile {
+            format: FORMAT.into(),
+            format_version: FORMAT_VERSION,
+            dim: self.mean.len(),
+            mean_token: self.mean.clone(),
+            examples: self.examples.clone(),
+            background: self.background.clone(),
+        };
         let tmp = path.with_extension("json.part");
         std::fs::write(&tmp, serde_json::to_vec(&f).map_err(std::io::Error::other)?)?;
         std::fs::File::open(&tmp)?.sync_all()?;
@@ -145,10 +172,11 @@ impl Bank {
     fn new(mean: Vec<f32>, examples: Vec<Example>) -> Self {
         let dim = mean.len();
         let descriptors = examples.iter().map(|e| descriptor(e.patches.iter().map(|p| (p.as_slice(), 1.0)), dim)).collect();
-        Self { mean, examples, descriptors }
+        Self { mean, examples, descriptors, background: Vec::new() }
     }
 
-    /// An empty bank comparing tokens after taking `mean` from them.
+    /// An empty bank comparing tokens after taking `mean` from them (the bundle's bank keeps
+    /// the background every box is compared with).
     pub fn empty_like(&self) -> Self {
         Self::new(self.mean.clone(), Vec::new())
     }
@@ -221,12 +249,13 @@ impl Bank {
     }
 
     /// How a box (fractions of the frame) is named by the examples: its descriptor's best cosine
-    /// to an example answering to `noun` (-1 where there is none), and to one that does not.
+    /// to an example answering to `noun` (-1 where there is none), and to one that does not —
+    /// another taught noun's, or the background's.
     pub fn names(&self, frame: &FramePatches, b: [f32; 4], noun: &str) -> (f32, Option<f32>) {
         let cover = coverage(frame.grid, b);
         let d = descriptor(cover.iter().enumerate().filter(|(_, c)| **c > 0.0).map(|(i, c)| (&frame.tokens[i * frame.dim..][..frame.dim], *c)), frame.dim);
         let (mut own, mut other) = (-1.0f32, None::<f32>);
-        for (e, x) in self.examples.iter().zip(&self.descriptors) {
+        for (e, x) in self.examples.iter().zip(&self.descriptors).chain(self.background.iter().map(|e| (e, &e.patches[0]))) {
             let s = dot(&d, x);
             if e.is(noun) {
                 own = own.max(s);
@@ -375,6 +404,30 @@ mod tests {
         let back = Bank::load(&path).unwrap();
         assert_eq!(back.examples(), b.examples());
         std::fs::write(&path, r#"{"format":"zsg-bank","format_version":1,"dim":3,"mean_token":[0,0],"examples":[]}"#).unwrap();
+        assert!(Bank::load(&path).is_err());
+    }
+
+    #[test]
+    fn with_one_noun_taught_a_box_is_named_against_the_background_too() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bank.json");
+        // The background: a wall (the non-lemon patches' direction) and a lemon cut-out; lengths need not be 1.
+        let file = r#"{"format":"zsg-bank","format_version":1,"dim":2,"mean_token":[0,0],"examples":[],
+            "background":[{"noun":"","source":"wallpaper:w.jpg","patches":[[0,3]]},{"noun":"lemon","source":"cut-out","patches":[[2,0]]}]}"#;
+        std::fs::write(&path, file).unwrap();
+        let mut b = Bank::load(&path).unwrap();
+        let f = b.frame(&frame(&[0, 1, 4, 5]));
+        b.add(&f, [0.0, 0.0, 0.5, 0.5], "lemon", "cap-1");
+        // The lemon's box: like the taught lemon, unlike the wall (the lemon cut-out is no rival of "lemon").
+        let (own, other) = b.names(&f, [0.0, 0.0, 0.5, 0.5], "lemon");
+        assert!((own - 1.0).abs() < 1e-5 && other.is_some_and(|o| o.abs() < 1e-5), "{own} {other:?}");
+        // A box on the wall: as like the background as a box can be, though no other noun is taught.
+        let (own, other) = b.names(&f, [0.5, 0.5, 1.0, 1.0], "lemon");
+        assert!(own < 1e-5 && other.is_some_and(|o| (o - 1.0).abs() < 1e-5), "{own} {other:?}");
+        // A taught bank keeps its background through a save and a load; one that is not one descriptor is refused.
+        b.save(&path).unwrap();
+        assert_eq!(Bank::load(&path).unwrap().names(&f, [0.5, 0.5, 1.0, 1.0], "lemon").1, other);
+        std::fs::write(&path, file.replace("[[0,3]]", "[[0,3],[1,0]]")).unwrap();
         assert!(Bank::load(&path).is_err());
     }
 }

@@ -14,6 +14,7 @@ pub mod colour;
 pub mod gate;
 pub mod lexicon;
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use crate::model::anchors::iou;
@@ -125,8 +126,10 @@ struct Candidate {
     classified: Option<usize>,
     /// The calibrated confidence.
     confidence: f32,
-    /// Its logit, which orders candidates where confidences round to the same float.
+    /// Its confidence's logit.
     logit: f32,
+    /// What orders candidates: the logit, or for a taught noun the bundle's ranking of its boxes.
+    rank: f32,
 }
 
 /// A candidate's box and the values of its `FEATURES`.
@@ -287,7 +290,12 @@ impl Composer {
 
     /// The logit of a candidate's confidence.
     fn logit(&self, f: &[f32]) -> f32 {
-        self.rule.bias + FEATURES.iter().zip(f).map(|(n, v)| self.rule.weights.get(*n).copied().unwrap_or(0.0) * v).sum::<f32>()
+        Self::weighed(&self.rule.weights, self.rule.bias, f)
+    }
+
+    /// The bias plus each feature by its weight (a missing weight is 0).
+    fn weighed(weights: &BTreeMap<String, f32>, bias: f32, f: &[f32]) -> f32 {
+        bias + FEATURES.iter().zip(f).map(|(n, v)| weights.get(*n).copied().unwrap_or(0.0) * v).sum::<f32>()
     }
 
     /// What a phrase's noun is searched as on this scene: the detector's classes where the
@@ -400,6 +408,7 @@ impl Composer {
                     imagenet_features(&mut same.features, r, &named.probs[k], p.score);
                     same.classified = Some(k);
                     same.logit = self.logit(&same.features);
+                    same.rank = same.logit;
                     same.confidence = 1.0 / (1.0 + (-same.logit).exp());
                 }
                 continue;
@@ -458,9 +467,13 @@ impl Composer {
                 (Source::ImageNet(_, _, None), None) => unreachable!("without a lexical reading every ImageNet candidate is a classified box"),
             };
             let logit = self.logit(&features);
-            out.push(Candidate { xyxy, score: p.score, strength, features, classified, confidence: 1.0 / (1.0 + (-logit).exp()), logit });
+            let rank = match source {
+                Source::Taught(..) if !self.rule.taught_rank.is_empty() => Self::weighed(&self.rule.taught_rank, self.rule.bias, &features),
+                _ => logit,
+            };
+            out.push(Candidate { xyxy, score: p.score, strength, features, classified, confidence: 1.0 / (1.0 + (-logit).exp()), logit, rank });
         }
-        out.sort_by(|a, b| b.logit.total_cmp(&a.logit));
+        out.sort_by(|a, b| b.rank.total_cmp(&a.rank));
         out
     }
 
@@ -604,7 +617,7 @@ mod tests {
             trunk: None,
             bank: None,
             classifier: classified_boxes.map(|boxes| crate::model::manifest::ClassifierSpec { file: "classifier.onnx".into(), sha256: String::new(), size: 8, boxes, build: String::new() }),
-            confidence: ComposedConfidence { weights, bias: -3.0, min_confidence: 0.5, min_similarity: 0.6 },
+            confidence: ComposedConfidence { weights, bias: -3.0, min_confidence: 0.5, min_similarity: 0.6, taught_rank: BTreeMap::new() },
         };
         let composer = Composer::load(dir.path(), &spec, 3, &words).unwrap();
         Fixture { composer, words, _dir: dir }

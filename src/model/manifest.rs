@@ -297,6 +297,13 @@ pub struct ComposedConfidence {
     pub min_confidence: f32,
     /// Least word-vector cosine for a noun the lexicon lacks to be read as its nearest class name.
     pub min_similarity: f32,
+    /// How a taught noun's candidates are ordered (which box is the object), where that is not
+    /// how sure the answer is: the weights of a logit over the same features, with the same
+    /// bias. A box that fits the lit-up patches best is the object's; whether the object is
+    /// there at all is told by how much more it looks like the taught examples than like
+    /// untaught things. Empty: ordered by confidence.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub taught_rank: std::collections::BTreeMap<String, f32>,
 }
 
 /// How a bundle's ONNX graph was made (`python -m zsg_train quantize` writes it).

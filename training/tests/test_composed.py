@@ -118,6 +118,7 @@ def test_a_fine_tuned_bundle_keeps_the_composed_route_and_what_the_captures_taug
     carried = json.loads((tuned / COMPOSED["bank"]).read_text())
     assert carried["mean_token"] == bank["mean_token"]
     assert [e["source"] for e in carried["examples"]] == [e["source"] for e in bank["examples"]] + ["cap-000001"]
+    assert carried["background"] == bank["background"], "what untaught things look like is carried too"
 
 
 def test_the_trunk_is_rebuilt_to_the_manifests_digest_and_the_bank_is_its_mean_token_on_the_validation_half(tmp_path) -> None:
@@ -142,6 +143,42 @@ def test_the_trunk_is_rebuilt_to_the_manifests_digest_and_the_bank_is_its_mean_t
     tokens = trunk(np.zeros((224, 224, 3), np.uint8) + 128)
     assert tokens.shape == ((spec["size"] // 14) ** 2, bank["dim"])
     assert np.allclose(np.linalg.norm(tokens, axis=1), 1.0, atol=1e-5)
+
+
+def test_the_banks_background_is_what_the_trunk_makes_of_the_wallpapers_and_cut_outs() -> None:
+    from zsg_train.bank import Trunk, wallpaper_examples
+    from zsg_train.gate import images_in
+
+    bank = json.loads((BUNDLE / COMPOSED["bank"]).read_text())
+    background = bank["background"]
+    walls = [e for e in background if e["source"].startswith("wallpaper:")]
+    cutouts = [e for e in background if e["source"].startswith("tuxpaint-stamps-default:")]
+    assert len(walls) + len(cutouts) == len(background) and len(cutouts) >= 300
+    assert all(len(e["patches"]) == 1 and abs(np.linalg.norm(e["patches"][0]) - 1.0) < 1e-3 for e in background)
+    assert all(e["noun"] for e in cutouts) and not any(e["noun"] for e in walls)
+    # The first wallpapers' boxes, made again (each wallpaper draws from one seeded generator in turn).
+    spec = COMPOSED["trunk"]
+    trunk = Trunk(BUNDLE / spec["file"], spec["size"])
+    paths = images_in(Path.home() / ".cache" / "zsg-serve" / "wallpapers")
+    again = wallpaper_examples(trunk, np.array(bank["mean_token"], np.float32), paths[:3])
+    assert [e.source for e in again] == [e["source"] for e in walls[:3]]
+    for new, old in zip(again, walls):
+        # The int8 trunk's tokens differ a little between CPUs' int8 kernels (the model README).
+        assert float(np.dot(new.patches[0], old["patches"][0])) > 0.99
+
+
+def test_teaching_two_nouns_does_not_make_either_appear_on_photographs_that_show_neither() -> None:
+    """Measured (tools/teach_leak.py, validation half): with two nouns taught, 0 of 36 such
+    queries found, against 15 when a taught noun's only rival was the other taught noun."""
+    import sys
+
+    sys.path.insert(0, str(ROOT / "tools"))
+    import teach_leak
+
+    answers = teach_leak.measure(str(ZSG), ROOT / "tests" / "data" / "real_photos" / "val", 2)
+    leaks = [r for r in answers if r["id"].startswith("leak-")]
+    assert len(leaks) >= 30 and all(r["route"] == "prototype" for r in leaks)
+    assert sum(r["found"] for r in leaks) <= 0.05 * len(leaks), [r["query"] + " on " + r["id"] for r in leaks if r["found"]]
 
 
 def test_the_default_bundle_finds_real_photos_at_its_floor(tmp_path) -> None:

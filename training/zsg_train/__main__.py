@@ -218,7 +218,8 @@ def main(argv: list[str] | None = None) -> None:
     bk.add_argument("--bundle", type=Path, required=True)
     bk.add_argument("--trunk", type=Path, required=True, help="the trunk `make trunk` builds (tools/make_trunk.py)")
     bk.add_argument("--photos", type=Path, nargs="+", required=True, help="directories of photographs tuned on (the real-photo validation half, never the test half)")
-    bk.add_argument("--cutouts", action="store_true", help="teach the bank every photographic Tux Paint cut-out (pasted on wallpapers)")
+    bk.add_argument("--background", action="store_true", help="compare every box with untaught things too: the photographic Tux Paint cut-outs pasted on wallpapers, and the wallpapers alone")
+    bk.add_argument("--cutouts", action="store_true", help="also teach the bank every photographic Tux Paint cut-out (pasted on wallpapers)")
 
     a = ap.parse_args(argv)
     if a.cmd in ("detector", "lexicon", "gate", "calibrate-composed", "bank"):
@@ -417,9 +418,9 @@ def composed_command(a: argparse.Namespace) -> None:
 
         photos = [p for d in a.photos for p in images_in(d)]
         digest = hashlib.sha256(a.trunk.read_bytes()).hexdigest()
-        walls = images_in(Path.home() / ".cache" / "zsg-serve" / "wallpapers") if a.cutouts else []
-        n, k = write_bank(a.bundle, photos, a.trunk, digest, 224, walls)
-        print(f"{a.bundle / 'bank.json'}: the trunk's mean token over {n} photographs, {k} cut-outs; trunk {a.trunk.name} sha256 {digest}")
+        walls = images_in(Path.home() / ".cache" / "zsg-serve" / "wallpapers") if a.cutouts or a.background else []
+        n, k, b = write_bank(a.bundle, photos, a.trunk, digest, 224, walls, a.cutouts)
+        print(f"{a.bundle / 'bank.json'}: the trunk's mean token over {n} photographs, {k} cut-outs taught, {b} background descriptors; trunk {a.trunk.name} sha256 {digest}")
     else:
         import random
 
