@@ -58,6 +58,8 @@ pub struct RowCandidate {
     pub iou: f32,
     /// Its features, by name.
     pub features: BTreeMap<&'static str, f32>,
+    /// Its confidence (for a phrase that means one object, the probability that it is the one).
+    pub confidence: f32,
 }
 
 /// Rates over a set of rows.
@@ -193,7 +195,11 @@ pub async fn run(grounder: &Grounder, dir: &Path, samples: &[Sample], teaching: 
             noun: g.noun.map(|n| n.0),
             confidence: g.best_confidence,
             features: g.candidates.first().map(|c| named(&c.values)).unwrap_or_default(),
-            candidates: g.candidates.iter().map(|c| RowCandidate { xyxy: c.xyxy, iou: if s.absent { 0.0 } else { iou(c.xyxy, s.union_box()) }, features: named(&c.values) }).collect(),
+            candidates: g
+                .candidates
+                .iter()
+                .map(|c| RowCandidate { xyxy: c.xyxy, iou: if s.absent { 0.0 } else { iou(c.xyxy, s.union_box()) }, features: named(&c.values), confidence: c.confidence })
+                .collect(),
             xyxy: best,
         });
     }

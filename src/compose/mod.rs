@@ -139,6 +139,8 @@ pub struct CandidateFeatures {
     pub xyxy: [f32; 4],
     /// One value per name of `FEATURES`.
     pub values: Vec<f32>,
+    /// Its confidence: for a phrase that means one object, the probability that it is the one.
+    pub confidence: f32,
 }
 
 /// The composed route's answer to a phrase.
@@ -199,6 +201,63 @@ pub struct Scene<'a> {
     pub width: u32,
     /// Its height.
     pub height: u32,
+}
+
+/// A singular phrase means one object: its words that select (a place among the objects of the
+/// kind, a landmark's side) choose among the candidates first, and each candidate's confidence
+/// becomes the probability that it is the one the phrase means — of the kind, at the landmark's
+/// side, and (with a place word) with exactly as many of the kind before it in the place's order
+/// as the phrase says. These sum to at most 1 (the rest: the object is not there), so a rival
+/// the words rule out is never the answer, and below the threshold the answer is "not found",
+/// never the next candidate. Returns the candidates, most probable first, with those confidences.
+fn select(phrase: &Phrase, scene: &Scene, cands: Vec<Candidate>, has_landmark: bool) -> Vec<Candidate> {
+    let relation = FEATURES.iter().position(|n| *n == "relation").expect("a feature of FEATURES");
+    let top = cands[0].strength;
+    // A candidate the words can mean: at the landmark's side, and (for a place word) near the
+    // best in strength (weak peaks on parts of an object are not objects of their own). A
+    // colour word weighs in each candidate's confidence instead: the colour share measured on
+    // photographs is too rough to rule a candidate out.
+    let eligible = |c: &Candidate| (!has_landmark || c.features[relation] > 0.0) && (phrase.place.is_none() || c.strength >= PLACE_SHARE * top);
+    let mut order: Vec<usize> = (0..cands.len()).filter(|&i| eligible(&cands[i])).collect();
+    let rank = match phrase.place {
+        Some((place, rank)) => {
+            let key = |c: &Candidate| -> f32 {
+                let b = c.xyxy;
+                let (cx, cy) = ((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0);
+                let area = (b[2] - b[0]) * (b[3] - b[1]);
+                match place {
+                    Place::Left => cx,
+                    Place::Right => -cx,
+                    Place::Top => cy,
+                    Place::Bottom => -cy,
+                    Place::Middle => (cx - scene.width as f32 / 2.0).hypot(cy - scene.height as f32 / 2.0),
+                    Place::Largest => -area,
+                    Place::Smallest => area,
+                    Place::Nearest => -b[3],
+                    Place::Farthest => b[3],
+                }
+            };
+            order.sort_by(|&a, &b| key(&cands[a]).total_cmp(&key(&cands[b])));
+            rank
+        }
+        // Without a place word the order is the candidates' own (most confident first): the
+        // best keeps its confidence, and each other is the object only if no better one is.
+        None => 0,
+    };
+    let mut meant = vec![0.0f32; cands.len()];
+    // `before[k]`: the probability that exactly k of the candidates already passed are of the kind.
+    let mut before = vec![0.0f32; rank + 1];
+    before[0] = 1.0;
+    for &i in &order {
+        let p = cands[i].confidence;
+        meant[i] = p * before[rank];
+        for k in (0..=rank).rev() {
+            before[k] = before[k] * (1.0 - p) + if k > 0 { before[k - 1] * p } else { 0.0 };
+        }
+    }
+    let mut cands: Vec<(f32, Candidate)> = meant.into_iter().zip(cands).collect();
+    cands.sort_by(|a, b| b.0.total_cmp(&a.0).then(b.1.rank.total_cmp(&a.1.rank)));
+    cands.into_iter().map(|(q, c)| Candidate { confidence: q, ..c }).collect()
 }
 
 /// The composed route of a bundle.
@@ -482,7 +541,7 @@ impl Composer {
     pub fn answer(&self, phrase: &Phrase, scene: &Scene, words: &WordVectors, top_k: usize, min_confidence: Option<f32>) -> Option<ComposedAnswer> {
         let source = self.source(phrase, scene, words)?;
         let t = min_confidence.unwrap_or(self.rule.min_confidence);
-        // The landmark: its own best candidate, found or not (the relation is one feature among others).
+        // The landmark: its own best candidate, found or not.
         let landmark = phrase.landmark.as_ref().and_then(|(rel, lp)| {
             let ls = self.source(lp, scene, words)?;
             self.candidates(lp, &ls, scene, None).first().map(|c| (*rel, c.xyxy))
@@ -491,35 +550,9 @@ impl Composer {
         if cands.is_empty() {
             return Some(self.empty(&source));
         }
-        // Among those of the kind that reach the threshold and are near the best in strength
-        // (weak peaks on parts of an object are not objects of their own), the one at the
-        // asked place.
-        let top = cands[0].strength;
-        let (mut pool, rest): (Vec<Candidate>, Vec<Candidate>) = cands.into_iter().partition(|c| c.confidence >= t && c.strength >= PLACE_SHARE * top);
-        if let (Some((place, rank)), true) = (phrase.place, pool.len() >= 2) {
-            let key = |c: &Candidate| -> f32 {
-                let b = c.xyxy;
-                let (cx, cy) = ((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0);
-                let area = (b[2] - b[0]) * (b[3] - b[1]);
-                match place {
-                    Place::Left => cx,
-                    Place::Right => -cx,
-                    Place::Top => cy,
-                    Place::Bottom => -cy,
-                    Place::Middle => (cx - scene.width as f32 / 2.0).hypot(cy - scene.height as f32 / 2.0),
-                    Place::Largest => -area,
-                    Place::Smallest => area,
-                    Place::Nearest => -b[3],
-                    Place::Farthest => b[3],
-                }
-            };
-            pool.sort_by(|a, b| key(a).total_cmp(&key(b)));
-            let chosen = pool.remove(rank.min(pool.len() - 1));
-            pool.insert(0, chosen);
-        }
-        let cands: Vec<Candidate> = pool.into_iter().chain(rest).collect();
+        let cands = if phrase.plural { cands } else { select(phrase, scene, cands, landmark.is_some()) };
         let best = &cands[0];
-        let candidates = cands.iter().map(|c| CandidateFeatures { xyxy: c.xyxy, values: c.features.clone() }).collect();
+        let candidates = cands.iter().map(|c| CandidateFeatures { xyxy: c.xyxy, values: c.features.clone(), confidence: c.confidence }).collect();
         let best_confidence = best.confidence;
         let found = best_confidence >= t;
         let to_box = |c: &Candidate| ScoredBox { xyxy: c.xyxy, score: c.score, confidence: Some(c.confidence), objects: Vec::new() };
@@ -724,6 +757,49 @@ mod tests {
         let m = maps(&[(1, 4, 1, 0.6), (1, 4, 6, 0.6), (2, 4, 4, 0.9)]);
         assert_eq!(centre(&ask(&f, &m, &GREY, "the cup left of the dog").unwrap().boxes[0]).0, 6.0);
         assert_eq!(centre(&ask(&f, &m, &GREY, "the cup to the right of the dog").unwrap().boxes[0]).0, 26.0);
+    }
+
+    #[test]
+    fn a_place_word_selects_before_the_threshold_and_never_falls_back_to_an_object_it_rules_out() {
+        let f = fixture();
+        // The leftmost person is the less sure of two.
+        let m = maps(&[(0, 4, 1, 0.35), (0, 4, 6, 0.8)]);
+        let scene = Scene { maps: &m, rgb: &GREY, width: 32, height: 32, tokens: None, taught: None, classified: None };
+        let a = f.composer.answer(&parse("the leftmost person"), &scene, &f.words, 3, None).unwrap();
+        assert!(a.found && centre(&a.boxes[0]).0 == 6.0);
+        // Where the threshold is above the leftmost's confidence, nothing is found: not the right one.
+        let strict = a.best_confidence + (1.0 - a.best_confidence) / 2.0;
+        let a = f.composer.answer(&parse("the leftmost person"), &scene, &f.words, 3, Some(strict)).unwrap();
+        assert!(!a.found && a.boxes.is_empty(), "{:?}", a.boxes);
+        assert_eq!(a.best_box.map(|b| (b[0] + b[2]) / 2.0), Some(6.0), "the best guess is still the leftmost");
+    }
+
+    #[test]
+    fn a_landmark_rules_out_the_objects_on_its_other_side() {
+        let f = fixture();
+        // The only cup is right of the dog.
+        let m = maps(&[(1, 4, 6, 0.8), (2, 4, 3, 0.9)]);
+        let a = ask(&f, &m, &GREY, "the cup left of the dog").unwrap();
+        assert!(!a.found && a.best_confidence < 1e-6, "{}", a.best_confidence);
+        assert!(ask(&f, &m, &GREY, "the cup right of the dog").unwrap().found);
+    }
+
+    #[test]
+    fn the_candidates_of_a_phrase_that_means_one_object_are_exclusive() {
+        let f = fixture();
+        let confidences = |a: &ComposedAnswer| -> Vec<f32> { a.candidates.iter().map(|c| c.confidence).collect() };
+        // Three people, each sure: one of them at most is "the person", "the leftmost person", "the second person from the left".
+        let m = maps(&[(0, 4, 1, 0.8), (0, 4, 4, 0.8), (0, 4, 7, 0.8)]);
+        for text in ["the person", "the leftmost person", "the second person from the left"] {
+            let a = ask(&f, &m, &GREY, text).unwrap();
+            let sum: f32 = a.boxes.iter().map(|b| b.confidence.unwrap()).sum();
+            assert!(sum <= 1.0 + 1e-5, "{text}: boxes' confidences sum to {sum}");
+            assert!(confidences(&a).iter().sum::<f32>() <= 1.0 + 1e-5, "{text}: {:?}", confidences(&a));
+        }
+        let second = ask(&f, &m, &GREY, "the second person from the left").unwrap();
+        assert_eq!(centre(&second.boxes[0]).0, 18.0);
+        // A plural phrase means them all.
+        assert_eq!(ask(&f, &m, &GREY, "the people").unwrap().boxes[0].objects.len(), 3);
     }
 
     #[test]
