@@ -26,6 +26,35 @@ pub fn default_model() -> PathBuf {
     near.into_iter().find(|p| p.join("manifest.json").exists()).unwrap_or(here)
 }
 
+/// What a camera's frames are, for the bundles that answer photographs and our renderer's scenes
+/// by different parts: `auto` lets the bundle's frame gate decide each frame; `photo` sends every
+/// frame to the photograph route (a robot's camera: a plain or dark table can look like a render
+/// to the gate); `render` sends every frame to the ZSG network.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize, serde::Serialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Frames {
+    /// The frame gate decides.
+    #[default]
+    Auto,
+    /// Camera frames: the composed route answers every one.
+    Photo,
+    /// Our renderer's scenes: the ZSG network answers every one.
+    Render,
+}
+
+impl std::str::FromStr for Frames {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "auto" => Ok(Self::Auto),
+            "photo" => Ok(Self::Photo),
+            "render" => Ok(Self::Render),
+            other => Err(format!("\"{other}\" is not one of auto, photo, render")),
+        }
+    }
+}
+
 /// Model and runtime options shared by `serve` and `ground`.
 #[derive(clap::Args, Clone, Debug)]
 pub struct ModelArgs {
@@ -47,6 +76,10 @@ pub struct ModelArgs {
     /// them out; 0: none, a lone request runs on an instance).
     #[arg(long, env = "ZSG_SOLO_THREADS")]
     pub solo_threads: Option<usize>,
+    /// What the frames are, unless a request says (`frames`): auto (the bundle's gate decides),
+    /// photo (every frame a camera's: the composed route) or render (the ZSG network).
+    #[arg(long, env = "ZSG_FRAMES", value_enum, default_value_t = Frames::Auto)]
+    pub frames: Frames,
 }
 
 /// The server's data directory: `$XDG_DATA_HOME/zsg-serve`, or `~/.local/share/zsg-serve`

@@ -320,7 +320,7 @@ fn with_grounder<T>(m: &ModelArgs, f: impl AsyncFnOnce(&Grounder) -> T) -> anyho
         let metrics = Arc::new(Metrics::new());
         let batcher = Batcher::spawn(bundle.model, BatchConfig { max_batch: 1, max_wait_us: 0, max_queue: 1 }, metrics.clone());
         let model = LoadedModel { name: version, preprocessor: bundle.preprocessor, decoder: bundle.decoder, batcher, composer: bundle.composer };
-        let grounder = Grounder::new(ModelHandle::new(model), metrics, Duration::from_secs(3600), 1, MemoryBudget::new(u64::MAX, "none"));
+        let grounder = Grounder::new(ModelHandle::new(model), metrics, Duration::from_secs(3600), 1, MemoryBudget::new(u64::MAX, "none")).with_frames(m.frames);
         f(&grounder).await
     }))
 }
@@ -368,6 +368,7 @@ fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
         min_score: check::unit_interval("min_score", a.min_score).map_err(for_cli)?,
         min_confidence: a.min_confidence.map(|v| check::unit_interval("min_confidence", v)).transpose().map_err(for_cli)?,
         clahe: a.clahe,
+        frames: None,
     };
     let depth_scale = a.depth_scale.map(check::depth_scale).transpose().map_err(for_cli)?;
     let intrinsics = match (&a.intrinsics, &a.camera_info) {

@@ -93,13 +93,16 @@ pub async fn run(args: ServeArgs) -> anyhow::Result<()> {
     let bundle_roots = non_empty(&args.bundle_roots, vec![bundle.dir.parent().map(std::path::Path::to_path_buf).unwrap_or_default(), args.finetune_dir.clone()]);
     let dataset_roots = non_empty(&args.dataset_roots, vec![args.capture_dir.clone()]);
     // Requests in decode, preprocessing and the queue, plus the batch running.
-    let grounder = Arc::new(Grounder::new(
-        handle,
-        metrics.clone(),
-        Duration::from_millis(args.request_timeout_ms),
-        batching.max_queue + batching.max_batch,
-        MemoryBudget::new(args.frame_budget_mib << 20, "ZSG_FRAME_BUDGET_MIB"),
-    ));
+    let grounder = Arc::new(
+        Grounder::new(
+            handle,
+            metrics.clone(),
+            Duration::from_millis(args.request_timeout_ms),
+            batching.max_queue + batching.max_batch,
+            MemoryBudget::new(args.frame_budget_mib << 20, "ZSG_FRAME_BUDGET_MIB"),
+        )
+        .with_frames(args.model.frames),
+    );
     let fleet = store.map(|store| {
         let replica = args.replica_name.clone().unwrap_or_else(|| format!("{}:{}", crate::config::host_name(), addr.port()));
         tracing::info!(replica, store = store.at(), "a replica of a fleet: captures, what they teach and the bundle in service are shared");

@@ -76,6 +76,26 @@ class Rates:
         )
 
 
+# Bins of the reliability table: confidence against how often the answer's box is right.
+BINS = 5
+
+
+def reliability(rows: list[dict]) -> dict:
+    """Each query's confidence against whether its best box is the object (never, for an absent
+    one), in `BINS` equal bins of confidence: the count, mean confidence and right answers of
+    each, and the expected calibration error (the bins' gaps weighed by their counts)."""
+    bins = [{"n": 0, "confidence": 0.0, "right": 0} for _ in range(BINS)]
+    for r in rows:
+        b = bins[min(int(r["confidence"] * BINS), BINS - 1)]
+        b["n"] += 1
+        b["confidence"] += r["confidence"]
+        b["right"] += bool(not r["absent"] and r["right_any"])
+    ece = sum(abs(b["confidence"] - b["right"]) for b in bins) / max(1, len(rows))
+    for b in bins:
+        b["confidence"] = round(b["confidence"] / b["n"], 3) if b["n"] else 0.0
+    return {"bins": bins, "ece": round(ece, 3)}
+
+
 def zsg(*args: str | Path, bundle: Path = BUNDLE) -> str:
     """Runs the project's binary on `bundle`; its standard output."""
     env = dict(os.environ, ZSG_MODEL=str(bundle))
@@ -129,10 +149,12 @@ def measure(whole: bool) -> dict:
     with tempfile.TemporaryDirectory() as t:
         tmp = Path(t)
         test = answers(real / "test")
+        val = answers(real / "val")
         routes = sorted({r["route"] for r in test})
         got = {
-            "real_val": asdict(Rates.of(answers(real / "val"))),
+            "real_val": asdict(Rates.of(val)),
             "real_test": asdict(Rates.of(test)),
+            "reliability": {"val": reliability(val), "test": reliability(test)},
             "real_test_routes": {route: asdict(Rates.of([r for r in test if r["route"] == route])) for route in routes},
             "real_test_network_alone": asdict(Rates.of(answers(real / "test", network_alone(tmp)))),
             "example": example(tmp),
@@ -244,7 +266,15 @@ first box is the box around all of them, with `objects` listing each one's box a
             full(f"synthetic absent-object, seed 3900 ({ab['present']} + {ab['absent']} absent)", ab),
         ]
     )
-    return {"try-it": try_it, "real-photos": real, "default-model": model_table, "sheet": sheet, "routes": routes_table}
+    rel = f["reliability"]
+    lines = ["| confidence | validation: answers | mean confidence | right | test: answers | mean confidence | right |", "|---|---|---|---|---|---|---|"]
+    for k, (bv, bt) in enumerate(zip(rel["val"]["bins"], rel["test"]["bins"])):
+        cells = [f"{b['n']} | {b['confidence']:.2f} | {pct(b['right'], b['n'])}" if b["n"] else "0 | – | –" for b in (bv, bt)]
+        lines.append(f"| {k / BINS:.1f}–{(k + 1) / BINS:.1f} | {cells[0]} | {cells[1]} |")
+    lines.append("")
+    lines.append(f"Expected calibration error ({BINS} bins, every query of the half): validation {rel['val']['ece']:.3f}, test {rel['test']['ece']:.3f}.")
+    reliability_table = "\n".join(lines)
+    return {"try-it": try_it, "real-photos": real, "default-model": model_table, "sheet": sheet, "routes": routes_table, "reliability": reliability_table}
 
 
 MARK = re.compile(r"<!-- figures:([a-z-]+) -->\n?(.*?)\n?<!-- /figures -->", re.S)
@@ -266,6 +296,10 @@ def agree(committed: dict, fresh: dict) -> list[str]:
         for field, want in committed[key].items():
             if abs(fresh[key][field] - want) > (1 if same or key != "real_test_network_alone" else 3):
                 bad.append(f"{key}.{field}: committed {want}, fresh {fresh[key][field]}")
+    for half in ("val", "test"):
+        c, g = committed["reliability"][half]["ece"], fresh["reliability"][half]["ece"]
+        if abs(c - g) > 0.02:
+            bad.append(f"reliability.{half}.ece: committed {c}, fresh {g}")
     for q in EXAMPLE_QUERIES:
         c, g = committed["example"][q], fresh["example"][q]
         if c["served"]["found"] != g["served"]["found"] and abs(c["best"]["confidence"] - threshold()) > (0.02 if same else 0.15):

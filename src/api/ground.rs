@@ -207,7 +207,7 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
     // The encoded bytes are gone; the decoded frames are kept until the answer.
     drop(upload);
     held.shrink_to(cost.held);
-    let options = Options { top_k: form.top_k, min_score: form.min_score, min_confidence: form.min_confidence, clahe: form.clahe };
+    let options = Options { top_k: form.top_k, min_score: form.min_score, min_confidence: form.min_confidence, clahe: form.clahe, frames: form.frames };
     let mut answers = app.grounder.ground_all(frame, depth, form.queries, options, start).await?;
     drop(held);
     let warnings = form.warnings;

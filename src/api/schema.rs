@@ -185,6 +185,10 @@ pub struct GroundResponse {
     /// For the detector routes: the detector classes searched for the noun.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub classes: Vec<String>,
+    /// The frame gate's probability that the frame is one of our renderer's scenes (the ZSG
+    /// network's, under `frames=auto`) rather than a photograph; left out for a bundle without a gate.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub render_probability: Option<f32>,
     /// Requests in the inference batch (0: none was needed, the frame's features were known).
     pub batch_size: usize,
     /// Time breakdown.
@@ -229,6 +233,7 @@ impl GroundResponse {
             route: g.route.name().to_string(),
             noun: g.noun.as_ref().map(|n| n.0.clone()),
             classes: g.noun.as_ref().map(|n| n.1.clone()).unwrap_or_default(),
+            render_probability: g.render_probability,
             batch_size: g.batch_size,
             timing_ms: Timing {
                 preprocess: round_ms(t.preprocess),
@@ -305,6 +310,10 @@ pub struct GroundForm {
     pub min_confidence: Option<f32>,
     /// Apply CLAHE before inference; default: the model's setting.
     pub clahe: Option<bool>,
+    /// What the frame is: `auto` (the bundle's frame gate decides: rendered scenes go to the ZSG
+    /// network), `photo` (a camera's frame: the photograph route answers, whatever the gate
+    /// thinks) or `render`; default: the server's `--frames` (`auto`).
+    pub frames: Option<crate::config::Frames>,
     /// Registered depth: 16-bit PNG (millimetres unless depth_scale says otherwise; 0 = invalid) or 32-bit float TIFF (metres; non-finite = invalid).
     #[schema(value_type = Option<String>, format = Binary)]
     pub depth: Option<Vec<u8>>,

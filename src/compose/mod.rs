@@ -329,7 +329,12 @@ impl Composer {
 
     /// Whether the gate sends the frame with these detector maps to the ZSG network.
     pub fn is_render(&self, maps: &DetectorMaps) -> bool {
-        self.gate.as_ref().is_some_and(|g| g.render_probability(&maps.pooled).is_some_and(|p| p >= g.min_render))
+        self.gate.as_ref().zip(self.render_probability(maps)).is_some_and(|(g, p)| p >= g.min_render)
+    }
+
+    /// The gate's probability that the frame with these detector maps is a render (None: no gate).
+    pub fn render_probability(&self, maps: &DetectorMaps) -> Option<f32> {
+        self.gate.as_ref().and_then(|g| g.render_probability(&maps.pooled))
     }
 
     /// The confidence a candidate needs to be "found" unless a request says otherwise.

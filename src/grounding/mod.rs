@@ -21,6 +21,7 @@ pub use taught::Taught;
 use crate::batcher::{BatchError, ModelInput};
 use crate::camera::Intrinsics;
 use crate::compose::{Bank, CandidateFeatures, Example, Route};
+use crate::config::Frames;
 use crate::frame::{DepthFrame, RgbFrame};
 use crate::geometry::{self, Cloud, NoCloud};
 use crate::metrics::Metrics;
@@ -41,6 +42,8 @@ pub struct Options {
     pub min_confidence: Option<f32>,
     /// CLAHE override (None: the model's default).
     pub clahe: Option<bool>,
+    /// What the frame is (None: the server's setting).
+    pub frames: Option<Frames>,
 }
 
 /// One grounding to do.
@@ -115,8 +118,12 @@ pub struct Grounding {
     pub candidates: Vec<CandidateFeatures>,
     /// The best candidate's box, found or not.
     pub best_box: Option<[f32; 4]>,
-    /// Why the phrase could not be searched for, when so (a noun no part of the model knows).
+    /// Why the phrase could not be searched for, when so (a noun no part of the model knows),
+    /// or that the frame gate sent the frame to the ZSG network.
     pub phrase_warning: Option<String>,
+    /// The frame gate's probability that the frame is one of our renderer's scenes (bundles
+    /// with a gate), whichever part answered.
+    pub render_probability: Option<f32>,
     /// How many requests shared the inference batch.
     pub batch_size: usize,
     /// Where the time went.
@@ -170,6 +177,8 @@ pub struct Grounder {
     taught: Taught,
     /// The detector's maps and the trunk's tokens of the last few frames.
     features: Arc<FeatureCache>,
+    /// What frames are unless a request says (the server's `--frames`).
+    default_frames: Frames,
 }
 
 /// The time and batches one phrase's answer took, over its inferences.
@@ -225,7 +234,14 @@ impl Grounder {
             frames,
             taught: Taught::default(),
             features: Arc::default(),
+            default_frames: Frames::Auto,
         }
+    }
+
+    /// The same core, taking frames as `frames` says unless a request says otherwise.
+    pub fn with_frames(mut self, frames: Frames) -> Self {
+        self.default_frames = frames;
+        self
     }
 
     /// Reserves `bytes` of the frame budget for decoding a request's frames, waiting for them
@@ -393,6 +409,7 @@ impl Grounder {
         let deadline = start + self.timeout;
         let timeout_ms = self.timeout.as_millis() as u64;
         let phrase = phrase::parse(query);
+        let options = Options { frames: Some(options.frames.unwrap_or(self.default_frames)), ..options };
         let taught = self.taught.snapshot();
         let detect = route::needs_detector(&model, &phrase);
         let tokens = route::needs_tokens(&model, &phrase, taught.as_deref());
@@ -401,7 +418,15 @@ impl Grounder {
         let mut known = self.features.get(&key);
         let mut spent = Spent::default();
         let composer = model.composer.as_ref();
-        let is_photo = |k: &Features| k.maps.as_ref().is_some_and(|maps| composer.is_some_and(|c| c.gates() && !c.is_render(maps)));
+        let is_photo = |k: &Features| {
+            k.maps.as_ref().is_some_and(|maps| {
+                composer.is_some_and(|c| match options.frames.unwrap_or_default() {
+                    Frames::Photo => true,
+                    Frames::Render => false,
+                    Frames::Auto => c.gates() && !c.is_render(maps),
+                })
+            })
+        };
         // Where a gate decides, the detector (and the trunk, for a taught noun) run first, on
         // their own: on a photograph the network's answer would go unread.
         if composer.is_some_and(|c| c.gates()) && (known.maps.is_none() || (tokens && known.tokens.is_none() && is_photo(&known))) {
@@ -462,7 +487,8 @@ impl Grounder {
             }
         };
         let matching = Instant::now();
-        let route::Routed { answer, route, noun, candidates, best_box, warning } = route::answer(&model, &phrase, &prepared_query, &out, classified.as_deref(), frame, taught.as_deref(), options)?;
+        let route::Routed { answer, route, noun, candidates, best_box, warning, render_probability } =
+            route::answer(&model, &phrase, &prepared_query, &out, classified.as_deref(), frame, taught.as_deref(), options)?;
         let matching_ms = matching.elapsed().as_secs_f64() * 1e3;
         let (image, orientation) = ((frame.width, frame.height), frame.orientation);
         let cloud = Instant::now();
@@ -498,6 +524,7 @@ impl Grounder {
             candidates,
             best_box,
             phrase_warning: warning,
+            render_probability,
             batch_size: spent.batch_size,
             timing: StageTimes {
                 preprocess: spent.preprocess,

@@ -12,6 +12,7 @@ use crate::preprocess::phrase::Phrase;
 use crate::preprocess::PreparedQuery;
 
 use super::{GroundError, LoadedModel, Options};
+use crate::config::Frames;
 
 /// An answer with what produced it.
 pub(crate) struct Routed {
@@ -25,8 +26,10 @@ pub(crate) struct Routed {
     pub candidates: Vec<CandidateFeatures>,
     /// The best candidate's box, found or not.
     pub best_box: Option<[f32; 4]>,
-    /// Why nothing could be searched for, when so.
+    /// Why nothing could be searched for, or that the gate sent a frame to the network.
     pub warning: Option<String>,
+    /// The frame gate's probability that the frame is a render (bundles with a gate).
+    pub render_probability: Option<f32>,
 }
 
 /// Whether the detector must run for this phrase: always where the gate decides on the frame,
@@ -70,8 +73,9 @@ pub(crate) fn unreadable(phrase: &Phrase, query: &PreparedQuery, words: &crate::
 }
 
 /// The answer when nothing can be searched for, and why.
-fn nothing(warning: String) -> Routed {
-    Routed { answer: Answer { boxes: Vec::new(), found: false, best_confidence: Some(0.0) }, route: Route::UnknownNoun, noun: None, candidates: Vec::new(), best_box: None, warning: Some(warning) }
+fn nothing(warning: String, render_probability: Option<f32>) -> Routed {
+    let answer = Answer { boxes: Vec::new(), found: false, best_confidence: Some(0.0) };
+    Routed { answer, route: Route::UnknownNoun, noun: None, candidates: Vec::new(), best_box: None, warning: Some(warning), render_probability }
 }
 
 /// The answer of the part that takes this phrase on this frame.
@@ -87,16 +91,31 @@ pub(crate) fn answer(
     options: Options,
 ) -> Result<Routed, GroundError> {
     let words = &model.preprocessor.words;
-    if let (Some(c), Some(maps)) = (model.composer.as_ref(), out.detections.as_deref()) {
-        if !c.is_render(maps) {
+    let composed = model.composer.as_ref().zip(out.detections.as_deref());
+    let render_probability = composed.and_then(|(c, maps)| c.render_probability(maps));
+    let frames = options.frames.unwrap_or_default();
+    let mut network_warning = None;
+    if let Some((c, maps)) = composed {
+        let photo = match frames {
+            Frames::Photo => true,
+            Frames::Render => false,
+            Frames::Auto => !c.is_render(maps),
+        };
+        if !photo && frames == Frames::Auto {
+            network_warning = Some(format!(
+                "the frame gate took this frame for one of our renderer's scenes (P(render) = {:.2}), so the ZSG network answered: if it is a camera frame, send frames=photo (or start the server with --frames photo)",
+                render_probability.unwrap_or(1.0)
+            ));
+        }
+        if photo {
             let scene = Scene { maps, rgb: &frame.pixels, width: frame.width, height: frame.height, tokens: out.tokens.as_deref(), taught, classified };
             if let Some(a) = c.answer(phrase, &scene, words, options.top_k, options.min_confidence) {
                 let boxes: Vec<ScoredBox> = a.boxes.into_iter().filter(|b| b.score >= options.min_score).collect();
                 let answer = Answer { found: a.found && !boxes.is_empty(), boxes, best_confidence: Some(a.best_confidence) };
-                return Ok(Routed { answer, route: a.route, noun: Some((a.noun, a.classes)), candidates: a.candidates, best_box: a.best_box, warning: None });
+                return Ok(Routed { answer, route: a.route, noun: Some((a.noun, a.classes)), candidates: a.candidates, best_box: a.best_box, warning: None, render_probability });
             }
             if let Some(warning) = unreadable(phrase, query, words) {
-                return Ok(nothing(warning));
+                return Ok(nothing(warning, render_probability));
             }
             if c.gates() {
                 let noun = phrase.noun.join(" ");
@@ -105,15 +124,15 @@ pub(crate) fn answer(
                 } else {
                     format!("no detector class is named by \"{noun}\", nor is any class name near it, and no capture taught it: it cannot be found in a photograph (try a more common word for it, or teach it: POST /captures with its box)")
                 };
-                return Ok(nothing(warning));
+                return Ok(nothing(warning, render_probability));
             }
         }
     }
     if let Some(warning) = unreadable(phrase, query, words) {
-        return Ok(nothing(warning));
+        return Ok(nothing(warning, render_probability));
     }
     let boxes = model.decoder.boxes(out, options.top_k, options.min_score, frame.width, frame.height);
     let best_box = boxes.first().map(|b| b.xyxy);
     let answer = model.decoder.threshold(boxes, options.min_confidence, model.decoder.best_confidence(out)).map_err(|e| GroundError::Option { field: "min_confidence", problem: e.to_string() })?;
-    Ok(Routed { answer, route: Route::ZsgNetwork, noun: None, candidates: Vec::new(), best_box, warning: None })
+    Ok(Routed { answer, route: Route::ZsgNetwork, noun: None, candidates: Vec::new(), best_box, warning: network_warning, render_probability })
 }

@@ -38,6 +38,14 @@ pub fn unit_interval(field: &'static str, v: f32) -> Result<f32, InputError> {
     }
 }
 
+/// Reads what the frames are (`frames`): auto, photo or render.
+pub fn frames(s: &str) -> Result<crate::config::Frames, InputError> {
+    s.trim().to_ascii_lowercase().parse().map_err(|problem: String| InputError::InvalidField {
+        field: "frames",
+        problem: format!("{problem}: say photo for a camera's frames, render for our renderer's scenes, auto to let the bundle's gate decide"),
+    })
+}
+
 /// Checks depth units per metre.
 pub fn depth_scale(v: f32) -> Result<f32, InputError> {
     if v.is_finite() && v > 0.0 {
@@ -101,6 +109,8 @@ mod tests {
         assert!(matches!(unit_interval("min_confidence", 1.5), Err(InputError::InvalidField { field: "min_confidence", .. })));
         assert!(matches!(unit_interval("min_score", f32::NAN), Err(InputError::InvalidField { field: "min_score", .. })));
         assert!(matches!(depth_scale(0.0), Err(InputError::InvalidField { field: "depth_scale", .. })));
+        assert_eq!(frames(" Photo").unwrap(), crate::config::Frames::Photo);
+        assert!(matches!(frames("camera"), Err(InputError::InvalidField { field: "frames", .. })));
         assert!(matches!(query("  ", &limits), Err(InputError::EmptyQuery)));
         assert!(matches!(query(&"x".repeat(limits.query_bytes + 1), &limits), Err(InputError::QueryTooLong { .. })));
     }

@@ -9,8 +9,12 @@ use std::path::Path;
 use std::process::Command;
 
 fn ground(image: &Path, query: &str) -> serde_json::Value {
+    ground_with(image, query, &[])
+}
+
+fn ground_with(image: &Path, query: &str, more: &[&str]) -> serde_json::Value {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let out = Command::new(env!("CARGO_BIN_EXE_zsg")).current_dir(root).args(["ground", "--image", image.to_str().unwrap(), "--query", query]).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_zsg")).current_dir(root).args(["ground", "--image", image.to_str().unwrap(), "--query", query]).args(more).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     serde_json::from_slice(&out.stdout).unwrap()
 }
@@ -74,6 +78,13 @@ fn a_rendered_scene_is_answered_by_the_zsg_network() {
     let a = ground(&out.join("rgb/000000.png"), "the blue flashlight");
     assert_eq!(a["route"].as_str(), Some("zsg_network"), "{a}");
     assert!(a["noun"].is_null() && a.get("classes").is_none());
+    // The gate's own probability is in the answer, and a warning says how to overrule it.
+    assert!(a["render_probability"].as_f64().unwrap() >= 0.5, "{a}");
+    assert!(a["warnings"][0].as_str().unwrap().contains("frames=photo"), "{a}");
+    // Told the frames are a camera's, the photograph route answers, gate or not.
+    let photo = ground_with(&out.join("rgb/000000.png"), "the blue flashlight", &["--frames", "photo"]);
+    assert_ne!(photo["route"].as_str(), Some("zsg_network"), "{photo}");
+    assert_eq!(photo["render_probability"], a["render_probability"], "the gate's reading is reported whoever answered");
 }
 
 #[test]
@@ -102,6 +113,15 @@ async fn the_server_answers_a_photograph_through_the_composed_route_and_info_des
     let a: serde_json::Value = client.post(server.url("/ground")).multipart(form).send().await.unwrap().json().await.unwrap();
     assert_eq!((a["route"].as_str(), a["found"].as_bool()), (Some("detector_class"), Some(true)), "{a}");
     assert!(iou(&a["boxes"][0], [0.0, 40.0, 512.0, 512.0]) >= 0.5, "{a}");
+    assert!(a["render_probability"].as_f64().unwrap() < 0.5 && a.get("warnings").is_none(), "{a}");
+    // A request may say what its frame is; a word that is no kind of frame is refused, naming the field.
+    let image = std::fs::read(photo("dog.jpg")).unwrap();
+    let r: serde_json::Value = client.post(server.url("/ground")).multipart(common::form(image.clone(), "the dog").text("frames", "render")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(r["route"].as_str(), Some("zsg_network"), "{r}");
+    let bad = client.post(server.url("/ground")).multipart(common::form(image, "the dog").text("frames", "camera")).send().await.unwrap();
+    assert_eq!(bad.status().as_u16(), 422);
+    let body: serde_json::Value = bad.json().await.unwrap();
+    assert!(body["error"].as_str().unwrap().contains("frames"), "{body}");
 }
 
 #[tokio::test]

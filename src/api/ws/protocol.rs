@@ -218,6 +218,9 @@ pub(crate) enum Control {
         /// CLAHE override.
         #[serde(default)]
         clahe: Option<bool>,
+        /// What the frames are: auto (the bundle's gate decides), photo or render.
+        #[serde(default)]
+        frames: Option<crate::config::Frames>,
         /// Depth-frame intrinsics.
         #[serde(default)]
         intrinsics: Option<Intrinsics>,
@@ -283,6 +286,8 @@ pub(crate) enum Event {
         photo_min_confidence: Option<f32>,
         /// CLAHE override (null: the model's setting).
         clahe: Option<bool>,
+        /// What the frames are taken for (null: the server's setting).
+        frames: Option<crate::config::Frames>,
         /// Depth-frame intrinsics as given (null: the defaults for registered frames).
         intrinsics: Option<Intrinsics>,
         /// The frame size `[width, height]` they are for, when a camera_info said (frames of

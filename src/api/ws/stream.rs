@@ -33,6 +33,8 @@ pub(super) struct Settings {
     pub(super) min_confidence: Option<f32>,
     /// CLAHE override.
     pub(super) clahe: Option<bool>,
+    /// What the frames are (None: the server's setting).
+    pub(super) frames: Option<crate::config::Frames>,
     /// Intrinsics of the depth frames (None: the defaults, for registered frames of one size),
     /// with the frame size they are for when a camera_info said.
     pub(super) intrinsics: Option<GivenIntrinsics>,
@@ -56,6 +58,7 @@ impl Default for Settings {
             min_score: 0.0,
             min_confidence: None,
             clahe: None,
+            frames: None,
             intrinsics: None,
             depth_scale: None,
             clouds: false,
@@ -179,6 +182,7 @@ pub(super) async fn apply(slot: &Mutex<Slot>, c: Control, thresholds: Thresholds
             min_confidence: st.min_confidence.or(thresholds.network),
             photo_min_confidence: thresholds.photo.map(|t| st.min_confidence.unwrap_or(t)),
             clahe: st.clahe,
+            frames: st.frames,
             intrinsics: st.intrinsics.map(|g| g.k),
             intrinsics_for: st.intrinsics.and_then(|g| g.size).map(|(w, h)| [w, h]),
             depth_scale: st.depth_scale.unwrap_or(input::depth::DEFAULT_DEPTH_SCALE),
@@ -200,7 +204,7 @@ pub(super) fn update(s: &mut Slot, c: Control, calibrated: bool, limits: &Limits
             }
         }
         Control::Capture { .. } => return Err(ApiError::OutOfTurn("a capture changes no settings; the session records it".into())),
-        Control::Config { query, mode, top_k, min_score, min_confidence, clahe, intrinsics, camera_info, depth_scale, clouds, channel_order } => {
+        Control::Config { query, mode, top_k, min_score, min_confidence, clahe, frames, intrinsics, camera_info, depth_scale, clouds, channel_order } => {
             if let Some(q) = &query {
                 check::query(q, limits)?;
             }
@@ -229,6 +233,7 @@ pub(super) fn update(s: &mut Slot, c: Control, calibrated: bool, limits: &Limits
             }
             st.depth_scale = depth_scale.or(st.depth_scale);
             st.clahe = clahe.or(st.clahe);
+            st.frames = frames.or(st.frames);
             st.clouds = clouds.unwrap_or(st.clouds);
             st.channel_order = channel_order.unwrap_or(st.channel_order);
             // A change of mode: the frame waiting in continuous mode is not grounded (it stays
@@ -295,7 +300,7 @@ async fn ground(app: &AppState, frame: Frame, arrived: Instant, skipped: u64, st
             return false;
         }
     };
-    let options = Options { top_k: st.top_k, min_score: st.min_score, min_confidence: st.min_confidence, clahe: st.clahe };
+    let options = Options { top_k: st.top_k, min_score: st.min_score, min_confidence: st.min_confidence, clahe: st.clahe, frames: st.frames };
     let query = st.query.clone().unwrap_or_default();
     let grounded = app.grounder.ground(Request { frame: rgb, depth, query, options, start: arrived }).await;
     drop(held);

@@ -145,6 +145,8 @@ class Answer:
     noun: str | None = None
     classes: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    # The frame gate's probability that the frame is a rendered scene (bundles with a gate).
+    render_probability: float | None = None
 
     @property
     def best(self) -> Box | None:
