@@ -190,8 +190,8 @@ def blocks(f: dict) -> dict[str, str]:
     timing = served.pop("timing_ms")
     head = json.dumps({k: served[k] for k in ("query", "tokens", "unknown_words", "image")}, separators=(",", ":"))[:-1]
     boxes = json.dumps({k: served[k] for k in ("boxes",)}, separators=(",", ":"))[1:-1]
-    rest = json.dumps({k: served[k] for k in ("found", "best_confidence", "model", "route", "batch_size")}, separators=(",", ":"))[1:-1]
-    timing = json.dumps({"timing_ms": timing}, separators=(",", ":"))[1:]
+    rest = json.dumps({k: served[k] for k in ("found", "best_confidence", "model", "route", "render_probability", "batch_size") if k in served}, separators=(",", ":"))[1:-1]
+    timing = json.dumps({"timing_ms": timing, **{k: served[k] for k in ("warnings",) if k in served}}, separators=(",", ":"))[1:]
     objects = apples["served"]["boxes"][0].get("objects", []) if apples["served"]["boxes"] else []
     lo, hi = (min(o["score"] for o in objects), max(o["score"] for o in objects)) if objects else (0, 0)
     m = mug["best"]
