@@ -196,6 +196,25 @@ def test_the_default_bundle_finds_real_photos_at_its_floor(tmp_path) -> None:
     assert {"detector_class", "imagenet_class", "nearest_noun", "unknown_noun"} <= {r["route"] for r in rows}
 
 
+def test_photographs_of_held_out_cut_outs_on_plain_and_dark_tables_go_to_the_photograph_route() -> None:
+    """The gate is fitted without a fifth of the cut-outs; on plain and dark surfaces those go to
+    the composed route (measured 100 of 100 each when the gate was fitted)."""
+    import random
+
+    from zsg_train.gate import Pooler, held_out, plain_table
+    from zsg_train.stamps import catalogue
+
+    paths = [c.path for c in catalogue()]
+    assert 0.1 < sum(map(held_out, paths)) / len(paths) < 0.3
+    g = json.loads((BUNDLE / COMPOSED["gate"]).read_text())
+    gate = Gate(g["mean"], g["scale"], g["weights"], g["bias"], g["min_render"], g["provenance"])
+    pool = Pooler(BUNDLE / COMPOSED["detector"], COMPOSED["detector_size"])
+    rng = random.Random(7)
+    for dark in (False, True):
+        p = gate.probability(np.array([pool(im) for im in plain_table(30, dark, rng)]))
+        assert (p < gate.min_render).mean() >= 0.95, (dark, np.sort(p)[-5:])
+
+
 def test_no_photograph_of_the_real_photo_test_half_is_among_the_gates_examples() -> None:
     """The gate was fitted on the wallpaper packages (every file, with crops, and cut-outs pasted
     onto them) and the real-photo validation half: none of the test half's photographs."""

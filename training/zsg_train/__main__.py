@@ -207,6 +207,7 @@ def main(argv: list[str] | None = None) -> None:
     gt.add_argument("--min-render", type=float, default=0.5, help="P(render) from which the ZSG network answers")
     gt.add_argument("--seed", type=int, default=0)
     gt.add_argument("--check", type=Path, nargs="*", default=[], help="directories whose frames' P(render) is reported (not fitted on)")
+    gt.add_argument("--check-plain", type=int, default=100, help="frames of held-out cut-outs on plain and on dark surfaces whose routing is reported (not fitted on)")
 
     cc = sub.add_parser("calibrate-composed", help="fit the composed route's confidence and threshold on `zsg eval --out` rows of a validation set, into the bundle's manifest")
     cc.add_argument("--bundle", type=Path, required=True)
@@ -426,7 +427,7 @@ def composed_command(a: argparse.Namespace) -> None:
 
         import numpy as np
 
-        from .gate import Gate, Pooler, fit, images_in, photographs, read_rgb
+        from .gate import Gate, Pooler, fit, images_in, photographs, plain_table, read_rgb
 
         m = json.loads((a.bundle / "manifest.json").read_text())
         c = m["composed"]
@@ -444,10 +445,16 @@ def composed_command(a: argparse.Namespace) -> None:
         x_render = np.array([pool(read_rgb(p)) for p in rendered])
         mean, scale, w, b = fit(x_photo, x_render, w_photo)
         prov = {
-            "photographs": f"{len(walls)} wallpapers and {2 * len(walls)} crops (Debian packages of `make cutouts`), {a.cutout_frames} cut-out frames (seed {a.seed}), {len(tuned)} from {', '.join(map(str, a.photos)) or 'none'} weighing {a.photo_weight} each",
+            "photographs": f"{len(walls)} wallpapers and {2 * len(walls)} crops (Debian packages of `make cutouts`), {a.cutout_frames} frames of the cut-outs not held out (seed {a.seed}), {len(tuned)} from {', '.join(map(str, a.photos)) or 'none'} weighing {a.photo_weight} each",
             "renders": f"{len(rendered)} frames from {', '.join(map(str, a.renders))}",
         }
         gate = Gate(mean.tolist(), scale.tolist(), w.tolist(), float(b), a.min_render, prov)
+        rng = random.Random(a.seed + 1)
+        for dark in (False, True):
+            p = gate.probability(np.array([pool(im) for im in plain_table(a.check_plain, dark, rng)]))
+            said = f"{int((p < a.min_render).sum())} of {len(p)} frames to the photograph route; P(render) median {np.median(p):.3f}, max {p.max():.3f}"
+            prov[f"held_out_cutouts_on_{'dark' if dark else 'plain'}_surfaces"] = said
+            print(f"held-out cut-outs on {'dark' if dark else 'plain'} surfaces: {said}")
         gate.write(a.bundle / "gate.json")
         c["gate"] = "gate.json"
         (a.bundle / "manifest.json").write_text(json.dumps(m, indent=2) + "\n")
