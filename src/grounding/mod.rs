@@ -418,15 +418,10 @@ impl Grounder {
         let mut known = self.features.get(&key);
         let mut spent = Spent::default();
         let composer = model.composer.as_ref();
-        let is_photo = |k: &Features| {
-            k.maps.as_ref().is_some_and(|maps| {
-                composer.is_some_and(|c| match options.frames.unwrap_or_default() {
-                    Frames::Photo => true,
-                    Frames::Render => false,
-                    Frames::Auto => c.gates() && !c.is_render(maps),
-                })
-            })
-        };
+        // Known in advance (so the network need not run) where the frames are said to be
+        // photographs or renders, or the bundle's gate decides; the route answers the same way.
+        let frames = options.frames.unwrap_or_default();
+        let is_photo = |k: &Features| k.maps.as_ref().is_some_and(|maps| composer.is_some_and(|c| (frames != Frames::Auto || c.gates()) && route::is_photo(c, maps, frames)));
         // Where a gate decides, the detector (and the trunk, for a taught noun) run first, on
         // their own: on a photograph the network's answer would go unread.
         if composer.is_some_and(|c| c.gates()) && (known.maps.is_none() || (tokens && known.tokens.is_none() && is_photo(&known))) {

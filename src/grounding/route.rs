@@ -3,9 +3,10 @@
 //! route when the phrase's noun maps to detector classes, else nothing can be found for it. A
 //! phrase whose noun the bundle cannot read at all is never found, whichever part would take it.
 
-use crate::compose::{Bank, CandidateFeatures, Route, Scene};
+use crate::compose::{Bank, CandidateFeatures, Composer, Route, Scene};
 use crate::frame::RgbFrame;
 use crate::model::classifier::ClassifiedBoxes;
+use crate::model::detector::DetectorMaps;
 use crate::model::session::RawOutput;
 use crate::model::{Answer, ScoredBox};
 use crate::preprocess::phrase::Phrase;
@@ -30,6 +31,16 @@ pub(crate) struct Routed {
     pub warning: Option<String>,
     /// The frame gate's probability that the frame is a render (bundles with a gate).
     pub render_probability: Option<f32>,
+}
+
+/// Whether the photograph route answers a frame with these detector maps: as the request or the
+/// server says the frames are, else as the bundle's gate decides.
+pub(crate) fn is_photo(composer: &Composer, maps: &DetectorMaps, frames: Frames) -> bool {
+    match frames {
+        Frames::Photo => true,
+        Frames::Render => false,
+        Frames::Auto => !composer.is_render(maps),
+    }
 }
 
 /// Whether the detector must run for this phrase: always where the gate decides on the frame,
@@ -96,11 +107,7 @@ pub(crate) fn answer(
     let frames = options.frames.unwrap_or_default();
     let mut network_warning = None;
     if let Some((c, maps)) = composed {
-        let photo = match frames {
-            Frames::Photo => true,
-            Frames::Render => false,
-            Frames::Auto => !c.is_render(maps),
-        };
+        let photo = is_photo(c, maps, frames);
         if !photo && frames == Frames::Auto {
             network_warning = Some(format!(
                 "the frame gate took this frame for one of our renderer's scenes (P(render) = {:.2}), so the ZSG network answered: if it is a camera frame, send frames=photo (or start the server with --frames photo)",
