@@ -88,10 +88,13 @@ impl Backend for Delayed {
     }
 }
 
-/// The bundle's version: its manifest's name and a hash of its files (manifest, graph, words).
+/// The bundle's version: its manifest's name and a hash of its files (manifest, graph, words,
+/// and the composed route's detector, lexicon, gate and bank; its trunk and classifier are named
+/// by their checksums in the manifest). Two bundles that can answer differently never share one:
+/// the frame cache and the fleet tell bundles apart by it.
 pub fn version(dir: &Path, manifest: &Manifest) -> std::io::Result<String> {
     let mut h = Sha256::new();
-    let composed = manifest.composed.iter().flat_map(|c| [c.detector.as_str(), c.lexicon.as_str()]);
+    let composed = manifest.composed.iter().flat_map(|c| [Some(c.detector.as_str()), Some(c.lexicon.as_str()), c.gate.as_deref(), c.bank.as_deref()].into_iter().flatten());
     for file in ["manifest.json", manifest.model.as_str(), manifest.words.vocab.as_str(), manifest.words.vectors.as_str()].into_iter().chain(composed) {
         h.update(file.as_bytes());
         h.update(std::fs::read(dir.join(file))?);
@@ -206,5 +209,33 @@ impl Models {
             return Err(LoadError::PreviousChanged { dir: previous.dir.display().to_string(), now, was: previous.version });
         }
         self.swap_in(previous.dir).await
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_bundle_whose_gate_or_bank_changed_has_another_version() {
+        let bundle = Path::new(env!("CARGO_MANIFEST_DIR")).join(crate::config::DEFAULT_MODEL);
+        let dir = tempfile::tempdir().unwrap();
+        for p in std::fs::read_dir(&bundle).unwrap().map(|e| e.unwrap().path()).filter(|p| p.is_file()) {
+            std::fs::copy(&p, dir.path().join(p.file_name().unwrap())).unwrap();
+        }
+        let manifest: Manifest = serde_json::from_slice(&std::fs::read(dir.path().join("manifest.json")).unwrap()).unwrap();
+        let composed = manifest.composed.as_ref().expect("the default bundle has the composed route");
+        let first = version(dir.path(), &manifest).unwrap();
+        assert_eq!(version(&bundle, &manifest).unwrap(), first, "a copy is the same bundle");
+        let mut seen = vec![first];
+        for file in [composed.gate.as_deref().unwrap(), composed.bank.as_deref().unwrap()] {
+            let path = dir.path().join(file);
+            let mut bytes = std::fs::read(&path).unwrap();
+            bytes.push(b'\n');
+            std::fs::write(&path, bytes).unwrap();
+            let now = version(dir.path(), &manifest).unwrap();
+            assert!(!seen.contains(&now), "{file} changed and the version did not");
+            seen.push(now);
+        }
     }
 }
