@@ -126,8 +126,6 @@ struct Candidate {
     classified: Option<usize>,
     /// The calibrated confidence.
     confidence: f32,
-    /// Its confidence's logit.
-    logit: f32,
     /// What orders candidates: the logit, or for a taught noun the bundle's ranking of its boxes.
     rank: f32,
 }
@@ -471,9 +469,9 @@ impl Composer {
                 if let (Source::ImageNet(r, named, _), Some(k), None) = (source, classified, same.classified) {
                     imagenet_features(&mut same.features, r, &named.probs[k], p.score);
                     same.classified = Some(k);
-                    same.logit = self.logit(&same.features);
-                    same.rank = same.logit;
-                    same.confidence = 1.0 / (1.0 + (-same.logit).exp());
+                    let logit = self.logit(&same.features);
+                    same.rank = logit;
+                    same.confidence = 1.0 / (1.0 + (-logit).exp());
                 }
                 continue;
             }
@@ -535,7 +533,7 @@ impl Composer {
                 Source::Taught(..) if !self.rule.taught_rank.is_empty() => Self::weighed(&self.rule.taught_rank, self.rule.bias, &features),
                 _ => logit,
             };
-            out.push(Candidate { xyxy, score: p.score, strength, features, classified, confidence: 1.0 / (1.0 + (-logit).exp()), logit, rank });
+            out.push(Candidate { xyxy, score: p.score, strength, features, classified, confidence: 1.0 / (1.0 + (-logit).exp()), rank });
         }
         out.sort_by(|a, b| b.rank.total_cmp(&a.rank));
         out
