@@ -164,7 +164,7 @@ pub async fn teach(grounder: &Grounder, t: &Teaching) -> anyhow::Result<usize> {
 /// what `teaching` holds.
 pub async fn run(grounder: &Grounder, dir: &Path, samples: &[Sample], teaching: Option<&Teaching>) -> anyhow::Result<Vec<Row>> {
     let mut rows = Vec::with_capacity(samples.len());
-    let options = Options { top_k: 1, min_score: 0.0, min_confidence: None, clahe: None, frames: None };
+    let options = Options { top_k: 1, min_score: 0.0, min_confidence: None, clahe: None, frames: None, mask: false };
     if let Some(t) = teaching {
         teach(grounder, t).await?;
     }

@@ -252,6 +252,23 @@ impl Jobs {
             .kill_on_drop(true)
             // Its own process group, so that stopping it stops whatever it started too.
             .process_group(0);
+        // The trainer dies with this server, however it dies (a SIGKILL included): a job whose
+        // replica is gone would only hold the machine and write where nobody reads. The signal
+        // comes when the spawning thread ends, a runtime worker that lives as long as the server.
+        // SAFETY: between fork and exec only async-signal-safe calls (prctl, getppid, _exit).
+        let server = std::process::id() as libc::pid_t;
+        unsafe {
+            cmd.pre_exec(move || {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                // The server died between fork and prctl: nobody would ever be told.
+                if libc::getppid() != server {
+                    libc::_exit(1);
+                }
+                Ok(())
+            });
+        }
         // The job renders its replay scenes with this binary.
         if let Ok(exe) = std::env::current_exe() {
             cmd.env("ZSG_BIN", exe);

@@ -13,6 +13,9 @@ pub struct RgbFrame {
     /// The EXIF orientation (1-8) the stored image carried, already applied: the pixels are
     /// upright as a viewer shows them (1: stored upright, or no orientation said).
     pub orientation: u8,
+    /// Whether the stored image had pixels less than opaque (their alpha is dropped), so that
+    /// the answer can say so.
+    pub transparent: bool,
 }
 
 /// A depth frame in metres; NaN marks invalid pixels.

@@ -369,6 +369,7 @@ fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
         min_confidence: a.min_confidence.map(|v| check::unit_interval("min_confidence", v)).transpose().map_err(for_cli)?,
         clahe: a.clahe,
         frames: None,
+        mask: false,
     };
     let depth_scale = a.depth_scale.map(check::depth_scale).transpose().map_err(for_cli)?;
     let intrinsics = match (&a.intrinsics, &a.camera_info) {
@@ -382,6 +383,8 @@ fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
     anyhow::ensure!(a.depth.is_some() || (a.ply.is_none() && depth_scale.is_none() && intrinsics.is_none()), "--ply, --depth-scale, --intrinsics and --camera-info need --depth");
     let (image, depth) = (read(&a.image)?, a.depth.as_deref().map(read).transpose()?);
     let (frame, depth) = input::frames(&image, depth.as_deref(), depth_scale, intrinsics, &limits).map_err(for_cli)?;
+    let mut warnings: Vec<String> = input::image::colour_warning(&image).into_iter().collect();
+    warnings.extend(input::decoded_warnings(&frame, depth.is_some() && intrinsics.is_none()));
     let grounding = with_grounder(&a.model, async |g| g.ground(Request { frame, depth, query: a.query, options, start }).await)??;
     if let Some(path) = &a.ply {
         match grounding.clouds.as_ref().and_then(|c| c.first()) {
@@ -390,7 +393,7 @@ fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
             None => anyhow::bail!("no box found, so no point cloud"),
         }
     }
-    let response = GroundResponse::from_grounding(&grounding).with_warnings(input::image::colour_warning(&image).into_iter().collect());
+    let response = GroundResponse::from_grounding(&grounding).with_warnings(warnings);
     print_out(&if a.pretty { serde_json::to_string_pretty(&response)? } else { serde_json::to_string(&response)? })?;
     Ok(())
 }

@@ -1,11 +1,12 @@
 """The ROS 2 node against an independent Cyclone DDS peer (this test process, its own participant)
-and a real `zsg serve` on the default model. The peer publishes a camera's image, depth and
-camera info at 30 Hz and captions, with ROS 2's topic names and CDR types made from the `.msg`
-definitions; it receives Detection2DArray, PointCloud2, PoseStamped, Vector3Stamped and Bool
-equal to POST /ground's answer on the same frame; records them to MCAP and reads them back with
-ROS 2's schemas (`mcap-ros2-support`, a decoder of its own); calls the service; sees a QoS
-mismatch named in the node's log; and plays 60 s at 30 fps with zsg-serve restarted under the
-node, sampling its memory."""
+and a real `zsg serve` on the default model. The peer publishes a camera's image, depth (32FC1
+metres, the largest frame sets) and camera info at 30 Hz and captions, with ROS 2's topic names
+and CDR types made from the `.msg` definitions; it receives Detection2DArray, PointCloud2,
+PoseStamped, Vector3Stamped and Bool equal to POST /ground's answer on the same frame; records
+them to MCAP and reads them back with ROS 2's schemas (`mcap-ros2-support`, a decoder of its
+own); calls the service; sees a QoS mismatch named in the node's log; plays 60 s at 30 fps with
+zsg-serve restarted under the node, sampling its memory, each caption grounding the newest
+frame; and a camera without depth is said and grounded on its colour images alone."""
 
 from __future__ import annotations
 
@@ -112,7 +113,7 @@ def test_uint8_sequences_are_the_cdr_of_element_by_element_encoding() -> None:
 
 
 def test_compressed_images_and_depth_in_metres_reach_the_server_as_the_protocol_says(tmp_path) -> None:
-    """The node's inputs other than raw rgb8 and 16UC1 (the DDS test's): a CompressedImage goes
+    """The node's inputs besides the DDS test's raw bgr8 with 32FC1 depth: a CompressedImage goes
     as it is (JPEG), 32FC1 metres as 16-bit PNG millimetres, the camera info as intrinsics."""
     from websockets.sync.server import serve
     from zsg_ros2.node import Node
@@ -159,6 +160,22 @@ def test_compressed_images_and_depth_in_metres_reach_the_server_as_the_protocol_
 # ---------------------------------------------------------------------- the node over DDS
 
 
+def test_help_prints_the_parameters_without_starting_the_node() -> None:
+    done = subprocess.run([sys.executable, "-m", "zsg_ros2", "--help"], capture_output=True, text=True, timeout=20)
+    assert done.returncode == 0, done.stderr
+    for name in ("server", "use_depth", "receive_buffer_mib", "timeout"):
+        assert f"  {name} " in done.stdout, done.stdout
+    assert "connected" not in done.stderr and "streaming to" not in done.stderr, done.stderr
+
+
+def test_the_service_definition_ships_inside_the_node_package_as_the_interface_package_has_it() -> None:
+    shipped = ROOT / "ros2" / "zsg_ros2" / "src" / "zsg_ros2" / "interfaces" / "zsg_interfaces" / "srv" / "Ground.srv"
+    assert not shipped.is_symlink(), "a symlink out of the package breaks a wheel built elsewhere"
+    assert shipped.read_text() == (ROOT / "ros2" / "zsg_interfaces" / "srv" / "Ground.srv").read_text()
+    links = [p for p in (ROOT / "ros2" / "zsg_ros2" / "src").rglob("*") if p.is_symlink()]
+    assert not links, links
+
+
 def start_server(port: int) -> subprocess.Popen:
     return zsg_process.start_server(ZSG, port, ROOT / "models" / "zsg-lite-synth")
 
@@ -179,9 +196,9 @@ class Peer:
     """The other side: a camera, a caption publisher, a service client and a listener of everything
     the node publishes (each sample kept with its arrival time and its CDR bytes)."""
 
-    def __init__(self, domain: int, scenes: list[dict]) -> None:
+    def __init__(self, domain: int, scenes: list[dict], depth: bool = True) -> None:
         self.dp = DomainParticipant(domain)
-        self.scenes, self.scene = scenes, 0
+        self.scenes, self.scene, self.with_depth = scenes, 0, depth
         self.cv = threading.Condition()
         self.got: dict[str, list[tuple[float, object, bytes]]] = {k: [] for k in ("detections", "found", "cloud", "pose", "extent", "reply")}
         self.shown: list[tuple[int, int, float]] = []  # (stamp ns, scene, sent at)
@@ -241,12 +258,13 @@ class Peer:
             self.image.write(
                 idl.new(m("sensor_msgs/Image"), header=Header(stamp=stamp, frame_id="camera_color_optical_frame"), height=h, width=w, encoding="bgr8", step=w * 3, data=s["rgb"][:, :, ::-1].tobytes())
             )
-            self.depth.write(
-                idl.new(
-                    m("sensor_msgs/Image"), header=Header(stamp=stamp, frame_id="camera_depth_optical_frame"), height=h, width=w, encoding="16UC1", step=w * 2, data=s["depth"].astype("<u2").tobytes()
+            if self.with_depth:
+                # Metres as 32FC1 (a RealSense's aligned depth in ROS 2): the largest frame sets.
+                metres = (s["depth"].astype(np.float32) / 1000.0).astype("<f4")
+                self.depth.write(
+                    idl.new(m("sensor_msgs/Image"), header=Header(stamp=stamp, frame_id="camera_depth_optical_frame"), height=h, width=w, encoding="32FC1", step=w * 4, data=metres.tobytes())
                 )
-            )
-            self.info.write(info)
+                self.info.write(info)
             n += 1
             time.sleep(max(0.0, start + n / FPS - time.monotonic()))
 
@@ -284,6 +302,26 @@ def post_ground(base: str, scene: dict, query: str, fmt: str = "json", top_k: in
     return r
 
 
+def found_phrase(base: str, scenes: tuple[list[dict], list[dict]], also) -> tuple[str, int]:
+    """A phrase of the scenes that POST /ground finds in one of them (and whose answer meets
+    `also`), and that scene's index: asked of the API first, whatever the model."""
+    all_scenes, samples = scenes
+    for s in samples:
+        for i, sc in enumerate(all_scenes):
+            a = post_ground(base, sc, s["query"]).json()
+            if a["found"] and also(a):
+                return s["query"], i
+    raise AssertionError("no phrase is found in these scenes")
+
+
+def start_node(domain: int, base: str, log_path: Path) -> subprocess.Popen:
+    """The node on `domain`, its camera remapped to the peer's topics, logging to `log_path`."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    remaps = ["-r", "__node:=zsg", "-r", "image:=/camera/color/image_raw", "-r", "depth:=/camera/depth/image_raw", "-r", "camera_info:=/camera/depth/camera_info", "-r", "~/caption:=/zsg/caption"]
+    with open(log_path, "w") as log:
+        return subprocess.Popen([sys.executable, "-m", "zsg_ros2", "--ros-args", *remaps, "-p", f"server:={base}"], env=env, stderr=log, start_new_session=True)
+
+
 def same_answer(det, cloud, pose, extent, found, api: dict, xyz: np.ndarray, query: str) -> None:
     """The node's messages hold exactly the HTTP answer on the same frame."""
     assert found.data is True and len(det.detections) == len(api["boxes"]) >= 1
@@ -304,27 +342,15 @@ def same_answer(det, cloud, pose, extent, found, api: dict, xyz: np.ndarray, que
 
 
 def test_the_node_interoperates_with_a_cyclone_peer_answers_as_post_ground_records_to_mcap_and_survives_a_restart(scenes, tmp_path) -> None:
-    all_scenes, samples = scenes
+    all_scenes, _ = scenes
     domain = random.randint(20, 200)
     port = free_port()
     base = f"http://127.0.0.1:{port}"
     server = start_server(port)
     # A phrase whose answer has a cloud in a scene (asked of the API first, whatever the model).
-    query, scene_index = None, 0
-    for s in samples:
-        for i, sc in enumerate(all_scenes):
-            a = post_ground(base, sc, s["query"]).json()
-            if a["found"] and a["boxes"] and a["boxes"][0].get("cloud", {}).get("oriented_box"):
-                query, scene_index = s["query"], i
-                break
-        if query:
-            break
-    assert query is not None, "no phrase has a cloud in these scenes"
+    query, scene_index = found_phrase(base, scenes, lambda a: bool(a["boxes"] and a["boxes"][0].get("cloud", {}).get("oriented_box")))
     log_path = tmp_path / "node.log"
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
-    remaps = ["-r", "__node:=zsg", "-r", "image:=/camera/color/image_raw", "-r", "depth:=/camera/depth/image_raw", "-r", "camera_info:=/camera/depth/camera_info", "-r", "~/caption:=/zsg/caption"]
-    with open(log_path, "w") as log:
-        node = subprocess.Popen([sys.executable, "-m", "zsg_ros2", "--ros-args", *remaps, "-p", f"server:={base}"], env=env, stderr=log, start_new_session=True)
+    node = start_node(domain, base, log_path)
     peer = Peer(domain, all_scenes)
     peer.scene = scene_index
     try:
@@ -451,8 +477,51 @@ def test_the_node_interoperates_with_a_cyclone_peer_answers_as_post_ground_recor
         warm = rss[len(rss) // 4 :]
         assert max(warm) - min(warm) < 40, f"the node's memory grows: {rss}"
         said = log_path.read_text()
+        if int(Path("/proc/sys/net/core/rmem_max").read_text()) >= 4 << 20:
+            assert "net.core.rmem_max" not in said, "the buffer the node asks for is within the OS's cap"
         lost = said.index("lost the stream")
         assert "connected to zsg-serve" in said[lost:], said[-3000:]
+    finally:
+        peer.stop.set()
+        os.killpg(node.pid, signal.SIGINT)
+        node.wait(timeout=20)
+        server.terminate()
+        server.wait(timeout=20)
+
+
+def test_a_camera_without_depth_is_said_and_grounded_on_its_own_newest_images(scenes, tmp_path) -> None:
+    all_scenes, _ = scenes
+    domain = random.randint(201, 230)
+    port = free_port()
+    base = f"http://127.0.0.1:{port}"
+    server = start_server(port)
+    query, scene_index = found_phrase(base, scenes, lambda a: True)
+    log_path = tmp_path / "node.log"
+    node = start_node(domain, base, log_path)
+    peer = Peer(domain, all_scenes, depth=False)
+    peer.scene = scene_index
+    try:
+        peer.thread.start()
+        deadline = time.time() + 20
+        while "use_depth:=false" not in log_path.read_text() and time.time() < deadline:
+            time.sleep(0.2)
+        said = log_path.read_text()
+        assert "use_depth:=false" in said and "/camera/depth/image_raw" in said, said[-2000:]
+        lags_ms = []
+        for _ in range(5):
+            count = len(peer.got["found"])
+            newest = peer.newest_shown(time.monotonic())
+            peer.say(query)
+            found = peer.wait("found", count + 1, timeout=10.0)[count][1]
+            det = peer.wait("detections", count + 1, timeout=2.0)[count][1]
+            stamp = det.header.stamp.sec * 1_000_000_000 + det.header.stamp.nanosec
+            assert found.data is True and det.detections, "the colour image alone answers"
+            assert any(ns == stamp for ns, _, _ in peer.shown), "a frame the peer showed"
+            lags_ms.append((newest - stamp) / 1e6)
+            time.sleep(0.3)
+        print(f"\nno depth: 5 captions answered on the colour images; grounded frame older than the newest shown: max {max(lags_ms):.0f} ms")
+        assert max(lags_ms) < 400, lags_ms
+        assert not peer.got["cloud"], "no cloud without depth"
     finally:
         peer.stop.set()
         os.killpg(node.pid, signal.SIGINT)

@@ -121,13 +121,6 @@ fn wanted(params: &GroundParams, headers: &HeaderMap) -> Result<Wanted, InputErr
     }
 }
 
-/// Reads a refused request's body to its end without keeping it (within the body limit).
-async fn discard(mut mp: Multipart) {
-    while let Ok(Some(mut field)) = mp.next_field().await {
-        while let Ok(Some(_)) = field.chunk().await {}
-    }
-}
-
 async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, multipart: Result<Multipart, MultipartRejection>, start: Instant) -> Result<Reply, ApiError> {
     if !app.can_answer() {
         return Err(ApiError::NotReady);
@@ -138,28 +131,12 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
         return Err(InputError::PayloadTooLarge { limit: app.limits.body_bytes }.into());
     }
     // Before anything is decoded: a request the server cannot take costs almost nothing. The
-    // 429 goes out at once; its body is still read (and dropped) behind it, so a client
-    // mid-upload gets the answer instead of a reset and its connection stays usable.
-    let _admitted = match app.grounder.admit() {
-        Ok(a) => a,
-        Err(full) => {
-            if let Ok(mp) = multipart {
-                tokio::spawn(discard(mp));
-            }
-            return Err(full.into());
-        }
-    };
+    // 429 goes out at once; its body is still read (and dropped) behind it (`api::drain`), so a
+    // client mid-upload gets the answer instead of a reset and its connection stays usable.
+    let _admitted = app.grounder.admit()?;
     // The body's bytes are reserved before any is read (all of the limit when no length is
     // announced), so that uploads in progress stay within their budget however many arrive.
-    let mut upload = match app.uploads.try_reserve(announced.unwrap_or(app.limits.body_bytes as u64)) {
-        Ok(r) => r,
-        Err(busy) => {
-            if let Ok(mp) = multipart {
-                tokio::spawn(discard(mp));
-            }
-            return Err(ApiError::Memory(busy));
-        }
-    };
+    let mut upload = app.uploads.try_reserve(announced.unwrap_or(app.limits.body_bytes as u64)).map_err(ApiError::Memory)?;
     let wanted = wanted(&params, headers)?;
     let mp = multipart.map_err(|e| InputError::InvalidMultipart(e.body_text()))?;
     // The upload counts against the request's deadline: a client that trickles its body holds a
@@ -204,13 +181,14 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
         .map_err(|e| ApiError::Internal(e.to_string()))?
         .ok_or_else(late)?;
     let (frame, depth) = frames?;
+    let mut warnings = form.warnings;
+    warnings.extend(input::decoded_warnings(&frame, depth.is_some() && form.intrinsics.is_none()));
     // The encoded bytes are gone; the decoded frames are kept until the answer.
     drop(upload);
     held.shrink_to(cost.held);
-    let options = Options { top_k: form.top_k, min_score: form.min_score, min_confidence: form.min_confidence, clahe: form.clahe, frames: form.frames };
+    let options = Options { top_k: form.top_k, min_score: form.min_score, min_confidence: form.min_confidence, clahe: form.clahe, frames: form.frames, mask: form.mask };
     let mut answers = app.grounder.ground_all(frame, depth, form.queries, options, start).await?;
     drop(held);
-    let warnings = form.warnings;
     if answers.len() > 1 {
         let answers = answers.iter().map(|g| GroundResponse::from_grounding(g).with_warnings(warnings.clone())).collect();
         return Ok(Reply::Json(GroundReply::Many(GroundAnswers { answers })));

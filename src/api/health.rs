@@ -24,14 +24,29 @@ pub(crate) async fn healthz() -> Json<Status> {
 /// The model is loaded and warmed, the server is not shutting down, and, on a replica of a
 /// fleet, it has read the shared store since it started (after that it stays ready while the
 /// store is away, answering from what it holds, and says how it stands in `store`).
-#[utoipa::path(get, path = "/readyz", tag = "operations", responses((status = 200, body = Status), (status = 503, body = ErrorBody)))]
+#[utoipa::path(get, path = "/readyz", tag = "operations", responses((status = 200, body = Status), (status = 503, body = NotReady)))]
 pub(crate) async fn readyz(State(app): State<Arc<AppState>>) -> impl IntoResponse {
     let store = app.fleet.as_ref().map(|f| f.following());
-    match &store {
+    match store {
         _ if !app.is_ready() => super::error::ApiError::NotReady.into_response(),
-        Some(f) if !f.caught_up => super::error::ApiError::CatchingUp(f.error.clone().unwrap_or_else(|| "reading it now".into())).into_response(),
-        _ => (StatusCode::OK, Json(Status { status: "ready".into(), store })).into_response(),
+        Some(f) if !f.caught_up => {
+            let e = super::error::ApiError::CatchingUp(f.error.clone().unwrap_or_else(|| "reading it now".into()));
+            (e.status(), Json(NotReady { error: e.body(), store: Some(f) })).into_response()
+        }
+        store => (StatusCode::OK, Json(Status { status: "ready".into(), store })).into_response(),
     }
+}
+
+/// Why a server is not ready: the error, and on a replica of a fleet how it stands with the
+/// shared store (its state, the last change applied, what failed).
+#[derive(Serialize, ToSchema)]
+pub(crate) struct NotReady {
+    /// The error, in the shape of every error.
+    #[serde(flatten)]
+    pub error: ErrorBody,
+    /// On a replica that has not read the shared store yet: how it stands with it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub store: Option<crate::fleet::Following>,
 }
 
 /// The model half of `/info`: the bundle serving now.

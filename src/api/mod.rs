@@ -3,6 +3,7 @@
 pub(crate) mod access;
 pub(crate) mod capture;
 pub(crate) mod demo;
+mod drain;
 pub(crate) mod error;
 mod finetune;
 pub(crate) mod ground;
@@ -103,6 +104,14 @@ async fn require_administration(State(app): State<Arc<AppState>>, req: Request, 
     require(app, access::Role::Administration, req, next).await
 }
 
+/// Wraps the request's body so that an early refusal still reads it (see [`drain`]): to twice
+/// the body limit, so that a body over the limit gets its 413 too, and within the request's
+/// deadline.
+async fn drain_refused(State(app): State<Arc<AppState>>, req: Request) -> Request {
+    let (most, within) = (app.limits.body_bytes.saturating_mul(2), app.grounder.timeout());
+    req.map(|body| axum::body::Body::new(drain::Draining::new(body, most, within)))
+}
+
 /// CORS from `ZSG_CORS_ORIGINS`: empty = closed (no CORS headers), `*` = any origin.
 fn cors(origins: &[String]) -> Option<CorsLayer> {
     // An empty ZSG_CORS_ORIGINS parses as one empty entry: closed too.
@@ -136,7 +145,8 @@ pub fn router(state: Arc<AppState>, cors_origins: &[String]) -> Router {
         .route("/finetune", post(finetune::start).get(finetune::status).delete(finetune::cancel).route_layer(administration()))
         .route("/model/reload", post(model::reload).route_layer(administration()))
         .route("/model/rollback", post(model::rollback).route_layer(administration()))
-        .layer(DefaultBodyLimit::max(state.limits.body_bytes));
+        .layer(DefaultBodyLimit::max(state.limits.body_bytes))
+        .layer(middleware::map_request_with_state(state.clone(), drain_refused));
     let mut app = Router::new()
         .merge(inference)
         .route("/", get(demo::index))

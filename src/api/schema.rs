@@ -31,6 +31,11 @@ pub struct BoxOut {
     /// Why this box has no cloud although depth was sent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cloud_error: Option<String>,
+    /// With `mask=true` and a cloud: the image pixels the object's cloud was cut from, in COCO's
+    /// compressed run-length encoding (`pycocotools.mask.decode` reads it; the Python client
+    /// gives a NumPy bool array).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mask: Option<crate::geometry::mask::Rle>,
     /// When the model reads the phrase as several objects ("the mugs"), each one's own box,
     /// strongest first; this box is their union. Absent otherwise.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -226,7 +231,7 @@ impl GroundResponse {
             tokens: g.tokens.clone(),
             unknown_words: g.unknown_words.clone(),
             image: ImageSize { width: g.image.0, height: g.image.1, exif_orientation: (g.orientation != 1).then_some(g.orientation) },
-            boxes: g.boxes.iter().enumerate().map(|(i, b)| BoxOut::new(b, g.clouds.as_ref().map(|c| &c[i]), g.depth_warning.is_some())).collect(),
+            boxes: g.boxes.iter().enumerate().map(|(i, b)| BoxOut::new(b, g.clouds.as_ref().map(|c| &c[i]), g.masks.as_ref().and_then(|m| m[i].clone()), g.depth_warning.is_some())).collect(),
             found: g.found,
             best_confidence: g.best_confidence,
             model: g.model.clone(),
@@ -262,7 +267,7 @@ impl GroundResponse {
 impl BoxOut {
     /// Wire form of a scored box and, when depth was sent, its cloud; `units_suspect`: the depth
     /// frame's units look wrong, which a missing cloud's reason then names as the likely cause.
-    fn new(b: &ScoredBox, cloud: Option<&Result<Cloud, NoCloud>>, units_suspect: bool) -> Self {
+    fn new(b: &ScoredBox, cloud: Option<&Result<Cloud, NoCloud>>, mask: Option<crate::geometry::mask::Rle>, units_suspect: bool) -> Self {
         let (cloud, cloud_error) = match cloud {
             None => (None, None),
             Some(Err(why)) if units_suspect => (None, Some(format!("{why}; the depth frame's units are likely wrong (see warnings)"))),
@@ -275,7 +280,7 @@ impl BoxOut {
             }
         };
         let objects = b.objects.iter().map(|o| ObjectBox { x1: o.xyxy[0], y1: o.xyxy[1], x2: o.xyxy[2], y2: o.xyxy[3], score: o.score }).collect();
-        Self { x1: b.xyxy[0], y1: b.xyxy[1], x2: b.xyxy[2], y2: b.xyxy[3], score: b.score, confidence: b.confidence, cloud, cloud_error, objects }
+        Self { x1: b.xyxy[0], y1: b.xyxy[1], x2: b.xyxy[2], y2: b.xyxy[3], score: b.score, confidence: b.confidence, cloud, cloud_error, mask, objects }
     }
 }
 
@@ -314,6 +319,8 @@ pub struct GroundForm {
     /// network), `photo` (a camera's frame: the photograph route answers, whatever the gate
     /// thinks) or `render`; default: the server's `--frames` (`auto`).
     pub frames: Option<crate::config::Frames>,
+    /// With depth: give each box with a cloud its mask (`boxes[].mask`, COCO run-length), default false.
+    pub mask: Option<bool>,
     /// Registered depth: 16-bit PNG (millimetres unless depth_scale says otherwise; 0 = invalid) or 32-bit float TIFF (metres; non-finite = invalid).
     #[schema(value_type = Option<String>, format = Binary)]
     pub depth: Option<Vec<u8>>,

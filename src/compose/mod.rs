@@ -45,6 +45,13 @@ const SAME_OBJECT_IOU: f32 = 0.6;
 /// The least detector score, as a share of the best candidate's, of a candidate counted among
 /// those a place word chooses from.
 const PLACE_SHARE: f32 = 0.4;
+/// A colour word rules a candidate out when its share of the colour is under this part of the
+/// most coloured candidate's: measured against the candidates' own colours, because a fixed
+/// palette misnames photographs' shaded and lit pixels too often to rule on its own.
+const COLOUR_RIVAL_SHARE: f32 = 0.5;
+/// The least share of the colour the most coloured candidate needs before the colour word rules
+/// any other out (below it no candidate shows the colour, and none is told apart by it).
+const COLOUR_EVIDENCE: f32 = 0.2;
 /// The features a confidence is computed from, by name (the manifest's weights use these names).
 pub const FEATURES: &[&str] = &[
     "score",
@@ -202,21 +209,23 @@ pub struct Scene<'a> {
 }
 
 /// A singular phrase means one object: its words that select (a place among the objects of the
-/// kind, a landmark's side) choose among the candidates first, and each candidate's confidence
+/// kind, a landmark's side, a colour) choose among the candidates first, and each candidate's confidence
 /// becomes the probability that it is the one the phrase means — of the kind, at the landmark's
 /// side, and (with a place word) with exactly as many of the kind before it in the place's order
 /// as the phrase says. These sum to at most 1 (the rest: the object is not there), so a rival
 /// the words rule out is never the answer, and below the threshold the answer is "not found",
 /// never the next candidate. Returns the candidates, most probable first, with those confidences.
 fn select(phrase: &Phrase, scene: &Scene, cands: Vec<Candidate>, has_landmark: bool) -> Vec<Candidate> {
-    let relation = FEATURES.iter().position(|n| *n == "relation").expect("a feature of FEATURES");
+    let feature = |name: &str| FEATURES.iter().position(|n| *n == name).expect("a feature of FEATURES");
+    let (relation, colour) = (feature("relation"), feature("colour"));
     let top = cands[0].strength;
     // A candidate the words can mean: at the landmark's side, and (for a place word) near the
-    // best in strength (weak peaks on parts of an object are not objects of their own). A
-    // colour word weighs in each candidate's confidence instead: the colour share measured on
-    // photographs is too rough to rule a candidate out.
-    let eligible = |c: &Candidate| (!has_landmark || c.features[relation] > 0.0) && (phrase.place.is_none() || c.strength >= PLACE_SHARE * top);
-    let mut order: Vec<usize> = (0..cands.len()).filter(|&i| eligible(&cands[i])).collect();
+    // best in strength (weak peaks on parts of an object are not objects of their own).
+    let placed = |c: &Candidate| (!has_landmark || c.features[relation] > 0.0) && (phrase.place.is_none() || c.strength >= PLACE_SHARE * top);
+    // And of the colour asked, as the candidates' own colours compare.
+    let most_coloured = cands.iter().filter(|c| placed(c)).map(|c| c.features[colour]).fold(0.0, f32::max);
+    let coloured = |c: &Candidate| phrase.colours.is_empty() || most_coloured < COLOUR_EVIDENCE || c.features[colour] >= COLOUR_RIVAL_SHARE * most_coloured;
+    let mut order: Vec<usize> = (0..cands.len()).filter(|&i| placed(&cands[i]) && coloured(&cands[i])).collect();
     let rank = match phrase.place {
         Some((place, rank)) => {
             let key = |c: &Candidate| -> f32 {
@@ -695,6 +704,17 @@ mod tests {
 
     const GREY: [u8; 3 * 32 * 32] = [128; 3 * 32 * 32];
 
+    /// A frame red on its left half and blue on its right.
+    fn red_left_blue_right() -> [u8; 3 * 32 * 32] {
+        let mut rgb = GREY;
+        for y in 0..32 {
+            for x in 0..32 {
+                rgb[3 * (y * 32 + x)..][..3].copy_from_slice(if x < 16 { &[210, 30, 30] } else { &[30, 50, 210] });
+            }
+        }
+        rgb
+    }
+
     #[test]
     fn a_noun_the_lexicon_names_is_found_at_the_peak_of_its_class() {
         let f = fixture();
@@ -743,15 +763,30 @@ mod tests {
     fn a_colour_word_is_measured_on_each_candidates_own_pixels() {
         let f = fixture();
         // Two cups: the left one's pixels red, the right one's blue.
-        let mut rgb = GREY;
-        for y in 0..32 {
-            for x in 0..32 {
-                rgb[3 * (y * 32 + x)..][..3].copy_from_slice(if x < 16 { &[210, 30, 30] } else { &[30, 50, 210] });
-            }
-        }
+        let rgb = red_left_blue_right();
         let m = maps(&[(1, 4, 1, 0.6), (1, 4, 6, 0.5)]);
         assert_eq!(centre(&ask(&f, &m, &rgb, "the blue cup").unwrap().boxes[0]).0, 26.0);
         assert_eq!(centre(&ask(&f, &m, &rgb, "the red cup").unwrap().boxes[0]).0, 6.0);
+    }
+
+    #[test]
+    fn a_colour_word_rules_out_the_candidates_far_less_of_that_colour_than_another() {
+        let f = fixture();
+        // The blue cup (right) is the detector's surer; the red cup (left) is the one asked for.
+        let rgb = red_left_blue_right();
+        let m = maps(&[(1, 4, 1, 0.3), (1, 4, 6, 0.9)]);
+        let scene = Scene { maps: &m, rgb: &rgb, width: 32, height: 32, tokens: None, taught: None, classified: None };
+        let a = f.composer.answer(&parse("the red cup"), &scene, &f.words, 3, Some(0.0)).unwrap();
+        assert_eq!(centre(&a.boxes[0]).0, 6.0);
+        assert!(a.boxes.iter().all(|b| centre(b).0 == 6.0 || b.confidence == Some(0.0)), "the blue cup is no answer: {:?}", a.boxes);
+        // Above the red cup's confidence nothing is found: the blue one is not the fallback.
+        let strict = a.best_confidence + (1.0 - a.best_confidence) / 2.0;
+        let a = f.composer.answer(&parse("the red cup"), &scene, &f.words, 3, Some(strict)).unwrap();
+        assert!(!a.found && a.boxes.is_empty(), "{:?}", a.boxes);
+        assert_eq!(a.best_box.map(|b| (b[0] + b[2]) / 2.0), Some(6.0));
+        // On a grey frame no cup shows the colour, and the word rules none out.
+        let a = ask(&f, &m, &GREY, "the red cup").unwrap();
+        assert_eq!(centre(&a.boxes[0]).0, 26.0);
     }
 
     #[test]

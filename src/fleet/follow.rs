@@ -49,7 +49,7 @@ pub async fn follow(fleet: Arc<Fleet>, mut shutdown: tokio::sync::broadcast::Rec
                 driver.abort();
                 if let Err(e) = outcome {
                     fleet.lost(&e);
-                    whole = matches!(e, FleetError::Store(StoreError::Unreachable { .. })) || whole;
+                    whole = matches!(e, FleetError::Store(StoreError::Unreachable { .. } | StoreError::Misconfigured { .. })) || whole;
                 }
             }
             Err(e) => fleet.lost(&FleetError::Store(e)),
@@ -64,14 +64,22 @@ pub async fn follow(fleet: Arc<Fleet>, mut shutdown: tokio::sync::broadcast::Rec
 
 impl Fleet {
     fn lost(&self, e: &FleetError) {
-        let unreachable = matches!(e, FleetError::Store(StoreError::Unreachable { .. }));
-        if unreachable && self.following().state != FollowState::Unreachable {
-            tracing::warn!(error = %e, "the shared store is away; grounding goes on with what this replica holds");
-        } else if !unreachable {
-            tracing::warn!(error = %e, "a change of the shared store could not be applied; retrying");
+        let state = match e {
+            FleetError::Store(StoreError::Unreachable { .. }) => FollowState::Unreachable,
+            FleetError::Store(StoreError::Misconfigured { .. }) => FollowState::Misconfigured,
+            _ => FollowState::CatchingUp,
+        };
+        let before = self.following();
+        // Said once for as long as it lasts: a retry that meets the same refusal adds nothing.
+        let again = before.state == state && before.error.as_deref() == Some(&e.to_string());
+        match state {
+            FollowState::Unreachable if before.state != FollowState::Unreachable => tracing::warn!(error = %e, "the shared store is away; grounding goes on with what this replica holds"),
+            FollowState::Misconfigured if !again => tracing::error!(error = %e, "the shared store turns this replica away; fix the configuration (retrying meanwhile)"),
+            FollowState::CatchingUp => tracing::warn!(error = %e, "a change of the shared store could not be applied; retrying"),
+            _ => {}
         }
         self.set_following(|f| {
-            f.state = if unreachable { FollowState::Unreachable } else { FollowState::CatchingUp };
+            f.state = state;
             f.error = Some(e.to_string());
         });
     }

@@ -46,7 +46,8 @@ pub enum FleetError {
 /// How a replica stands with its fleet's store, as `/readyz` shows it.
 #[derive(Clone, Debug, Serialize, Deserialize, ToSchema)]
 pub struct Following {
-    /// `catching_up` (reading what changed since it last looked), `current`, or `unreachable`.
+    /// `catching_up` (reading what changed since it last looked), `current`, `unreachable`, or
+    /// `misconfigured` (the database turns this replica away: `error` says what to fix).
     pub state: FollowState,
     /// The last change of the store's log this replica has applied.
     pub applied: i64,
@@ -67,6 +68,9 @@ pub enum FollowState {
     Current,
     /// The database does not answer; grounding goes on with what this replica holds.
     Unreachable,
+    /// The database turns this replica away (its password, role, database or TLS): the
+    /// configuration needs fixing; grounding goes on with what this replica holds.
+    Misconfigured,
 }
 
 /// A replica of a fleet: the store, and what it changes here when the fleet changes.

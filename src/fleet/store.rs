@@ -38,6 +38,17 @@ pub enum StoreError {
         /// What failed.
         problem: String,
     },
+    /// The database turned this replica away for how it is configured: a wrong password, a role
+    /// or database that does not exist, a connection TLS or pg_hba.conf does not allow.
+    #[error("the shared store (PostgreSQL at {at}) turned this replica away: {problem}; {fix}")]
+    Misconfigured {
+        /// Where the database is.
+        at: String,
+        /// What the database (or the connection) said.
+        problem: String,
+        /// What to change.
+        fix: &'static str,
+    },
     /// The database refused a statement (a bug, or a schema changed by hand).
     #[error("the shared store (PostgreSQL at {at}) refused a statement: {problem}")]
     Refused {
@@ -156,6 +167,36 @@ fn decode_patches(bytes: &[u8], dim: usize) -> Vec<Vec<f32>> {
     values.chunks(dim.max(1)).map(<[f32]>::to_vec).collect()
 }
 
+/// What PostgreSQL (or the connection) said: the server's severity, message, detail and
+/// SQLSTATE where it answered, else the error and its causes.
+fn said(e: &tokio_postgres::Error) -> String {
+    if let Some(db) = e.as_db_error() {
+        return format!("{db} (SQLSTATE {})", db.code().code());
+    }
+    let mut out = e.to_string();
+    let mut source = std::error::Error::source(e);
+    while let Some(s) = source {
+        out = format!("{out}: {s}");
+        source = s.source();
+    }
+    out
+}
+
+/// What to change when the error is the database turning this configuration away.
+fn misconfiguration(e: &tokio_postgres::Error) -> Option<&'static str> {
+    let code = e.code().map(|c| c.code());
+    match code {
+        Some("28P01") => Some("the role in ZSG_DATABASE_URL does not exist or has another password (PostgreSQL does not say which): fix the URL, or create the role (createuser --pwprompt) or set its password (ALTER ROLE ... PASSWORD)"),
+        Some("3D000") => Some("the database named in ZSG_DATABASE_URL does not exist: create it (createdb -O <role> <name>) or fix the name"),
+        Some(c) if c.starts_with("28") => {
+            Some("the role in ZSG_DATABASE_URL may not connect from here: create the role (createuser), or let pg_hba.conf accept it from this host (with or without TLS, as the server requires)")
+        }
+        Some("42501") => Some("the role lacks a privilege the shared store needs: make it the owner of the database (ALTER DATABASE ... OWNER TO <role>)"),
+        None if said(e).contains("TLS") => Some("this server connects without TLS: set sslmode=disable (or prefer) in ZSG_DATABASE_URL and let pg_hba.conf accept plain connections from the replicas"),
+        _ => None,
+    }
+}
+
 impl Store {
     /// A store over the database at `url` (`postgres://user:password@host:port/db`); connects
     /// when first used.
@@ -198,17 +239,26 @@ impl Store {
         StoreError::Refused { at: self.at.clone(), problem: e.to_string() }
     }
 
-    /// A failed statement: the database away (a connection error, a shutdown) or refusing it.
+    /// A failed statement or connection: the database turning this replica's configuration away,
+    /// away itself (a connection error, a shutdown), or refusing the statement.
     fn sql(&self, e: tokio_postgres::Error) -> StoreError {
+        let problem = said(&e);
+        if let Some(fix) = misconfiguration(&e) {
+            return StoreError::Misconfigured { at: self.at.clone(), problem, fix };
+        }
         match e.code().map(|c| c.code()) {
             // SQLSTATE classes 08 (connection), 53 (resources), 57 (operator intervention: a shutdown).
-            Some(c) if !["08", "53", "57"].iter().any(|class| c.starts_with(class)) => self.refused(e),
-            _ => self.away(e),
+            Some(c) if !["08", "53", "57"].iter().any(|class| c.starts_with(class)) => self.refused(problem),
+            _ => self.away(problem),
         }
     }
 
+    /// A pooled connection; making one fails as connecting does (so a wrong password says so).
     async fn client(&self) -> Result<deadpool_postgres::Object, StoreError> {
-        self.pool.get().await.map_err(|e| self.away(e))
+        self.pool.get().await.map_err(|e| match e {
+            deadpool_postgres::PoolError::Backend(e) => self.sql(e),
+            other => self.away(other),
+        })
     }
 
     /// A connection of its own, with its messages (notifications) sent to `messages`.

@@ -2,8 +2,10 @@
 //! back-project valid depth with the intrinsics, remove the supporting plane (RANSAC on a ring
 //! of pixels around the box, which is mostly table), and keep the connected depth cluster at the
 //! box's centre, rejecting background behind and clutter beside it. Each object's cloud also
-//! gives its oriented box and the plane it stands on ([`pose`]). Clouds are written as PLY.
+//! gives its oriented box and the plane it stands on ([`pose`]) and its mask in the image
+//! ([`mask`]). Clouds are written as PLY.
 
+pub mod mask;
 pub mod plane;
 pub mod ply;
 pub mod pose;
@@ -22,6 +24,9 @@ pub struct Cloud {
     pub colours: Vec<[u8; 3]>,
     /// Depth-frame pixel index of each point.
     pub pixels: Vec<u32>,
+    /// The grid step the box's pixels were read on: each point stands for the step×step block
+    /// of depth pixels it opens, which the object's mask covers (1 for all but huge boxes).
+    pub step: u32,
     /// The plane fitted to the ring of depth around the box (none when the ring is no plane).
     pub support: Option<Plane>,
     /// The object's oriented box and supporting plane; none for a plural answer's cloud (several
@@ -140,7 +145,7 @@ pub fn extract(depth: &DepthFrame, k: &Intrinsics, rgb: &[u8], rgb_w: u32, rgb_h
         return Err(NoCloud::NoValidDepth);
     }
     let component = central_cluster(&kept, bw, bh).ok_or(NoCloud::OnlySupport)?;
-    let mut cloud = Cloud { support, ..Cloud::default() };
+    let mut cloud = Cloud { support, step: step as u32, ..Cloud::default() };
     for i in component {
         let (u, v) = (x0 + (i % bw) * step, y0 + (i / bw) * step);
         let z = kept[i];
@@ -227,6 +232,7 @@ fn merged(parts: impl Iterator<Item = Result<Cloud, NoCloud>>) -> Result<Cloud, 
         match part {
             Ok(c) => {
                 any = true;
+                out.step = out.step.max(c.step);
                 for ((p, col), px) in c.points.into_iter().zip(c.colours).zip(c.pixels) {
                     if seen.insert(px) {
                         out.points.push(p);

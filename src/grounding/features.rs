@@ -78,7 +78,7 @@ mod tests {
     use super::*;
 
     fn frame(v: u8) -> RgbFrame {
-        RgbFrame { pixels: vec![v; 3 * 4 * 2], width: 4, height: 2, orientation: 1 }
+        RgbFrame { pixels: vec![v; 3 * 4 * 2], width: 4, height: 2, orientation: 1, transparent: false }
     }
 
     fn tokens() -> Arc<PatchTokens> {

@@ -23,6 +23,7 @@ use crate::camera::Intrinsics;
 use crate::compose::{Bank, CandidateFeatures, Example, Route};
 use crate::config::Frames;
 use crate::frame::{DepthFrame, RgbFrame};
+use crate::geometry::mask::{self, Rle};
 use crate::geometry::{self, Cloud, NoCloud};
 use crate::metrics::Metrics;
 use crate::model::classifier::ClassifiedBoxes;
@@ -44,6 +45,8 @@ pub struct Options {
     pub clahe: Option<bool>,
     /// What the frame is (None: the server's setting).
     pub frames: Option<Frames>,
+    /// Whether each box with a cloud also gets its mask in the image (COCO run-length).
+    pub mask: bool,
 }
 
 /// One grounding to do.
@@ -101,6 +104,9 @@ pub struct Grounding {
     pub boxes: Vec<ScoredBox>,
     /// With depth: each box's cloud, or why it has none.
     pub clouds: Option<Vec<Result<Cloud, NoCloud>>>,
+    /// When asked for (`Options::mask`), with depth: each box's mask in the image pixels its
+    /// cloud covers (None for a box without a cloud).
+    pub masks: Option<Vec<Option<Rle>>>,
     /// With depth in implausible units (a median outside the depths cameras see): what the
     /// mistake likely is. The clouds are still made, from the depths as read.
     pub depth_warning: Option<String>,
@@ -487,19 +493,22 @@ impl Grounder {
         let matching_ms = matching.elapsed().as_secs_f64() * 1e3;
         let (image, orientation) = ((frame.width, frame.height), frame.orientation);
         let cloud = Instant::now();
-        let (boxes, clouds, depth_warning) = match depth.clone() {
+        let (boxes, clouds, masks, depth_warning) = match depth.clone() {
             Some(dk) => {
                 let boxes = answer.boxes;
                 let f = frame.clone();
+                let want_masks = options.mask;
                 self.cpu
                     .run(move || {
                         let (d, k) = &*dk;
                         let clouds = geometry::clouds(d, k, &f.pixels, f.width, f.height, boxes.iter().map(|b| b.parts()));
-                        (boxes, Some(clouds), geometry::implausible_units(d))
+                        let of = |c: &Cloud| mask::encode(&mask::pixels(c, (d.width, d.height), (f.width, f.height)), f.width, f.height);
+                        let masks = want_masks.then(|| clouds.iter().map(|c| c.as_ref().ok().map(of)).collect());
+                        (boxes, Some(clouds), masks, geometry::implausible_units(d))
                     })
                     .await?
             }
-            None => (answer.boxes, None, None),
+            None => (answer.boxes, None, None, None),
         };
         let cloud_ms = if depth.is_some() { cloud.elapsed().as_secs_f64() * 1e3 } else { 0.0 };
         Ok(Grounding {
@@ -510,6 +519,7 @@ impl Grounder {
             orientation,
             boxes,
             clouds,
+            masks,
             depth_warning,
             found: answer.found,
             best_confidence: answer.best_confidence,

@@ -130,6 +130,14 @@ pub fn distortion_warning(camera_info: &str) -> Option<String> {
         .then(|| "camera_info's distortion (D) is not applied: the cloud is back-projected with K alone; rectify the depth frame first for exact points".to_string())
 }
 
+/// The warning for a depth frame read with the default camera's intrinsics (none were given).
+pub fn default_intrinsics_warning() -> String {
+    format!(
+        "no intrinsics came with the depth frame, so it was read with a default camera's (fx = fy = {} px at 640×480, scaled to the frame): the cloud's metres are off for any other camera; send fx, fy, cx, cy or camera_info",
+        crate::camera::DEFAULT_FOCAL_640
+    )
+}
+
 /// Intrinsics from a ROS-style `camera_info` JSON field (with the frame size they are for, when it says).
 pub fn from_camera_info(text: &str) -> Result<GivenIntrinsics, InputError> {
     Intrinsics::from_camera_info(text).map_err(|e| InputError::InvalidField { field: "camera_info", problem: e.to_string() })

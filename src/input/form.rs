@@ -25,6 +25,8 @@ pub(crate) struct GroundForm {
     pub clahe: Option<bool>,
     /// What the frame is (None: the server's setting).
     pub frames: Option<crate::config::Frames>,
+    /// Whether each box with a cloud also gets its mask.
+    pub mask: bool,
     /// Registered depth image bytes, if sent.
     pub depth: Option<Bytes>,
     /// Depth units per metre (None: the format's default).
@@ -35,7 +37,7 @@ pub(crate) struct GroundForm {
     pub warnings: Vec<String>,
 }
 
-const ACCEPTED: &str = "image, query, top_k, min_score, min_confidence, clahe, frames, depth, depth_scale, fx, fy, cx, cy, camera_info";
+const ACCEPTED: &str = "image, query, top_k, min_score, min_confidence, clahe, frames, mask, depth, depth_scale, fx, fy, cx, cy, camera_info";
 
 fn multipart_error(e: MultipartError, limits: &Limits) -> InputError {
     if e.status() == axum::http::StatusCode::PAYLOAD_TOO_LARGE {
@@ -191,10 +193,14 @@ pub(crate) async fn read(mp: Multipart, limits: &Limits) -> Result<GroundForm, I
     let (top_k, min_score, clahe) = options(f.text("top_k")?.as_deref(), f.text("min_score")?.as_deref(), f.text("clahe")?.as_deref(), limits)?;
     let min_confidence = min_confidence(f.text("min_confidence")?.as_deref())?;
     let frames = f.text("frames")?.as_deref().map(check::frames).transpose()?;
+    let mask = f.text("mask")?.map(|s| parse_bool("mask", &s)).transpose()?.unwrap_or(false);
     let d = depth_fields(&mut f)?;
+    if mask && d.depth.is_none() {
+        return Err(InputError::NeedsDepth("mask=true"));
+    }
     let mut warnings: Vec<String> = super::image::colour_warning(&image).into_iter().collect();
     warnings.extend(d.warning);
-    Ok(GroundForm { image, queries, top_k, min_score, min_confidence, clahe, frames, depth: d.depth, depth_scale: d.scale, intrinsics: d.intrinsics, warnings })
+    Ok(GroundForm { image, queries, top_k, min_score, min_confidence, clahe, frames, mask, depth: d.depth, depth_scale: d.scale, intrinsics: d.intrinsics, warnings })
 }
 
 /// The fields of a capture: a frame, its phrase and the right box(es).

@@ -79,6 +79,43 @@ pub fn without_compressed_metadata(bytes: &[u8]) -> Cow<'_, [u8]> {
     Cow::Owned(out)
 }
 
+/// Whether a JPEG's bytes reach its end-of-image marker: the segments are walked by their lengths
+/// (so an embedded thumbnail's own marker is skipped with its segment) and each scan's
+/// entropy-coded data to the marker that ends it. The decoder fills a cut-off scan with grey
+/// without an error, so a frame cut short on a lossy link would otherwise be answered as a
+/// scene with the object absent. Bytes after the marker (a camera's trailer) are allowed.
+pub fn jpeg_is_whole(bytes: &[u8]) -> bool {
+    let mut at = 2; // past the start-of-image marker
+    loop {
+        // Markers may be padded with any number of 0xFF bytes.
+        while bytes.get(at) == Some(&0xFF) && bytes.get(at + 1) == Some(&0xFF) {
+            at += 1;
+        }
+        let (Some(&0xFF), Some(&kind)) = (bytes.get(at), bytes.get(at + 1)) else { return false };
+        at += 2;
+        match kind {
+            0xD9 => return true,
+            // Standalone markers: no length follows.
+            0x01 | 0xD0..=0xD7 => continue,
+            _ => {}
+        }
+        let Some(len) = bytes.get(at..at + 2).map(|l| u16::from_be_bytes([l[0], l[1]]) as usize) else { return false };
+        at += len;
+        if kind == 0xDA {
+            // The scan's data runs to the first marker that is neither a stuffed 0xFF nor a restart.
+            loop {
+                let Some(i) = bytes.get(at..).and_then(|rest| rest.iter().position(|&b| b == 0xFF)) else { return false };
+                at += i;
+                match bytes.get(at + 1) {
+                    None => return false,
+                    Some(0x00 | 0xD0..=0xD7) => at += 2,
+                    Some(_) => break,
+                }
+            }
+        }
+    }
+}
+
 /// Reads a PNG or JPEG header (under the header pass's small memory limit) and refuses anything
 /// that is not PNG or JPEG or has more than `max_pixels`.
 pub fn header(bytes: &[u8], max_pixels: u64) -> Result<Header, InputError> {
@@ -113,6 +150,12 @@ pub fn decode_rgb(bytes: &[u8], max_pixels: u64) -> Result<RgbFrame, InputError>
     let mut decoder = reader.into_decoder().map_err(|e| InputError::InvalidImage(e.to_string()))?;
     // An unreadable orientation tag is no reason to refuse the pixels: they are taken as stored.
     let orientation = image::ImageDecoder::orientation(&mut decoder).unwrap_or(Orientation::NoTransforms);
+    if reader_is_jpeg(bytes) && !jpeg_is_whole(bytes) {
+        return Err(InputError::InvalidImage(format!(
+            "the JPEG ends before its end-of-image marker ({} bytes arrived): it was cut short, in the upload or on the link; send the whole file",
+            bytes.len()
+        )));
+    }
     let mut img = DynamicImage::from_decoder(decoder).map_err(|e| InputError::InvalidImage(e.to_string()))?;
     img.apply_orientation(orientation);
     if img.width() == 0 || img.height() == 0 {
@@ -121,8 +164,33 @@ pub fn decode_rgb(bytes: &[u8], max_pixels: u64) -> Result<RgbFrame, InputError>
     if matches!(img.color(), image::ColorType::L16 | image::ColorType::La16) {
         return Err(InputError::InvalidImage("it is a 16-bit single-channel image, as depth frames are: send the colour frame as `image` and this one as `depth`".into()));
     }
+    let transparent = has_transparent_pixels(&img);
     let rgb = img.into_rgb8();
-    Ok(RgbFrame { width: rgb.width(), height: rgb.height(), pixels: rgb.into_raw(), orientation: orientation.to_exif() })
+    Ok(RgbFrame { width: rgb.width(), height: rgb.height(), pixels: rgb.into_raw(), orientation: orientation.to_exif(), transparent })
+}
+
+/// Whether any pixel of the image is less than opaque.
+fn has_transparent_pixels(img: &DynamicImage) -> bool {
+    match img {
+        DynamicImage::ImageRgba8(i) => i.pixels().any(|p| p[3] < u8::MAX),
+        DynamicImage::ImageLumaA8(i) => i.pixels().any(|p| p[1] < u8::MAX),
+        DynamicImage::ImageRgba16(i) => i.pixels().any(|p| p[3] < u16::MAX),
+        DynamicImage::ImageLumaA16(i) => i.pixels().any(|p| p[1] < u16::MAX),
+        DynamicImage::ImageRgba32F(i) => i.pixels().any(|p| p[3] < 1.0),
+        _ => false,
+    }
+}
+
+/// The warning for a frame whose transparent pixels were taken at their stored colour.
+pub fn transparency_warning(frame: &RgbFrame) -> Option<String> {
+    frame.transparent.then(|| {
+        "the image has transparent pixels: its alpha channel is dropped and those pixels read at their stored colour (often black); flatten the image onto its background before sending".to_string()
+    })
+}
+
+/// Whether the bytes open as a JPEG does (the format the header pass sniffed).
+fn reader_is_jpeg(bytes: &[u8]) -> bool {
+    bytes.starts_with(&[0xFF, 0xD8, 0xFF])
 }
 
 /// Limits of the pass that only reads an image's header (its dimensions): a little memory, so that
@@ -229,6 +297,36 @@ mod tests {
         assert!(matches!(without_compressed_metadata(jpeg), Cow::Borrowed(_)));
     }
 
+    fn jpeg(w: u32, h: u32) -> Vec<u8> {
+        let mut out = Vec::new();
+        let img = image::RgbImage::from_fn(w, h, |x, y| image::Rgb([(x * 7) as u8, (y * 5) as u8, ((x * y) % 251) as u8]));
+        img.write_to(&mut Cursor::new(&mut out), ImageFormat::Jpeg).unwrap();
+        out
+    }
+
+    #[test]
+    fn a_jpeg_cut_short_is_refused_naming_it_and_a_whole_one_with_a_trailer_is_taken() {
+        let whole = jpeg(64, 48);
+        assert!(jpeg_is_whole(&whole));
+        assert!(decode_rgb(&whole, 1 << 20).is_ok());
+        for cut in [whole.len() / 2, whole.len() - 2, whole.len() - 1] {
+            assert!(!jpeg_is_whole(&whole[..cut]), "cut at {cut} of {}", whole.len());
+            assert!(matches!(decode_rgb(&whole[..cut], 1 << 20), Err(InputError::InvalidImage(m)) if m.contains("cut short")), "cut at {cut}");
+        }
+        let mut trailer = whole.clone();
+        trailer.extend_from_slice(b"\0\0camera trailer");
+        assert!(decode_rgb(&trailer, 1 << 20).is_ok());
+        // A thumbnail's own end marker inside an APP1 segment does not make a cut file whole.
+        let mut with_thumb = whole[..2].to_vec();
+        let thumb = jpeg(8, 8);
+        with_thumb.extend_from_slice(&[0xFF, 0xE1]);
+        with_thumb.extend_from_slice(&((thumb.len() + 2) as u16).to_be_bytes());
+        with_thumb.extend_from_slice(&thumb);
+        with_thumb.extend_from_slice(&whole[2..]);
+        assert!(jpeg_is_whole(&with_thumb));
+        assert!(!jpeg_is_whole(&with_thumb[..with_thumb.len() - 100]));
+    }
+
     #[test]
     fn a_depth_frame_sent_as_the_image_is_refused_and_a_grey_one_is_flagged() {
         let mut depth = Vec::new();
@@ -239,5 +337,19 @@ mod tests {
         assert!(decode_rgb(&grey, 100).is_ok());
         assert!(colour_warning(&grey).is_some_and(|w| w.contains("one channel")));
         assert!(colour_warning(&png(4, 4)).is_none());
+    }
+
+    #[test]
+    fn transparent_pixels_are_flagged_and_an_opaque_alpha_channel_is_not() {
+        let rgba = |alpha: u8| {
+            let mut out = Vec::new();
+            let mut img = image::RgbaImage::from_pixel(4, 4, image::Rgba([9, 9, 9, 255]));
+            img.put_pixel(2, 1, image::Rgba([9, 9, 9, alpha]));
+            img.write_to(&mut Cursor::new(&mut out), ImageFormat::Png).unwrap();
+            decode_rgb(&out, 100).unwrap()
+        };
+        assert!(transparency_warning(&rgba(0)).is_some_and(|w| w.contains("transparent")));
+        assert!(transparency_warning(&rgba(255)).is_none());
+        assert!(transparency_warning(&decode_rgb(&png(4, 4), 100).unwrap()).is_none());
     }
 }

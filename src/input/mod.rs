@@ -94,6 +94,16 @@ pub fn frames(image: &[u8], depth: Option<&[u8]>, depth_scale: Option<f32>, intr
     Ok((frame, depth))
 }
 
+/// What an answer says of decoded frames that the model reads but their sender probably did not
+/// mean: transparent pixels, and depth read with the default camera's intrinsics.
+pub fn decoded_warnings(frame: &RgbFrame, depth_with_default_intrinsics: bool) -> Vec<String> {
+    let mut out: Vec<String> = image::transparency_warning(frame).into_iter().collect();
+    if depth_with_default_intrinsics {
+        out.push(depth::default_intrinsics_warning());
+    }
+    out
+}
+
 /// The memory decoding an upload's frames takes, from their headers.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DecodeCost {

@@ -219,12 +219,17 @@ async fn camera_info_for_another_size_is_scaled_to_the_depth_frame_or_refused_na
 }
 
 #[tokio::test]
-async fn depth_in_implausible_units_is_warned_about_and_a_missing_cloud_names_the_units() {
+async fn depth_in_implausible_units_or_read_with_the_default_camera_is_warned_about_and_a_missing_cloud_names_the_units() {
     let s = Server::start(&[]);
     let (rgb, depth) = scene();
-    // Depth in plausible units: no warning.
-    let body: Value = post(&s, "", with_depth(rgb.clone(), depth.clone())).await.json().await.unwrap();
+    // Depth in plausible units, with its camera's intrinsics: no warning.
+    let with_k = |f: Form| f.text("fx", "570.3").text("fy", "570.3").text("cx", "320").text("cy", "240");
+    let body: Value = post(&s, "", with_k(with_depth(rgb.clone(), depth.clone()))).await.json().await.unwrap();
     assert!(body.get("warnings").is_none(), "{body}");
+    // Without them the default camera's are used, and the answer says so.
+    let body: Value = post(&s, "", with_depth(rgb.clone(), depth.clone())).await.json().await.unwrap();
+    let warnings = body["warnings"].as_array().map(|w| w.iter().filter_map(Value::as_str).collect::<Vec<_>>()).unwrap_or_default();
+    assert!(warnings.len() == 1 && warnings[0].contains("default camera") && warnings[0].contains("camera_info"), "{body}");
     // A mask (values 0-9) sent as depth: a cloud a few millimetres away, and a warning saying why.
     let mask: Vec<u16> = scene_depth_mm().iter().map(|&v| (v / 200).min(9)).collect();
     let body: Value = post(&s, "", with_depth(rgb.clone(), png16(&mask, 640, 480))).await.json().await.unwrap();
@@ -235,7 +240,7 @@ async fn depth_in_implausible_units_is_warned_about_and_a_missing_cloud_names_th
     let metres: Vec<f32> = scene_depth_mm().iter().map(|&v| if v == 0 { f32::NAN } else { v as f32 / 1000.0 }).collect();
     let f = with_depth(rgb, tiff_f32(640, 480, &metres)).text("depth_scale", "1000");
     let body: Value = post(&s, "", f).await.json().await.unwrap();
-    assert!(body["warnings"][0].as_str().unwrap().contains("leave depth_scale out"), "{body}");
+    assert!(body["warnings"].as_array().unwrap().iter().any(|w| w.as_str().unwrap().contains("leave depth_scale out")), "{body}");
     for b in body["boxes"].as_array().unwrap() {
         if let Some(why) = b["cloud_error"].as_str() {
             assert!(why.contains("units are likely wrong"), "{body}");

@@ -188,6 +188,7 @@ async fn every_bad_input_gets_its_status_and_error_type() {
     let s = Server::start(&["--body-limit", "300000"]);
     let bytes = |b: Vec<u8>| Part::bytes(b).file_name("x.png");
     let full = square();
+    let jpeg = jpeg_with_square(320, 240, 100, 80, 200, 160);
     let cases: Vec<(&str, Form, u16, &str)> = vec![
         ("missing image", Form::new().text("query", "mug"), 400, "missing_field"),
         ("missing query", Form::new().part("image", bytes(full.clone())), 400, "missing_field"),
@@ -196,6 +197,8 @@ async fn every_bad_input_gets_its_status_and_error_type() {
         ("zero-byte image", form(vec![], "mug"), 422, "empty_image"),
         ("text as image", form(b"this is not an image".to_vec(), "mug"), 422, "invalid_image"),
         ("truncated PNG", form(full[..full.len() / 3].to_vec(), "mug"), 422, "invalid_image"),
+        ("truncated JPEG", form(jpeg[..jpeg.len() / 2].to_vec(), "mug"), 422, "invalid_image"),
+        ("mask without depth", form(full.clone(), "mug").text("mask", "true"), 422, "needs_depth"),
         ("decompression bomb", form(png_header_claiming(20000, 20000), "mug"), 413, "image_too_large"),
         ("body over the limit", form(vec![7u8; 400_000], "mug"), 413, "payload_too_large"),
         ("empty query", form(full.clone(), "   "), 422, "empty_query"),

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import sys
 import time
@@ -24,7 +25,9 @@ def main(argv: list[str]) -> None:
     samples = [line for line in (args.captures / "samples.jsonl").read_text().splitlines() if line.strip()]
     progress = args.work / "progress.json"
     progress.write_text(json.dumps({"stage": "training", "step": 0, "steps": 1}))
-    time.sleep(3.0)
+    # Who it is and how long it takes, for the test that kills its replica mid-job.
+    (args.work / "trainer.pid").write_text(str(os.getpid()))
+    time.sleep(float(os.environ.get("STAND_IN_TRAIN_S", "3")))
     tuned = args.work / "bundle"
     shutil.copytree(args.bundle, tuned, ignore=shutil.ignore_patterns("eval"))
     manifest = json.loads((tuned / "manifest.json").read_text())

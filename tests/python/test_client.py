@@ -102,6 +102,108 @@ def test_depth_as_arrays_and_camera_info_give_the_clouds_files_give(server, tmp_
         assert (nothing.found, none) == (False, None)
 
 
+def test_the_mask_decodes_with_pycocotools_to_the_clouds_pixels_over_http_and_the_stream(server) -> None:
+    from pycocotools import mask as coco
+
+    # The fixture answers "mug" with the grid cell (320, 240)-(480, 360): a block 10 cm nearer
+    # than the wall stands in part of it, and the wall behind the rest.
+    rgb = np.full((480, 640, 3), 90, np.uint8)
+    rgb[240:360, 320:480] = (220, 30, 30)
+    depth = np.full((480, 640), 1000, np.uint16)
+    depth[260:350, 330:420] = 900
+    k = (570.3, 570.3, 320.0, 240.0)
+    with zsg_client.Client(server) as c:
+        with pytest.raises(errors.NeedsDepth):
+            c.ground(rgb, "mug", channel_order="rgb", mask=True)
+        answer = c.ground(rgb, "mug", depth=depth, intrinsics=k, channel_order="rgb", mask=True)
+        box = answer.boxes[0]
+        assert box.mask is not None and box.cloud is not None, answer
+        mine = box.mask.array()
+        theirs = coco.decode({"size": box.mask.size, "counts": box.mask.counts.encode()}).astype(bool)
+        assert mine.shape == theirs.shape == (480, 640) and np.array_equal(mine, theirs)
+        assert c.ground(rgb, "mug", depth=depth, intrinsics=k, channel_order="rgb").boxes[0].mask is None, "only when asked"
+        # The cloud's points, projected back through the intrinsics, are the mask's pixels.
+        xyz, _ = c.cloud_points(rgb, "mug", depth, intrinsics=k, channel_order="rgb")
+    u = np.rint(xyz[:, 0] * k[0] / xyz[:, 2] + k[2]).astype(int)
+    v = np.rint(xyz[:, 1] * k[1] / xyz[:, 2] + k[3]).astype(int)
+    projected = np.zeros_like(mine)
+    projected[v, u] = True
+    assert mine.sum() == box.cloud.points == len(xyz) and np.array_equal(projected, mine)
+    assert mine[300, 370] and not mine[245, 470], "the block is the object, the wall beside it is not"
+    with zsg_client.Client(server).stream(query="mug", mask=True, channel_order="rgb", intrinsics=dict(zip(("fx", "fy", "cx", "cy"), k))) as s:
+        results = [e for e in s.send([(rgb, depth)]) if isinstance(e, zsg_client.Result)]
+    assert results and results[-1].answer.boxes[0].mask == box.mask
+    print(f"mask: {int(mine.sum())} pixels, equal to the cloud's {box.cloud.points} points and to pycocotools' decoding")
+
+
+def noise_png(width: int, height: int) -> bytes:
+    """A PNG that compression cannot shrink: several megabytes on the wire."""
+    pixels = np.random.default_rng(5).integers(0, 256, (height, width, 3), dtype=np.uint8)
+    return zsg_client.images.png(pixels)
+
+
+def test_every_early_refusal_reaches_an_async_client_still_uploading(zsg) -> None:
+    import asyncio
+
+    import httpx
+
+    big = noise_png(1000, 900)
+    assert len(big) > 2_500_000
+    files = {"image": ("f.png", big)}
+    p, url = start(zsg, "--api-key", "ground-key", "--admin-key", "admin-key", "--body-limit", "3000000")
+    q, tight = start(zsg, "--upload-budget-mib", "1")
+    try:
+        cases = [
+            ("401: no key", url, "/ground", {}, {"files": files, "data": {"query": "the mug"}}, 401),
+            ("401: a wrong key", url, "/ground", {"Authorization": "Bearer nope"}, {"files": files, "data": {"query": "the mug"}}, 401),
+            ("403: the grounding key on an administration route", url, "/captures", {"Authorization": "Bearer ground-key"}, {"files": files, "data": {"query": "the mug", "boxes": "[]"}}, 403),
+            ("413: over the body limit", url, "/ground", {"Authorization": "Bearer ground-key"}, {"files": {"image": ("f.png", big + big[:1_000_000])}, "data": {"query": "the mug"}}, 413),
+            ("400: not a form", url, "/ground", {"Authorization": "Bearer ground-key", "Content-Type": "image/png"}, {"content": big}, 400),
+        ]
+
+        async def tries(base: str, path: str, headers: dict, body: dict, n: int = 10) -> list[str]:
+            got = []
+            async with httpx.AsyncClient(timeout=30) as client:
+                for _ in range(n):
+                    try:
+                        r = await client.post(f"{base}{path}", headers=headers, **body)
+                        got.append(f"{r.status_code} {r.json()['error_type']}")
+                    except httpx.HTTPError as e:
+                        got.append(repr(e))
+            return got
+
+        for what, base, path, headers, body, status in cases:
+            got = asyncio.run(tries(base, path, headers, body))
+            assert all(g.startswith(str(status)) for g in got), f"{what}: {got}"
+        # The client's own async client raises the error's class, not the transport's.
+
+        async def client_tries() -> list[type]:
+            out = []
+            async with zsg_client.AsyncClient(url, retries=0) as c:
+                for _ in range(10):
+                    try:
+                        await c.ground(big, "the mug")
+                        out.append(type(None))
+                    except Exception as e:  # what it raises is the point
+                        out.append(type(e))
+            return out
+
+        assert set(asyncio.run(client_tries())) == {errors.Unauthorized}
+        # 429: while one upload holds the upload budget, another is told to come back.
+        addr = tight.removeprefix("http://").split(":")
+        with socket.create_connection((addr[0], int(addr[1]))) as holder:
+            holder.sendall(b"POST /ground HTTP/1.1\r\nhost: x\r\ncontent-type: multipart/form-data; boundary=b\r\ncontent-length: 800000\r\n\r\n--b\r\n")
+            time.sleep(0.3)
+            small = {"files": {"image": ("f.png", noise_png(400, 400))}, "data": {"query": "the mug"}}
+            got = asyncio.run(tries(tight, "/ground", {}, small, n=5))
+        assert all(g.startswith("429") for g in got), got
+        print("refusals: 401, 403, 413, 400 and 429 each reached httpx's async client mid-upload, 10 of 10 (429: 5 of 5)")
+    finally:
+        for proc in (p, q):
+            proc.terminate()
+            proc.wait(timeout=10)
+
+
 def test_every_error_answer_is_its_own_exception(zsg, server, scenes) -> None:
     image = scenes / "rgb" / "000000.png"
     with zsg_client.Client(server) as c:
@@ -169,7 +271,10 @@ def test_the_stream_yields_typed_events_latest_frame_winning(server, scenes) -> 
             yield frames[i % len(frames)]
             time.sleep(max(0.0, start + (i + 1) / 30 - time.monotonic()))
 
-    with zsg_client.Client(server).stream(query="the red mug", clouds=True) as s:
+    # An array's channel order must be said, on the stream as to ground().
+    with zsg_client.Client(server).stream(query="the red mug") as s, pytest.raises(ValueError, match="channel_order"):
+        list(s.send(at_30_fps(1)))
+    with zsg_client.Client(server).stream(query="the red mug", clouds=True, channel_order="rgb") as s:
         assert s.config["query"] == "the red mug" and s.config["clouds"] is True
         events = list(s.send(at_30_fps(300)))
     results = [e for e in events if isinstance(e, zsg_client.Result)]
@@ -227,7 +332,7 @@ def test_the_stream_reopens_after_a_server_restart_and_says_so(zsg, scenes) -> N
 def test_live_answers_each_phrase_on_the_newest_frame_and_fails_a_bad_one(server, scenes) -> None:
     frames = [cv2.cvtColor(cv2.imread(str(p), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB) for p in sorted((scenes / "rgb").glob("*.png"))]
     seen: list[tuple[zsg_client.Result, zsg_client.Pending | None]] = []
-    with zsg_client.Client(server).live(lambda r, p: seen.append((r, p)), top_k=2) as live:
+    with zsg_client.Client(server).live(lambda r, p: seen.append((r, p)), top_k=2, channel_order="rgb") as live:
         # A burst faster than the server answers: only the newest frame waiting is sent.
         for i in range(60):
             live.send_frame(frames[i % len(frames)], frame_id=100 + i, timestamp_us=5_000_000 + i)
@@ -247,6 +352,28 @@ def test_live_answers_each_phrase_on_the_newest_frame_and_fails_a_bad_one(server
         assert bad.wait(10) and bad.result is None and isinstance(bad.error, errors.QueryTooLong), bad.error
         waiting = live.ask("the red mug")
     assert waiting.wait(1) and (waiting.result is not None or isinstance(waiting.error, errors.ZsgError)), "close finishes what waits"
+
+
+def test_live_takes_the_readmes_one_argument_callback_and_a_callback_that_raises_loses_nothing(server, scenes) -> None:
+    frame = (scenes / "rgb" / "000000.png").read_bytes()
+    said: list[tuple[str, str]] = []
+    results: list[zsg_client.Result] = []
+
+    def on_result(result):  # the README's form: the result alone
+        results.append(result)
+        if len(results) == 1:
+            raise RuntimeError("a bug in the caller's callback")
+
+    with zsg_client.Client(server).live(on_result, log=lambda level, text: said.append((level, text)), timeout=5) as live:
+        live.send_frame(frame)
+        for query in ("the red mug", "the blue cup", "the red mug"):
+            pending = live.ask(query)
+            assert pending.wait(10), f"{query}: the phrase never ended"
+            assert pending.error is None and pending.result is not None and pending.result.answer.query == query, pending.error
+    assert [r.answer.query for r in results] == ["the red mug", "the blue cup", "the red mug"]
+    errors_said = [t for level, t in said if level == "error"]
+    assert len(errors_said) == 1 and "RuntimeError: a bug in the caller's callback" in errors_said[0] and "Traceback" in errors_said[0], said
+    assert not [t for _, t in said if "lost the stream" in t], said
 
 
 def test_live_fails_a_phrase_the_server_never_answers_and_bounds_those_waiting() -> None:

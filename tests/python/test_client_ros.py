@@ -52,12 +52,14 @@ def test_depth_follows_rep_118_millimetres_as_they_are_metres_converted_and_bad_
 
 def test_the_frame_the_bridge_sends_carries_its_stamp_and_raw_depth_of_its_size_only() -> None:
     rgb, mm = np.full((2, 3, 3), 1, np.uint8), np.full((2, 3), 2, np.uint16)
-    msg = frame_message(7, (rgb, mm), timestamp_us=1_700_000_000_000_000)
+    with pytest.raises(ValueError, match="channel_order"):
+        frame_message(7, (rgb, mm))  # an array's channel order must be said, as ground() asks
+    msg = frame_message(7, (rgb, mm), timestamp_us=1_700_000_000_000_000, channel_order="rgb")
     magic, version, rgb_code, depth_code, _, fid, ts, w, h, nr, nd = struct.unpack("<4sBBBBQQHHII", msg[:36])
     assert (magic, version, rgb_code, depth_code, fid, ts, w, h, nr, nd) == (b"ZSGF", 1, 2, 2, 7, 1_700_000_000_000_000, 3, 2, 18, 12)
     assert msg[36:] == b"\x01" * 18 + b"\x02\x00" * 6
     # Depth of another size than the colour frame goes as a 16-bit PNG (the server scales it).
-    other = frame_message(8, (rgb, np.zeros((4, 6), np.uint16)))
+    other = frame_message(8, (rgb, np.zeros((4, 6), np.uint16)), channel_order="bgr")
     assert other[5:7] == bytes([2, 1]) and other[36 + 18 : 36 + 22] == b"\x89PNG"
     assert frame_message(1, b"\xff\xd8jpeg")[5:7] == bytes([0, 0])
     ros.check_compressed("rgb8; jpeg compressed bgr8")

@@ -49,15 +49,21 @@ def postgres_bin() -> Path:
 class Postgres:
     """A private PostgreSQL cluster in a temporary directory, stoppable and startable."""
 
-    def __init__(self) -> None:
+    def __init__(self, password: str | None = None) -> None:
         self.bin, self.port = postgres_bin(), free_port()
         self.dir = Path(tempfile.mkdtemp(prefix="zsg-pg-"))
         # The server refuses to run as root: it runs as Debian's postgres user then.
         self.as_user = ["runuser", "-u", "postgres", "--"] if os.geteuid() == 0 else []
         if self.as_user:
             shutil.chown(self.dir, "postgres")
-        self.pg(["initdb", "-D", str(self.dir / "data"), "-A", "trust", "-U", "zsg"])
-        self.url = f"postgres://zsg@127.0.0.1:{self.port}/postgres"
+        if password is None:
+            self.pg(["initdb", "-D", str(self.dir / "data"), "-A", "trust", "-U", "zsg"])
+        else:
+            (self.dir / "pw").write_text(password)
+            if self.as_user:
+                shutil.chown(self.dir / "pw", "postgres")
+            self.pg(["initdb", "-D", str(self.dir / "data"), "-A", "scram-sha-256", "-U", "zsg", f"--pwfile={self.dir / 'pw'}"])
+        self.url = f"postgres://zsg{'' if password is None else ':' + password}@127.0.0.1:{self.port}/postgres"
 
     def pg(self, args: list[str]) -> None:
         subprocess.run([*self.as_user, str(self.bin / args[0]), *args[1:]], check=True, capture_output=True)
@@ -279,6 +285,86 @@ def test_one_finetune_job_runs_for_the_fleet_its_bundle_reaches_every_replica_an
         assert call(fleet.balancer, "DELETE", f"/captures/{s['id']}")[0] == 204
 
 
+def test_a_replica_killed_mid_job_takes_its_trainer_with_it_and_the_fleet_can_start_another_at_once(fleet) -> None:
+    a, b = by_name(fleet, "a"), by_name(fleet, "b")
+    for _ in range(3):
+        assert teach(fleet.balancer)[0] == 201
+    wrapper = a.trainer.read_text()
+    # This job trains for a minute: long enough that only its replica's death can end it in time.
+    a.trainer.write_text(wrapper.replace("exec ", "STAND_IN_TRAIN_S=60 exec ", 1))
+    try:
+        status, job, _ = call(a.port, "POST", "/finetune", b"{}", "application/json")
+        assert status == 202, job
+        pid_file = Path(job["dir"]) / "trainer.pid"
+        assert within(30, pid_file.exists) is not None, "the stand-in trainer did not start"
+        time.sleep(0.2)
+        pid = int(pid_file.read_text())
+
+        def alive() -> bool:
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                return False
+            # A zombie has died; only its parent has not looked yet.
+            return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] != "Z"
+
+        assert alive()
+        assert a.proc is not None
+        a.proc.kill()
+        a.proc.wait(timeout=10)
+        gone = within(5, lambda: not alive())
+        assert gone is not None, f"the trainer (pid {pid}) outlived its replica, killed with SIGKILL"
+        # The job's lock went with the replica's connection: another replica starts one now.
+        status, other, _ = call(b.port, "POST", "/finetune", b"{}", "application/json")
+        assert status == 202, other
+        print(f"fleet: a replica killed mid-job; its trainer gone {gone:.2f} s later, and b started the next job at once")
+    finally:
+        a.trainer.write_text(wrapper)
+    assert within(60, lambda: call(b.port, "GET", "/finetune")[1]["state"] != "running") is not None
+    a.start()
+    assert within(120, a.ready) is not None, "the killed replica did not come back"
+    status, listed, _ = call(fleet.balancer, "GET", "/captures")
+    for s in listed["samples"]:
+        assert call(fleet.balancer, "DELETE", f"/captures/{s['id']}")[0] == 204
+
+
+def test_a_wrong_password_or_a_missing_database_says_what_postgresql_said_and_what_to_fix(zsg, tmp_path) -> None:
+    trainer = tmp_path / "no-trainer"
+    db = Postgres(password="right-one")
+    db.start()
+    try:
+        cases = {
+            "wrong password": (db.url.replace("right-one", "wrong-one"), ["password authentication failed", "28P01", "ZSG_DATABASE_URL"]),
+            "missing database": (db.url.replace("/postgres", "/no_such_db"), ["does not exist", "3D000", "createdb"]),
+            "missing role": (db.url.replace("zsg:right-one", "nobody:right-one"), ['password authentication failed for user "nobody"', "createuser"]),
+        }
+        for case, (url, said) in cases.items():
+            r = Replica(zsg, case.replace(" ", "-"), tmp_path, url, trainer)
+            r.tmp.mkdir()
+            r.start()
+            try:
+                assert within(120, r.warmed) is not None, f"{case}: the replica did not start"
+                body: dict = {}
+
+                def refused(r: Replica = r) -> bool:
+                    nonlocal body
+                    status, body, _ = call(r.port, "GET", "/readyz")
+                    return status == 503 and body.get("store", {}).get("state") == "misconfigured"
+
+                assert within(20, refused) is not None, f"{case}: {body}"
+                assert all(s in body["store"]["error"] for s in said), f"{case}: {body}"
+                assert "db error" not in body["error"] and "a bug" not in body["error"], f"{case}: {body}"
+                status, cap, _ = teach(r.port)
+                assert (status, cap["error_type"]) == (503, "store_unavailable") and all(s in cap["error"] for s in said), f"{case}: {cap}"
+                print(f"fleet: {case}: /readyz says {body['store']['error'][:160]}")
+            finally:
+                r.stop()
+            log = r.tmp.with_suffix(".log").read_text()
+            assert log.count("turns this replica away") == 1, f"{case}: the refusal is said once, not at every retry:\n{log[-2000:]}"
+    finally:
+        db.remove()
+
+
 @dataclass
 class Load:
     """Groundings through the balancer at a steady rate until stopped."""
@@ -340,6 +426,7 @@ def test_the_database_stopped_under_load_fails_no_grounding_refuses_teaching_cle
     assert within(60, late.warmed) is not None, "the late replica did not start"
     status, body, _ = call(late.port, "GET", "/readyz")
     assert (status, body["error_type"]) == (503, "not_ready") and "caught up" in body["error"], body
+    assert body["store"]["state"] in ("unreachable", "catching_up") and not body["store"]["caught_up"], body
     fleet.db.start()
     restarted = time.monotonic()
     back = within(30, lambda: teach(fleet.balancer)[0] == 201)

@@ -36,7 +36,7 @@ pub(super) fn decode(f: &Frame, st: &Settings, max_pixels: u64) -> Result<Decode
             if st.channel_order == ChannelOrder::Bgr {
                 pixels.chunks_exact_mut(3).for_each(|p| p.swap(0, 2));
             }
-            RgbFrame { width: f.width as u32, height: f.height as u32, pixels, orientation: 1 }
+            RgbFrame { width: f.width as u32, height: f.height as u32, pixels, orientation: 1, transparent: false }
         }
         _ => input::image::decode_rgb(&f.rgb, max_pixels)?,
     };

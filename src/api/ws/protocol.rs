@@ -233,6 +233,9 @@ pub(crate) enum Control {
         /// Send the best box's PLY after each result.
         #[serde(default)]
         clouds: Option<bool>,
+        /// Give each box with a cloud its mask (COCO run-length) in the results.
+        #[serde(default)]
+        mask: Option<bool>,
         /// The channel order of raw frames (encoded ones are read as their files say).
         #[serde(default)]
         channel_order: Option<ChannelOrder>,
@@ -297,6 +300,8 @@ pub(crate) enum Event {
         depth_scale: f32,
         /// Clouds on.
         clouds: bool,
+        /// Masks on.
+        mask: bool,
         /// The channel order raw frames are read in.
         channel_order: ChannelOrder,
     },

@@ -42,6 +42,8 @@ pub(super) struct Settings {
     pub(super) depth_scale: Option<f32>,
     /// Whether the best box's PLY follows each result.
     pub(super) clouds: bool,
+    /// Whether each box with a cloud carries its mask.
+    pub(super) mask: bool,
     /// The channel order of raw frames.
     pub(super) channel_order: ChannelOrder,
     /// Said on every result while the intrinsics come from a camera_info whose distortion is
@@ -62,6 +64,7 @@ impl Default for Settings {
             intrinsics: None,
             depth_scale: None,
             clouds: false,
+            mask: false,
             channel_order: ChannelOrder::Rgb,
             distortion_warning: None,
         }
@@ -187,6 +190,7 @@ pub(super) async fn apply(slot: &Mutex<Slot>, c: Control, thresholds: Thresholds
             intrinsics_for: st.intrinsics.and_then(|g| g.size).map(|(w, h)| [w, h]),
             depth_scale: st.depth_scale.unwrap_or(input::depth::DEFAULT_DEPTH_SCALE),
             clouds: st.clouds,
+            mask: st.mask,
             channel_order: st.channel_order,
         }),
         Err(e) => error_event(&e, None),
@@ -204,7 +208,7 @@ pub(super) fn update(s: &mut Slot, c: Control, calibrated: bool, limits: &Limits
             }
         }
         Control::Capture { .. } => return Err(ApiError::OutOfTurn("a capture changes no settings; the session records it".into())),
-        Control::Config { query, mode, top_k, min_score, min_confidence, clahe, frames, intrinsics, camera_info, depth_scale, clouds, channel_order } => {
+        Control::Config { query, mode, top_k, min_score, min_confidence, clahe, frames, intrinsics, camera_info, depth_scale, clouds, mask, channel_order } => {
             if let Some(q) = &query {
                 check::query(q, limits)?;
             }
@@ -235,6 +239,7 @@ pub(super) fn update(s: &mut Slot, c: Control, calibrated: bool, limits: &Limits
             st.clahe = clahe.or(st.clahe);
             st.frames = frames.or(st.frames);
             st.clouds = clouds.unwrap_or(st.clouds);
+            st.mask = mask.unwrap_or(st.mask);
             st.channel_order = channel_order.unwrap_or(st.channel_order);
             // A change of mode: the frame waiting in continuous mode is not grounded (it stays
             // the one a query grounds) and counts as skipped. The same mode again changes nothing.
@@ -300,7 +305,8 @@ async fn ground(app: &AppState, frame: Frame, arrived: Instant, skipped: u64, st
             return false;
         }
     };
-    let options = Options { top_k: st.top_k, min_score: st.min_score, min_confidence: st.min_confidence, clahe: st.clahe, frames: st.frames };
+    let options = Options { top_k: st.top_k, min_score: st.min_score, min_confidence: st.min_confidence, clahe: st.clahe, frames: st.frames, mask: st.mask };
+    warnings.extend(input::decoded_warnings(&rgb, depth.is_some() && st.intrinsics.is_none()));
     let query = st.query.clone().unwrap_or_default();
     let grounded = app.grounder.ground(Request { frame: rgb, depth, query, options, start: arrived }).await;
     drop(held);

@@ -186,6 +186,7 @@ class Client(_Base):
         clahe: bool | None = None,
         channel_order: ChannelOrder | None = None,
         frames: str | None = None,
+        mask: bool | None = None,
     ) -> Answer | list[Answer]:
         """The answer to a phrase (or, for a list of phrases, one answer each, the frame read once).
 
@@ -193,8 +194,11 @@ class Client(_Base):
         'bgr' then required); `depth`: a path, bytes, a `uint16` array (millimetres, or
         `depth_scale` units per metre) or a float array (metres); `frames`: 'photo' for a
         camera's frames (the photograph route answers whatever the bundle's gate thinks), 'render'
-        or 'auto' (the server's setting when left out)."""
-        data, files = _form(image, query, depth, intrinsics, camera_info, depth_scale, channel_order, top_k=top_k, min_score=min_score, min_confidence=min_confidence, clahe=clahe, frames=frames)
+        or 'auto' (the server's setting when left out); `mask`: with depth, each box with a cloud
+        gets its mask (`box.mask.array()`, an H×W bool array)."""
+        data, files = _form(
+            image, query, depth, intrinsics, camera_info, depth_scale, channel_order, top_k=top_k, min_score=min_score, min_confidence=min_confidence, clahe=clahe, frames=frames, mask=mask
+        )
         return _answer(self._send(Request("POST", "/ground", data=data, files=files)).json())
 
     def ground_with_cloud(self, image: Image, query: str, depth: Image, **options: Any) -> tuple[Answer, tuple[np.ndarray, np.ndarray] | None]:

@@ -7,15 +7,17 @@ phrase asked meanwhile still has a frame to ground."""
 
 from __future__ import annotations
 
+import inspect
 import json
 import logging
 import threading
 import time
+import traceback
 from collections import deque
 from collections.abc import Callable
 from typing import Any
 
-from websockets.exceptions import InvalidStatus
+from websockets.exceptions import ConnectionClosedOK, InvalidStatus
 from websockets.sync.client import ClientConnection, connect
 
 from . import ply
@@ -44,15 +46,27 @@ class Pending:
         self._done.set()
 
 
-# Called with every result, and the phrase it answers (None for a continuous-mode result that
-# no phrase waited for). It runs on the stream's reader thread: hand long work elsewhere.
-OnResult = Callable[[Result, Pending | None], None]
-# Called with a level ("debug", "info", "warn") and a sentence.
+# Called with every result (`on_result(result)`), or with the result and the phrase it answers
+# (`on_result(result, pending)`; None for a continuous-mode result no phrase waited for): the
+# callback's own parameters say which. It runs on the stream's reader thread: hand long work
+# elsewhere. What it raises is logged with its traceback; the stream and the phrase go on.
+OnResult = Callable[[Result], None] | Callable[[Result, Pending | None], None]
+# Called with a level ("debug", "info", "warn", "error") and a sentence.
 Log = Callable[[str, str], None]
 
 
 def _log_to_logging(level: str, text: str) -> None:
-    _LOGGER.log({"debug": logging.DEBUG, "info": logging.INFO}.get(level, logging.WARNING), text)
+    _LOGGER.log({"debug": logging.DEBUG, "info": logging.INFO, "error": logging.ERROR}.get(level, logging.WARNING), text)
+
+
+def _takes_two(on_result: Callable[..., None]) -> bool:
+    """Whether the callback takes the phrase too (two positional parameters, or any number)."""
+    try:
+        params = inspect.signature(on_result).parameters.values()
+    except (TypeError, ValueError):  # a builtin without a signature: the documented two
+        return True
+    positional = [p for p in params if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    return any(p.kind == p.VAR_POSITIONAL for p in params) or len(positional) >= 2
 
 
 class Live:
@@ -76,6 +90,7 @@ class Live:
         self.url, self.headers = url, headers
         self.settings = {k: v for k, v in settings.items() if v is not None}
         self.on_result, self.log, self.timeout = on_result, log or _log_to_logging, timeout
+        self._with_pending = _takes_two(on_result)
         self.backoff, self.max_backoff, self.max_waiting = backoff, max_backoff, max_waiting
         self.model: str | None = None  # the served bundle, as the server's hello names it
         self.config: dict[str, Any] = {}  # the settings in force, as the server last echoed them
@@ -109,7 +124,7 @@ class Live:
             if frame_id is None:
                 frame_id = self._next_id
             self._next_id = frame_id + 1
-        message = frame_message(frame_id, frame, timestamp_us)
+        message = frame_message(frame_id, frame, timestamp_us, self.settings.get("channel_order"))
         with self._cv:
             self._frame = message
             self._cv.notify_all()
@@ -192,8 +207,15 @@ class Live:
                 if self._frame is None and self._last_sent is not None:
                     self._frame = self._last_sent
                 self._cv.notify_all()
+            idled = False
             try:
                 self._read(ws)
+            except ConnectionClosedOK as e:
+                # The server closes a stream that sent nothing for a while (its slot is for those
+                # who send): not a fault; it is opened again when there is something to send.
+                idled = e.rcvd is not None and e.rcvd.reason == "idle timeout"
+                if not idled and not self._stopped:
+                    self.log("warn", f"zsg-serve at {self.url} closed the stream ({e}); reconnecting")
             except Exception as e:  # a lost connection is reopened whatever broke it
                 if not self._stopped:
                     self.log("warn", f"lost the stream to zsg-serve at {self.url} ({e or type(e).__name__}); reconnecting")
@@ -204,6 +226,10 @@ class Live:
                     self._queue.appendleft(self._inflight)
                     self._inflight = None
             ws.close()
+            if idled:
+                self.log("debug", "zsg-serve closed the idle stream; it reopens with the next frame or phrase")
+                with self._cv:
+                    self._cv.wait_for(lambda: self._stopped or self._frame is not None or bool(self._queue) or bool(self._controls))
 
     def _read(self, ws: ClientConnection) -> None:
         waiting: Result | None = None  # a result whose PLY comes next
@@ -238,9 +264,16 @@ class Live:
                 self._cv.notify_all()
             else:
                 pending = None
-        self.on_result(result, pending)
-        if pending is not None:
-            pending._finish(result)
+        try:
+            if self._with_pending:
+                self.on_result(result, pending)  # type: ignore[call-arg]
+            else:
+                self.on_result(result)  # type: ignore[call-arg]
+        except Exception:  # the caller's bug is the caller's: said, and the stream goes on
+            self.log("error", f"on_result raised (the stream goes on):\n{traceback.format_exc()}")
+        finally:
+            if pending is not None:
+                pending._finish(result)
 
     def _error(self, m: dict[str, Any]) -> None:
         err = error(0, m.get("error_type", "error"), m.get("error", ""))
@@ -274,7 +307,9 @@ class Live:
                     self._last_sent, self._frame = self._frame, None
                 if self._queue and self._inflight is None:
                     pending = self._inflight = self._queue.popleft()
-                    pending.sent_at = time.monotonic()
+                    # Its deadline runs from its first sending: asking it again after a reconnect
+                    # does not give it more time.
+                    pending.sent_at = pending.sent_at or time.monotonic()
                     if pending.top_k != self._top_k:
                         out.append(json.dumps({"type": "config", "top_k": pending.top_k}))
                         self._top_k = pending.top_k

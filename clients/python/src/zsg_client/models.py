@@ -11,6 +11,8 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
+import numpy as np
+
 T = TypeVar("T")
 
 
@@ -109,6 +111,37 @@ class ObjectBox:
 
 
 @dataclass(frozen=True)
+class Rle:
+    """A mask in COCO's compressed run-length encoding (`pycocotools.mask.decode` reads it as it is)."""
+
+    size: list[int]  # height, width
+    counts: str
+
+    def array(self) -> np.ndarray:
+        """The mask as an H×W NumPy bool array."""
+        h, w = self.size
+        runs, x, shift, more = [], 0, 0, False
+        for ch in self.counts.encode():
+            c = ch - 48
+            x |= (c & 0x1F) << shift
+            shift += 5
+            more = bool(c & 0x20)
+            if not more:
+                if c & 0x10:
+                    x |= -1 << shift
+                runs.append(x + runs[-2] if len(runs) > 2 else x)
+                x, shift = 0, 0
+        flat = np.zeros(h * w, bool)
+        at = 0
+        for i, n in enumerate(runs):
+            if i % 2:
+                flat[at : at + n] = True
+            at += n
+        # The runs go down each column in turn.
+        return flat.reshape(w, h).T
+
+
+@dataclass(frozen=True)
 class Box:
     """A box of the answer, in the uploaded image's pixels."""
 
@@ -121,6 +154,8 @@ class Box:
     objects: list[ObjectBox] = field(default_factory=list)
     cloud: Cloud | None = None
     cloud_error: str | None = None
+    # With `mask=True` and a cloud: the pixels the object's cloud was cut from (`mask.array()`).
+    mask: Rle | None = None
 
     @property
     def xyxy(self) -> tuple[float, float, float, float]:
@@ -217,6 +252,7 @@ SCHEMAS: dict[type, str] = {
     SupportPlane: "SupportPlaneOut",
     Cloud: "CloudOut",
     ObjectBox: "ObjectBox",
+    Rle: "Rle",
     Box: "BoxOut",
     Answer: "GroundResponse",
     CapturedSample: "CapturedSample",

@@ -67,7 +67,7 @@ class StreamError:
 
 
 Event = Result | Notice | StreamError
-# A frame: an RGB uint8 array (sent raw, in the stream's channel order), encoded bytes (JPEG or
+# A frame: a uint8 array (sent raw, in the stream's `channel_order`, which must be said), encoded bytes (JPEG or
 # PNG), or either with its depth (a uint16 array or 16-bit PNG bytes).
 Frame = np.ndarray | bytes | tuple[np.ndarray | bytes, np.ndarray | bytes]
 
@@ -81,12 +81,15 @@ def encode_frame(frame_id: int, rgb: bytes, rgb_code: int, depth: bytes, depth_c
     return header + rgb + depth
 
 
-def frame_message(frame_id: int, frame: Frame, timestamp_us: int | None = None) -> bytes:
+def frame_message(frame_id: int, frame: Frame, timestamp_us: int | None = None, channel_order: str | None = None) -> bytes:
     """The message of one frame, its encodings read off what it is (depth goes raw beside a raw
-    frame of its own size, as a 16-bit PNG otherwise)."""
+    frame of its own size, as a 16-bit PNG otherwise). An array goes raw, in the stream's
+    `channel_order` setting, which must be said (as `Client.ground` asks of an array)."""
     rgb, depth = frame if isinstance(frame, tuple) else (frame, None)
     w = h = 0
     if isinstance(rgb, np.ndarray):
+        if channel_order not in ("rgb", "bgr"):
+            raise ValueError("say which channel order the stream's arrays hold: open it with channel_order='rgb', or 'bgr' for OpenCV's")
         h, w = rgb.shape[:2]
         rgb_code, rgb_bytes = 2, np.ascontiguousarray(rgb, dtype=np.uint8).tobytes()
     else:
@@ -181,6 +184,7 @@ class Stream:
         done = threading.Event()
         lost = threading.Event()
         last_id = -1
+        refused: list[Exception] = []  # a frame that cannot be sent as given: raised to the caller
 
         def sender() -> None:
             nonlocal last_id
@@ -189,8 +193,13 @@ class Stream:
                     while lost.is_set() and not done.is_set():
                         time.sleep(0.01)
                     try:
+                        message = frame_message(i, f, channel_order=self.settings.get("channel_order"))
+                    except (ValueError, TypeError) as e:
+                        refused.append(e)
+                        return
+                    try:
                         assert self.ws is not None
-                        self.ws.send(frame_message(i, f))
+                        self.ws.send(message)
                         last_id = i
                     except ConnectionClosed:
                         lost.set()
@@ -202,6 +211,8 @@ class Stream:
         expect_ply: Result | None = None
         quiet_since: float | None = None
         while True:
+            if refused:
+                raise refused[0]
             try:
                 msg = self.ws.recv(timeout=0.25)
             except TimeoutError:

@@ -101,7 +101,7 @@ class Bridge:
         self.rgb_encoding = rospy.get_param("~rgb_encoding", "raw")
         if self.rgb_encoding not in ("raw", "jpeg", "png"):
             raise ValueError(f"~rgb_encoding must be raw, jpeg or png, not {self.rgb_encoding!r}")
-        settings: dict[str, object] = {"mode": self.mode, "top_k": self.top_k, "min_score": float(rospy.get_param("~min_score", 0.0))}
+        settings: dict[str, object] = {"mode": self.mode, "channel_order": "rgb", "top_k": self.top_k, "min_score": float(rospy.get_param("~min_score", 0.0))}
         settings["clouds"] = self.use_depth and bool(rospy.get_param("~clouds", True))
         if self.use_depth:
             settings["depth_scale"] = 1000.0  # ros.depth_units sends millimetres

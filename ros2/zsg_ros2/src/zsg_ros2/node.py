@@ -22,6 +22,7 @@ import threading
 import time
 from collections import OrderedDict
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -43,21 +44,55 @@ from .pairing import Pairing
 # Frames kept to publish their answers with their own headers: a few seconds at 30 Hz.
 KEEP_FRAMES = 90
 
-PARAMETERS: dict[str, object] = {
-    "server": "http://127.0.0.1:8080",  # zsg-serve's address (http(s):// or ws(s)://…/ws)
-    "api_key": "",  # the grounding key (ZSG_API_KEY), when the server asks for one
-    "mode": "on_query",  # or "continuous": every frame grounded with the last caption
-    "top_k": 1,
-    "min_confidence": -1.0,  # below 0: the bundle's own threshold
-    "clouds": True,
-    "use_depth": True,
-    "compressed": False,
-    "slop": 0.05,  # seconds between image, depth and camera info stamps in one set
-    "sensor_qos": "best_effort",  # camera topics, as ROS 2's sensor-data profile
-    "result_qos": "reliable",  # captions, answers and the service
-    "frame_id": "",  # replaces the frame id of everything published ("" keeps the image's)
-    "timeout": 10.0,  # seconds before a phrase with no answer fails
+# Each parameter's default and what it is for (`zsg-ros2 --help` prints them).
+PARAMETERS: dict[str, tuple[object, str]] = {
+    "server": ("http://127.0.0.1:8080", "zsg-serve's address (http(s):// or ws(s)://…/ws)"),
+    "api_key": ("", "the grounding key (ZSG_API_KEY), when the server asks for one"),
+    "mode": ("on_query", "or continuous: every frame grounded with the last caption"),
+    "top_k": (1, "boxes per answer"),
+    "min_confidence": (-1.0, "below 0: the bundle's own threshold"),
+    "clouds": (True, "publish the object's cloud, pose and extent (with depth)"),
+    "use_depth": (True, "pair images with depth and camera info; false for a colour-only camera"),
+    "compressed": (False, "subscribe to image/compressed (JPEG or PNG) instead of image"),
+    "slop": (0.05, "seconds between image, depth and camera info stamps in one set"),
+    "sensor_qos": ("best_effort", "camera topics, as ROS 2's sensor-data profile (or reliable)"),
+    "result_qos": ("reliable", "captions, answers and the service (or best_effort)"),
+    "frame_id": ("", "replaces the frame id of everything published (empty keeps the image's)"),
+    "timeout": (10.0, "seconds before a phrase with no answer fails"),
+    "receive_buffer_mib": (4, "the DDS socket receive buffer asked for (Cyclone's default drops 640×480 frame sets with 32FC1 depth, about 2 MiB each)"),
 }
+DEFAULTS = {k: v for k, (v, _) in PARAMETERS.items()}
+# Images without a depth frame for this long: the camera has none (or it is not remapped), and
+# the colour images are grounded alone.
+DEPTH_GRACE_S = 2.0
+
+
+def usage() -> str:
+    """`zsg-ros2 --help`: how to run it, and every parameter with its default."""
+    lines = ["usage: zsg-ros2 [--ros-args [-r FROM:=TO ...] [-p NAME:=VALUE ...]]", "", "parameters (-p NAME:=VALUE):"]
+    lines += [f"  {k:20s} {v!r:28s} {why}" for k, (v, why) in PARAMETERS.items()]
+    lines += ["", "topics: image (or image/compressed), depth, camera_info, ~/caption in; ~/detections, ~/found, ~/cloud, ~/pose, ~/extent out; service ~/ground"]
+    return "\n".join(lines)
+
+
+def receive_buffer(mib: int, log: Any) -> None:
+    """Asks Cyclone DDS for a socket receive buffer of `mib` MiB (its default, 1 MiB, drops large
+    depth frames, and the answers go stale), unless CYCLONEDDS_URI configures Cyclone already;
+    says so when the OS caps buffers below it (net.core.rmem_max)."""
+    if os.environ.get("CYCLONEDDS_URI"):
+        log("info", f"CYCLONEDDS_URI is set: its SocketReceiveBufferSize applies (this node would ask for {mib} MiB)")
+        return
+    os.environ["CYCLONEDDS_URI"] = f'<CycloneDDS><Domain Id="any"><Internal><SocketReceiveBufferSize min="default" max="{mib}MiB"/></Internal></Domain></CycloneDDS>'
+    try:
+        cap = int(Path("/proc/sys/net/core/rmem_max").read_text())
+    except (OSError, ValueError):
+        return
+    if cap < mib << 20:
+        log(
+            "warn",
+            f"the OS caps socket receive buffers at {cap / (1 << 20):.2f} MiB (net.core.rmem_max), below the {mib} MiB this node asks for: large frames (32FC1 depth) will be dropped and answers go stale; raise it with sudo sysctl -w net.core.rmem_max={mib << 20}",
+        )
+
 
 # DDS QoS policy ids (DDS 1.4, table 2.2.3) named in the log when a peer's QoS does not match.
 POLICY_NAMES = {2: "durability", 4: "deadline", 5: "latency budget", 6: "ownership", 8: "liveliness", 11: "reliability", 12: "destination order", 13: "history", 23: "data representation"}
@@ -85,23 +120,28 @@ class Node:
     """The node's state: parameters, the DDS entities, the stream, the frames sent."""
 
     def __init__(self, args: names.RosArgs, log_stream: Any = sys.stderr) -> None:
-        unknown = set(args.params) - set(PARAMETERS)
+        unknown = set(args.params) - set(DEFAULTS)
         if unknown:
-            raise names.ArgumentError(f"unknown parameter(s) {', '.join(sorted(unknown))}: this node takes {', '.join(PARAMETERS)}")
+            raise names.ArgumentError(f"unknown parameter(s) {', '.join(sorted(unknown))}: this node takes {', '.join(DEFAULTS)} (zsg-ros2 --help says what each is)")
         self.args, self.log_stream = args, log_stream
-        self.p = {**PARAMETERS, **args.params}
+        self.p = {**DEFAULTS, **args.params}
         for key in ("sensor_qos", "result_qos"):
             if self.p[key] not in ("best_effort", "reliable"):
                 raise names.ArgumentError(f"-p {key} takes best_effort or reliable, not {self.p[key]!r}")
         if self.p["mode"] not in ("on_query", "continuous"):
             raise names.ArgumentError(f"-p mode takes on_query or continuous, not {self.p['mode']!r}")
         self.name = names.resolve("~", args.namespace, args.node).rstrip("/") or "/"
+        receive_buffer(int(self.p["receive_buffer_mib"]), self.log)
         self.dp = DomainParticipant(int(os.environ.get("ROS_DOMAIN_ID", "0")))
         self.lock = threading.Lock()
         self.frames: OrderedDict[int, Sent] = OrderedDict()
         self.next_id = 0
         self.intrinsics: dict[str, float] | None = None
         self.pairing = Pairing(float(self.p["slop"]))
+        # When a depth frame last came, and when images began coming without one.
+        self.depth_at: float | None = None
+        self.alone_since: float | None = None
+        self.said_alone = False
         self.topics: dict[str, Topic] = {}
         result_qos, sensor_qos = str(self.p["result_qos"]), str(self.p["sensor_qos"])
         self.rosout = self._writer(
@@ -116,7 +156,7 @@ class Node:
             "pose": self._writer("~/pose", "geometry_msgs/PoseStamped", qos(result_qos, 10)),
             "extent": self._writer("~/extent", "geometry_msgs/Vector3Stamped", qos(result_qos, 10)),
         }
-        settings: dict[str, Any] = {"mode": self.p["mode"], "top_k": int(self.p["top_k"]), "clouds": bool(self.p["use_depth"] and self.p["clouds"])}
+        settings: dict[str, Any] = {"mode": self.p["mode"], "channel_order": "rgb", "top_k": int(self.p["top_k"]), "clouds": bool(self.p["use_depth"] and self.p["clouds"])}
         if self.p["use_depth"]:
             settings["depth_scale"] = 1000.0  # ros.depth_units sends millimetres
         if float(self.p["min_confidence"]) >= 0:
@@ -209,9 +249,24 @@ class Node:
     # ------------------------------------------------------------------ frames in
 
     def on_part(self, kind: str, msg: Any) -> None:
+        now = time.monotonic()
+        if kind == "depth":
+            self.depth_at, self.alone_since = now, None
         paired = self.pairing.add(kind, stamp_ns(msg.header), msg)
         if paired is not None:
             self.on_frame(*paired)
+        elif kind == "image" and (self.depth_at is None or now - self.depth_at > DEPTH_GRACE_S):
+            # Images without depth: after a grace, grounded alone (answers without clouds), and said.
+            self.alone_since = self.alone_since or now
+            if now - self.alone_since >= DEPTH_GRACE_S:
+                if not self.said_alone:
+                    self.said_alone = True
+                    depth, info = names.remapped("depth", self.args), names.remapped("camera_info", self.args)
+                    self.log(
+                        "warn",
+                        f"images arrive but nothing has come on {depth} for {DEPTH_GRACE_S:g} s: grounding the colour images alone (no clouds) until it does; for a camera without depth run with -p use_depth:=false (or remap depth and {info})",
+                    )
+                self.on_frame(msg, None, None)
 
     def on_frame(self, image: Any, depth: Any | None, info: Any | None) -> None:
         if info is not None:
@@ -310,6 +365,10 @@ class Node:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    before_ros_args = argv[: argv.index("--ros-args")] if "--ros-args" in argv else argv
+    if "-h" in before_ros_args or "--help" in before_ros_args:
+        print(usage())
+        return 0
     try:
         node = Node(names.parse(argv, "zsg"))
     except names.ArgumentError as e:
