@@ -46,12 +46,13 @@ const SAME_OBJECT_IOU: f32 = 0.6;
 /// those a place word chooses from.
 const PLACE_SHARE: f32 = 0.4;
 /// A colour word rules a candidate out when its share of the colour is under this part of the
-/// most coloured candidate's: measured against the candidates' own colours, because a fixed
-/// palette misnames photographs' shaded and lit pixels too often to rule on its own.
-const COLOUR_RIVAL_SHARE: f32 = 0.5;
+/// most coloured candidate's: measured against the candidates' own colours, and only where the
+/// two differ by far, because the palette misnames photographs' shaded and lit pixels often
+/// enough (a black lens cap's pixels mostly grey) that a nearer call loses right answers.
+const COLOUR_RIVAL_SHARE: f32 = 0.1;
 /// The least share of the colour the most coloured candidate needs before the colour word rules
-/// any other out (below it no candidate shows the colour, and none is told apart by it).
-const COLOUR_EVIDENCE: f32 = 0.2;
+/// any other out (below it the colour is not clearly anywhere, and no candidate is ruled out).
+const COLOUR_EVIDENCE: f32 = 0.5;
 /// The features a confidence is computed from, by name (the manifest's weights use these names).
 pub const FEATURES: &[&str] = &[
     "score",

@@ -312,6 +312,7 @@ def test_a_replica_killed_mid_job_takes_its_trainer_with_it_and_the_fleet_can_st
         assert a.proc is not None
         a.proc.kill()
         a.proc.wait(timeout=10)
+        a.trainer.write_text(wrapper)  # the next job trains as long as usual
         gone = within(5, lambda: not alive())
         assert gone is not None, f"the trainer (pid {pid}) outlived its replica, killed with SIGKILL"
         # The job's lock went with the replica's connection: another replica starts one now.
