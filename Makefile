@@ -259,7 +259,8 @@ bench: build ort trunk classifier fixture
 	cargo bench --locked
 
 # zsg-serve beside the FastAPI + OpenCV + onnxruntime service a user would write (tools/peer),
-# in alternating rounds: `make bench-peer` (ZSG_BENCH_ARGS="--instances 2 --threads 1" to vary ours).
+# in alternating rounds: `make bench-peer` (ZSG_BENCH_ARGS="--instances 1" to vary ours, ZSG_BENCH_PEER_ARGS the
+# peer's layout, ZSG_BENCH_PHOTOS=tests/data/real_photos/val for photographs).
 PEER_LOCK := tools/peer/requirements.txt
 PEER_VENV := $(CACHE)/venv-peer-$(shell sha256sum $(PEER_LOCK) | cut -c1-16)
 $(PEER_VENV)/.ok: | $(PEER_LOCK)

@@ -160,8 +160,11 @@ pub struct ServeArgs {
     /// Model and runtime.
     #[command(flatten)]
     pub model: ModelArgs,
-    /// Most requests per inference batch.
-    #[arg(long, env = "ZSG_MAX_BATCH", default_value_t = 4)]
+    /// Most requests per inference batch (default 1: on a CPU a batch of frames through a
+    /// convolutional network runs no faster than the frames one by one, holds all their
+    /// activations at once, and every frame in it waits for the whole batch; each instance
+    /// already runs its own request beside the others).
+    #[arg(long, env = "ZSG_MAX_BATCH", default_value_t = 1)]
     pub max_batch: usize,
     /// Longest a batch that already has company waits to fill, in microseconds (a lone request
     /// starts at once; under load batches form from what arrived while the previous one ran).

@@ -8,7 +8,11 @@ With `--fleet N` it runs only a fleet: N streams at 30 fps with depth and clouds
 the farthest from their mean, the slowest, and the peak RSS against the idle one (the fleet's
 share per stream).
 
-Usage: python tools/bench_stream.py --bundle DIR [--seconds 10] [--rounds 3] [--soak 300] [--fleet 16 --fleet-seconds 300]
+With `--baseline PATH` (another build of zsg, e.g. the commit before's) it runs only the
+comparison of the two: one stream fed faster than it is answered on each server in alternating
+rounds, results/s medians and their ratio.
+
+Usage: python tools/bench_stream.py --bundle DIR [--seconds 10] [--rounds 3] [--soak 300] [--fleet 16 --fleet-seconds 300] [--baseline PATH]
 """
 
 from __future__ import annotations
@@ -27,6 +31,33 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "examples"))
 import stream_client  # noqa: E402
+
+
+def serve(zsg: Path, bundle: Path) -> tuple[subprocess.Popen, str]:
+    """`zsg serve` on a free port, ready: the process and its address."""
+    p = subprocess.Popen([str(zsg), "serve", "--port", "0", "--model", str(bundle)], stdout=subprocess.PIPE, text=True)
+    addr = p.stdout.readline().split("http://")[1].split()[0]
+    while p.stdout.readline().strip() != "ready":
+        pass
+    return p, addr
+
+
+def compare(url: str, baseline: Path, bundle: Path, data: Path, rounds: int, seconds: float, fps: float) -> None:
+    """One stream fed at `fps` on this build's server and on `baseline`'s, alternating rounds."""
+    q, addr = serve(baseline, bundle)
+    theirs = f"ws://{addr}/ws"
+    ours_rates, their_rates, ratios = [], [], []
+    for _ in range(rounds):
+        x = asyncio.run(streams(url, data, 1, seconds, False, depth=False, fps=fps))[0]["result_rate_hz"]
+        y = asyncio.run(streams(theirs, data, 1, seconds, False, depth=False, fps=fps))[0]["result_rate_hz"]
+        ours_rates.append(x)
+        their_rates.append(y)
+        ratios.append(x / y)
+    print(
+        f"one {fps:.0f} fps stream: this build {statistics.median(ours_rates):.1f} results/s, {baseline} {statistics.median(their_rates):.1f}: ratio {statistics.median(ratios):.3f} (median of {rounds} alternating rounds; each {', '.join(f'{r:.3f}' for r in ratios)})"
+    )
+    q.terminate()
+    q.wait(timeout=10)
 
 
 def rss_kib(pid: int) -> int:
@@ -120,15 +151,18 @@ def main() -> None:
     ap.add_argument("--compare-fps", type=float, default=120.0, help="the compared stream's input rate: above what the server answers, so its result rate is the server's")
     ap.add_argument("--fleet", type=int, default=0, help="run only a fleet of this many streams with clouds")
     ap.add_argument("--fleet-seconds", type=float, default=300.0)
+    ap.add_argument("--baseline", type=Path, help="another zsg binary to compare this build's stream rate with, in alternating rounds")
     a = ap.parse_args()
     zsg = ROOT / "target" / "release" / "zsg"
     data = Path(tempfile.mkdtemp()) / "frames"
     subprocess.run([str(zsg), "synth", "--out", str(data), "--scenes", "30", "--seed", "99"], check=True, capture_output=True)
-    p = subprocess.Popen([str(zsg), "serve", "--port", "0", "--model", str(a.bundle)], stdout=subprocess.PIPE, text=True)
-    addr = p.stdout.readline().split("http://")[1].split()[0]
-    while p.stdout.readline().strip() != "ready":
-        pass
+    p, addr = serve(zsg, a.bundle)
     url = f"ws://{addr}/ws"
+    if a.baseline:
+        compare(url, a.baseline, a.bundle, data, a.rounds, a.seconds, a.compare_fps)
+        p.terminate()
+        p.wait(timeout=10)
+        return
     if a.fleet:
         fleet(url, data, p.pid, a.fleet, a.fleet_seconds)
         p.terminate()

@@ -170,12 +170,13 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
     let (cost, form) = cpu.run_by(deadline, move || (input::decode_cost(&form.image, form.depth.as_deref(), &limits), form)).await.map_err(|e| ApiError::Internal(e.to_string()))?.ok_or_else(late)?;
     let cost = cost?;
     let mut held = app.grounder.reserve_frames(cost.peak, deadline).await?;
-    let (frames, form) = cpu
+    let (frames, form, decode_ms) = cpu
         .run_by(deadline, move || {
+            let began = Instant::now();
             let mut form = form;
             let frames = input::frames(&form.image, form.depth.as_deref(), form.depth_scale, form.intrinsics, &limits);
             (form.image, form.depth) = (Default::default(), None);
-            (frames, form)
+            (frames, form, began.elapsed().as_secs_f64() * 1e3)
         })
         .await
         .map_err(|e| ApiError::Internal(e.to_string()))?
@@ -189,6 +190,7 @@ async fn run(app: &Arc<AppState>, params: GroundParams, headers: &HeaderMap, mul
     let options = Options { top_k: form.top_k, min_score: form.min_score, min_confidence: form.min_confidence, clahe: form.clahe, frames: form.frames, mask: form.mask };
     let mut answers = app.grounder.ground_all(frame, depth, form.queries, options, start).await?;
     drop(held);
+    answers.iter_mut().for_each(|g| g.timing.decode = decode_ms);
     if answers.len() > 1 {
         let answers = answers.iter().map(|g| GroundResponse::from_grounding(g).with_warnings(warnings.clone())).collect();
         return Ok(Reply::Json(GroundReply::Many(GroundAnswers { answers })));

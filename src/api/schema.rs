@@ -123,7 +123,10 @@ pub struct ImageSize {
 /// Where the time went, in milliseconds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Timing {
-    /// Decode, CLAHE, resize, tokenising.
+    /// Decoding the uploaded frames (0 where the frames came decoded).
+    #[serde(default)]
+    pub decode: f64,
+    /// CLAHE, resize, tokenising.
     pub preprocess: f64,
     /// Waiting for the inference worker.
     pub queue: f64,
@@ -241,6 +244,7 @@ impl GroundResponse {
             render_probability: g.render_probability,
             batch_size: g.batch_size,
             timing_ms: Timing {
+                decode: round_ms(t.decode),
                 preprocess: round_ms(t.preprocess),
                 queue: round_ms(t.queue),
                 inference: round_ms(t.inference),

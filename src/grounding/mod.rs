@@ -66,6 +66,8 @@ pub struct Request {
 /// Milliseconds spent in each stage.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StageTimes {
+    /// Decoding the frames (set by callers that decode them: the core is given decoded frames).
+    pub decode: f64,
     /// Image and query preprocessing.
     pub preprocess: f64,
     /// Waiting in the batcher's queue.
@@ -532,6 +534,7 @@ impl Grounder {
             render_probability,
             batch_size: spent.batch_size,
             timing: StageTimes {
+                decode: 0.0,
                 preprocess: spent.preprocess,
                 queue: spent.queue,
                 inference: spent.inference,

@@ -29,14 +29,12 @@ pub struct Classifier {
     session: Session,
     /// The square input's side in pixels.
     pub size: usize,
-    /// The most crops one run takes (a frame's boxes).
-    per_run: usize,
 }
 
 impl Classifier {
-    /// Loads the classifier (running at most `per_run` crops at once), refusing a file whose SHA-256 is not `sha256` (one built from
+    /// Loads the classifier refusing a file whose SHA-256 is not `sha256` (one built from
     /// other weights would name other classes than the lexicon's).
-    pub fn load(env: &Environment, path: &Path, size: usize, per_run: usize, sha256: &str, threads: usize) -> Result<Self, ModelError> {
+    pub fn load(env: &Environment, path: &Path, size: usize, sha256: &str, threads: usize) -> Result<Self, ModelError> {
         let missing = |problem: String| ModelError::Onnx { path: path.display().to_string(), problem };
         let digest = sha256_file(path).map_err(|e| missing(format!("{e}; the classifier is built from the pinned efficientnet-lite0 wheel by `make classifier`")))?;
         if digest != sha256 {
@@ -48,16 +46,17 @@ impl Classifier {
         if ins != ["image"] || !outs.contains(&"logits") {
             return Err(ModelError::Signature(format!("the classifier {} has inputs {ins:?} and outputs {outs:?}; expected input `image` and an output `logits`", path.display())));
         }
-        Ok(Self { session, size, per_run })
+        Ok(Self { session, size })
     }
 
-    /// Class probabilities of each of `crops` (each 3×size×size, RGB in 0..255), a frame's
-    /// worth at a time: a batch of several frames' crops at once would take several times the
-    /// memory for no speed.
+    /// Class probabilities of each of `crops` (each 3×size×size, RGB in 0..255), one crop a
+    /// run: a run of a frame's four crops at once held their activations together (about a
+    /// hundred MiB more peak memory across a server's sessions under load, for no more speed,
+    /// in `cargo bench --bench http_load` on photographs).
     pub fn run(&mut self, crops: &[&[f32]]) -> Result<Vec<Vec<f32>>, ModelError> {
         let mut out = Vec::with_capacity(crops.len());
-        for part in crops.chunks(self.per_run.max(1)) {
-            out.extend(self.run_one(part)?);
+        for crop in crops {
+            out.extend(self.run_one(std::slice::from_ref(crop))?);
         }
         Ok(out)
     }

@@ -91,10 +91,12 @@ pub struct OrtModel {
     /// session shared by every instance of the bundle: it runs only for taught nouns, and each
     /// session of it holds tens of megabytes.
     trunk: Option<Arc<Mutex<Trunk>>>,
-    /// The composed route's ImageNet classifier (bundles whose `composed` names one), shared like
-    /// the trunk: a session of it per instance held its own memory for activations, several
-    /// hundred megabytes more under load for little more speed.
-    classifier: Option<Arc<Mutex<Classifier>>>,
+    /// The composed route's ImageNet classifier (bundles whose `composed` names one), a session
+    /// of its own on this instance's threads like the detector: one session of every core shared
+    /// by the instances ran beside their single-threaded detectors, more threads than cores
+    /// (under load on photographs about 30 % fewer answers a second, `cargo bench --bench
+    /// http_load`), and with one crop a run a session of its own costs little memory.
+    classifier: Option<Classifier>,
 }
 
 /// Images of `side`×`side` (3 planes each) laid out as one batch tensor, refusing one of
@@ -115,8 +117,6 @@ type Registry<T> = Mutex<Vec<(PathBuf, Weak<Mutex<T>>)>>;
 
 /// The trunk sessions loaded.
 static TRUNKS: Registry<Trunk> = Mutex::new(Vec::new());
-/// The classifier sessions loaded.
-static CLASSIFIERS: Registry<Classifier> = Mutex::new(Vec::new());
 
 /// The session of the file at `path` in `registry`, shared with every other instance that
 /// loaded it and still holds it; `load` makes it where none does.
@@ -146,6 +146,11 @@ pub(super) fn open(env: &Environment, path: &Path, threads: usize, spin: bool) -
         // images/s in one run of `tools/bench_ort.py --denormals both`).
         .with_flush_to_zero()
         .map_err(|e| ort_err(e.into()))?
+        // Without memory-pattern planning each run's tensors come from the arena as they are
+        // needed: under load on photographs the same speed and about 80 MiB less peak memory
+        // across the sessions (`cargo bench --bench http_load`, one run each).
+        .with_memory_pattern(false)
+        .map_err(|e| ort_err(e.into()))?
         .commit_from_file(path)
         .map_err(ort_err)
 }
@@ -172,11 +177,7 @@ impl OrtModel {
             None => None,
         };
         let classifier = match manifest.composed.as_ref().and_then(|c| c.classifier.as_ref()) {
-            Some(c) => {
-                let file = path.with_file_name(&c.file);
-                // Every core: the one session serves every instance, one run at a time.
-                Some(shared(&CLASSIFIERS, &file, || Classifier::load(env, &file, c.size, c.boxes, &c.sha256, threads.max(crate::config::cores())))?)
-            }
+            Some(c) => Some(Classifier::load(env, &path.with_file_name(&c.file), c.size, &c.sha256, threads)?),
             None => None,
         };
         let model = Self { session, manifest: manifest.clone(), detector, trunk, classifier };
@@ -232,15 +233,18 @@ impl OrtModel {
     /// network for those that brought a frame.
     pub fn run(&mut self, batch: &BatchInputs) -> Result<Vec<RawOutput>, ModelError> {
         let ms = |t: std::time::Instant| t.elapsed().as_secs_f64() * 1e3;
+        // A part's time is 0 where no item of the batch needed it (its outputs are then none).
+        let timed = |ran: bool, started: std::time::Instant| if ran { ms(started) } else { 0.0 };
         let started = std::time::Instant::now();
-        let mut detections = self.detect(batch)?.into_iter();
-        let detector_ms = ms(started);
+        let detections = self.detect(batch)?;
+        let detector_ms = timed(!detections.is_empty(), started);
         let started = std::time::Instant::now();
-        let mut tokens = self.patch_tokens(batch)?.into_iter();
-        let trunk_ms = ms(started);
+        let tokens = self.patch_tokens(batch)?;
+        let trunk_ms = timed(!tokens.is_empty(), started);
         let started = std::time::Instant::now();
-        let mut classes = self.classify(batch)?.into_iter();
-        let classifier_ms = ms(started);
+        let classes = self.classify(batch)?;
+        let classifier_ms = timed(!classes.is_empty(), started);
+        let (mut detections, mut tokens, mut classes) = (detections.into_iter(), tokens.into_iter(), classes.into_iter());
         let network_start = std::time::Instant::now();
         // Items with an empty image want only the detector or the trunk (a photograph: the
         // gate decides on the detector's maps whether the network runs at all).
@@ -313,10 +317,9 @@ impl OrtModel {
     /// The classifier's probabilities for the crops of the items that brought crops, in one run
     /// (none without a classifier).
     fn classify(&mut self, batch: &BatchInputs) -> Result<Vec<Option<Vec<Vec<f32>>>>, ModelError> {
-        let (Some(classifier), true) = (self.classifier.as_ref(), batch.classifier_crops.iter().any(Option::is_some)) else {
+        let (Some(classifier), true) = (self.classifier.as_mut(), batch.classifier_crops.iter().any(Option::is_some)) else {
             return Ok(Vec::new());
         };
-        let mut classifier = classifier.lock().unwrap_or_else(|e| e.into_inner());
         let per = 3 * classifier.size * classifier.size;
         let crops: Vec<&[f32]> = batch.classifier_crops.iter().flatten().flat_map(|c| c.chunks(per)).collect();
         let mut probs = classifier.run(&crops)?.into_iter();

@@ -25,17 +25,42 @@ fn taps(src: usize, dst: usize) -> Vec<(usize, usize, f32)> {
         .collect()
 }
 
+/// One source row blended across at the output's columns (interleaved RGB, f32).
+fn blend_row(row: &[u8], xs: &[(usize, usize, f32)], out: &mut [f32]) {
+    for (o, &(x0, x1, fx)) in out.chunks_exact_mut(3).zip(xs) {
+        let (a, b) = (&row[x0 * 3..x0 * 3 + 3], &row[x1 * 3..x1 * 3 + 3]);
+        for c in 0..3 {
+            o[c] = a[c] as f32 * (1.0 - fx) + b[c] as f32 * fx;
+        }
+    }
+}
+
 /// Bilinear resize: `emit(channel, output index, value)` for every output value (f32, unrounded).
+/// Separable: each source row is blended across once however many output rows read it, then
+/// the two rows an output row lies between are blended down (the same arithmetic, value for
+/// value, as blending the four neighbours at once).
 #[inline(always)]
 fn resize_each(rgb: &[u8], width: usize, height: usize, out_w: usize, out_h: usize, mut emit: impl FnMut(usize, usize, f32)) {
     let (xs, ys) = (taps(width, out_w), taps(height, out_h));
+    let row = |y: usize| &rgb[y * width * 3..][..width * 3];
+    // The blended rows held: (source row, values) for the top and the bottom of the output row.
+    let (mut top, mut bottom) = ((usize::MAX, vec![0f32; out_w * 3]), (usize::MAX, vec![0f32; out_w * 3]));
     for (oy, &(y0, y1, fy)) in ys.iter().enumerate() {
-        let (r0, r1) = (&rgb[y0 * width * 3..][..width * 3], &rgb[y1 * width * 3..][..width * 3]);
-        for (ox, &(x0, x1, fx)) in xs.iter().enumerate() {
+        if top.0 != y0 {
+            if bottom.0 == y0 {
+                std::mem::swap(&mut top, &mut bottom);
+            } else {
+                blend_row(row(y0), &xs, &mut top.1);
+                top.0 = y0;
+            }
+        }
+        if bottom.0 != y1 {
+            blend_row(row(y1), &xs, &mut bottom.1);
+            bottom.0 = y1;
+        }
+        for (ox, (t, b)) in top.1.chunks_exact(3).zip(bottom.1.chunks_exact(3)).enumerate() {
             for c in 0..3 {
-                let top = r0[x0 * 3 + c] as f32 * (1.0 - fx) + r0[x1 * 3 + c] as f32 * fx;
-                let bottom = r1[x0 * 3 + c] as f32 * (1.0 - fx) + r1[x1 * 3 + c] as f32 * fx;
-                emit(c, oy * out_w + ox, top * (1.0 - fy) + bottom * fy);
+                emit(c, oy * out_w + ox, t[c] * (1.0 - fy) + b[c] * fy);
             }
         }
     }

@@ -298,7 +298,7 @@ async fn ground(app: &AppState, frame: Frame, arrived: Instant, skipped: u64, st
     warnings.extend(st.distortion_warning.clone());
     let settings = st.clone();
     let decoded = decode(app, frame, settings, arrived, max_pixels).await;
-    let ((rgb, depth), held) = match decoded {
+    let ((rgb, depth), held, decode_ms) = match decoded {
         Ok(d) => d,
         Err(e) => {
             let _ = out.try_send(error_event(&e, Some(id)).into());
@@ -311,7 +311,8 @@ async fn ground(app: &AppState, frame: Frame, arrived: Instant, skipped: u64, st
     let grounded = app.grounder.ground(Request { frame: rgb, depth, query, options, start: arrived }).await;
     drop(held);
     match grounded {
-        Ok(g) => {
+        Ok(mut g) => {
+            g.timing.decode = decode_ms;
             let cloud = if st.clouds { g.clouds.as_ref().and_then(|c| c.first()).and_then(|c| c.as_ref().ok()).map(|c| ply::write(c, ply::PlyFormat::Binary)) } else { None };
             let result = event(&Event::Result {
                 frame_id: id,
@@ -341,14 +342,22 @@ async fn ground(app: &AppState, frame: Frame, arrived: Instant, skipped: u64, st
 }
 
 /// Decodes a frame within the frame budget (waiting for room until its deadline), with the
-/// reservation that keeps what the decoded frames hold.
-async fn decode(app: &AppState, frame: Frame, st: Settings, arrived: Instant, max_pixels: u64) -> Result<(Decoded, Reservation), ApiError> {
+/// reservation that keeps what the decoded frames hold and the milliseconds the decode took.
+async fn decode(app: &AppState, frame: Frame, st: Settings, arrived: Instant, max_pixels: u64) -> Result<(Decoded, Reservation, f64), ApiError> {
     let deadline = arrived + app.grounder.timeout();
     let cost = super::frames::cost(&frame, max_pixels)?;
     let mut held = app.grounder.reserve_frames(cost.peak, deadline).await?;
-    let decoded = app.grounder.cpu().run(move || super::frames::decode(&frame, &st, max_pixels)).await.map_err(|e| ApiError::Internal(e.to_string()))??;
+    let (decoded, millis) = app
+        .grounder
+        .cpu()
+        .run(move || {
+            let began = Instant::now();
+            (super::frames::decode(&frame, &st, max_pixels), began.elapsed().as_secs_f64() * 1e3)
+        })
+        .await
+        .map_err(|e| ApiError::Internal(e.to_string()))?;
     held.shrink_to(cost.held);
-    Ok((decoded, held))
+    Ok((decoded?, held, millis))
 }
 
 #[cfg(test)]

@@ -60,6 +60,7 @@ class Timing:
     queue: float
     inference: float
     total: float
+    decode: float = 0.0
     detector: float = 0.0
     trunk: float = 0.0
     classifier: float = 0.0
