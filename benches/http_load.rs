@@ -172,6 +172,8 @@ struct Run {
     stages: [f64; STAGES.len()],
     /// The share of answers whose frame the classifier named (a noun only ImageNet names).
     classified: f64,
+    /// Cores the load generator itself kept busy meanwhile.
+    client_cores: f64,
 }
 
 /// The server's `timing_ms` parts the benchmark reads, in the order of `Run::stages`.
@@ -199,7 +201,7 @@ const BOUNDARY: &str = "zsg-bench-boundary";
 async fn load(url: String, bodies: Vec<Vec<u8>>, concurrency: usize, secs: f64) -> Run {
     let client = reqwest::Client::builder().pool_max_idle_per_host(64).tcp_nodelay(true).build().unwrap();
     let until = Instant::now() + Duration::from_secs_f64(secs);
-    let start = Instant::now();
+    let (start, cpu_start) = (Instant::now(), cpu_seconds());
     let tasks: Vec<_> = (0..concurrency)
         .map(|k| {
             let (client, url, bodies) = (client.clone(), url.clone(), bodies.clone());
@@ -243,7 +245,19 @@ async fn load(url: String, bodies: Vec<Vec<u8>>, concurrency: usize, secs: f64) 
         mean_batch: batches.iter().sum::<f64>() / batches.len().max(1) as f64,
         stages: std::array::from_fn(|k| median(timings.iter().map(|t| t[k]).collect())),
         classified: timings.iter().filter(|t| t[classifier] > 0.0).count() as f64 / timings.len().max(1) as f64,
+        client_cores: (cpu_seconds() - cpu_start) / elapsed,
     }
+}
+
+/// The CPU time this process has used (user and system), in seconds: the load generator's own
+/// cost, which the served rounds share the cores with and raw ONNX Runtime's do not.
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // After the command's closing parenthesis: state is field 3, utime and stime fields 14 and 15.
+    let fields: Vec<&str> = stat.rsplit_once(')').map_or("", |(_, rest)| rest).split_whitespace().collect();
+    let ticks = |i: usize| fields.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
+    // The kernel's clock ticks are 100 a second on Linux.
+    (ticks(11) + ticks(12)) / 100.0
 }
 
 /// Each of `frames` asked once (a frame the server has not seen) and then again with another
@@ -362,15 +376,15 @@ fn compare(rt: &tokio::runtime::Runtime, bin: &std::path::Path, baseline: &std::
             m(&b, &|r| r.p99),
             median(ratios.iter().map(|r| r.1).collect()),
         );
-        stages.push((c, STAGES.map(|k| m(&a, &|r| stage(r, k))), m(&a, &|r| r.p50), m(&b, &|r| r.p50), m(&a, &|r| r.classified)));
+        stages.push((c, STAGES.map(|k| m(&a, &|r| stage(r, k))), m(&a, &|r| r.p50), m(&b, &|r| r.p50), m(&a, &|r| r.classified), m(&a, &|r| r.client_cores)));
     }
     println!(
-        "\nwhere this binary's time goes (medians of its answers' timing_ms; the client's p50 less the server's total is the HTTP, the multipart parse and the load generator's share):\n\n| concurrency | decode | preprocess | queue | detector | classifier | network | matching | server total | client p50 | HTTP and the rest | peer client p50 | answers the classifier ran for |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "\nwhere this binary's time goes (medians of its answers' timing_ms; the client's p50 less the server's total is the HTTP, the multipart parse and the load generator's share):\n\n| concurrency | decode | preprocess | queue | detector | classifier | network | matching | server total | client p50 | HTTP and the rest | peer client p50 | answers the classifier ran for | load generator's cores |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     );
-    for (c, t, p50, peer_p50, classified) in stages {
+    for (c, t, p50, peer_p50, classified, client) in stages {
         let at = |k: &str| t[STAGES.iter().position(|s| *s == k).unwrap()];
         println!(
-            "| {c} | {:.2} | {:.2} | {:.2} | {:.1} | {:.1} | {:.1} | {:.2} | {:.1} | {p50:.1} | {:.1} | {peer_p50:.1} | {:.0} % |",
+            "| {c} | {:.2} | {:.2} | {:.2} | {:.1} | {:.1} | {:.1} | {:.2} | {:.1} | {p50:.1} | {:.1} | {peer_p50:.1} | {:.0} % | {client:.2} |",
             at("decode"),
             at("preprocess"),
             at("queue"),

@@ -382,10 +382,13 @@ fn ground_cmd(a: GroundArgs) -> anyhow::Result<()> {
     };
     anyhow::ensure!(a.depth.is_some() || (a.ply.is_none() && depth_scale.is_none() && intrinsics.is_none()), "--ply, --depth-scale, --intrinsics and --camera-info need --depth");
     let (image, depth) = (read(&a.image)?, a.depth.as_deref().map(read).transpose()?);
+    let decoding = Instant::now();
     let (frame, depth) = input::frames(&image, depth.as_deref(), depth_scale, intrinsics, &limits).map_err(for_cli)?;
+    let decode_ms = decoding.elapsed().as_secs_f64() * 1e3;
     let mut warnings: Vec<String> = input::image::colour_warning(&image).into_iter().collect();
     warnings.extend(input::decoded_warnings(&frame, depth.is_some() && intrinsics.is_none()));
-    let grounding = with_grounder(&a.model, async |g| g.ground(Request { frame, depth, query: a.query, options, start }).await)??;
+    let mut grounding = with_grounder(&a.model, async |g| g.ground(Request { frame, depth, query: a.query, options, start }).await)??;
+    grounding.timing.decode = decode_ms;
     if let Some(path) = &a.ply {
         match grounding.clouds.as_ref().and_then(|c| c.first()) {
             Some(Ok(cloud)) => std::fs::write(path, ply::write(cloud, ply::PlyFormat::Binary))?,

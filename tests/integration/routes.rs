@@ -56,6 +56,17 @@ fn a_photographs_noun_no_coco_class_names_is_found_by_the_imagenet_classifier() 
 }
 
 #[test]
+fn an_answer_times_its_decode_and_a_part_no_one_needed_takes_no_time() {
+    let a = ground(&photo("dog.jpg"), "the dog");
+    assert!(a["timing_ms"]["decode"].as_f64().unwrap() > 0.0, "{a}");
+    assert!(a["timing_ms"]["detector"].as_f64().unwrap() > 0.0, "{a}");
+    // A COCO noun on a photograph needs neither the classifier, nor the trunk, nor the network.
+    for part in ["classifier", "trunk", "network"] {
+        assert_eq!(a["timing_ms"][part].as_f64(), Some(0.0), "{part}: {a}");
+    }
+}
+
+#[test]
 fn a_class_absent_from_a_photograph_is_not_found() {
     let a = ground(&photo("dog.jpg"), "the bicycle");
     assert_eq!((a["route"].as_str(), a["found"].as_bool()), (Some("detector_class"), Some(false)), "{a}");

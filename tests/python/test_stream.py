@@ -521,7 +521,8 @@ def test_a_stream_reports_depth_in_implausible_units_as_http_does(server, data) 
             return out
 
     plausible, metres_as_units = asyncio.run(go())
-    assert "warnings" not in plausible, plausible
+    # Both frames came without intrinsics, so both answers also say the default camera's were used.
+    assert not any("units are likely wrong" in w for w in plausible.get("warnings", [])), plausible
     assert any("units are likely wrong" in w for w in metres_as_units["warnings"]), metres_as_units
 
 
