@@ -215,7 +215,8 @@ class Live:
                 # who send): not a fault; it is opened again when there is something to send.
                 idled = e.rcvd is not None and e.rcvd.reason == "idle timeout"
                 if not idled and not self._stopped:
-                    self.log("warn", f"zsg-serve at {self.url} closed the stream ({e}); reconnecting")
+                    # A server going away (a restart, a shutdown) is a lost stream to whoever reads the log.
+                    self.log("warn", f"lost the stream to zsg-serve at {self.url}: it closed the stream ({e}); reconnecting")
             except Exception as e:  # a lost connection is reopened whatever broke it
                 if not self._stopped:
                     self.log("warn", f"lost the stream to zsg-serve at {self.url} ({e or type(e).__name__}); reconnecting")
