@@ -50,9 +50,8 @@ impl Classifier {
     }
 
     /// Class probabilities of each of `crops` (each 3×size×size, RGB in 0..255), one crop a
-    /// run: a run of a frame's four crops at once held their activations together (about a
-    /// hundred MiB more peak memory across a server's sessions under load, for no more speed,
-    /// in `cargo bench --bench http_load` on photographs).
+    /// run: a run of a frame's crops at once held all their activations together, raising every
+    /// session's peak memory under load for no more speed (`cargo bench --bench http_load`).
     pub fn run(&mut self, crops: &[&[f32]]) -> Result<Vec<Vec<f32>>, ModelError> {
         let mut out = Vec::with_capacity(crops.len());
         for crop in crops {

@@ -93,9 +93,9 @@ pub struct OrtModel {
     trunk: Option<Arc<Mutex<Trunk>>>,
     /// The composed route's ImageNet classifier (bundles whose `composed` names one), a session
     /// of its own on this instance's threads like the detector: one session of every core shared
-    /// by the instances ran beside their single-threaded detectors, more threads than cores
-    /// (under load on photographs about 30 % fewer answers a second, `cargo bench --bench
-    /// http_load`), and with one crop a run a session of its own costs little memory.
+    /// by the instances ran beside their single-threaded detectors, more threads than cores, and
+    /// answered photographs markedly slower under load (the README's performance section); with
+    /// one crop a run a session of its own costs little memory.
     classifier: Option<Classifier>,
 }
 
@@ -147,8 +147,8 @@ pub(super) fn open(env: &Environment, path: &Path, threads: usize, spin: bool) -
         .with_flush_to_zero()
         .map_err(|e| ort_err(e.into()))?
         // Without memory-pattern planning each run's tensors come from the arena as they are
-        // needed: under load on photographs the same speed and about 80 MiB less peak memory
-        // across the sessions (`cargo bench --bench http_load`, one run each).
+        // needed: under load on photographs the same speed and a lower peak across the sessions
+        // (measured with `cargo bench --bench http_load`; the README's performance section).
         .with_memory_pattern(false)
         .map_err(|e| ort_err(e.into()))?
         .commit_from_file(path)
