@@ -52,8 +52,11 @@ struct RawOrt {
 
 impl RawOrt {
     fn load(bundle: &std::path::Path, ort: &std::path::Path, sessions: usize, threads: usize, frame: &[u8], photo: bool) -> Self {
-        let bundles: Vec<Bundle> = (0..if photo { 1 } else { sessions }).map(|_| Bundle::load(bundle, ort, threads).expect("bundle loads")).collect();
-        let p = &bundles[0].preprocessor;
+        // Photographs need only the bundle's preprocessing here, and sessions of their own below.
+        let manifest = zsg_serve::model::read_manifest(bundle).unwrap();
+        let p = &zsg_serve::preprocess::Preprocessor::from_bundle(bundle, &manifest).unwrap();
+        let composed = manifest.composed.clone().filter(|_| photo);
+        let bundles: Vec<Bundle> = (0..if composed.is_some() { 0 } else { sessions }).map(|_| Bundle::load(bundle, ort, threads).expect("bundle loads")).collect();
         let rgb = image::load_from_memory(frame).unwrap().to_rgb8();
         let (w, h) = (rgb.width() as usize, rgb.height() as usize);
         let detector_image = p.detector_image(&rgb, w, h).unwrap_or_default();
@@ -61,7 +64,6 @@ impl RawOrt {
         let crops = p.classifier_crops(&rgb, w, h, &(0..4).map(quarter).collect::<Vec<_>>()).unwrap_or_default();
         let (image, query) = (vec![0.1f32; 3 * p.width * p.height], p.query("the red coffee mug").unwrap().vectors);
         let env = zsg_serve::model::session::environment(ort).unwrap();
-        let composed = bundles[0].manifest.composed.clone().filter(|_| photo);
         let photo = composed
             .iter()
             .flat_map(|c| {

@@ -588,5 +588,5 @@ class Composed:
         else:
             boxes = [box(c) for c in cands[: max(top_k, 1)] if c.confidence >= t]
         if src[0] == "imagenet" and best.classified is None:
-            route = "detector_class" if src[3].kind != "nearest" else "nearest_noun"
+            route = "detector_class"  # the lexical reading beside ImageNet's is never the nearest name
         return {"boxes": boxes[: max(top_k, 1)], "found": found, "best_confidence": best.confidence, "route": route}
